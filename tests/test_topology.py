@@ -1,0 +1,259 @@
+"""GLI closed form vs eq. 2.1, linking numbers, symmetries, degenerate pairs, topology coordinates."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy import integrate
+
+from untwine.errors import UntwineError
+from untwine.vision.topology import FOUR_PI, gli, gli_quadrature, writhe_matrix
+
+
+def _min_distance(a0, a1, b0, b1, m: int = 201) -> float:
+    s = np.linspace(0.0, 1.0, m)
+    pa = a0 + s[:, None] * (a1 - a0)
+    pb = b0 + s[:, None] * (b1 - b0)
+    return float(np.min(np.linalg.norm(pa[:, None] - pb[None], axis=-1)))
+
+
+def _random_pairs(seed: int, count: int) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < count:
+        p = rng.normal(size=(4, 3))
+        lengths = (np.linalg.norm(p[1] - p[0]), np.linalg.norm(p[3] - p[2]))
+        if _min_distance(*p) > 0.1 * max(lengths) and min(lengths) > 0.1:
+            out.append(p)
+    return out
+
+
+def _square(centre, normal_axis: int, half: float = 1.0) -> np.ndarray:
+    """Corners of an axis-aligned square in the plane normal to ``normal_axis``."""
+    u, v = [k for k in range(3) if k != normal_axis]
+    pts = []
+    for a, b in [(-1, -1), (1, -1), (1, 1), (-1, 1)]:
+        p = np.array(centre, dtype=float)
+        p[u] += a * half
+        p[v] += b * half
+        pts.append(p)
+    return np.array(pts)
+
+
+def _edges(poly: np.ndarray) -> np.ndarray:
+    return np.stack([poly, np.roll(poly, -1, axis=0)], axis=1)
+
+
+def _linking(pa: np.ndarray, pb: np.ndarray) -> float:
+    ea, eb = _edges(pa), _edges(pb)
+    return float(np.sum(gli(ea[:, None, 0], ea[:, None, 1], eb[None, :, 0], eb[None, :, 1])))
+
+
+# ------------------------------------------------------------- eq. 2.1 parity
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_gli_matches_gauss_legendre_double_integral(seed: int) -> None:
+    for p in _random_pairs(seed, 20):
+        assert gli(*p) == pytest.approx(gli_quadrature(*p), abs=1e-6)
+
+
+def test_gli_matches_scipy_dblquad() -> None:
+    for p in _random_pairs(7, 4):
+        a0, a1, b0, b1 = p
+        da, db = a1 - a0, b1 - b0
+        cr = np.cross(da, db)
+
+        def f(t: float, s: float) -> float:
+            diff = (a0 + s * da) - (b0 + t * db)
+            return float(cr @ diff / np.linalg.norm(diff) ** 3)
+
+        val, err = integrate.dblquad(f, 0.0, 1.0, 0.0, 1.0, epsabs=1e-11, epsrel=1e-11)
+        assert gli(*p) == pytest.approx(val / FOUR_PI, abs=1e-6)
+
+
+def test_quadrature_reference_is_itself_converged() -> None:
+    p = _random_pairs(3, 1)[0]
+    assert gli_quadrature(*p, nodes=16, panels=8) == pytest.approx(
+        gli_quadrature(*p, nodes=32, panels=32), abs=1e-10
+    )
+
+
+# ------------------------------------------------------------ linking numbers
+def test_interlocked_squares_link_once_and_mirror_flips_sign() -> None:
+    a = _square([0.0, 0.0, 0.0], normal_axis=2)  # in the x-y plane
+    b = _square([1.0, 0.0, 0.0], normal_axis=1)  # in the x-z plane, through a's interior
+    lk = _linking(a, b)
+    assert abs(lk) == pytest.approx(1.0, abs=1e-9)
+    mirror = np.array([1.0, 1.0, -1.0])
+    assert _linking(a * mirror, b * mirror) == pytest.approx(-lk, abs=1e-9)
+    # reversing one loop's orientation flips the sign too
+    assert _linking(a[::-1], b) == pytest.approx(-lk, abs=1e-9)
+
+
+def test_linking_is_invariant_under_rigid_motion_and_scale() -> None:
+    a = _square([0.0, 0.0, 0.0], normal_axis=2)
+    b = _square([1.0, 0.0, 0.0], normal_axis=1)
+    lk = _linking(a, b)
+    rng = np.random.default_rng(5)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    q *= np.sign(np.linalg.det(q))  # proper rotation
+    t = rng.normal(size=3)
+    assert _linking(0.01 * a @ q.T + t, 0.01 * b @ q.T + t) == pytest.approx(lk, abs=1e-9)
+
+
+def test_separated_and_unlinked_loops_have_zero_linking() -> None:
+    a = _square([0.0, 0.0, 0.0], normal_axis=2)
+    far = _square([5.0, 0.0, 0.0], normal_axis=1)
+    assert _linking(a, far) == pytest.approx(0.0, abs=1e-9)
+    # b passes beside a (not through it): unlinked even though the loops are close
+    beside = _square([3.1, 0.0, 0.0], normal_axis=1)
+    assert _linking(a, beside) == pytest.approx(0.0, abs=1e-9)
+    # stacked squares (one above the other): overlapping in projection, unlinked
+    above = _square([0.3, 0.2, 0.5], normal_axis=2)
+    assert _linking(a, above) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_doubly_linked_polygon() -> None:
+    # a square-ish helix loop winding twice through a square gives |Lk| = 2
+    a = _square([0.0, 0.0, 0.0], normal_axis=2, half=1.0)
+    t = np.linspace(0.0, 4.0 * np.pi, 80, endpoint=False)
+    # torus knot-like loop around the edge x = 1 of square a: winds twice around it
+    r, big = 0.3, 0.0
+    b = np.stack([1.0 + r * np.cos(t), big + 0.8 * np.sin(t / 2.0), r * np.sin(t)], axis=-1)
+    assert abs(_linking(a, b)) == pytest.approx(2.0, abs=1e-6)
+
+
+# --------------------------------------------------------------- symmetries
+def test_symmetry_and_orientation() -> None:
+    for p in _random_pairs(11, 10):
+        a0, a1, b0, b1 = p
+        g = gli(a0, a1, b0, b1)
+        assert gli(b0, b1, a0, a1) == pytest.approx(g, abs=1e-14)
+        assert gli(a1, a0, b0, b1) == pytest.approx(-g, abs=1e-14)
+        assert gli(a0, a1, b1, b0) == pytest.approx(-g, abs=1e-14)
+        assert abs(g) <= 0.5
+
+
+def test_gli_broadcasts_over_leading_dims() -> None:
+    rng = np.random.default_rng(2)
+    a0, a1 = rng.normal(size=(2, 5, 1, 3))
+    b0, b1 = rng.normal(size=(2, 1, 7, 3))
+    g = gli(a0, a1, b0, b1)
+    assert isinstance(g, np.ndarray) and g.shape == (5, 7)
+    assert g[3, 4] == pytest.approx(gli(a0[3, 0], a1[3, 0], b0[0, 4], b1[0, 4]), abs=0)
+    assert isinstance(gli(a0[0, 0], a1[0, 0], b0[0, 0], b1[0, 0]), float)
+
+
+def test_gli_rejects_wrong_shapes() -> None:
+    with pytest.raises(UntwineError):
+        gli(np.zeros(2), np.ones(2), np.zeros(2), np.ones(2))
+
+
+# --------------------------------------------------------------- degenerate
+@pytest.mark.parametrize(
+    "pts",
+    [
+        # parallel (non-coplanar lines can't be parallel: parallel pairs are coplanar)
+        [[0, 0, 0], [1, 0, 0], [0, 1, 1], [2, 1, 1]],
+        # antiparallel
+        [[0, 0, 0], [1, 0, 0], [2, 1, 1], [0, 1, 1]],
+        # shared endpoint
+        [[0, 0, 0], [1, 0, 0], [1, 0, 0], [1, 1, 1]],
+        # touching: endpoint of b on the interior of a
+        [[0, 0, 0], [2, 0, 0], [1, 0, 0], [1, 1, 1]],
+        # crossing through each other
+        [[-1, 0, 0], [1, 0, 0], [0, -1, 0], [0, 1, 0]],
+        # zero-length a
+        [[0.5, 0.5, 0.5], [0.5, 0.5, 0.5], [0, 0, 1], [1, 0, 0]],
+        # both zero length
+        [[0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]],
+        # coplanar, apart
+        [[0, 0, 0], [1, 0, 0], [3, 1, 0], [4, 3, 0]],
+        # collinear
+        [[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]],
+        # identical
+        [[0, 0, 0], [1, 2, 3], [0, 0, 0], [1, 2, 3]],
+    ],
+)
+def test_degenerate_pairs_give_zero(pts) -> None:
+    p = np.array(pts, dtype=float)
+    assert gli(*p) == 0.0
+    seg = np.stack([p[:2], p[2:]])
+    assert np.array_equal(writhe_matrix(seg), np.zeros((2, 2)))
+
+
+def test_nearly_degenerate_pairs_are_finite_and_small() -> None:
+    p = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 1e-13], [2, 1, 0]], dtype=float)
+    g = gli(*p)
+    assert np.isfinite(g) and abs(g) < 1e-9
+
+
+# ----------------------------------------------------------- writhe matrix
+def test_writhe_matrix_matches_gli() -> None:
+    rng = np.random.default_rng(3)
+    seg = rng.normal(size=(60, 2, 3)) * 0.02 + np.array([0.3, -0.2, 0.05])  # metres, off-origin
+    seg[5] = seg[4][::-1]  # a reversed copy (degenerate pair with 4)
+    seg[7, 0] = seg[6, 1]  # a shared endpoint
+    t = writhe_matrix(seg)
+    ref = gli(seg[:, None, 0], seg[:, None, 1], seg[None, :, 0], seg[None, :, 1])
+    np.fill_diagonal(ref, 0.0)
+    assert t.shape == (60, 60)
+    np.testing.assert_allclose(t, ref, atol=1e-9, rtol=0)
+    np.testing.assert_array_equal(t, t.T)
+    assert np.all(np.diag(t) == 0.0)
+    assert t[4, 5] == 0.0 and t[6, 7] == 0.0
+
+
+def test_writhe_matrix_small_and_bad_inputs() -> None:
+    assert writhe_matrix(np.zeros((0, 2, 3))).shape == (0, 0)
+    assert writhe_matrix(np.ones((1, 2, 3))).tolist() == [[0.0]]
+    with pytest.raises(UntwineError):
+        writhe_matrix(np.zeros((3, 3)))
+    with pytest.raises(UntwineError):
+        writhe_matrix(np.full((3, 2, 3), np.nan))
+
+
+def test_writhe_matrix_sums_to_linking_number() -> None:
+    a = _square([0.0, 0.0, 0.0], normal_axis=2)
+    b = _square([1.0, 0.0, 0.0], normal_axis=1)
+    seg = np.concatenate([_edges(a), _edges(b)])
+    t = writhe_matrix(seg)
+    assert abs(t[:4, 4:].sum()) == pytest.approx(1.0, abs=1e-9)
+
+
+# ----------------------------------------------------------- properties
+coords = st.floats(min_value=-10.0, max_value=10.0, allow_nan=False, allow_infinity=False)
+points = arrays(np.float64, (4, 3), elements=coords)
+
+
+@settings(max_examples=200, deadline=None)
+@given(points)
+def test_property_gli_is_finite_bounded_and_symmetric(p: np.ndarray) -> None:
+    a0, a1, b0, b1 = p
+    g = gli(a0, a1, b0, b1)
+    assert np.isfinite(g)
+    assert abs(g) <= 0.5 + 1e-12
+    assert gli(b0, b1, a0, a1) == pytest.approx(g, abs=1e-12)
+    assert gli(a1, a0, b0, b1) == pytest.approx(-g, abs=1e-12)
+
+
+@settings(max_examples=100, deadline=None)
+@given(points)
+def test_property_gli_matches_quadrature_when_well_separated(p: np.ndarray) -> None:
+    a0, a1, b0, b1 = p
+    la, lb = np.linalg.norm(a1 - a0), np.linalg.norm(b1 - b0)
+    assume(min(la, lb) > 0.5)
+    assume(_min_distance(a0, a1, b0, b1) > 0.2 * max(la, lb))
+    assert gli(*p) == pytest.approx(gli_quadrature(*p), abs=1e-6)
+
+
+@settings(max_examples=50, deadline=None)
+@given(arrays(np.float64, (6, 2, 3), elements=coords))
+def test_property_writhe_matrix_agrees_with_gli(seg: np.ndarray) -> None:
+    t = writhe_matrix(seg)
+    ref = gli(seg[:, None, 0], seg[:, None, 1], seg[None, :, 0], seg[None, :, 1])
+    np.fill_diagonal(ref, 0.0)
+    assert np.all(np.isfinite(t))
+    np.testing.assert_allclose(t, ref, atol=1e-7, rtol=0)
