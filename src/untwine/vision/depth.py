@@ -178,11 +178,11 @@ class DepthFrame:
             return self.replace(data=data, intrinsics=self.intrinsics.resized(width, height))
         assert self.pixel_size is not None
         sx, sy = self.width / width, self.height / height
-        if not np.isclose(sx, sy, rtol=1e-3):
+        if abs(self.width / sy - width) > 1.0 or abs(self.height / sx - height) > 1.0:
             raise UntwineError(
                 "a height map has square pixels: resize it with the same factor on both axes"
             )
-        ps = self.pixel_size * sx
+        ps = self.pixel_size * 0.5 * (sx + sy)
         # keep the world position of the image's top-left corner fixed
         x0 = self.origin[0] - 0.5 * self.pixel_size + 0.5 * ps
         y0 = self.origin[1] + 0.5 * self.pixel_size - 0.5 * ps
@@ -200,12 +200,16 @@ class DepthFrame:
             )
         data = self.data[y0 : y0 + height, x0 : x0 + width].copy()
         if self.intrinsics is not None:
-            return self.replace(data=data, intrinsics=self.intrinsics.cropped(x0, y0, width, height))
+            return self.replace(
+                data=data, intrinsics=self.intrinsics.cropped(x0, y0, width, height)
+            )
         assert self.pixel_size is not None
         origin = (self.origin[0] + x0 * self.pixel_size, self.origin[1] - y0 * self.pixel_size)
         return self.replace(data=data, origin=origin)
 
-    def deproject(self, u: np.ndarray, v: np.ndarray, value: np.ndarray | None = None) -> np.ndarray:
+    def deproject(
+        self, u: np.ndarray, v: np.ndarray, value: np.ndarray | None = None
+    ) -> np.ndarray:
         """Pixel centres (u, v) -> 3-D points (..., 3) in metres.
 
         Pinhole frames give camera coordinates (x right, y down, z forward);
@@ -262,7 +266,9 @@ class DepthFrame:
         if floor_depth is None:
             floor_depth = float(np.percentile(self.data[valid], 99))
         if not np.isfinite(floor_depth) or floor_depth <= 0:
-            raise UntwineError(f"floor depth must be a positive number of metres, got {floor_depth}")
+            raise UntwineError(
+                f"floor depth must be a positive number of metres, got {floor_depth}"
+            )
         h = np.float32(floor_depth) - self.data
         h = np.where(valid, np.maximum(h, 0.0), np.nan).astype(np.float32)
         ps = floor_depth / np.sqrt(self.intrinsics.fx * self.intrinsics.fy)

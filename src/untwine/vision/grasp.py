@@ -35,7 +35,9 @@ class GripperModel:
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
             if not np.isfinite(value) or value <= 0:
-                raise UntwineError(f"gripper {name} must be a positive length in metres, got {value}")
+                raise UntwineError(
+                    f"gripper {name} must be a positive length in metres, got {value}"
+                )
             if value > 1.0:
                 raise UntwineError(f"gripper {name} of {value} m is absurd (more than 1 m)")
 

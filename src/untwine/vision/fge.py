@@ -1,0 +1,492 @@
+"""Fast Graspability Evaluation (Domae et al. 2014) for a parallel-jaw gripper.
+
+The method, on a height map above the bin floor:
+
+* For each of N gripper orientations and each fingertip height ``h`` of a
+  sweep from the top of the pile down to the floor, the *contact region* is
+  the material that rises above ``h + min_contact`` inside the rectangle swept
+  by the closing jaws, and the *collision region* is the material above ``h``
+  under the two open fingers (or above ``h + insertion_depth`` anywhere under
+  the gripper, where the palm would touch it).
+* A centre is graspable at ``(orientation, h)`` when the contact template
+  meets material and the collision template meets none; graspability is that
+  binary map smoothed with a Gaussian, kept where the map is true.
+* Peaks of graspability, after non-maximum suppression, are the ranked grasps.
+
+Two implementations share the sweep and the peak picking:
+
+* :func:`graspability_reference` applies rasterised rotated templates by
+  explicit binary correlation for every orientation and height, exactly as
+  the paper describes it (slow, obviously correct);
+* :func:`graspability` (used everywhere) uses that "template meets material
+  above h" is the same as "the grey-level dilation of the height map by the
+  template exceeds h". One dilation per template and orientation then serves
+  every height of the sweep, and each rotated rectangle is dilated as the
+  Minkowski sum of two digital line segments. The two agree to within the
+  rasterisation of the templates (tests/test_fge.py states the tolerance).
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from untwine.errors import UntwineError
+from untwine.vision.depth import DepthFrame
+from untwine.vision.grasp import Grasp, GripperModel
+
+
+@dataclass(frozen=True)
+class FGEConfig:
+    """Settings of the graspability evaluation (lengths in metres)."""
+
+    n_orientations: int = 8
+    """Gripper orientations over a half turn (8: every 22.5 degrees)."""
+    threshold_step: float = 0.002
+    """Spacing of the fingertip heights of the sweep."""
+    max_thresholds: int = 24
+    """At most this many heights; the step widens for tall piles."""
+    min_contact: float = 0.002
+    """Material must rise this far above the fingertips between the jaws."""
+    floor_margin: float = 0.0005
+    """Fingertips stay at least this far above the bin floor."""
+    work_pixel_size: float | None = 0.001
+    """Finer height maps are down-sampled to this before detection (None: native)."""
+    blur_sigma: float = 0.006
+    """Gaussian smoothing of the binary graspable map."""
+    nms_radius: float = 0.010
+    """Two grasps are at least this far apart."""
+    min_score: float = 0.25
+    top_k: int = 20
+    width_margin: float = 0.004
+    """Opening beyond the material between the jaws, on each side."""
+    prefer_high: float = 0.5
+    """Rank weight of grasp height: score = graspability * (1 - w + w * h / top).
+
+    FGE works top-down through the pile; 0 ranks by graspability alone."""
+
+    def __post_init__(self) -> None:
+        if not 1 <= int(self.n_orientations) <= 180:
+            raise UntwineError(f"n_orientations must be in 1..180, got {self.n_orientations}")
+        if not 1 <= int(self.max_thresholds) <= 1000:
+            raise UntwineError(f"max_thresholds must be in 1..1000, got {self.max_thresholds}")
+        for name in ("threshold_step", "blur_sigma", "nms_radius"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v <= 0:
+                raise UntwineError(f"FGE {name} must be a positive length, got {v}")
+        if self.work_pixel_size is not None and not (0 < self.work_pixel_size < 1):
+            raise UntwineError(f"work_pixel_size must be in (0, 1) m, got {self.work_pixel_size}")
+        if not 0.0 <= self.prefer_high <= 1.0:
+            raise UntwineError(f"prefer_high must be in [0, 1], got {self.prefer_high}")
+        if self.top_k < 1:
+            raise UntwineError(f"top_k must be at least 1, got {self.top_k}")
+
+
+@dataclass
+class GraspabilityMaps:
+    """Per-pixel best graspability over orientations and heights (work resolution)."""
+
+    score: np.ndarray
+    """(H, W) float32 in [0, 1]."""
+    orientation: np.ndarray
+    """(H, W) int index into ``yaws``."""
+    level: np.ndarray
+    """(H, W) fingertip height of the best grasp, metres."""
+    yaws: np.ndarray
+    levels: np.ndarray
+    height: np.ndarray
+    """The height map the maps were computed on (NaN filled with 0)."""
+    pixel_size: float
+    timing_ms: dict[str, float] = field(default_factory=dict)
+
+    def ranking(self, prefer_high: float) -> np.ndarray:
+        """Graspability discounted for deep grasps (see ``FGEConfig.prefer_high``)."""
+        top = float(self.height.max()) if self.height.size else 0.0
+        if top <= 0 or prefer_high == 0:
+            return self.score
+        return self.score * (1.0 - prefer_high + prefer_high * self.level / top)
+
+
+# ---------------------------------------------------------------- templates
+def _yaws(n: int) -> np.ndarray:
+    return (np.arange(n) * np.pi / n).astype(np.float64)
+
+
+def _axes(yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """Closing and jaw directions of a yaw in pixel (u, v) coordinates."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    closing = np.array([c, -s])
+    jaw = np.array([s, c])
+    return closing, jaw
+
+
+def _rect_mask(yaw: float, centre: float, length: float, width: float, radius: int) -> np.ndarray:
+    """Pixels whose centres lie in a rotated rectangle (pixel units).
+
+    The rectangle spans ``centre +- length/2`` along the closing direction and
+    ``+- width/2`` along the jaw. Returns a (2r+1, 2r+1) bool mask indexed
+    [dv + r, du + r].
+    """
+    closing, jaw = _axes(yaw)
+    d = np.arange(-radius, radius + 1, dtype=np.float64)
+    du, dv = np.meshgrid(d, d)
+    a = du * closing[0] + dv * closing[1]
+    b = du * jaw[0] + dv * jaw[1]
+    eps = 1e-9
+    return (np.abs(a - centre) <= length / 2 + eps) & (np.abs(b) <= width / 2 + eps)
+
+
+def _line_kernel(direction: np.ndarray, length: float) -> np.ndarray:
+    """A digital line segment of ``length`` pixels centred on the anchor (uint8 kernel)."""
+    return _line_kernel_cached(float(direction[0]), float(direction[1]), float(length))
+
+
+@functools.lru_cache(maxsize=512)
+def _line_kernel_cached(dx: float, dy: float, length: float) -> np.ndarray:
+    direction = np.array([dx, dy])
+    n = max(int(np.ceil(length * 2)), 1)
+    t = np.linspace(-length / 2, length / 2, n + 1) if length > 0 else np.zeros(1)
+    pts = np.unique(np.rint(np.outer(t, direction)).astype(int), axis=0)
+    r = int(np.abs(pts).max()) if len(pts) else 0
+    k = np.zeros((2 * r + 1, 2 * r + 1), np.uint8)
+    k[pts[:, 1] + r, pts[:, 0] + r] = 1
+    return k
+
+
+def _points_kernel(offsets: np.ndarray) -> np.ndarray:
+    pts = np.rint(offsets).astype(int)
+    r = int(np.abs(pts).max())
+    k = np.zeros((2 * r + 1, 2 * r + 1), np.uint8)
+    k[pts[:, 1] + r, pts[:, 0] + r] = 1
+    return k
+
+
+@dataclass(frozen=True)
+class _PixelGripper:
+    opening: float
+    thickness: float
+    width: float
+    insertion: float
+    finger_centre: float
+
+    @classmethod
+    def of(cls, gripper: GripperModel, pixel_size: float) -> _PixelGripper:
+        o = gripper.max_opening / pixel_size
+        t = max(gripper.finger_thickness / pixel_size, 1.0)
+        w = max(gripper.finger_width / pixel_size, 1.0)
+        return cls(o, t, w, gripper.insertion_depth, (o + t) / 2)
+
+
+# ------------------------------------------------------------- preparation
+def _prepare(
+    hmap: DepthFrame, config: FGEConfig, mask: np.ndarray | None
+) -> tuple[np.ndarray, float, float, np.ndarray | None]:
+    """Validate, fill missing pixels and down-sample: (height, pixel size, scale, mask)."""
+    if not isinstance(hmap, DepthFrame):
+        raise UntwineError("FGE needs a DepthFrame (height map)")
+    hmap = hmap.height_map()
+    assert hmap.pixel_size is not None
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != hmap.shape:
+            raise UntwineError(f"grasp mask has shape {mask.shape}, the image {hmap.shape}")
+    scale = 1.0
+    frame = hmap
+    if config.work_pixel_size is not None and hmap.pixel_size < 0.75 * config.work_pixel_size:
+        scale = hmap.pixel_size / config.work_pixel_size
+        w = max(int(round(hmap.width * scale)), 1)
+        h = max(int(round(hmap.height * scale)), 1)
+        # conservative for collisions: each coarse pixel takes (about) the highest fine one
+        f = int(np.ceil(1.0 / scale))
+        fine = np.nan_to_num(hmap.data, nan=0.0)
+        fine = cv2.dilate(fine, np.ones((f, f), np.uint8))
+        frame = hmap.replace(data=fine).resize(w, h)
+        scale = w / hmap.width
+        if mask is not None:
+            mask = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+    height = np.nan_to_num(frame.data, nan=0.0).astype(np.float32)
+    height = np.maximum(height, 0.0)
+    assert frame.pixel_size is not None
+    return height, float(frame.pixel_size), scale, mask
+
+
+def _levels(height: np.ndarray, config: FGEConfig) -> np.ndarray:
+    """Fingertip heights of the sweep, from just under the top down to the floor."""
+    top = float(np.max(height)) if height.size else 0.0
+    start = top - config.min_contact - 0.5 * config.threshold_step
+    if start < config.floor_margin:
+        return np.zeros(0, np.float32)
+    step = max(config.threshold_step, (start - config.floor_margin) / config.max_thresholds)
+    n = int(np.floor((start - config.floor_margin) / step)) + 1
+    return (start - step * np.arange(min(n, config.max_thresholds))).astype(np.float32)
+
+
+def _blur(binary: np.ndarray, sigma_px: float) -> np.ndarray:
+    return cv2.GaussianBlur(binary.astype(np.float32), (0, 0), sigmaX=sigma_px, sigmaY=sigma_px)
+
+
+def _sweep(lo: np.ndarray, hi: np.ndarray, levels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Which pixels have a level of the sweep in [lo, hi), and the deepest such level.
+
+    ``levels`` descend by a constant step, so the deepest level >= lo is found
+    by arithmetic instead of a loop over the sweep.
+    """
+    if len(levels) == 0:
+        return np.zeros(lo.shape, bool), np.zeros(lo.shape, np.float32)
+    start = float(levels[0])
+    step = float(levels[0] - levels[1]) if len(levels) > 1 else 1.0
+    k = np.floor((start - lo) / step + 1e-6)
+    k = np.clip(k, -1, len(levels) - 1)
+    deepest = (start - k * step).astype(np.float32)
+    ok = (k >= 0) & (deepest >= lo) & (deepest < hi)
+    return ok, np.where(ok, deepest, 0.0).astype(np.float32)
+
+
+def _score_orientation(
+    b: np.ndarray,
+    deepest: np.ndarray,
+    mask: np.ndarray | None,
+    sigma_px: float,
+    oi: int,
+    best: np.ndarray,
+    arg_o: np.ndarray,
+    arg_l: np.ndarray,
+) -> None:
+    """Smooth the graspable map of one orientation and keep it where it beats the others."""
+    if mask is not None:
+        b = b & mask
+    if not b.any():
+        return
+    g = _blur(b, sigma_px)
+    g[~b] = 0.0
+    better = g > best
+    best[better] = g[better]
+    arg_o[better] = oi
+    arg_l[better] = deepest[better]
+
+
+# ------------------------------------------------------------ fast version
+def graspability(
+    hmap: DepthFrame,
+    gripper: GripperModel | None = None,
+    config: FGEConfig | None = None,
+    mask: np.ndarray | None = None,
+) -> tuple[GraspabilityMaps, float, np.ndarray | None]:
+    """Graspability maps by grey-level dilation (the fast implementation)."""
+    gripper = gripper or GripperModel()
+    config = config or FGEConfig()
+    t0 = time.perf_counter()
+    height, ps, scale, mask = _prepare(hmap, config, mask)
+    levels = _levels(height, config)
+    g = _PixelGripper.of(gripper, ps)
+    yaws = _yaws(config.n_orientations)
+    best = np.zeros(height.shape, np.float32)
+    arg_o = np.zeros(height.shape, np.int32)
+    arg_l = np.zeros(height.shape, np.float32)
+    sigma = config.blur_sigma / ps
+    t1 = time.perf_counter()
+    if len(levels):
+        for oi, yaw in enumerate(yaws):
+            closing, jaw = _axes(yaw)
+            across = cv2.dilate(height, _line_kernel(jaw, g.width - 1))
+            m_con = cv2.dilate(across, _line_kernel(closing, g.opening - 1))
+            finger = cv2.dilate(across, _line_kernel(closing, g.thickness - 1))
+            offs = np.array([closing * g.finger_centre, -closing * g.finger_centre])
+            m_fin = cv2.dilate(finger, _points_kernel(offs))
+            m_all = np.maximum(m_con, m_fin)
+            # fingertip heights h that work: lo <= h < hi; take the deepest level of the sweep
+            lo = np.maximum(m_fin, m_all - np.float32(g.insertion))
+            hi = m_con - np.float32(config.min_contact)
+            b, deepest = _sweep(lo, hi, levels)
+            _score_orientation(b, deepest, mask, sigma, oi, best, arg_o, arg_l)
+    t2 = time.perf_counter()
+    maps = GraspabilityMaps(
+        best,
+        arg_o,
+        arg_l,
+        yaws,
+        levels,
+        height,
+        ps,
+        {"prepare": (t1 - t0) * 1e3, "graspability": (t2 - t1) * 1e3},
+    )
+    return maps, scale, mask
+
+
+# -------------------------------------------------------- reference version
+def graspability_reference(
+    hmap: DepthFrame,
+    gripper: GripperModel | None = None,
+    config: FGEConfig | None = None,
+    mask: np.ndarray | None = None,
+) -> tuple[GraspabilityMaps, float, np.ndarray | None]:
+    """Graspability by explicit template correlation per orientation and height (slow)."""
+    gripper = gripper or GripperModel()
+    config = config or FGEConfig()
+    height, ps, scale, mask = _prepare(hmap, config, mask)
+    levels = _levels(height, config)
+    g = _PixelGripper.of(gripper, ps)
+    yaws = _yaws(config.n_orientations)
+    best = np.zeros(height.shape, np.float32)
+    arg_o = np.zeros(height.shape, np.int32)
+    arg_l = np.zeros(height.shape, np.float32)
+    radius = int(np.ceil(np.hypot(g.opening / 2 + g.thickness, g.width / 2))) + 1
+    for oi, yaw in enumerate(yaws):
+        contact = _rect_mask(yaw, 0.0, g.opening - 1, g.width - 1, radius)
+        fingers = _rect_mask(yaw, g.finger_centre, g.thickness - 1, g.width - 1, radius) | (
+            _rect_mask(yaw, -g.finger_centre, g.thickness - 1, g.width - 1, radius)
+        )
+        whole = contact | fingers
+        b = np.zeros(height.shape, bool)
+        deepest = np.zeros(height.shape, np.float32)
+        for level in levels:  # from the top down: the last level that works is the deepest
+            touches = (
+                ndimage.correlate(
+                    (height > level + config.min_contact).astype(np.int32),
+                    contact.astype(np.int32),
+                    mode="constant",
+                    cval=0,
+                )
+                > 0
+            )
+            hits = (
+                ndimage.correlate(
+                    (height > level).astype(np.int32),
+                    fingers.astype(np.int32),
+                    mode="constant",
+                    cval=0,
+                )
+                > 0
+            )
+            palm = (
+                ndimage.correlate(
+                    (height > level + gripper.insertion_depth).astype(np.int32),
+                    whole.astype(np.int32),
+                    mode="constant",
+                    cval=0,
+                )
+                > 0
+            )
+            ok = touches & ~hits & ~palm
+            b |= ok
+            deepest[ok] = level
+        _score_orientation(b, deepest, mask, config.blur_sigma / ps, oi, best, arg_o, arg_l)
+    maps = GraspabilityMaps(best, arg_o, arg_l, yaws, levels, height, ps)
+    return maps, scale, mask
+
+
+# ----------------------------------------------------------- peak picking
+def _peaks(score: np.ndarray, radius_px: float, min_score: float, top_k: int) -> np.ndarray:
+    """Greedy non-maximum suppression: (k, 2) int array of (row, col), best first."""
+    r = max(int(round(radius_px)), 1)
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    local_max = (score >= cv2.dilate(score, kernel)) & (score >= min_score)
+    rows, cols = np.nonzero(local_max)
+    if len(rows) == 0:
+        return np.zeros((0, 2), int)
+    order = np.argsort(-score[rows, cols], kind="stable")
+    rows, cols = rows[order], cols[order]
+    keep: list[int] = []
+    taken = np.zeros(len(rows), bool)
+    for i in range(len(rows)):
+        if taken[i]:
+            continue
+        keep.append(i)
+        if len(keep) >= top_k:
+            break
+        d2 = (rows - rows[i]) ** 2 + (cols - cols[i]) ** 2
+        taken |= d2 <= r * r
+    return np.stack([rows[keep], cols[keep]], axis=1)
+
+
+def _opening(
+    height: np.ndarray,
+    row: int,
+    col: int,
+    yaw: float,
+    level: float,
+    g: _PixelGripper,
+    ps: float,
+    config: FGEConfig,
+    max_opening: float,
+) -> float:
+    """Opening needed: the material between the jaws plus a margin on each side (metres)."""
+    closing, jaw = _axes(yaw)
+    t = np.arange(-g.opening / 2, g.opening / 2 + 0.5, 0.5)
+    s = np.arange(-(g.width - 1) / 2, (g.width - 1) / 2 + 0.5, 1.0)
+    tt, ss = np.meshgrid(t, s)
+    u = np.rint(col + tt * closing[0] + ss * jaw[0]).astype(int)
+    v = np.rint(row + tt * closing[1] + ss * jaw[1]).astype(int)
+    inside = (u >= 0) & (u < height.shape[1]) & (v >= 0) & (v < height.shape[0])
+    above = np.zeros_like(inside)
+    above[inside] = height[v[inside], u[inside]] > level + config.min_contact
+    if not above.any():
+        return max_opening
+    span = tt[above]
+    width = 2 * max(abs(span.min()), abs(span.max())) * ps + 2 * config.width_margin + ps
+    return float(min(width, max_opening))
+
+
+def grasps_from_maps(
+    maps: GraspabilityMaps,
+    hmap: DepthFrame,
+    scale: float,
+    gripper: GripperModel | None = None,
+    config: FGEConfig | None = None,
+    score: np.ndarray | None = None,
+) -> list[Grasp]:
+    """Ranked grasps from graspability maps, in the pixel frame of ``hmap``.
+
+    ``score`` replaces ``maps.score`` for ranking (the entanglement-avoiding
+    detector passes a combined score); it must have the work resolution.
+    """
+    gripper = gripper or GripperModel()
+    config = config or FGEConfig()
+    s = maps.ranking(config.prefer_high) if score is None else score
+    g = _PixelGripper.of(gripper, maps.pixel_size)
+    peaks = _peaks(s, config.nms_radius / maps.pixel_size, config.min_score, config.top_k)
+    hm = hmap.height_map()
+    grasps = []
+    for row, col in peaks:
+        oi = int(maps.orientation[row, col])
+        yaw = float(maps.yaws[oi])
+        level = float(maps.level[row, col])
+        width = _opening(
+            maps.height, row, col, yaw, level, g, maps.pixel_size, config, gripper.max_opening
+        )
+        # work pixel centre -> input pixel centre
+        u = (col + 0.5) / scale - 0.5
+        v = (row + 0.5) / scale - 0.5
+        pos = hm.grasp_to_world(u, v, level)
+        grasps.append(
+            Grasp(
+                float(u),
+                float(v),
+                yaw,
+                width,
+                level,
+                float(s[row, col]),
+                tuple(float(x) for x in pos),
+            )
+        )  # type: ignore[arg-type]
+    return grasps
+
+
+def detect_grasps(
+    hmap: DepthFrame,
+    gripper: GripperModel | None = None,
+    config: FGEConfig | None = None,
+    mask: np.ndarray | None = None,
+) -> list[Grasp]:
+    """Ranked FGE grasps on a height map (or top-down depth frame).
+
+    ``mask`` (bool, the frame's shape) restricts grasp centres to True pixels.
+    Returns an empty list when nothing is graspable.
+    """
+    maps, scale, _ = graspability(hmap, gripper, config, mask)
+    return grasps_from_maps(maps, hmap, scale, gripper, config)

@@ -1,0 +1,143 @@
+"""FGE: the fast detector held against the reference, hand cases, bad input, real images."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from conftest import REAL_HEIGHT_RANGE, REAL_PIXEL_SIZE, real_images
+from untwine.errors import UntwineError
+from untwine.vision import fge
+from untwine.vision.depth import DepthFrame
+from untwine.vision.draw import finger_corners
+from untwine.vision.grasp import GripperModel
+from untwine.vision.io import load_depth
+from untwine.vision.synthetic import random_scene, render_tubes
+
+CFG = fge.FGEConfig(work_pixel_size=None)
+
+
+def _rod(angle: float, size: int = 120, pixel_size: float = 0.001) -> DepthFrame:
+    d = np.array([np.cos(angle), np.sin(angle)]) * 0.03
+    h, _ = render_tubes([np.array([-d, d])], 0.003, pixel_size, (size, size), base=[0.0])
+    return DepthFrame(h, pixel_size=pixel_size)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_fast_matches_reference(seed: int) -> None:
+    """Tolerance: the templates are rasterised differently (rotated rectangles vs the
+    Minkowski sum of two digital lines), so the graspable sets may differ on template
+    borders: at least 97% of pixels agree, and the fast top grasp scores within 10% of
+    its fast score on the reference map."""
+    frame, _ = random_scene(seed, n_parts=5, size=(128, 128), pixel_size=0.001)
+    fast, _, _ = fge.graspability(frame, config=CFG)
+    ref, _, _ = fge.graspability_reference(frame, config=CFG)
+    agree = np.mean((fast.score > 0) == (ref.score > 0))
+    assert agree >= 0.97, agree
+    np.testing.assert_array_equal(fast.levels, ref.levels)
+    top = fge.grasps_from_maps(fast, frame, 1.0, config=CFG)[0]
+    r, c = int(round(top.v)), int(round(top.u))
+    assert ref.score[r, c] >= 0.9 * fast.score[r, c]
+    # where both pick the same orientation they pick the same fingertip height
+    both = (fast.score > 0) & (ref.score > 0) & (fast.orientation == ref.orientation)
+    dl = np.abs(fast.level[both] - ref.level[both])
+    step = float(fast.levels[0] - fast.levels[1])
+    assert np.mean(dl < 1e-6) > 0.90
+    assert np.mean(dl < step + 1e-6) > 0.97
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.4, 1.2, 2.0])
+def test_single_rod_grasped_across_its_middle(angle: float) -> None:
+    frame = _rod(angle)
+    grasps = fge.detect_grasps(frame, config=CFG)
+    assert grasps
+    g = grasps[0]
+    # the jaws close across the rod: closing direction perpendicular to it
+    rod_yaw = angle % np.pi  # world yaw, like the grasp's
+    diff = abs(((g.yaw - rod_yaw) % np.pi) - np.pi / 2)
+    assert diff <= np.pi / 8 + 1e-9
+    assert frame.data[int(round(g.v)), int(round(g.u))] > 0.003  # centre on the rod
+    assert 0 < g.height < 0.006 and 0 < g.width <= GripperModel().max_opening
+    assert 0 < g.score <= 1
+
+
+def test_fingers_never_land_on_material() -> None:
+    frame, _ = random_scene(3, n_parts=10, size=(200, 200), pixel_size=0.001)
+    gripper = GripperModel()
+    for g in fge.detect_grasps(frame, config=CFG):
+        _assert_collision_free(frame, g, gripper, tolerance_px=1)
+
+
+def test_mask_restricts_centres() -> None:
+    frame, ids = random_scene(4, n_parts=8, size=(200, 200), pixel_size=0.001)
+    mask = ids == 2
+    grasps = fge.detect_grasps(frame, config=CFG, mask=mask)
+    for g in grasps:
+        assert mask[int(round(g.v)), int(round(g.u))]
+
+
+def test_flat_image_has_no_grasp() -> None:
+    assert fge.detect_grasps(DepthFrame(np.zeros((50, 50), np.float32), pixel_size=0.001)) == []
+
+
+def test_work_resolution_reports_input_pixels() -> None:
+    fine = _rod(0.3, size=240, pixel_size=0.0005)
+    g = fge.detect_grasps(fine)[0]
+    assert fine.data[int(round(g.v)), int(round(g.u))] > 0.003
+
+
+def _assert_collision_free(frame: DepthFrame, g, gripper: GripperModel, tolerance_px: int) -> None:
+    """No pixel under the open fingers is above the fingertips (shrunk by a pixel
+    to allow for the detector's working resolution)."""
+    import cv2
+
+    h = np.nan_to_num(frame.data, nan=0.0)
+    assert frame.pixel_size is not None
+    open_g = type(g)(g.u, g.v, g.yaw, gripper.max_opening, g.height, g.score)
+    for rect in finger_corners(open_g, gripper, frame.pixel_size):
+        m = np.zeros(h.shape, np.uint8)
+        cv2.fillPoly(m, [np.rint(rect).astype(np.int32)], 1)
+        if tolerance_px:
+            m = cv2.erode(m, np.ones((2 * tolerance_px + 1,) * 2, np.uint8))
+        under = h[m > 0]
+        assert under.size == 0 or under.max() <= g.height + 1e-6, (under.max(), g.height)
+
+
+@pytest.mark.parametrize("path", real_images(), ids=lambda p: p.name)
+def test_real_images_give_grasps_on_objects(path) -> None:
+    frame = load_depth(path, pixel_size=REAL_PIXEL_SIZE, height_range=REAL_HEIGHT_RANGE)
+    grasps = fge.detect_grasps(frame)
+    assert grasps, path.name
+    valid = frame.data[frame.data > 0]
+    floor = float(np.percentile(valid, 5))
+    gripper = GripperModel()
+    good = 0
+    for g in grasps:
+        centre = frame.data[int(round(g.v)), int(round(g.u))]
+        if centre > floor + 0.005:
+            _assert_collision_free(frame, g, gripper, tolerance_px=2)
+            good += 1
+    assert good >= 1
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    arrays(
+        np.float32,
+        st.tuples(st.integers(1, 48), st.integers(1, 48)),
+        elements=st.floats(-1.0, 1.0, width=32) | st.sampled_from([np.nan, np.inf, 0.0, 0.02]),
+    ),
+    st.sampled_from([0.0005, 0.001, 0.003]),
+)
+def test_random_arrays_give_list_or_own_error(data: np.ndarray, pixel_size: float) -> None:
+    try:
+        frame = DepthFrame(data, pixel_size=pixel_size)
+        grasps = fge.detect_grasps(frame)
+    except UntwineError:
+        return
+    assert isinstance(grasps, list)
+    for g in grasps:
+        assert np.isfinite([g.u, g.v, g.yaw, g.width, g.height, g.score]).all()
