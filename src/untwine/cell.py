@@ -1,0 +1,256 @@
+"""The seam between software and hardware: actions, outcomes and the ``Cell`` protocol.
+
+Nothing here imports MuJoCo: a real robot cell implements :class:`Cell` with its
+own drivers, :class:`untwine.sim.SimCell` implements it in simulation.
+
+World frame: metres, z up, the main bin's floor centre at the origin
+(``z = 0`` is the floor the parts lie on). Yaw angles follow
+:mod:`untwine.vision.grasp`: the direction in which the jaws close, measured in
+the x-y plane from +x towards +y.
+
+Observation: :meth:`Cell.observe` returns the top-down depth frame of one bin;
+:meth:`Cell.observe_full` returns an :class:`Observation` that adds the
+per-pixel part-id mask (-1 for background) where the cell knows it (simulation)
+and ``None`` where it does not (a real camera).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
+
+import numpy as np
+
+from untwine.errors import UntwineError
+
+if TYPE_CHECKING:
+    from untwine.vision.depth import DepthFrame
+    from untwine.vision.grasp import Grasp
+
+ActionKind = Literal["pick", "drop", "pull"]
+ACTION_KINDS: tuple[str, ...] = ("pick", "drop", "pull")
+BINS: tuple[str, ...] = ("main", "buffer", "goal")
+LIFT_MODES: tuple[str, ...] = ("gripper", "weld")
+DESTINATIONS: tuple[str, ...] = ("goal", "buffer", "main", "outside")
+
+
+@dataclass(frozen=True)
+class Action:
+    """One motion primitive with its parameters (SI units, world frame).
+
+    ``x, y, z``: the grasp centre; ``z`` is the fingertip height when the jaws
+    close. ``yaw``: closing direction (radians). ``width``: jaw opening before
+    closing (metres; ``None`` = fully open). ``bin``: the bin the grasp is in.
+    ``pull_angle``/``pull_distance``: direction in the x-y plane (radians from
+    +x) and length (metres) of a pull. ``lift``: ``"gripper"`` grasps with the
+    parallel jaws; ``"weld"`` lifts the part under the grasp point directly,
+    without the gripper (the thesis's simulated picking, for benchmarks; the
+    simulator only).
+    """
+
+    kind: ActionKind
+    x: float
+    y: float
+    z: float
+    yaw: float = 0.0
+    width: float | None = None
+    bin: str = "main"
+    pull_angle: float = 0.0
+    pull_distance: float = 0.05
+    lift: str = "gripper"
+
+    def __post_init__(self) -> None:
+        if self.kind not in ACTION_KINDS:
+            raise UntwineError(
+                f"unknown action kind {self.kind!r}; known: {', '.join(ACTION_KINDS)}"
+            )
+        if self.bin not in BINS:
+            raise UntwineError(f"unknown bin {self.bin!r}; known: {', '.join(BINS)}")
+        if self.lift not in LIFT_MODES:
+            raise UntwineError(f"unknown lift mode {self.lift!r}; known: {', '.join(LIFT_MODES)}")
+        for name in ("x", "y", "z", "yaw", "pull_angle", "pull_distance"):
+            v = float(getattr(self, name))
+            if not math.isfinite(v):
+                raise UntwineError(f"action {name} must be finite, got {v}")
+            if name in ("x", "y", "z") and abs(v) > 5.0:
+                raise UntwineError(f"action {name} = {v} m is absurd (more than 5 m)")
+        if self.width is not None and not (0.0 <= float(self.width) <= 1.0):
+            raise UntwineError(f"action width must be in [0, 1] m, got {self.width}")
+        if not (0.0 <= float(self.pull_distance) <= 1.0):
+            raise UntwineError(f"pull distance must be in [0, 1] m, got {self.pull_distance}")
+
+    @property
+    def position(self) -> tuple[float, float, float]:
+        return (float(self.x), float(self.y), float(self.z))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "x": float(self.x),
+            "y": float(self.y),
+            "z": float(self.z),
+            "yaw": float(self.yaw),
+            "width": None if self.width is None else float(self.width),
+            "bin": self.bin,
+            "pull_angle": float(self.pull_angle),
+            "pull_distance": float(self.pull_distance),
+            "lift": self.lift,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Action:
+        try:
+            width = d.get("width")
+            return cls(
+                kind=d["kind"],
+                x=float(d["x"]),
+                y=float(d["y"]),
+                z=float(d["z"]),
+                yaw=float(d.get("yaw", 0.0)),
+                width=None if width is None else float(width),
+                bin=str(d.get("bin", "main")),
+                pull_angle=float(d.get("pull_angle", 0.0)),
+                pull_distance=float(d.get("pull_distance", 0.05)),
+                lift=str(d.get("lift", "gripper")),
+            )
+        except KeyError as exc:
+            raise UntwineError(f"action is missing the field {exc.args[0]!r}") from None
+        except (TypeError, ValueError) as exc:
+            raise UntwineError(f"action has a bad value: {exc}") from None
+
+    @classmethod
+    def from_grasp(
+        cls,
+        grasp: Grasp,
+        hmap: DepthFrame,
+        kind: ActionKind = "pick",
+        bin: str = "main",
+        margin: float = 0.004,
+        **params: Any,
+    ) -> Action:
+        """Build an action from a perceived grasp and the height map it was found on.
+
+        ``hmap.grasp_to_world(u, v, height)`` gives the world grasp point;
+        ``margin`` widens the perceived opening so the jaws clear the part.
+        """
+        p = np.asarray(hmap.grasp_to_world(grasp.u, grasp.v, grasp.height), dtype=np.float64)
+        width = params.pop("width", float(grasp.width) + 2.0 * margin)
+        return cls(
+            kind=kind,
+            x=float(p[0]),
+            y=float(p[1]),
+            z=float(p[2]),
+            yaw=float(grasp.yaw),
+            width=width,
+            bin=bin,
+            **params,
+        )
+
+
+@dataclass
+class Outcome:
+    """What one executed action did.
+
+    ``moved``: indices of the parts that left the bin the action was taken in;
+    ``destinations``: for every part index (as a string key in JSON) where it
+    ended: ``goal``, ``buffer``, ``main`` or ``outside``. ``transported``: the
+    parts that reached the goal bin (pick/pull) or the buffer bin (drop).
+    ``force``: (T, 7) float32 array of ``t, Fx, Fy, Fz, Tx, Ty, Tz`` at the
+    wrist in the sensor frame, tared (the gripper's own weight removed), F_z
+    positive when a load hangs from the hand. ``duration_s``: modelled
+    execution time of the trajectory. ``failure``: ``"A"`` nothing transported,
+    ``"B"`` several transported, ``None`` on success. ``valid``: ``False`` when
+    the physics became invalid (never count such an episode).
+    """
+
+    action: Action
+    moved: list[int] = field(default_factory=list)
+    destinations: dict[int, str] = field(default_factory=dict)
+    transported: list[int] = field(default_factory=list)
+    force: np.ndarray = field(default_factory=lambda: np.zeros((0, 7), np.float32))
+    duration_s: float = 0.0
+    failure: str | None = None
+    valid: bool = True
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        return self.valid and self.failure is None
+
+    @property
+    def force_rate_hz(self) -> float:
+        if len(self.force) < 2:
+            return 0.0
+        dt = float(np.median(np.diff(self.force[:, 0])))
+        return 1.0 / dt if dt > 0 else 0.0
+
+    def to_dict(self, with_force: bool = True) -> dict[str, Any]:
+        d: dict[str, Any] = {
+            "action": self.action.to_dict(),
+            "moved": [int(i) for i in self.moved],
+            "destinations": {str(k): v for k, v in self.destinations.items()},
+            "transported": [int(i) for i in self.transported],
+            "duration_s": float(self.duration_s),
+            "failure": self.failure,
+            "valid": bool(self.valid),
+            "info": _jsonable(self.info),
+        }
+        if with_force:
+            d["force"] = {
+                "columns": ["t", "fx", "fy", "fz", "tx", "ty", "tz"],
+                "rate_hz": self.force_rate_hz,
+                "data": np.round(self.force.astype(np.float64), 5).tolist(),
+            }
+        return d
+
+
+def failure_label(n_transported: int) -> str | None:
+    """The thesis's failure modes: A nothing transported, B several, None for one."""
+    if n_transported == 0:
+        return "A"
+    if n_transported > 1:
+        return "B"
+    return None
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+@dataclass
+class Observation:
+    """A depth frame of one bin plus, where known, the per-pixel part ids (-1 background)."""
+
+    frame: DepthFrame
+    mask: np.ndarray | None = None
+    bin: str = "main"
+
+
+@runtime_checkable
+class Cell(Protocol):
+    """A bin-picking cell, simulated or real."""
+
+    def reset(self, parts: Any, seed: int | None = None) -> None:
+        """Fill the main bin with ``parts`` (e.g. ``["u_bolt:20"]``), reproducibly by seed."""
+        ...
+
+    def observe(self, bin: str = "main") -> DepthFrame:
+        """Top-down depth frame of a bin (pinhole, metres along the optical axis)."""
+        ...
+
+    def observe_full(self, bin: str = "main") -> Observation:
+        """Depth frame plus the part-id mask where the cell knows it."""
+        ...
+
+    def execute(self, action: Action) -> Outcome:
+        """Run one motion primitive and report what happened."""
+        ...

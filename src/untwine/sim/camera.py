@@ -1,0 +1,100 @@
+"""Top-down depth camera: MuJoCo depth and segmentation renders -> DepthFrame + part-id mask.
+
+MuJoCo cameras look along their local -z with y up; :class:`DepthFrame` uses
+OpenCV's convention (x right, y down, z forward). The camera-to-world pose is
+therefore MuJoCo's camera rotation times diag(1, -1, -1).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from untwine.sim.world import GRIPPER_GROUP, CameraSpec
+from untwine.vision.depth import CameraIntrinsics, DepthFrame
+
+_MJ_TO_CV = np.diag([1.0, -1.0, -1.0])
+
+
+def camera_pose(model: mujoco.MjModel, data: mujoco.MjData, cam_id: int) -> np.ndarray:
+    """4x4 camera-to-world pose in OpenCV convention."""
+    pose = np.eye(4)
+    pose[:3, :3] = data.cam_xmat[cam_id].reshape(3, 3) @ _MJ_TO_CV
+    pose[:3, 3] = data.cam_xpos[cam_id]
+    return pose
+
+
+def intrinsics(model: mujoco.MjModel, cam_id: int, width: int, height: int) -> CameraIntrinsics:
+    return CameraIntrinsics.from_fov(np.deg2rad(float(model.cam_fovy[cam_id])), width, height)
+
+
+class DepthCamera:
+    """Renders depth and part ids with one offscreen MuJoCo renderer (EGL/OSMesa, no display)."""
+
+    def __init__(self, model: mujoco.MjModel, spec: CameraSpec, geom_part: np.ndarray) -> None:
+        self.model = model
+        self.spec = spec
+        self.renderer = mujoco.Renderer(model, spec.height, spec.width)
+        self.option = mujoco.MjvOption()
+        self.option.geomgroup[GRIPPER_GROUP] = 0
+        self.option.sitegroup[:] = 0
+        # geom id -> part id lookup, one extra slot for "no geom"
+        self._lut = np.concatenate([geom_part.astype(np.int32), np.array([-1], np.int32)])
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def render(
+        self,
+        data: mujoco.MjData,
+        cam_id: int,
+        rng: np.random.Generator | None = None,
+        noise: bool | None = None,
+        with_mask: bool = True,
+    ) -> tuple[DepthFrame, np.ndarray | None]:
+        r = self.renderer
+        r.update_scene(data, camera=cam_id, scene_option=self.option)
+        r.enable_depth_rendering()
+        depth = r.render().astype(np.float32).copy()
+        r.disable_depth_rendering()
+        mask = None
+        if with_mask:
+            r.enable_segmentation_rendering()
+            seg = r.render()
+            r.disable_segmentation_rendering()
+            ids, types = seg[..., 0], seg[..., 1]
+            geom_ids = np.where(types == int(mujoco.mjtObj.mjOBJ_GEOM), ids, -1)
+            mask = self._lut[np.where(geom_ids >= 0, geom_ids, len(self._lut) - 1)]
+        far = float(self.model.vis.map.zfar * self.model.stat.extent)
+        depth[depth >= 0.999 * far] = np.nan
+        if noise if noise is not None else self.spec.noise:
+            depth = add_structured_light_noise(depth, self.spec, rng or np.random.default_rng())
+            if mask is not None:
+                mask = np.where(np.isfinite(depth), mask, -1)
+        frame = DepthFrame(
+            data=depth,
+            intrinsics=intrinsics(self.model, cam_id, self.spec.width, self.spec.height),
+            pose=camera_pose(self.model, data, cam_id),
+            meta={"camera": str(mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_CAMERA, cam_id))},
+        )
+        return frame, mask
+
+
+def add_structured_light_noise(
+    depth: np.ndarray, spec: CameraSpec, rng: np.random.Generator
+) -> np.ndarray:
+    """Gaussian depth noise plus dropouts at depth edges, like a structured-light scanner."""
+    d = depth.astype(np.float32).copy()
+    filled = np.where(np.isfinite(d), d, np.nanmax(d) if np.isfinite(d).any() else 0.0)
+    jump = np.zeros(d.shape, dtype=np.float32)
+    jump[:, 1:] = np.maximum(jump[:, 1:], np.abs(np.diff(filled, axis=1)))
+    jump[:, :-1] = np.maximum(jump[:, :-1], np.abs(np.diff(filled, axis=1)))
+    jump[1:, :] = np.maximum(jump[1:, :], np.abs(np.diff(filled, axis=0)))
+    jump[:-1, :] = np.maximum(jump[:-1, :], np.abs(np.diff(filled, axis=0)))
+    edge = jump > spec.edge_jump
+    drop = (edge & (rng.random(d.shape) < spec.edge_dropout)) | (
+        rng.random(d.shape) < spec.random_dropout
+    )
+    d = d + rng.normal(0.0, spec.noise_sigma, d.shape).astype(np.float32)
+    d[drop] = np.nan
+    return d

@@ -1,0 +1,387 @@
+"""Typed descriptions of the cell and the MjSpec code that assembles them into a model.
+
+Layout (metres, world frame): the main bin's floor centre is the origin, the
+buffer bin sits beside it on +y and the goal bin on -y, all floors at z = 0,
+as in the thesis's cell (one arm serving three bins in a row). Static bin
+geoms live in the worldbody so that sleeping piles cost nothing. The gripper
+hangs from a carriage driven in x, y, z and yaw by position-servoed joints;
+below the carriage the ``hand`` body carries the wrist force/torque site and
+the two fingers on slide joints.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from untwine.sim.parts import PartShape
+from untwine.vision.grasp import GripperModel
+
+# collision bits
+_PART, _BIN, _GRIPPER = 1, 2, 4
+GRIPPER_GROUP = 3  # geom group hidden from the depth camera
+PART_GROUP = 1
+
+
+@dataclass(frozen=True)
+class BinSpec:
+    """A box bin open at the top: ``inner`` size (x, y, z) and floor ``center`` (x, y)."""
+
+    name: str
+    center: tuple[float, float]
+    inner: tuple[float, float, float] = (0.225, 0.225, 0.225)
+    wall: float = 0.01
+    friction: float = 0.40  # table 3.2: static 0.40 (dynamic 0.35)
+
+    def contains(self, p: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Which points (N, 3) lie inside the bin's inner box (up to its rim)."""
+        p = np.atleast_2d(p)
+        hx, hy = 0.5 * self.inner[0] + margin, 0.5 * self.inner[1] + margin
+        return (
+            (np.abs(p[:, 0] - self.center[0]) <= hx)
+            & (np.abs(p[:, 1] - self.center[1]) <= hy)
+            & (p[:, 2] >= -0.02)
+            & (p[:, 2] <= self.inner[2] + margin)
+        )
+
+
+def default_bins() -> tuple[BinSpec, ...]:
+    return (
+        BinSpec("main", (0.0, 0.0)),
+        BinSpec("buffer", (0.0, 0.27)),
+        BinSpec("goal", (0.0, -0.27)),
+    )
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """A top-down pinhole depth camera ``distance`` metres above each bin floor."""
+
+    width: int = 512
+    height: int = 512
+    distance: float = 0.70
+    fovy_deg: float = 22.0
+    noise: bool = False
+    noise_sigma: float = 0.0005  # metres, Gaussian depth noise
+    edge_jump: float = 0.004  # metres between neighbours that counts as a depth edge
+    edge_dropout: float = 0.6  # probability that an edge pixel goes missing
+    random_dropout: float = 0.002  # probability that any pixel goes missing
+
+
+@dataclass(frozen=True)
+class GripperSpec:
+    """Parallel-jaw gripper; its geometry is the perception model's :class:`GripperModel`."""
+
+    model: GripperModel = field(default_factory=GripperModel)
+    finger_length: float = 0.045
+    grip_force: float = 20.0  # N per finger (force limit of the finger actuators)
+    pad_friction: float = 1.0
+    close_time: float = 0.30  # s, closing target ramp
+    speed: float = 0.5  # m/s, horizontal
+    vspeed: float = 0.25  # m/s, vertical
+    yaw_speed: float = 3.0  # rad/s
+    workspace: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] = (
+        (-0.16, 0.16),
+        (-0.42, 0.42),
+        (0.0, 0.45),
+    )
+    home: tuple[float, float, float] = (0.0, 0.0, 0.40)
+
+
+@dataclass(frozen=True)
+class PhysicsSpec:
+    timestep: float = 0.002
+    part_friction: float = 0.30  # table 3.2: static 0.30 (dynamic 0.25)
+    solref: tuple[float, float] = (0.005, 1.0)
+    # The probe's CG + impratio 10 + noslip let a 20 N grip squeeze through a 6 mm rod in this
+    # model (mm of penetration, parts squirting out); Newton with impratio 1 holds it (0.6 mm).
+    solver: str = "newton"
+    impratio: float = 1.0
+    noslip_iterations: int = 0
+    iterations: int = 40
+    ls_iterations: int = 12
+    sleep_tolerance: float = 0.01
+    max_speed: float = 20.0  # m/s; faster means the physics blew up
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    bins: tuple[BinSpec, ...] = field(default_factory=default_bins)
+    camera: CameraSpec = field(default_factory=CameraSpec)
+    gripper: GripperSpec = field(default_factory=GripperSpec)
+    physics: PhysicsSpec = field(default_factory=PhysicsSpec)
+    settle_time: float = 4.0  # s, longest simulated settling
+    settle_speed: float = 0.02  # m/s, a pile is settled when every part is slower
+
+    def bin(self, name: str) -> BinSpec:
+        for b in self.bins:
+            if b.name == name:
+                return b
+        from untwine.errors import UntwineError
+
+        raise UntwineError(f"unknown bin {name!r}; known: {', '.join(b.name for b in self.bins)}")
+
+
+@dataclass
+class ModelIndex:
+    """Ids into the compiled model that the cell needs."""
+
+    part_bodies: list[int]
+    part_qpos: list[int]
+    part_dofs: list[int]
+    arm_qpos: list[int]  # x, y, z, yaw
+    arm_dofs: list[int]
+    finger_qpos: list[int]
+    finger_dofs: list[int]
+    arm_act: list[int]
+    finger_act: list[int]
+    hand_body: int
+    lifter_mocap: int
+    welds: list[int]
+    force_adr: int
+    torque_adr: int
+    geom_part: np.ndarray  # geom id -> part index or -1
+    cameras: dict[str, int]
+    hand_mass: float
+    fingertip_offset: float  # carriage joint z minus fingertip z (0 by construction)
+
+
+def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
+    """Assemble the cell with ``shapes`` (one part each) into an MjSpec."""
+    ph, gr = cfg.physics, cfg.gripper
+    spec = mujoco.MjSpec()
+    spec.modelname = "untwine_cell"
+    spec.compiler.degree = False
+    opt = spec.option
+    opt.timestep = ph.timestep
+    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    opt.solver = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}[
+        ph.solver
+    ]
+    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    opt.impratio = ph.impratio
+    opt.noslip_iterations = ph.noslip_iterations
+    opt.iterations = ph.iterations
+    opt.ls_iterations = ph.ls_iterations
+    opt.sleep_tolerance = ph.sleep_tolerance
+    opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    spec.visual.global_.offwidth = max(cfg.camera.width, 640)
+    spec.visual.global_.offheight = max(cfg.camera.height, 480)
+    spec.visual.map.znear = 0.01
+    spec.visual.map.zfar = 5.0
+    spec.stat.extent = 1.0
+    spec.stat.center = [0.0, 0.0, 0.1]
+
+    wb = spec.worldbody
+    ground = wb.add_geom(
+        name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1.0, 1.0, 0.1],
+        pos=[0, 0, -0.012], rgba=[0.35, 0.35, 0.38, 1],
+    )
+    ground.contype, ground.conaffinity = _BIN, _PART | _GRIPPER
+    ground.friction = [0.5, 0.005, 0.0001]
+    light = wb.add_light(pos=[0.0, 0.0, 1.5], dir=[0, 0, -1])
+    light.diffuse = [0.8, 0.8, 0.8]
+
+    for b in cfg.bins:
+        _add_bin(wb, b)
+        cam = wb.add_camera(name=f"cam_{b.name}", pos=[b.center[0], b.center[1], cfg.camera.distance])
+        cam.fovy = cfg.camera.fovy_deg
+        cam.quat = [1, 0, 0, 0]  # looks along world -z, image x = world +x, image up = world +y
+
+    for i, shape in enumerate(shapes):
+        body = wb.add_body(name=f"part{i}", pos=[0, 0, 1.0 + 0.2 * i])
+        body.add_freejoint(name=f"part{i}_free")
+        rgba = _part_color(i)
+        for k, (a, bpt) in enumerate(shape.segments.astype(np.float64)):
+            g = body.add_geom(
+                name=f"part{i}_c{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                fromto=[*a, *bpt], size=[shape.radius, 0, 0],
+                # mass of the cylinder part only: the caps overlap at the joints
+                mass=shape.density * math.pi * shape.radius**2 * float(np.linalg.norm(bpt - a)),
+                rgba=rgba, group=PART_GROUP,
+            )
+            g.contype, g.conaffinity = _PART, _PART | _BIN | _GRIPPER
+            g.friction = [ph.part_friction, 0.003, 0.0001]
+            g.solref = list(ph.solref)
+            g.condim = 3
+
+    _add_gripper(spec, cfg)
+
+    lifter = wb.add_body(name="lifter", mocap=True, pos=[0.0, 0.0, 1.5])
+    lifter.add_site(name="lifter_site", size=[0.002, 0, 0], group=GRIPPER_GROUP)
+    for i in range(len(shapes)):
+        eq = spec.add_equality(
+            name=f"weld{i}", type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
+            name1="lifter", name2=f"part{i}", active=False,
+        )
+        data = np.zeros(11 if len(eq.data) < 12 else len(eq.data))
+        data[6] = 1.0  # identity relative quaternion (overwritten when the weld engages)
+        data[10] = 1.0  # torquescale
+        eq.data = data
+        eq.solref = [0.01, 1.0]
+    return spec
+
+
+def _part_color(i: int) -> list[float]:
+    h = (i * 0.618034) % 1.0
+    r, g, b = (0.5 + 0.45 * math.cos(2 * math.pi * (h + k / 3.0)) for k in range(3))
+    return [r, g, b, 1.0]
+
+
+def _add_bin(wb: mujoco.MjsBody, b: BinSpec) -> None:
+    sx, sy, sz = b.inner
+    w = b.wall
+    cx, cy = b.center
+    boxes = [
+        ([cx, cy, -w / 2], [sx / 2 + w, sy / 2 + w, w / 2]),  # floor, top face at z = 0
+        ([cx + sx / 2 + w / 2, cy, sz / 2], [w / 2, sy / 2 + w, sz / 2]),
+        ([cx - sx / 2 - w / 2, cy, sz / 2], [w / 2, sy / 2 + w, sz / 2]),
+        ([cx, cy + sy / 2 + w / 2, sz / 2], [sx / 2, w / 2, sz / 2]),
+        ([cx, cy - sy / 2 - w / 2, sz / 2], [sx / 2, w / 2, sz / 2]),
+    ]
+    for k, (pos, size) in enumerate(boxes):
+        g = wb.add_geom(
+            name=f"bin_{b.name}_{k}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos, size=size,
+            rgba=[0.55, 0.6, 0.65, 1.0] if k else [0.45, 0.48, 0.5, 1.0],
+        )
+        g.contype, g.conaffinity = _BIN, _PART | _GRIPPER
+        g.friction = [b.friction, 0.005, 0.0001]
+
+
+def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
+    gr = cfg.gripper
+    gm = gr.model
+    hx, hy, hz = gr.home
+    mount = spec.worldbody.add_body(name="carriage", pos=[0, 0, 0], gravcomp=1.0)
+    mount.sleep = mujoco.mjtSleepPolicy.mjSLEEP_NEVER
+    mount.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.01, 0.01, 0.01], pos=[0, 0, 0.05],
+        contype=0, conaffinity=0, group=GRIPPER_GROUP, mass=0.5,
+    )
+    (xr, yr, zr) = gr.workspace
+    joints = [
+        ("arm_x", mujoco.mjtJoint.mjJNT_SLIDE, [1, 0, 0], xr, hx),
+        ("arm_y", mujoco.mjtJoint.mjJNT_SLIDE, [0, 1, 0], yr, hy),
+        ("arm_z", mujoco.mjtJoint.mjJNT_SLIDE, [0, 0, 1], (zr[0], zr[1] + 0.1), hz),
+        ("arm_yaw", mujoco.mjtJoint.mjJNT_HINGE, [0, 0, 1], (-2 * math.pi, 2 * math.pi), 0.0),
+    ]
+    for name, jtype, axis, rng, _ in joints:
+        j = mount.add_joint(name=name, type=jtype, axis=axis, range=list(rng), limited=True)
+        if jtype == mujoco.mjtJoint.mjJNT_SLIDE:
+            j.armature, j.damping = 1.0, [300.0, 0, 0]
+        else:
+            j.armature, j.damping = 0.02, [4.0, 0, 0]
+    for name, jtype, *_ in joints:
+        a = spec.add_actuator(name=f"act_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        slide = jtype == mujoco.mjtJoint.mjJNT_SLIDE
+        a.set_to_position(kp=20000.0 if slide else 60.0)
+        a.forcelimited = True
+        a.forcerange = [-300.0, 300.0] if slide else [-20.0, 20.0]
+
+    # hand: palm above the fingers, F/T site at the flange between carriage and hand
+    palm_h = 0.02
+    hand = mount.add_body(name="hand", pos=[0, 0, gr.finger_length + palm_h], gravcomp=1.0)
+    hand.add_site(name="ft_site", pos=[0, 0, 0], size=[0.005, 0, 0], group=GRIPPER_GROUP)
+    palm = hand.add_geom(
+        name="palm", type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.5 * gm.footprint + 0.004, 0.012, palm_h / 2], pos=[0, 0, -palm_h / 2],
+        rgba=[0.2, 0.2, 0.22, 1], group=GRIPPER_GROUP, mass=0.25,
+    )
+    palm.contype, palm.conaffinity = _GRIPPER, _PART | _BIN
+    half_open = 0.5 * gm.max_opening
+    for side, sign in (("a", 1.0), ("b", -1.0)):
+        f = hand.add_body(
+            name=f"finger_{side}", gravcomp=1.0,
+            pos=[sign * (half_open + 0.5 * gm.finger_thickness), 0, -palm_h - gr.finger_length / 2],
+        )
+        j = f.add_joint(
+            name=f"finger_{side}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[-sign, 0, 0],
+            range=[0.0, half_open - 0.0005], limited=True,
+        )
+        # heavy damping keeps the closing speed low (about 0.15 m/s at the force limit):
+        # a fast finger tunnels through a 6 mm rod in one 2 ms step
+        j.damping = [gr.grip_force / 0.15, 0, 0]
+        j.armature = 0.05
+        j.solref_limit = [0.004, 1.0]
+        j.solimp_limit = [0.99, 0.999, 0.001, 0.5, 2.0]
+        pad = f.add_geom(
+            name=f"pad_{side}", type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[0.5 * gm.finger_thickness, 0.5 * gm.finger_width, gr.finger_length / 2],
+            rgba=[0.8, 0.3, 0.2, 1], group=GRIPPER_GROUP, mass=0.03,
+        )
+        pad.contype, pad.conaffinity = _GRIPPER, _PART | _BIN
+        pad.condim = 6
+        pad.priority = 1
+        pad.friction = [gr.pad_friction, 0.01, 0.0002]
+        pad.solimp = [0.99, 0.999, 0.0002, 0.5, 2.0]
+        pad.solref = [0.005, 1.0]
+        pad.solmix = 1000.0
+        a = spec.add_actuator(
+            name=f"act_finger_{side}", target=f"finger_{side}", trntype=mujoco.mjtTrn.mjTRN_JOINT
+        )
+        a.set_to_position(kp=1500.0)
+        a.forcelimited = True
+        a.forcerange = [-gr.grip_force, gr.grip_force]
+        a.ctrllimited = True
+        a.ctrlrange = [0.0, half_open + 0.05]
+    spec.add_sensor(
+        name="ft_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE,
+        objname="ft_site",
+    )
+    spec.add_sensor(
+        name="ft_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=mujoco.mjtObj.mjOBJ_SITE,
+        objname="ft_site",
+    )
+
+
+def index_model(model: mujoco.MjModel, cfg: CellConfig, n_parts: int) -> ModelIndex:
+    def jid(name: str) -> int:
+        return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name))
+
+    def aid(name: str) -> int:
+        return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name))
+
+    def bid(name: str) -> int:
+        return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name))
+
+    part_bodies = [bid(f"part{i}") for i in range(n_parts)]
+    part_j = [jid(f"part{i}_free") for i in range(n_parts)]
+    arm_j = [jid(n) for n in ("arm_x", "arm_y", "arm_z", "arm_yaw")]
+    fin_j = [jid("finger_a"), jid("finger_b")]
+    geom_part = np.full(model.ngeom, -1, dtype=np.int32)
+    body_to_part = {b: i for i, b in enumerate(part_bodies)}
+    for g in range(model.ngeom):
+        geom_part[g] = body_to_part.get(int(model.geom_bodyid[g]), -1)
+    fs = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "ft_force"))
+    ts = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "ft_torque"))
+    hand = bid("hand")
+    gr = cfg.gripper
+    return ModelIndex(
+        part_bodies=part_bodies,
+        part_qpos=[int(model.jnt_qposadr[j]) for j in part_j],
+        part_dofs=[int(model.jnt_dofadr[j]) for j in part_j],
+        arm_qpos=[int(model.jnt_qposadr[j]) for j in arm_j],
+        arm_dofs=[int(model.jnt_dofadr[j]) for j in arm_j],
+        finger_qpos=[int(model.jnt_qposadr[j]) for j in fin_j],
+        finger_dofs=[int(model.jnt_dofadr[j]) for j in fin_j],
+        arm_act=[aid(f"act_{n}") for n in ("arm_x", "arm_y", "arm_z", "arm_yaw")],
+        finger_act=[aid("act_finger_a"), aid("act_finger_b")],
+        hand_body=hand,
+        lifter_mocap=int(model.body_mocapid[bid("lifter")]),
+        welds=[
+            int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"weld{i}"))
+            for i in range(n_parts)
+        ],
+        force_adr=int(model.sensor_adr[fs]),
+        torque_adr=int(model.sensor_adr[ts]),
+        geom_part=geom_part,
+        cameras={
+            b.name: int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, f"cam_{b.name}"))
+            for b in cfg.bins
+        },
+        hand_mass=float(model.body_subtreemass[hand]),
+        fingertip_offset=0.0,
+    )
