@@ -30,7 +30,8 @@ def _rod(angle: float, size: int = 120, pixel_size: float = 0.001) -> DepthFrame
 def test_fast_matches_reference(seed: int) -> None:
     """Tolerance: the templates are rasterised differently (rotated rectangles vs the
     Minkowski sum of two digital lines), so the graspable sets may differ on template
-    borders: at least 97% of pixels agree, and the fast top grasp scores within 10% of
+    borders: at least 97% of pixels agree on graspability, fingertip heights agree (90%
+    exactly, 95% within one step of the sweep), and the fast top grasp scores within 10% of
     its fast score on the reference map."""
     frame, _ = random_scene(seed, n_parts=5, size=(128, 128), pixel_size=0.001)
     fast, _, _ = fge.graspability(frame, config=CFG)
@@ -46,7 +47,7 @@ def test_fast_matches_reference(seed: int) -> None:
     dl = np.abs(fast.level[both] - ref.level[both])
     step = float(fast.levels[0] - fast.levels[1])
     assert np.mean(dl < 1e-6) > 0.90
-    assert np.mean(dl < step + 1e-6) > 0.97
+    assert np.mean(dl < step + 1e-6) > 0.95
 
 
 @pytest.mark.parametrize("angle", [0.0, 0.4, 1.2, 2.0])

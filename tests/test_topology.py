@@ -1,4 +1,4 @@
-"""GLI closed form vs eq. 2.1, linking numbers, symmetries, degenerate pairs, topology coordinates."""
+"""GLI closed form vs eq. 2.1, linking numbers, symmetries, degenerate pairs, topology."""
 
 from __future__ import annotations
 
@@ -65,11 +65,13 @@ def test_gli_matches_scipy_dblquad() -> None:
         da, db = a1 - a0, b1 - b0
         cr = np.cross(da, db)
 
-        def f(t: float, s: float) -> float:
+        def f(t: float, s: float, a0, da, b0, db, cr) -> float:
             diff = (a0 + s * da) - (b0 + t * db)
             return float(cr @ diff / np.linalg.norm(diff) ** 3)
 
-        val, err = integrate.dblquad(f, 0.0, 1.0, 0.0, 1.0, epsabs=1e-11, epsrel=1e-11)
+        val, _ = integrate.dblquad(
+            f, 0.0, 1.0, 0.0, 1.0, args=(a0, da, b0, db, cr), epsabs=1e-11, epsrel=1e-11
+        )
         assert gli(*p) == pytest.approx(val / FOUR_PI, abs=1e-6)
 
 

@@ -46,7 +46,6 @@ from untwine.vision.topology import (
     as_height_map,
     detect_edge_segments,
     topology_coordinates,
-    writhe_density,
     writhe_matrix,
 )
 
@@ -174,16 +173,17 @@ def _window_stats(
         return w, d, has
     m = members.astype(np.float64)
     count = m.sum(axis=1)
-    # sum over unordered pairs inside each window, all windows at once
+    # sums over the unordered pairs inside each window, all windows at once (BLAS)
     pair_sum = 0.5 * np.einsum("kn,kn->k", m @ abs_t, m)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        w = np.where(count > 0, pair_sum / np.maximum(count, 1), 0.0)
-    nz = abs_t > zero
+    w = np.where(count > 0, pair_sum / np.maximum(count, 1.0), 0.0)
+    nz = (abs_t > zero).astype(np.float64)
     nz_count = 0.5 * np.einsum("kn,kn->k", m @ nz, m)
-    has = nz_count >= 1
+    has = nz_count >= 0.5
     for i in np.flatnonzero(has):
         idx = np.flatnonzero(members[i])
-        d[i] = writhe_density(abs_t[np.ix_(idx, idx)], zero)[1]
+        sub = abs_t[idx][:, idx]
+        vals = sub[sub > zero]
+        d[i] = np.count_nonzero(vals > vals.mean()) / vals.size
     return w, d, has
 
 

@@ -240,7 +240,7 @@ class SegmentConfig:
     max_segments: int = 400
     sample_reach: float = 0.0015
     fill_holes: float = 0.003
-    lsd_scale: float = 0.8
+    lsd_scale: float = 0.6
 
     def __post_init__(self) -> None:
         for name in ("min_length", "sample_reach", "fill_holes"):
@@ -379,22 +379,33 @@ def detect_edge_segments(hmap: DepthFrame, config: SegmentConfig | None = None) 
 
 
 def _end_heights(h: np.ndarray, px: np.ndarray, reach: int) -> np.ndarray:
-    """(n, 2) highest valid height across the edge at both ends (NaN if none)."""
+    """(n, 2) highest valid height near both ends, across the edge (NaN if none).
+
+    Each end samples a small grid: 1..``reach`` pixels inwards along the
+    segment (LSD ends often sit on corners, where one side is all floor)
+    times -``reach``..``reach`` pixels across it; the maximum is the height
+    of the object side of the edge.
+    """
+    n = len(px)
     d = px[:, 1] - px[:, 0]
-    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    length = np.linalg.norm(d, axis=1, keepdims=True)
+    d = d / np.maximum(length, 1e-9)
     normal = np.stack([-d[:, 1], d[:, 0]], axis=1)  # (n, 2)
-    offs = np.arange(-reach, reach + 1, dtype=np.float32)
-    # ends pulled one pixel inwards: LSD ends often sit on corners
-    ends = np.stack([px[:, 0] + d, px[:, 1] - d], axis=1)  # (n, 2, 2)
-    samples = ends[:, :, None, :] + offs[None, None, :, None] * normal[:, None, None, :]
+    across = np.arange(-reach, reach + 1, dtype=np.float32)
+    inward = np.arange(1, reach + 1, dtype=np.float32)[None, :]
+    inward = np.minimum(inward, 0.5 * length)  # (n, k): never past the middle
+    out = np.empty((n, 2), dtype=np.float64)
     rows, cols = h.shape
-    u = np.clip(np.rint(samples[..., 0]).astype(np.intp), 0, cols - 1)
-    v = np.clip(np.rint(samples[..., 1]).astype(np.intp), 0, rows - 1)
-    vals = h[v, u]
-    vals = np.where(np.isfinite(vals), vals, -np.inf)
-    best = vals.max(axis=-1).astype(np.float64)
-    best[~np.isfinite(best)] = np.nan
-    return best
+    for end, sign in ((0, 1.0), (1, -1.0)):
+        base = px[:, end][:, None, :] + sign * inward[..., None] * d[:, None, :]  # (n, k, 2)
+        pts = base[:, :, None, :] + across[None, None, :, None] * normal[:, None, None, :]
+        u = np.clip(np.rint(pts[..., 0]).astype(np.intp), 0, cols - 1)
+        v = np.clip(np.rint(pts[..., 1]).astype(np.intp), 0, rows - 1)
+        vals = h[v, u].reshape(n, -1)
+        vals = np.where(np.isfinite(vals), vals, -np.inf)
+        out[:, end] = vals.max(axis=1)
+    out[~np.isfinite(out)] = np.nan
+    return out
 
 
 # ---------------------------------------------------- topology coordinates
@@ -422,13 +433,18 @@ ZERO_GLI = 1e-6
 
 
 def writhe_density(abs_t: np.ndarray, zero: float = ZERO_GLI) -> tuple[float, float]:
-    """Writhe (eq. 2.3, unsigned, unordered pairs) and density of |T| (n, n)."""
+    """Writhe (eq. 2.3) and density of a symmetric, zero-diagonal |T| (n, n).
+
+    w = sum over unordered pairs of |T_ij| / n (the thesis's upper-triangle
+    sum); d = share of the non-zero (> ``zero``) pairs above their mean. On
+    the full symmetric matrix every pair counts twice, which leaves both the
+    mean and the share unchanged.
+    """
     n = abs_t.shape[0]
     if n < 2:
         return 0.0, 0.0
-    upper = abs_t[np.triu_indices(n, k=1)]
-    w = float(upper.sum()) / n
-    nz = upper[upper > zero]
+    w = 0.5 * float(abs_t.sum()) / n
+    nz = abs_t[abs_t > zero]
     if nz.size == 0:
         return w, 0.0
     return w, float(np.count_nonzero(nz > nz.mean())) / nz.size
