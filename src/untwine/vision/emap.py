@@ -63,8 +63,10 @@ class EmapConfig:
     ``tangled_writhe``: global writhe w (turns per segment, unsigned) at or
     above which the scene counts as tangled. ``regions``: how many
     low-entanglement windows grasps are searched in; ``object_height``: a
-    pixel higher than this above the floor is an object pixel;
-    ``min_object_fraction``: a region needs this share of object pixels;
+    pixel higher than this above the floor (5th percentile of heights) is
+    an object pixel;
+    ``min_object_fraction``: a region needs this share of object pixels and
+    ``min_segments`` edge segments;
     ``graspability_weight``: final score = this * graspability +
     (1 - this) * (1 - E at the grasp centre).
     """
@@ -80,7 +82,8 @@ class EmapConfig:
     tangled_writhe: float = 0.05
     regions: int = 3
     object_height: float = 0.005
-    min_object_fraction: float = 0.05
+    min_object_fraction: float = 0.1
+    min_segments: int = 2
     graspability_weight: float = 0.5
 
     def __post_init__(self) -> None:
@@ -256,19 +259,30 @@ def entanglement_map(hmap: DepthFrame, config: EmapConfig | None = None) -> Emap
 
 
 # ------------------------------------------------------------ grasp detection
+def object_mask(hmap: DepthFrame, object_height: float) -> np.ndarray:
+    """Pixels more than ``object_height`` above the floor (the 5th percentile of heights)."""
+    h = as_height_map(hmap).data
+    valid = np.isfinite(h)
+    if not valid.any():
+        return np.zeros(h.shape, dtype=bool)
+    floor = max(0.0, float(np.percentile(h[valid][::7], 5)))
+    with np.errstate(invalid="ignore"):
+        return valid & (h > floor + object_height)
+
+
 def select_regions(
     hmap: DepthFrame, result: EmapResult, config: EmapConfig | None = None
 ) -> np.ndarray:
     """Boxes (x0, y0, x1, y1) of the least entangled windows that hold objects.
 
     A window qualifies when at least ``min_object_fraction`` of its pixels
-    are higher than ``object_height``; qualifying windows are ranked by the
-    mean entanglement over their object pixels and taken greedily, skipping
-    any that overlaps an already chosen one by more than half its area.
+    are object pixels (:func:`object_mask`) and it holds the midpoints of at
+    least ``min_segments`` edge segments (a smooth floor has none); qualifying
+    windows are ranked by the mean entanglement over their object pixels and
+    taken greedily, skipping any that overlaps a chosen one by more than half.
     """
     cfg = config or EmapConfig()
-    h = np.nan_to_num(as_height_map(hmap).data, nan=0.0)
-    obj = (h > cfg.object_height).astype(np.float64)
+    obj = object_mask(hmap, cfg.object_height).astype(np.float64)
     e = result.emap.astype(np.float64) * obj
     # integral images for the per-window sums
     ii_o = np.pad(obj.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
@@ -278,9 +292,15 @@ def select_regions(
 
     def box_sum(ii: np.ndarray) -> np.ndarray:
         return ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0]
+
     n_obj = box_sum(ii_o)
-    area = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    ok = n_obj >= np.maximum(cfg.min_object_fraction * area, 1)
+    area = (x1 - x0) * (y1 - y0)
+    mid = result.segments.midpoints
+    n_seg = np.array(
+        [np.count_nonzero((mid[:, 0] >= bx0) & (mid[:, 0] < bx1) & (mid[:, 1] >= by0)
+                          & (mid[:, 1] < by1)) for bx0, by0, bx1, by1 in b]
+    ) if len(mid) else np.zeros(len(b), dtype=np.int64)
+    ok = (n_obj >= np.maximum(cfg.min_object_fraction * area, 1)) & (n_seg >= cfg.min_segments)
     cost = np.where(ok, box_sum(ii_e) / np.maximum(n_obj, 1), np.inf)
     chosen: list[int] = []
     for i in np.argsort(cost, kind="stable"):
@@ -288,8 +308,8 @@ def select_regions(
             break
         overlap = False
         for j in chosen:
-            ix = max(0, min(b[i, 2], b[j, 2]) - max(b[i, 0], b[j, 0]))
-            iy = max(0, min(b[i, 3], b[j, 3]) - max(b[i, 1], b[j, 1]))
+            ix = max(0, min(x1[i], x1[j]) - max(x0[i], x0[j]))
+            iy = max(0, min(y1[i], y1[j]) - max(y0[i], y0[j]))
             if ix * iy > 0.5 * area[i]:
                 overlap = True
                 break
