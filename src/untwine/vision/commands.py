@@ -114,7 +114,7 @@ def run_detect(args: argparse.Namespace) -> int:
         title=f"{args.method} grasps on {Path(args.image).name} "
         f"({hm.width}x{hm.height} px, {hm.pixel_size * 1e3:.3g} mm/px)"
     )
-    for col in ("rank", "u", "v", "yaw [deg]", "width [mm]", "height [mm]", "score"):
+    for col in ("rank", "u", "v", "yaw (deg)", "width (mm)", "height (mm)", "score"):
         table.add_column(col, justify="right")
     for i, g in enumerate(grasps):
         table.add_row(
