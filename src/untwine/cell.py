@@ -233,6 +233,14 @@ class Observation:
     frame: DepthFrame
     mask: np.ndarray | None = None
     bin: str = "main"
+    roi: np.ndarray | None = None
+    """Where grasp centres may lie (bool, the frame's shape), e.g. the bin interior."""
+    floor_depth: float | None = None
+    """Distance from the camera to the bin floor along its axis, when known."""
+
+    def height_map(self) -> DepthFrame:
+        """The frame as a height map above the bin floor."""
+        return self.frame.height_map(floor_depth=self.floor_depth)
 
 
 @runtime_checkable
