@@ -33,6 +33,7 @@ import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 
 from untwine.errors import UntwineError
@@ -66,7 +67,8 @@ class EmapConfig:
     pixel higher than this above the floor (5th percentile of heights) is
     an object pixel;
     ``min_object_fraction``: a region needs this share of object pixels and
-    ``min_segments`` edge segments;
+    ``min_segments`` edge segments; ``region_object_weight``: how much a
+    region's share of non-object pixels adds to its cost;
     ``graspability_weight``: final score = this * graspability +
     (1 - this) * (1 - E at the grasp centre).
     """
@@ -84,6 +86,7 @@ class EmapConfig:
     object_height: float = 0.005
     min_object_fraction: float = 0.1
     min_segments: int = 2
+    region_object_weight: float = 0.25
     graspability_weight: float = 0.5
 
     def __post_init__(self) -> None:
@@ -190,6 +193,23 @@ def _window_stats(
     return w, d, has
 
 
+def emap_weights(
+    mean_window_density: float, density: float, config: EmapConfig | None = None
+) -> tuple[float, float, float]:
+    """(sigma_W*, sigma_D*, sigma_C) of eq. 2.4.
+
+    When the mean window density exceeds the image's density ``d``,
+    ``sigma_D* = (mean / d) sigma_D`` (at most ``1 - sigma_C``) and
+    ``sigma_W* = 1 - sigma_D* - sigma_C``; otherwise the initial weights.
+    """
+    cfg = config or EmapConfig()
+    sigma_w, sigma_d, sigma_c = cfg.sigma_w, cfg.sigma_d, cfg.sigma_c
+    if density > 0 and mean_window_density > density:
+        sigma_d = min((mean_window_density / density) * cfg.sigma_d, 1.0 - sigma_c)
+        sigma_w = 1.0 - sigma_d - sigma_c
+    return float(sigma_w), float(sigma_d), float(sigma_c)
+
+
 def entanglement_map(hmap: DepthFrame, config: EmapConfig | None = None) -> EmapResult:
     """Entanglement map of a height map (thesis 2.3.1); see the module doc.
 
@@ -219,12 +239,8 @@ def entanglement_map(hmap: DepthFrame, config: EmapConfig | None = None) -> Emap
     members = (in_y[:, None, :] & in_x[None, :, :]).reshape(len(ys) * len(xs), -1)
     w_s, d_s, has = _window_stats(abs_t, members, ZERO_GLI)
 
-    sigma_w, sigma_d, sigma_c = cfg.sigma_w, cfg.sigma_d, cfg.sigma_c
-    if has.any() and topo.density > 0:
-        mean_d = float(d_s[has].mean())
-        if mean_d > topo.density:
-            sigma_d = min((mean_d / topo.density) * cfg.sigma_d, 1.0 - sigma_c)
-            sigma_w = 1.0 - sigma_d - sigma_c
+    mean_d = float(d_s[has].mean()) if has.any() else 0.0
+    sigma_w, sigma_d, sigma_c = emap_weights(mean_d, topo.density, cfg)
     w_max, d_max = float(w_s.max(initial=0.0)), float(d_s.max(initial=0.0))
     w_n = (w_s / w_max if w_max > 0 else w_s).reshape(len(ys), len(xs))
     d_n = (d_s / d_max if d_max > 0 else d_s).reshape(len(ys), len(xs))
@@ -235,7 +251,7 @@ def entanglement_map(hmap: DepthFrame, config: EmapConfig | None = None) -> Emap
     emap = ry @ grid @ rx.T
     if sigma_c > 0:
         emap += np.float32(sigma_c) * topo.centre_mask
-    emap = np.clip(np.nan_to_num(emap, nan=0.0), 0.0, 1.0).astype(np.float32)
+    emap = np.clip(emap, 0.0, 1.0, out=emap).astype(np.float32, copy=False)
     t3 = time.perf_counter()
 
     bx, by = np.meshgrid(xs, ys)
@@ -259,15 +275,27 @@ def entanglement_map(hmap: DepthFrame, config: EmapConfig | None = None) -> Emap
 
 
 # ------------------------------------------------------------ grasp detection
-def object_mask(hmap: DepthFrame, object_height: float) -> np.ndarray:
-    """Pixels more than ``object_height`` above the floor (the 5th percentile of heights)."""
-    h = as_height_map(hmap).data
+def object_mask(hmap: DepthFrame, object_height: float, floor_kernel: float = 0.03) -> np.ndarray:
+    """Pixels more than ``object_height`` above the local floor.
+
+    The floor is the grey opening of the heights with a square of
+    ``floor_kernel`` metres (computed at a quarter of the resolution): it
+    removes parts narrower than the square and follows a sloped or warped
+    bin floor. Parts wider than the square count as floor inside.
+    """
+    frame = as_height_map(hmap)
+    h = frame.data
     valid = np.isfinite(h)
     if not valid.any():
         return np.zeros(h.shape, dtype=bool)
-    floor = max(0.0, float(np.percentile(h[valid][::7], 5)))
-    with np.errstate(invalid="ignore"):
-        return valid & (h > floor + object_height)
+    rows, cols = h.shape
+    f = 4 if min(rows, cols) >= 16 else 1
+    filled = np.where(valid, h, np.float32(0.0)).astype(np.float32)
+    small = cv2.resize(filled, (max(1, cols // f), max(1, rows // f)), interpolation=cv2.INTER_AREA)
+    k = max(1, int(round(floor_kernel / (float(frame.pixel_size) * f))))  # type: ignore[arg-type]
+    floor = cv2.morphologyEx(small, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
+    floor = cv2.resize(floor, (cols, rows), interpolation=cv2.INTER_LINEAR)
+    return valid & (filled > floor + np.float32(object_height))
 
 
 def select_regions(
@@ -278,8 +306,10 @@ def select_regions(
     A window qualifies when at least ``min_object_fraction`` of its pixels
     are object pixels (:func:`object_mask`) and it holds the midpoints of at
     least ``min_segments`` edge segments (a smooth floor has none); qualifying
-    windows are ranked by the mean entanglement over their object pixels and
-    taken greedily, skipping any that overlaps a chosen one by more than half.
+    windows are ranked by the mean entanglement over their object pixels plus
+    ``region_object_weight`` times their share of non-object pixels (prefer
+    calm windows full of parts) and taken greedily, skipping any that
+    overlaps a chosen one by more than half.
     """
     cfg = config or EmapConfig()
     obj = object_mask(hmap, cfg.object_height).astype(np.float64)
@@ -301,7 +331,8 @@ def select_regions(
                           & (mid[:, 1] < by1)) for bx0, by0, bx1, by1 in b]
     ) if len(mid) else np.zeros(len(b), dtype=np.int64)
     ok = (n_obj >= np.maximum(cfg.min_object_fraction * area, 1)) & (n_seg >= cfg.min_segments)
-    cost = np.where(ok, box_sum(ii_e) / np.maximum(n_obj, 1), np.inf)
+    mean_e = box_sum(ii_e) / np.maximum(n_obj, 1)
+    cost = np.where(ok, mean_e + cfg.region_object_weight * (1.0 - n_obj / area), np.inf)
     chosen: list[int] = []
     for i in np.argsort(cost, kind="stable"):
         if not np.isfinite(cost[i]) or len(chosen) >= cfg.regions:
