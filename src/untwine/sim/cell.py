@@ -390,7 +390,8 @@ class SimCell:
         self._modelled += wp.duration
         for k in range(1, n + 1):
             s = k / n
-            q = start + (goal - start) * s
+            # smooth start and stop (cosine profile): a velocity step shakes parts loose
+            q = start + (goal - start) * (0.5 - 0.5 * math.cos(math.pi * s))
             if wiggle is not None:
                 amp, count = wiggle
                 q[3] += amp * math.sin(math.pi * count * s)
@@ -433,6 +434,11 @@ class SimCell:
         self._run_segment(Waypoint(x, y, z_grasp, yaw, squeeze, gr.close_time))
         self._hold(0.08)
         info: dict = {"grasp": [x, y, z_grasp, yaw], "width": width}
+        held = self._pinched_parts()
+        info["pinched"] = held
+        if gr.hold_assist:
+            for i in held:
+                self._engage_hold(i)
         if a.kind == "pull":
             ang = a.pull_angle
             dx, dy = math.cos(ang), math.sin(ang)
@@ -453,11 +459,46 @@ class SimCell:
         self._run_segment(
             Waypoint(dest.center[0], dest.center[1], z_lift, yaw, squeeze, carry / gr.speed + 0.05)
         )
+        self._release_holds()
         self._run_segment(Waypoint(dest.center[0], dest.center[1], z_lift, yaw, 0.0, 0.12))
         self._wait_landed(1.0)
         self._set_arm((*gr.home, 0.0), 0.0)
         self._modelled += self._approach_time(dest.center[0], dest.center[1], z_lift, 0.0)
         return info
+
+    def _pinched_parts(self) -> list[int]:
+        """Parts touched by both finger pads right now."""
+        d, idx = self.data, self.idx
+        assert d is not None and idx is not None
+        touch: list[set[int]] = [set(), set()]
+        for c in d.contact[: d.ncon] if d.ncon else []:
+            for k, pad in enumerate(idx.pads):
+                if c.geom1 == pad and idx.geom_part[c.geom2] >= 0:
+                    touch[k].add(int(idx.geom_part[c.geom2]))
+                elif c.geom2 == pad and idx.geom_part[c.geom1] >= 0:
+                    touch[k].add(int(idx.geom_part[c.geom1]))
+        return sorted(touch[0] & touch[1])
+
+    def _engage_hold(self, i: int) -> None:
+        m, d, idx = self.model, self.data, self.idx
+        assert m is not None and d is not None and idx is not None
+        h, b, eq = idx.hand_body, idx.part_bodies[i], idx.holds[i]
+        R1 = d.xmat[h].reshape(3, 3)
+        q1i = np.zeros(4)
+        mujoco.mju_negQuat(q1i, d.xquat[h])
+        rq = np.zeros(4)
+        mujoco.mju_mulQuat(rq, q1i, d.xquat[b])
+        m.eq_data[eq, :] = 0.0
+        m.eq_data[eq, 3:6] = R1.T @ (d.xpos[b] - d.xpos[h])
+        m.eq_data[eq, 6:10] = rq
+        m.eq_data[eq, 10] = 1.0
+        d.eq_active[eq] = 1
+
+    def _release_holds(self) -> None:
+        d, idx = self.data, self.idx
+        assert d is not None and idx is not None
+        for eq in idx.holds:
+            d.eq_active[eq] = 0
 
     def _pull_limit(
         self, b: BinSpec, x: float, y: float, yaw: float, dx: float, dy: float, dist: float
@@ -550,7 +591,8 @@ class SimCell:
         n = max(1, int(round(duration / m.opt.timestep)))
         self._modelled += duration
         for k in range(1, n + 1):
-            d.mocap_pos[idx.lifter_mocap] = p0 + (p1 - p0) * (k / n)
+            s = 0.5 - 0.5 * math.cos(math.pi * k / n)
+            d.mocap_pos[idx.lifter_mocap] = p0 + (p1 - p0) * s
             self.step(1)
             if k % FT_DECIMATION == 0:
                 self._record()
@@ -564,3 +606,91 @@ def _wrap_yaw(yaw: float) -> float:
     elif y <= -math.pi / 2:
         y += math.pi
     return y
+
+
+def bin_interior_mask(cfg: CellConfig, frame: DepthFrame, bin: str, margin: float = 0.01) -> np.ndarray:
+    """Pixels of a top-down frame whose floor point lies inside ``bin`` (walls excluded)."""
+    b = cfg.bin(bin)
+    v, u = np.mgrid[0 : frame.height, 0 : frame.width]
+    floor_depth = float(frame.pose[2, 3]) if frame.pose is not None else float(np.nanmax(frame.data))
+    p = frame.to_world(u.ravel(), v.ravel(), np.full(u.size, floor_depth))
+    inside = (np.abs(p[:, 0] - b.center[0]) <= 0.5 * b.inner[0] - margin) & (
+        np.abs(p[:, 1] - b.center[1]) <= 0.5 * b.inner[1] - margin
+    )
+    return inside.reshape(frame.shape)
+
+
+def top_grasp_action(
+    cell: SimCell, bin: str = "main", kind: str = "pick", lift: str = "gripper"
+) -> tuple[Action | None, dict]:
+    """The top FGE grasp in ``bin`` as an action (``None`` when nothing is graspable)."""
+    from untwine.vision.fge import detect_grasps
+
+    t0 = time.perf_counter()
+    frame = crop_to_bin(cell.cfg, cell.observe(bin), bin)
+    t1 = time.perf_counter()
+    floor_depth = float(frame.pose[2, 3]) if frame.pose is not None else None
+    hmap = frame.height_map(floor_depth=floor_depth)
+    mask = bin_interior_mask(cell.cfg, frame, bin, margin=0.012)
+    grasps = detect_grasps(hmap, gripper=cell.cfg.gripper.model, mask=mask)
+    t2 = time.perf_counter()
+    timing = {"observe_s": t1 - t0, "detect_s": t2 - t1}
+    if not grasps:
+        return None, timing
+    return Action.from_grasp(grasps[0], hmap, kind=kind, bin=bin, lift=lift), timing  # type: ignore[arg-type]
+
+
+def crop_to_bin(cfg: CellConfig, frame: DepthFrame, bin: str, margin: float = 0.001) -> DepthFrame:
+    """Crop a top-down frame to the bin's inner floor so the walls leave the height map."""
+    inside = bin_interior_mask(cfg, frame, bin, margin=margin)
+    rows = np.flatnonzero(inside.any(axis=1))
+    cols = np.flatnonzero(inside.any(axis=0))
+    if len(rows) == 0 or len(cols) == 0:
+        raise UntwineError(f"the {bin} bin is not in view of its camera")
+    return frame.crop(int(cols[0]), int(rows[0]), int(cols[-1] - cols[0] + 1), int(rows[-1] - rows[0] + 1))
+
+
+def skeleton_grasp(cell: SimCell, part: int, kind: str = "pick") -> Action:
+    """A grasp across the rod of ``part`` from its known skeleton (full-state oracle).
+
+    Candidates are the skeleton's segment midpoints; the jaws close across the
+    local tangent. A candidate is refused when other stretches of the same
+    part pass under either finger above the fingertips; among the rest the one
+    nearest the part's centre in x-y (least torque in the grasp) wins, higher
+    points breaking ties.
+    """
+    gm = cell.cfg.gripper.model
+    shape = cell.shapes[part]
+    sk = cell.part_skeletons()[part].astype(np.float64)
+    seg = np.stack([sk[:-1], sk[1:]], axis=1)
+    if shape.closed:
+        seg = np.vstack([seg, np.stack([sk[-1:], sk[:1]], axis=1)])
+    mids = seg.mean(axis=1)
+    centre = sk.mean(axis=0)
+    r = shape.radius
+    width = 2 * r + 0.012
+    dense = np.vstack([np.linspace(a, b, 6) for a, b in seg])
+    best: tuple[float, Action] | None = None
+    for k, p in enumerate(mids):
+        t = seg[k, 1] - seg[k, 0]
+        if math.hypot(t[0], t[1]) < 0.3 * np.linalg.norm(t):
+            continue  # the rod runs steeply: no horizontal closing across it
+        yaw = math.atan2(t[1], t[0]) + math.pi / 2
+        c, s = math.cos(yaw), math.sin(yaw)
+        rel = dense - p
+        along = rel[:, 0] * c + rel[:, 1] * s
+        across = -rel[:, 0] * s + rel[:, 1] * c
+        tip = max(p[2] - 0.5 * r, 0.0015)
+        under_finger = (
+            (np.abs(np.abs(along) - 0.5 * width - 0.5 * gm.finger_thickness) < 0.5 * gm.finger_thickness + r)
+            & (np.abs(across) < 0.5 * gm.finger_width + r)
+            & (rel[:, 2] + p[2] + r > tip)
+        )
+        if under_finger.any():
+            continue
+        score = -math.hypot(p[0] - centre[0], p[1] - centre[1]) + 0.2 * p[2]
+        if best is None or score > best[0]:
+            best = (score, Action(kind, float(p[0]), float(p[1]), float(tip), yaw=yaw, width=width))  # type: ignore[arg-type]
+    if best is None:
+        raise UntwineError(f"no clear grasp across part {part} ({shape.name})")
+    return best[1]

@@ -79,7 +79,11 @@ class GripperSpec:
     finger_length: float = 0.045
     grip_force: float = 20.0  # N per finger (force limit of the finger actuators)
     pad_friction: float = 1.0
+    pad_torsion: float = 0.03  # m, torsional friction length of the finger pads
     close_time: float = 0.30  # s, closing target ramp
+    # MuJoCo's soft friction lets a pinched rod creep and turn out of the jaws within a second;
+    # with hold_assist a part pinched by both pads is welded to the hand until the jaws open
+    hold_assist: bool = True
     speed: float = 0.5  # m/s, horizontal
     vspeed: float = 0.25  # m/s, vertical
     yaw_speed: float = 3.0  # rad/s
@@ -141,6 +145,8 @@ class ModelIndex:
     hand_body: int
     lifter_mocap: int
     welds: list[int]
+    holds: list[int]
+    pads: tuple[int, int]
     force_adr: int
     torque_adr: int
     geom_part: np.ndarray  # geom id -> part index or -1
@@ -222,6 +228,12 @@ def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
         data[10] = 1.0  # torquescale
         eq.data = data
         eq.solref = [0.01, 1.0]
+        hold = spec.add_equality(
+            name=f"hold{i}", type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
+            name1="hand", name2=f"part{i}", active=False,
+        )
+        hold.data = data
+        hold.solref = [0.005, 1.0]
     return spec
 
 
@@ -315,7 +327,7 @@ def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
         pad.contype, pad.conaffinity = _GRIPPER, _PART | _BIN
         pad.condim = 6
         pad.priority = 1
-        pad.friction = [gr.pad_friction, 0.01, 0.0002]
+        pad.friction = [gr.pad_friction, gr.pad_torsion, 0.0002]
         pad.solimp = [0.99, 0.999, 0.0002, 0.5, 2.0]
         pad.solref = [0.005, 1.0]
         pad.solmix = 1000.0
@@ -375,6 +387,14 @@ def index_model(model: mujoco.MjModel, cfg: CellConfig, n_parts: int) -> ModelIn
             int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"weld{i}"))
             for i in range(n_parts)
         ],
+        holds=[
+            int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"hold{i}"))
+            for i in range(n_parts)
+        ],
+        pads=(
+            int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "pad_a")),
+            int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "pad_b")),
+        ),
         force_adr=int(model.sensor_adr[fs]),
         torque_adr=int(model.sensor_adr[ts]),
         geom_part=geom_part,

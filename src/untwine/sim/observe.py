@@ -1,0 +1,37 @@
+"""What a policy sees of a simulated bin: the camera frame cropped to the bin.
+
+The crop keeps a band of the walls around the floor so that grasp detection
+sees them as obstacles (fingers must not land on a wall), while the grasp
+region (``Observation.roi``) covers only the bin's inner floor.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from untwine.cell import Observation
+from untwine.errors import UntwineError
+from untwine.sim.cell import SimCell, bin_interior_mask
+
+WALL_BAND = 0.015
+"""Metres of wall kept around the inner floor in the crop."""
+ROI_MARGIN = 0.004
+"""Grasp centres stay this far inside the walls."""
+
+
+def observe_bin(cell: SimCell, bin: str = "main", with_mask: bool = True) -> Observation:
+    """Observation of ``bin``: cropped frame, part-id mask, grasp region, floor depth."""
+    full = cell.observe_full(bin, with_mask=with_mask)
+    frame = full.frame
+    band = bin_interior_mask(cell.cfg, frame, bin, margin=-WALL_BAND)
+    rows = np.flatnonzero(band.any(axis=1))
+    cols = np.flatnonzero(band.any(axis=0))
+    if len(rows) == 0 or len(cols) == 0:
+        raise UntwineError(f"the {bin} bin is not in view of its camera")
+    x0, y0 = int(cols[0]), int(rows[0])
+    w, h = int(cols[-1] - x0 + 1), int(rows[-1] - y0 + 1)
+    crop = frame.crop(x0, y0, w, h)
+    roi = bin_interior_mask(cell.cfg, crop, bin, margin=ROI_MARGIN)
+    mask = None if full.mask is None else full.mask[y0 : y0 + h, x0 : x0 + w].copy()
+    floor_depth = float(crop.pose[2, 3]) if crop.pose is not None else None
+    return Observation(frame=crop, mask=mask, bin=bin, roi=roi, floor_depth=floor_depth)
