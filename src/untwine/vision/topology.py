@@ -55,6 +55,10 @@ FOUR_PI = 4.0 * np.pi
 _REL_EPS = 1e-12
 """Pairs whose triple product is below this fraction of its scale count as coplanar."""
 
+_NEAR = 1e-3
+"""writhe_matrix recomputes directly the pairs whose endpoints come closer than
+this fraction of the segments' extent (the Gram-matrix path loses precision)."""
+
 
 # --------------------------------------------------------------------------- GLI
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -166,7 +170,11 @@ def writhe_matrix(segments: np.ndarray, block: int = 128) -> np.ndarray:
     solid angle of the relative-position parallelogram from its two triangles
     with the formula of Van Oosterom & Strackee (1983),
     ``tan(Omega / 2) = N / (|r1||r2||r3| + (r1.r2)|r3| + (r1.r3)|r2| + (r2.r3)|r1|)``.
-    Only the upper triangle is computed, in row blocks of ``block`` rows.
+    Only the upper triangle is computed, in row blocks of ``block`` rows;
+    pairs whose endpoints nearly meet are recomputed with the direct form.
+    Pairs within 1e-10 (relative to the segments' lengths and extent) of
+    coplanarity count as coplanar (0), a slightly wider band than :func:`gli`'s,
+    where the integral jumps anyway.
     """
     seg = np.asarray(segments, dtype=np.float64)
     if seg.ndim != 3 or seg.shape[1:] != (2, 3):
@@ -217,7 +225,15 @@ def writhe_matrix(segments: np.ndarray, block: int = 128) -> np.ndarray:
         omega = np.arctan2(-triple, den1) + np.arctan2(-triple, den2)
         reach = np.sqrt(np.maximum(np.maximum(s00, s01), np.maximum(np.maximum(s11, s10), 0.0)))
         tol = 1e-10 * length[rows, None] * length[None, cols] * (reach + radius)
-        out[rows, cols] = np.where(np.abs(triple) <= tol, 0.0, -scale * omega)
+        block_out = np.where(np.abs(triple) <= tol, 0.0, -scale * omega)
+        # Gram-matrix distances lose precision when two endpoints nearly meet:
+        # redo those (few) pairs with the direct closed form
+        near = np.minimum(np.minimum(s00, s01), np.minimum(s11, s10)) < (_NEAR * radius) ** 2
+        if near.any():
+            ii, jj = np.nonzero(near)
+            ii, jj = ii + s, jj + s
+            block_out[near] = _gli_core(p0[ii], p1[ii], p0[jj], p1[jj])
+        out[rows, cols] = block_out
     out = np.triu(out, k=1)
     return out + out.T
 
@@ -233,7 +249,9 @@ class SegmentConfig:
     ``fill_holes``: missing pixels inside a disc of this diameter are filled
     from their neighbourhood (grey closing) before detection, so sensor
     speckle does not make edges. ``lsd_scale``: image scale at which OpenCV's
-    line segment detector runs (1 = full resolution).
+    line segment detector runs (1 = full resolution). ``detector``: "lsd"
+    (OpenCV's line segment detector; where an OpenCV build lacks it, the
+    fallback is used) or "hough" (Canny edges + probabilistic Hough).
     """
 
     min_length: float = 0.004
@@ -241,8 +259,13 @@ class SegmentConfig:
     sample_reach: float = 0.0015
     fill_holes: float = 0.003
     lsd_scale: float = 0.6
+    detector: str = "lsd"
 
     def __post_init__(self) -> None:
+        if self.detector not in ("lsd", "hough"):
+            raise UntwineError(
+                f"segment config: unknown detector {self.detector!r} (known: lsd, hough)"
+            )
         for name in ("min_length", "sample_reach", "fill_holes"):
             v = float(getattr(self, name))
             if not np.isfinite(v) or v < 0:
@@ -281,15 +304,42 @@ class EdgeSegments:
         return cls(np.zeros((0, 2, 2), np.float32), np.zeros((0, 2, 3), np.float64))
 
 
-_LSD_CACHE: dict[float, cv2.LineSegmentDetector] = {}
+_LSD_CACHE: dict[float, object] = {}
 
 
-def _lsd(scale: float) -> cv2.LineSegmentDetector:
-    det = _LSD_CACHE.get(scale)
-    if det is None:
-        det = cv2.createLineSegmentDetector(cv2.LSD_REFINE_STD, scale)
-        _LSD_CACHE[scale] = det
+def _lsd(scale: float) -> object | None:
+    """OpenCV's LSD at ``scale``, or None where this OpenCV build lacks it."""
+    if scale in _LSD_CACHE:
+        return _LSD_CACHE[scale]
+    try:
+        det: object | None = cv2.createLineSegmentDetector(cv2.LSD_REFINE_STD, scale)
+    except (AttributeError, cv2.error):  # removed from some OpenCV 4.x builds
+        det = None
+    _LSD_CACHE[scale] = det
     return det
+
+
+def _hough_segments(grey: np.ndarray, min_length_px: float) -> np.ndarray | None:
+    """Fallback detector: Canny edges + probabilistic Hough, (n, 4) x0, y0, x1, y1."""
+    edges = cv2.Canny(cv2.GaussianBlur(grey, (5, 5), 1.0), 20, 60)
+    lines = cv2.HoughLinesP(
+        edges, 1.0, np.pi / 180.0, threshold=15,
+        minLineLength=max(3.0, float(min_length_px)), maxLineGap=2.0,
+    )
+    if lines is None:
+        return None
+    # Hough reports pixel indices; shift to LSD's continuous convention
+    return np.asarray(lines, dtype=np.float32).reshape(-1, 4) + np.float32(0.5)
+
+
+def _detect_lines(grey: np.ndarray, cfg: SegmentConfig, pixel_size: float) -> np.ndarray | None:
+    det = None if cfg.detector == "hough" else _lsd(float(cfg.lsd_scale))
+    try:
+        if det is not None:
+            return det.detect(grey)[0]  # type: ignore[attr-defined]
+        return _hough_segments(grey, cfg.min_length / pixel_size)
+    except cv2.error:
+        return None
 
 
 def as_height_map(hmap: DepthFrame) -> DepthFrame:
@@ -346,10 +396,7 @@ def detect_edge_segments(hmap: DepthFrame, config: SegmentConfig | None = None) 
     grey = height_grey(hmap, cfg.fill_holes)
     if not grey.any():
         return EdgeSegments.empty()
-    try:
-        lines = _lsd(float(cfg.lsd_scale)).detect(grey)[0]
-    except cv2.error:
-        return EdgeSegments.empty()
+    lines = _detect_lines(grey, cfg, ps)
     if lines is None or len(lines) == 0:
         return EdgeSegments.empty()
     px = np.asarray(lines, dtype=np.float32).reshape(-1, 2, 2)
