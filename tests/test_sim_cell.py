@@ -1,0 +1,189 @@
+"""SimCell physics: determinism, camera geometry, outcome counting, fidelity, blow-up detection."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from untwine.cell import Action, Cell
+from untwine.errors import PhysicsError, UntwineError
+from untwine.sim import SimCell
+from untwine.sim.cell import skeleton_grasp
+
+G = 9.81
+
+
+@pytest.fixture(scope="module")
+def cell() -> SimCell:
+    return SimCell()
+
+
+def _quat_z(a: float) -> list[float]:
+    return [math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)]
+
+
+def test_protocol(cell: SimCell) -> None:
+    assert isinstance(cell, Cell)
+    with pytest.raises(UntwineError):
+        SimCell().observe()
+
+
+def test_same_seed_same_bin(cell: SimCell) -> None:
+    cell.reset(["u_bolt:4", "s_hook:2"], seed=7)
+    a = cell.part_positions().copy()
+    cell.reset(["u_bolt:4", "s_hook:2"], seed=7)
+    b = cell.part_positions().copy()
+    cell.reset(["u_bolt:4", "s_hook:2"], seed=8)
+    c = cell.part_positions().copy()
+    assert np.allclose(a, b, atol=1e-6)
+    assert not np.allclose(a, c, atol=1e-3)
+    assert all(loc == "main" for loc in cell.part_locations())
+    sk = cell.part_skeletons()
+    assert len(sk) == 6 and sk[0].shape[1] == 3 and float(sk[0][:, 2].min()) > -0.001
+
+
+def test_depth_frame_geometry_maps_back_to_the_part(cell: SimCell) -> None:
+    cell.reset_empty(["c_ring"])
+    r = cell.shapes[0].radius
+    cell.set_part_pose(0, (0.03, -0.04, r), _quat_z(0.3))
+    mujoco.mj_forward(cell.model, cell.data)
+    obs = cell.observe_full("main")
+    frame, mask = obs.frame, obs.mask
+    assert frame.shape == (512, 512) and frame.data.dtype == np.float32
+    assert frame.intrinsics is not None and frame.pose is not None
+    assert mask is not None and set(np.unique(mask)) == {-1, 0}
+    hmap = frame.height_map(floor_depth=float(frame.pose[2, 3]))
+    sk = cell.part_skeletons()[0].astype(np.float64)
+    dense = np.vstack([np.linspace(a, b, 20) for a, b in zip(sk[:-1], sk[1:], strict=True)])
+    vs, us = np.nonzero(mask == 0)
+    top = np.argsort(hmap.data[vs, us])[-50:]  # pixels on the ridge of the rod
+    for k in top[::5]:
+        u, v = int(us[k]), int(vs[k])
+        p = hmap.grasp_to_world(u, v, float(hmap.data[v, u]))
+        d = np.linalg.norm(dense - p, axis=1).min()
+        assert d == pytest.approx(r, abs=0.0012)  # on the tube's surface (1 px ~ 0.5 mm)
+        assert p[2] == pytest.approx(2 * r, abs=0.0008)
+    # image orientation: u grows with world x, v against world y
+    c = np.array([us.mean(), vs.mean()])
+    w = hmap.grasp_to_world(c[0], c[1], 0.0)
+    centre = sk.mean(axis=0)
+    assert abs(w[0] - centre[0]) < 0.006 and abs(w[1] - centre[1]) < 0.006
+
+
+def test_noise_model_drops_edges(cell: SimCell) -> None:
+    from untwine.sim.camera import add_structured_light_noise
+
+    cell.reset(["u_bolt:3"], seed=1)
+    clean = cell.observe().data
+    noisy = add_structured_light_noise(clean, cell.cfg.camera, np.random.default_rng(0))
+    lost = np.isnan(noisy) & np.isfinite(clean)
+    assert 0.001 < lost.mean() < 0.2
+    diff = (noisy - clean)[np.isfinite(noisy) & np.isfinite(clean)]
+    assert 0.0002 < float(np.std(diff)) < 0.002
+
+
+def _spread(cell: SimCell, shapes: list[str]) -> None:
+    cell.reset_empty(shapes)
+    for i, s in enumerate(cell.shapes):
+        cell.set_part_pose(i, (-0.06 + 0.06 * (i % 3), -0.06 + 0.09 * (i // 3), s.radius + 0.001))
+    cell.settle(1.0)
+
+
+def test_weld_pick_counts_one_and_empty_pick_is_A(cell: SimCell) -> None:
+    _spread(cell, ["u_bolt", "u_bolt", "u_bolt"])
+    sk = cell.part_skeletons()[1]
+    out = cell.execute(Action("pick", float(sk[3, 0]), float(sk[3, 1]), 0.003, lift="weld"))
+    assert out.transported == [1] and out.moved == [1] and out.failure is None
+    assert out.destinations[1] == "goal" and out.destinations[0] == "main"
+    assert out.duration_s > 1.0 and out.force_rate_hz >= 100
+    miss = cell.execute(Action("pick", 0.1, 0.1, 0.003, lift="weld"))
+    assert miss.transported == [] and miss.failure == "A"
+
+
+def test_part_alone_comes_up_alone_with_the_gripper(cell: SimCell) -> None:
+    _spread(cell, ["u_bolt", "s_hook", "c_ring"])
+    out = cell.execute(skeleton_grasp(cell, 1))
+    assert out.transported == [1] and out.failure is None
+    assert out.force.shape[1] == 7 and out.force_rate_hz >= 100
+    assert np.all(np.isfinite(out.force))
+
+
+def _hold_in_air(cell: SimCell, part: int, z: float) -> None:
+    """Put the closed gripper around ``part`` (already posed) and engage the grip."""
+    a = skeleton_grasp(cell, part)
+    gm = cell.cfg.gripper.model
+    close = 0.5 * gm.max_opening - cell.shapes[part].radius + 0.0003
+    cell._set_arm((a.x, a.y, a.z, math.atan2(math.sin(a.yaw), math.cos(a.yaw))), close)
+    squeeze = 0.5 * gm.max_opening + 0.02
+    for k in range(2):
+        cell.data.ctrl[cell.idx.finger_act[k]] = squeeze
+    cell.step(50)
+    cell._engage_hold(part)
+
+
+def test_wrist_force_equals_hanging_weight(cell: SimCell) -> None:
+    cell.reset_empty(["square_ring"])
+    r = cell.shapes[0].radius
+    cell.set_part_pose(0, (0.0, 0.0, 0.15), _quat_z(0.2))
+    _hold_in_air(cell, 0, 0.15)
+    cell.step(600)
+    mass = float(cell.model.body_subtreemass[cell.idx.part_bodies[0]])
+    assert mass == pytest.approx(cell.shapes[0].mass, rel=1e-3)
+    fz = float(cell.wrench()[2])
+    assert fz == pytest.approx(mass * G, rel=0.02)
+    raw = float(cell.data.sensordata[cell.idx.force_adr + 2])
+    assert raw == pytest.approx((mass + cell.idx.hand_mass) * G, rel=0.02)
+    assert r > 0
+
+
+def test_interlocked_rings_come_up_together(cell: SimCell) -> None:
+    cell.reset_empty(["c_ring", "c_ring"])
+    R = 0.028
+    z = 0.12
+    # ring 0 flat with its gap at -x; ring 1 upright in the x-z plane through ring 0's hole
+    cell.set_part_pose(0, (0.0, 0.0, z), _quat_z(math.pi))
+    s = math.sqrt(0.5)
+    cell.set_part_pose(1, (R, 0.0, z), [s, s, 0.0, 0.0])
+    mujoco.mj_forward(cell.model, cell.data)
+    _hold_in_air(cell, 0, z)
+    cell.step(750)
+    m0 = float(cell.model.body_subtreemass[cell.idx.part_bodies[0]])
+    m1 = float(cell.model.body_subtreemass[cell.idx.part_bodies[1]])
+    z1 = float(cell.part_positions()[1][2])
+    assert z1 > 0.05  # ring 1 hangs from ring 0, off the floor
+    assert float(cell.wrench()[2]) == pytest.approx((m0 + m1) * G, rel=0.05)
+    # and a pick of ring 0 from there carries both to the goal bin
+    target = cell._targets()
+    cell._ft, cell._t_start, cell._modelled = [], float(cell.data.time), 0.0
+    from untwine.sim.cell import Waypoint
+
+    cell._run_segment(Waypoint(target[0], target[1], 0.3, target[3], target[4], 0.6))
+    pos = cell.part_positions()
+    assert pos[0][2] > 0.2 and pos[1][2] > 0.15
+
+
+def test_drop_and_pull_run(cell: SimCell) -> None:
+    _spread(cell, ["u_bolt", "s_hook"])
+    a = skeleton_grasp(cell, 0, kind="drop")
+    out = cell.execute(a)
+    assert out.transported == [0] and out.destinations[0] == "buffer"
+    p = skeleton_grasp(cell, 1)
+    pull = Action("pull", p.x, p.y, p.z, yaw=p.yaw, width=p.width, pull_angle=0.0,
+                  pull_distance=0.5)
+    out = cell.execute(pull)
+    assert out.info["pull_distance"] < 0.5  # stopped before the wall
+    assert out.duration_s > 2.0 and out.valid
+
+
+def test_physics_blowup_is_caught(cell: SimCell) -> None:
+    cell.reset_empty(["u_bolt"])
+    cell.set_part_pose(0, (0.0, 0.0, 0.05))
+    cell.data.qvel[cell.idx.part_dofs[0]] = 1e6
+    with pytest.raises(PhysicsError):
+        cell.step(5)
+    assert not cell.valid
+    with pytest.raises(PhysicsError):
+        cell.execute(Action("pick", 0, 0, 0.003))
