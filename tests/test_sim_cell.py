@@ -171,8 +171,9 @@ def test_drop_and_pull_run(cell: SimCell) -> None:
     out = cell.execute(a)
     assert out.transported == [0] and out.destinations[0] == "buffer"
     p = skeleton_grasp(cell, 1)
-    pull = Action("pull", p.x, p.y, p.z, yaw=p.yaw, width=p.width, pull_angle=0.0,
-                  pull_distance=0.5)
+    pull = Action(
+        "pull", p.x, p.y, p.z, yaw=p.yaw, width=p.width, pull_angle=0.0, pull_distance=0.5
+    )
     out = cell.execute(pull)
     assert out.info["pull_distance"] < 0.5  # stopped before the wall
     assert out.duration_s > 2.0 and out.valid

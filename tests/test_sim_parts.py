@@ -47,8 +47,12 @@ def _write(tmp_path, d: dict) -> str:
 
 
 def test_json_part_ok_and_errors(tmp_path) -> None:
-    good = {"name": "bar", "skeleton": [[0, 0, 0], [0.03, 0, 0], [0.06, 0.01, 0]], "radius": 0.003,
-            "closed": False}
+    good = {
+        "name": "bar",
+        "skeleton": [[0, 0, 0], [0.03, 0, 0], [0.06, 0.01, 0]],
+        "radius": 0.003,
+        "closed": False,
+    }
     shape = load_part_json(_write(tmp_path, good))
     assert shape.name == "bar" and shape.density == pytest.approx(7850.0)
     assert len(expand_parts([_write(tmp_path, good) + ":4"])) == 4
@@ -90,8 +94,14 @@ def test_action_from_grasp_uses_height_map_geometry() -> None:
 
 
 def test_outcome_json() -> None:
-    o = Outcome(action=Action("pick", 0, 0, 0), moved=[1], destinations={0: "main", 1: "goal"},
-                transported=[1], force=np.zeros((3, 7), np.float32), failure=failure_label(1))
+    o = Outcome(
+        action=Action("pick", 0, 0, 0),
+        moved=[1],
+        destinations={0: "main", 1: "goal"},
+        transported=[1],
+        force=np.zeros((3, 7), np.float32),
+        failure=failure_label(1),
+    )
     d = json.loads(json.dumps(o.to_dict()))
     assert d["failure"] is None and d["destinations"]["1"] == "goal"
     assert failure_label(0) == "A" and failure_label(2) == "B"

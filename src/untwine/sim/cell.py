@@ -94,7 +94,7 @@ class SimCell:
 
     # ---------------------------------------------------------------- reset
     def reset(self, parts: object, seed: int | None = None) -> None:
-        """Drop ``parts`` (specs like ``"u_bolt:20"``, shapes, or pairs) into the main bin and settle.
+        """Drop ``parts`` (``"u_bolt:20"``, shapes, or pairs) into the main bin and settle.
 
         The same seed and parts give the same settled bin.
         """
@@ -153,7 +153,9 @@ class SimCell:
     def _finger_max(self) -> float:
         return 0.5 * self.cfg.gripper.model.max_opening - 0.0005
 
-    def set_part_pose(self, i: int, pos: Sequence[float], quat: Sequence[float] = (1, 0, 0, 0)) -> None:
+    def set_part_pose(
+        self, i: int, pos: Sequence[float], quat: Sequence[float] = (1, 0, 0, 0)
+    ) -> None:
         assert self.data is not None and self.idx is not None
         a = self.idx.part_qpos[i]
         self.data.qpos[a : a + 3] = pos
@@ -205,7 +207,7 @@ class SimCell:
             level = max(level, z - 0.03)
 
     def settle(self, max_time: float) -> float:
-        """Simulate until every part is slower than ``settle_speed`` (or asleep); return sim time."""
+        """Simulate until every part is slower than ``settle_speed``; return the sim time."""
         m, d, idx = self.model, self.data, self.idx
         assert m is not None and d is not None and idx is not None
         t0 = d.time
@@ -229,7 +231,10 @@ class SimCell:
         bad_before = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
         for k in range(n):
             mujoco.mj_step(m, d)
-            if self.frame_callback is not None and int(round(d.time / m.opt.timestep)) % self.frame_every == 0:
+            if (
+                self.frame_callback is not None
+                and int(round(d.time / m.opt.timestep)) % self.frame_every == 0
+            ):
                 self.frame_callback(self)
             if k % 10 == 9 or k == n - 1:
                 self._check_health(bad_before)
@@ -344,13 +349,12 @@ class SimCell:
         self._ft: list[np.ndarray] = []
         self._t_start = float(self.data.time)
         self._modelled = 0.0
-        if action.lift == "weld":
-            info = self._weld_lift(action)
-        else:
-            info = self._gripper_action(action)
+        info = self._weld_lift(action) if action.lift == "weld" else self._gripper_action(action)
         after = self.part_locations()
         target = "buffer" if action.kind == "drop" else "goal"
-        moved = [i for i in range(self.n_parts) if before[i] == action.bin and after[i] != action.bin]
+        moved = [
+            i for i in range(self.n_parts) if before[i] == action.bin and after[i] != action.bin
+        ]
         transported = [i for i in range(self.n_parts) if after[i] == target and before[i] != target]
         force = np.array(self._ft, dtype=np.float32).reshape(-1, 7)
         info["wall_s"] = time.perf_counter() - t_wall
@@ -369,7 +373,9 @@ class SimCell:
     # the arm's current joint targets
     def _targets(self) -> np.ndarray:
         assert self.data is not None and self.idx is not None
-        return np.array([self.data.ctrl[a] for a in self.idx.arm_act] + [self.data.ctrl[self.idx.finger_act[0]]])
+        return np.array(
+            [self.data.ctrl[a] for a in self.idx.arm_act] + [self.data.ctrl[self.idx.finger_act[0]]]
+        )
 
     def _clip_ws(self, x: float, y: float, z: float) -> tuple[float, float, float]:
         (x0, x1), (y0, y1), (z0, z1) = self.cfg.gripper.workspace
@@ -547,7 +553,9 @@ class SimCell:
         groups[PART_GROUP] = 1
         gid = np.array([-1], dtype=np.int32)
         top = 0.6
-        dist = mujoco.mj_ray(m, d, np.array([x, y, top]), np.array([0.0, 0.0, -1.0]), groups, 0, -1, gid)
+        dist = mujoco.mj_ray(
+            m, d, np.array([x, y, top]), np.array([0.0, 0.0, -1.0]), groups, 0, -1, gid
+        )
         if dist < 0 or gid[0] < 0 or idx.geom_part[gid[0]] < 0:
             return None
         return int(idx.geom_part[gid[0]]), np.array([x, y, top - dist])
@@ -608,11 +616,15 @@ def _wrap_yaw(yaw: float) -> float:
     return y
 
 
-def bin_interior_mask(cfg: CellConfig, frame: DepthFrame, bin: str, margin: float = 0.01) -> np.ndarray:
+def bin_interior_mask(
+    cfg: CellConfig, frame: DepthFrame, bin: str, margin: float = 0.01
+) -> np.ndarray:
     """Pixels of a top-down frame whose floor point lies inside ``bin`` (walls excluded)."""
     b = cfg.bin(bin)
     v, u = np.mgrid[0 : frame.height, 0 : frame.width]
-    floor_depth = float(frame.pose[2, 3]) if frame.pose is not None else float(np.nanmax(frame.data))
+    floor_depth = (
+        float(frame.pose[2, 3]) if frame.pose is not None else float(np.nanmax(frame.data))
+    )
     p = frame.to_world(u.ravel(), v.ravel(), np.full(u.size, floor_depth))
     inside = (np.abs(p[:, 0] - b.center[0]) <= 0.5 * b.inner[0] - margin) & (
         np.abs(p[:, 1] - b.center[1]) <= 0.5 * b.inner[1] - margin
@@ -647,7 +659,9 @@ def crop_to_bin(cfg: CellConfig, frame: DepthFrame, bin: str, margin: float = 0.
     cols = np.flatnonzero(inside.any(axis=0))
     if len(rows) == 0 or len(cols) == 0:
         raise UntwineError(f"the {bin} bin is not in view of its camera")
-    return frame.crop(int(cols[0]), int(rows[0]), int(cols[-1] - cols[0] + 1), int(rows[-1] - rows[0] + 1))
+    return frame.crop(
+        int(cols[0]), int(rows[0]), int(cols[-1] - cols[0] + 1), int(rows[-1] - rows[0] + 1)
+    )
 
 
 def skeleton_grasp(cell: SimCell, part: int, kind: str = "pick") -> Action:
@@ -682,7 +696,10 @@ def skeleton_grasp(cell: SimCell, part: int, kind: str = "pick") -> Action:
         across = -rel[:, 0] * s + rel[:, 1] * c
         tip = max(p[2] - 0.5 * r, 0.0015)
         under_finger = (
-            (np.abs(np.abs(along) - 0.5 * width - 0.5 * gm.finger_thickness) < 0.5 * gm.finger_thickness + r)
+            (
+                np.abs(np.abs(along) - 0.5 * width - 0.5 * gm.finger_thickness)
+                < 0.5 * gm.finger_thickness + r
+            )
             & (np.abs(across) < 0.5 * gm.finger_width + r)
             & (rel[:, 2] + p[2] + r > tip)
         )

@@ -138,9 +138,7 @@ def validate_skeleton(name: str, pts: np.ndarray, radius: float, closed: bool) -
         raise UntwineError(f"{what}: skeleton has non-finite coordinates")
     need = 3 if closed else 2
     if len(pts) < need:
-        raise UntwineError(
-            f"{what}: skeleton needs at least {need} points, got {len(pts)}"
-        )
+        raise UntwineError(f"{what}: skeleton needs at least {need} points, got {len(pts)}")
     if len(pts) > MAX_POINTS:
         raise UntwineError(f"{what}: skeleton has {len(pts)} points (at most {MAX_POINTS})")
     if not math.isfinite(radius) or not (MIN_RADIUS <= radius <= MAX_RADIUS):

@@ -157,7 +157,7 @@ class ModelIndex:
 
 def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
     """Assemble the cell with ``shapes`` (one part each) into an MjSpec."""
-    ph, gr = cfg.physics, cfg.gripper
+    ph, _gr = cfg.physics, cfg.gripper
     spec = mujoco.MjSpec()
     spec.modelname = "untwine_cell"
     spec.compiler.degree = False
@@ -183,8 +183,11 @@ def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
 
     wb = spec.worldbody
     ground = wb.add_geom(
-        name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1.0, 1.0, 0.1],
-        pos=[0, 0, -0.012], rgba=[0.35, 0.35, 0.38, 1],
+        name="ground",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[1.0, 1.0, 0.1],
+        pos=[0, 0, -0.012],
+        rgba=[0.35, 0.35, 0.38, 1],
     )
     ground.contype, ground.conaffinity = _BIN, _PART | _GRIPPER
     ground.friction = [0.5, 0.005, 0.0001]
@@ -193,7 +196,9 @@ def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
 
     for b in cfg.bins:
         _add_bin(wb, b)
-        cam = wb.add_camera(name=f"cam_{b.name}", pos=[b.center[0], b.center[1], cfg.camera.distance])
+        cam = wb.add_camera(
+            name=f"cam_{b.name}", pos=[b.center[0], b.center[1], cfg.camera.distance]
+        )
         cam.fovy = cfg.camera.fovy_deg
         cam.quat = [1, 0, 0, 0]  # looks along world -z, image x = world +x, image up = world +y
 
@@ -203,11 +208,14 @@ def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
         rgba = _part_color(i)
         for k, (a, bpt) in enumerate(shape.segments.astype(np.float64)):
             g = body.add_geom(
-                name=f"part{i}_c{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                fromto=[*a, *bpt], size=[shape.radius, 0, 0],
+                name=f"part{i}_c{k}",
+                type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                fromto=[*a, *bpt],
+                size=[shape.radius, 0, 0],
                 # mass of the cylinder part only: the caps overlap at the joints
                 mass=shape.density * math.pi * shape.radius**2 * float(np.linalg.norm(bpt - a)),
-                rgba=rgba, group=PART_GROUP,
+                rgba=rgba,
+                group=PART_GROUP,
             )
             g.contype, g.conaffinity = _PART, _PART | _BIN | _GRIPPER
             g.friction = [ph.part_friction, 0.003, 0.0001]
@@ -220,8 +228,12 @@ def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
     lifter.add_site(name="lifter_site", size=[0.002, 0, 0], group=GRIPPER_GROUP)
     for i in range(len(shapes)):
         eq = spec.add_equality(
-            name=f"weld{i}", type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
-            name1="lifter", name2=f"part{i}", active=False,
+            name=f"weld{i}",
+            type=mujoco.mjtEq.mjEQ_WELD,
+            objtype=mujoco.mjtObj.mjOBJ_BODY,
+            name1="lifter",
+            name2=f"part{i}",
+            active=False,
         )
         data = np.zeros(11 if len(eq.data) < 12 else len(eq.data))
         data[6] = 1.0  # identity relative quaternion (overwritten when the weld engages)
@@ -229,8 +241,12 @@ def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
         eq.data = data
         eq.solref = [0.01, 1.0]
         hold = spec.add_equality(
-            name=f"hold{i}", type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
-            name1="hand", name2=f"part{i}", active=False,
+            name=f"hold{i}",
+            type=mujoco.mjtEq.mjEQ_WELD,
+            objtype=mujoco.mjtObj.mjOBJ_BODY,
+            name1="hand",
+            name2=f"part{i}",
+            active=False,
         )
         hold.data = data
         hold.solref = [0.005, 1.0]
@@ -256,7 +272,10 @@ def _add_bin(wb: mujoco.MjsBody, b: BinSpec) -> None:
     ]
     for k, (pos, size) in enumerate(boxes):
         g = wb.add_geom(
-            name=f"bin_{b.name}_{k}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos, size=size,
+            name=f"bin_{b.name}_{k}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=pos,
+            size=size,
             rgba=[0.55, 0.6, 0.65, 1.0] if k else [0.45, 0.48, 0.5, 1.0],
         )
         g.contype, g.conaffinity = _BIN, _PART | _GRIPPER
@@ -270,8 +289,13 @@ def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
     mount = spec.worldbody.add_body(name="carriage", pos=[0, 0, 0], gravcomp=1.0)
     mount.sleep = mujoco.mjtSleepPolicy.mjSLEEP_NEVER
     mount.add_geom(
-        type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.01, 0.01, 0.01], pos=[0, 0, 0.05],
-        contype=0, conaffinity=0, group=GRIPPER_GROUP, mass=0.5,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.01, 0.01, 0.01],
+        pos=[0, 0, 0.05],
+        contype=0,
+        conaffinity=0,
+        group=GRIPPER_GROUP,
+        mass=0.5,
     )
     (xr, yr, zr) = gr.workspace
     joints = [
@@ -298,20 +322,28 @@ def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
     hand = mount.add_body(name="hand", pos=[0, 0, gr.finger_length + palm_h], gravcomp=1.0)
     hand.add_site(name="ft_site", pos=[0, 0, 0], size=[0.005, 0, 0], group=GRIPPER_GROUP)
     palm = hand.add_geom(
-        name="palm", type=mujoco.mjtGeom.mjGEOM_BOX,
-        size=[0.5 * gm.footprint + 0.004, 0.012, palm_h / 2], pos=[0, 0, -palm_h / 2],
-        rgba=[0.2, 0.2, 0.22, 1], group=GRIPPER_GROUP, mass=0.25,
+        name="palm",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.5 * gm.footprint + 0.004, 0.012, palm_h / 2],
+        pos=[0, 0, -palm_h / 2],
+        rgba=[0.2, 0.2, 0.22, 1],
+        group=GRIPPER_GROUP,
+        mass=0.25,
     )
     palm.contype, palm.conaffinity = _GRIPPER, _PART | _BIN
     half_open = 0.5 * gm.max_opening
     for side, sign in (("a", 1.0), ("b", -1.0)):
         f = hand.add_body(
-            name=f"finger_{side}", gravcomp=1.0,
+            name=f"finger_{side}",
+            gravcomp=1.0,
             pos=[sign * (half_open + 0.5 * gm.finger_thickness), 0, -palm_h - gr.finger_length / 2],
         )
         j = f.add_joint(
-            name=f"finger_{side}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[-sign, 0, 0],
-            range=[0.0, half_open - 0.0005], limited=True,
+            name=f"finger_{side}",
+            type=mujoco.mjtJoint.mjJNT_SLIDE,
+            axis=[-sign, 0, 0],
+            range=[0.0, half_open - 0.0005],
+            limited=True,
         )
         # heavy damping keeps the closing speed low (about 0.15 m/s at the force limit):
         # a fast finger tunnels through a 6 mm rod in one 2 ms step
@@ -320,9 +352,12 @@ def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
         j.solref_limit = [0.004, 1.0]
         j.solimp_limit = [0.99, 0.999, 0.001, 0.5, 2.0]
         pad = f.add_geom(
-            name=f"pad_{side}", type=mujoco.mjtGeom.mjGEOM_BOX,
+            name=f"pad_{side}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
             size=[0.5 * gm.finger_thickness, 0.5 * gm.finger_width, gr.finger_length / 2],
-            rgba=[0.8, 0.3, 0.2, 1], group=GRIPPER_GROUP, mass=0.03,
+            rgba=[0.8, 0.3, 0.2, 1],
+            group=GRIPPER_GROUP,
+            mass=0.03,
         )
         pad.contype, pad.conaffinity = _GRIPPER, _PART | _BIN
         pad.condim = 6
@@ -340,11 +375,15 @@ def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
         a.ctrllimited = True
         a.ctrlrange = [0.0, half_open + 0.05]
     spec.add_sensor(
-        name="ft_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE,
+        name="ft_force",
+        type=mujoco.mjtSensor.mjSENS_FORCE,
+        objtype=mujoco.mjtObj.mjOBJ_SITE,
         objname="ft_site",
     )
     spec.add_sensor(
-        name="ft_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=mujoco.mjtObj.mjOBJ_SITE,
+        name="ft_torque",
+        type=mujoco.mjtSensor.mjSENS_TORQUE,
+        objtype=mujoco.mjtObj.mjOBJ_SITE,
         objname="ft_site",
     )
 
@@ -370,7 +409,6 @@ def index_model(model: mujoco.MjModel, cfg: CellConfig, n_parts: int) -> ModelIn
     fs = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "ft_force"))
     ts = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "ft_torque"))
     hand = bid("hand")
-    gr = cfg.gripper
     return ModelIndex(
         part_bodies=part_bodies,
         part_qpos=[int(model.jnt_qposadr[j]) for j in part_j],

@@ -1,0 +1,181 @@
+"""``untwine sim`` and ``untwine view``: build a bin, take pictures, run the top FGE pick."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from untwine.errors import UntwineError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("sim", help="build and settle a simulated bin, take pictures, pick")
+    _scene_args(p)
+    p.add_argument("--noise", action="store_true", help="structured-light noise on the depth")
+    p.add_argument("--pick", action="store_true", help="execute the top FGE pick")
+    p.add_argument("--weld", action="store_true", help="lift by weld instead of the gripper")
+    p.add_argument("--depth", metavar="OUT.png", help="save the depth image (16-bit mm PNG)")
+    p.add_argument("--rgb", metavar="OUT.png", help="save a colour picture of the bin")
+    p.add_argument("--video", metavar="OUT.mp4", help="record the pick (needs --pick)")
+    p.add_argument("--json", metavar="OUT.json", help="write parts, outcome and timings")
+    p.set_defaults(func=run_sim)
+    v = subparsers.add_parser("view", help="open MuJoCo's viewer on a simulated bin")
+    _scene_args(v)
+    v.set_defaults(func=run_view)
+
+
+def _scene_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--parts",
+        action="append",
+        metavar="SHAPE:N",
+        help="shape name or part .json with a count, e.g. u_bolt:20 (repeatable)",
+    )
+    p.add_argument("--seed", type=int, default=0)
+
+
+def _make_cell(args: argparse.Namespace):  # noqa: ANN202
+    from untwine.sim.cell import SimCell
+    from untwine.sim.world import CameraSpec, CellConfig
+
+    noise = bool(getattr(args, "noise", False))
+    cell = SimCell(CellConfig(camera=CameraSpec(noise=noise)))
+    cell.reset(args.parts or ["u_bolt:20"], seed=args.seed)
+    return cell
+
+
+def run_sim(args: argparse.Namespace) -> int:
+    if args.video and not args.pick:
+        raise UntwineError("--video records the pick: add --pick")
+    t0 = time.perf_counter()
+    cell = _make_cell(args)
+    timing = {"reset_s": time.perf_counter() - t0, **cell.timing}
+    t1 = time.perf_counter()
+    frame = cell.observe("main")
+    timing["observe_s"] = time.perf_counter() - t1
+    if args.depth:
+        _save_depth(frame.data, args.depth)
+    if args.rgb:
+        _save_png(_rgb(cell), args.rgb)
+    outcome = None
+    if args.pick:
+        from untwine.sim.cell import top_grasp_action
+
+        frames: list[np.ndarray] = []
+        if args.video:
+            import mujoco
+
+            renderer = mujoco.Renderer(cell.model, 360, 480)
+
+            def grab(c) -> None:  # noqa: ANN001
+                renderer.update_scene(c.data, camera=_video_camera())
+                frames.append(renderer.render().copy())
+
+            cell.frame_callback = grab
+        t2 = time.perf_counter()
+        action, tm = top_grasp_action(cell, "main", lift="weld" if args.weld else "gripper")
+        if action is None:
+            raise UntwineError("FGE found no graspable point in the main bin")
+        outcome = cell.execute(action)
+        timing.update(tm)
+        timing["pick_s"] = time.perf_counter() - t2
+        cell.frame_callback = None
+        if args.video:
+            _save_video(frames, args.video)
+        print(
+            f"pick at ({action.x:.3f}, {action.y:.3f}, {action.z:.3f}) yaw {action.yaw:.2f}: "
+            f"transported {outcome.transported} failure {outcome.failure} "
+            f"({outcome.duration_s:.1f} s modelled, {timing['pick_s']:.2f} s wall)"
+        )
+    print(
+        f"{cell.n_parts} parts settled in {timing['settle_s']:.2f} s "
+        f"({timing['settle_sim_s']:.2f} s simulated)"
+    )
+    if args.json:
+        doc = {
+            "parts": cell.part_poses(),
+            "outcome": outcome.to_dict() if outcome is not None else None,
+            "timing_s": timing,
+            "seed": args.seed,
+        }
+        Path(args.json).write_text(json.dumps(doc, indent=1))
+    cell.close()
+    return 0
+
+
+def _video_camera():  # noqa: ANN202
+    import mujoco
+
+    cam = mujoco.MjvCamera()
+    cam.lookat[:] = (0.0, -0.1, 0.12)
+    cam.distance = 0.9
+    cam.azimuth = 0.0
+    cam.elevation = -35.0
+    return cam
+
+
+def _rgb(cell) -> np.ndarray:  # noqa: ANN001
+    import mujoco
+
+    r = mujoco.Renderer(cell.model, cell.cfg.camera.height, cell.cfg.camera.width)
+    mujoco.mj_forward(cell.model, cell.data)
+    r.update_scene(cell.data, camera=cell.idx.cameras["main"], scene_option=cell._cam().option)
+    img = r.render().copy()
+    r.close()
+    return img
+
+
+def _save_png(img: np.ndarray, path: str) -> None:
+    from PIL import Image
+
+    Image.fromarray(img).save(path)
+
+
+def _save_depth(depth: np.ndarray, path: str) -> None:
+    import cv2
+
+    mm = np.where(np.isfinite(depth), np.round(depth * 1000.0), 0).astype(np.uint16)
+    if not cv2.imwrite(path, mm):
+        raise UntwineError(f"could not write {path!r}")
+
+
+def _save_video(frames: list[np.ndarray], path: str) -> None:
+    if not frames:
+        raise UntwineError("no video frames were recorded")
+    try:
+        import imageio.v2 as imageio
+
+        with imageio.get_writer(path, fps=30) as w:
+            for f in frames:
+                w.append_data(f)
+        return
+    except Exception:  # noqa: BLE001 - fall back to a PNG sequence
+        pass
+    out = Path(path).with_suffix("")
+    out.mkdir(parents=True, exist_ok=True)
+    for i, f in enumerate(frames):
+        _save_png(f, str(out / f"frame_{i:04d}.png"))
+    print(
+        f"no mp4 writer (pip install imageio imageio-ffmpeg): wrote {len(frames)} frames to {out}/"
+    )
+
+
+def run_view(args: argparse.Namespace) -> int:
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise UntwineError("no display found: `untwine view` needs a screen (try `untwine sim`)")
+    cell = _make_cell(args)
+    try:
+        import mujoco.viewer
+    except ImportError as exc:
+        raise UntwineError(f"MuJoCo's viewer is unavailable: {exc}") from None
+    with mujoco.viewer.launch_passive(cell.model, cell.data) as viewer:
+        while viewer.is_running():
+            cell.step(5)
+            viewer.sync()
+            time.sleep(0.01)
+    return 0
