@@ -188,3 +188,13 @@ def test_physics_blowup_is_caught(cell: SimCell) -> None:
     assert not cell.valid
     with pytest.raises(PhysicsError):
         cell.execute(Action("pick", 0, 0, 0.003))
+
+
+@pytest.mark.parametrize("name", ["u_bolt", "s_hook", "c_ring", "square_ring", "bent_hook", "coil"])
+def test_isolated_part_of_each_training_shape_is_lifted(cell: SimCell, name: str) -> None:
+    # small version of benchmarks/sim_fidelity.py (20 seeded trials per shape there)
+    ok = 0
+    for seed in range(3):
+        cell.reset([f"{name}:1"], seed=seed)
+        ok += cell.execute(skeleton_grasp(cell, 0)).transported == [0]
+    assert ok >= 2
