@@ -12,6 +12,7 @@ Run: MUJOCO_GL=egl python benchmarks/sim_fidelity.py [--trials 20] [--lifts 10]
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -34,10 +35,8 @@ def main() -> None:
         ok = 0
         for seed in range(args.trials):
             cell.reset([f"{name}:1"], seed=seed)
-            try:
+            with contextlib.suppress(PhysicsError):  # an invalid episode counts as a failure
                 ok += cell.execute(skeleton_grasp(cell, 0)).transported == [0]
-            except PhysicsError:
-                pass
         print(f"  {name:12s} {ok}/{args.trials}")
     print("carry-along in a settled bin of 20 (lifts that carried others / lifts with a part):")
     for name in shapes:

@@ -1,0 +1,34 @@
+"""``untwine sim`` / ``untwine view`` from the command line (headless)."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+
+from untwine.cli import main
+
+
+def test_sim_command_writes_pictures_and_json(tmp_path) -> None:
+    out = tmp_path / "o.json"
+    depth = tmp_path / "d.png"
+    rgb = tmp_path / "rgb.png"
+    rc = main(["sim", "--parts", "u_bolt:3", "--parts", "c_ring:2", "--seed", "2", "--pick",
+               "--depth", str(depth), "--rgb", str(rgb), "--json", str(out)])
+    assert rc == 0
+    doc = json.loads(out.read_text())
+    assert len(doc["parts"]) == 5 and {"shape", "pose"} <= set(doc["parts"][0])
+    assert doc["outcome"]["failure"] in (None, "A", "B")
+    assert "settle_s" in doc["timing_s"]
+    img = cv2.imread(str(depth), cv2.IMREAD_UNCHANGED)
+    assert img.dtype.name == "uint16" and img.shape == (512, 512) and img.max() > 500
+    assert rgb.stat().st_size > 1000
+
+
+def test_bad_input_and_no_display_exit_2(monkeypatch, capsys) -> None:
+    assert main(["sim", "--parts", "nope:3"]) == 2
+    assert "known: u_bolt" in capsys.readouterr().err
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["view", "--parts", "u_bolt:2"]) == 2
+    assert "display" in capsys.readouterr().err
