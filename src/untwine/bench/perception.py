@@ -71,8 +71,9 @@ def bench_perception(
             grasps = detect_grasps(frame)
             fge_ms = _median_ms(lambda f=frame: detect_grasps(f), repeats)
             emap_ms = _median_ms(lambda f=frame: entanglement_map(f), repeats)
-            rows.append(PerceptionTiming(path.name, frame.width, frame.height, fge_ms, emap_ms,
-                                         len(grasps)))
+            rows.append(
+                PerceptionTiming(path.name, frame.width, frame.height, fge_ms, emap_ms, len(grasps))
+            )
     finally:
         cv2.setNumThreads(previous)
     return rows

@@ -14,12 +14,13 @@ from untwine.vision.depth import DepthFrame
 from untwine.vision.grasp import Grasp, GripperModel
 
 
-def height_image(frame: DepthFrame) -> np.ndarray:
-    """(H, W, 3) uint8: heights in grey (brighter = higher), missing pixels dark red."""
+def height_image(frame: DepthFrame, vmax: float | None = None) -> np.ndarray:
+    """(H, W, 3) uint8: heights in grey (brighter = higher, saturating at ``vmax``),
+    missing pixels dark red."""
     hm = frame.height_map()
     h = hm.data
     valid = np.isfinite(h)
-    top = float(np.nanmax(h)) if valid.any() else 1.0
+    top = vmax if vmax else (float(np.nanmax(h)) if valid.any() else 1.0)
     g = np.zeros(h.shape, np.float32)
     g[valid] = 40 + 215 * np.clip(h[valid] / max(top, 1e-9), 0, 1)
     img = np.repeat(g.astype(np.uint8)[..., None], 3, axis=2)
@@ -98,8 +99,12 @@ def overlay(
     gripper: GripperModel | None = None,
     side_map: np.ndarray | None = None,
     title: str | None = None,
+    roi: np.ndarray | None = None,
 ) -> np.ndarray:
-    """The height map with the grasps drawn; ``side_map`` (values in [0, 1]) beside it."""
+    """The height map with the grasps drawn; ``side_map`` (values in [0, 1]) beside it.
+
+    Grey levels saturate at the highest point inside ``roi`` (e.g. a bin's
+    floor, so that its walls do not wash out the parts)."""
     gripper = gripper or GripperModel()
     hm = frame.height_map()
     assert hm.pixel_size is not None
@@ -107,7 +112,10 @@ def overlay(
     longest = max(hm.width, hm.height)
     if longest < 400:
         zoom = 400 / longest
-    img = height_image(hm)
+    vmax = None
+    if roi is not None and roi.shape == hm.shape and np.isfinite(hm.data[roi]).any():
+        vmax = float(np.nanmax(hm.data[roi])) or None
+    img = height_image(hm, vmax)
     if zoom != 1.0:
         size = (int(round(hm.width * zoom)), int(round(hm.height * zoom)))
         img = cv2.resize(img, size, interpolation=cv2.INTER_NEAREST)

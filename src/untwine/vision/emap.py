@@ -371,6 +371,7 @@ def detect_emap_grasps(
     gripper: GripperModel | None = None,
     fge_config: FGEConfig | None = None,
     emap_config: EmapConfig | None = None,
+    roi: np.ndarray | None = None,
 ) -> tuple[list[Grasp], EmapResult]:
     """Entanglement-avoiding grasps (thesis 2.3.2) and the map behind them.
 
@@ -378,7 +379,8 @@ def detect_emap_grasps(
     order. Tangled: FGE restricted to the least entangled regions
     (:func:`select_regions`), falling back to the whole image when they yield
     nothing, ranked by graspability and (1 - E) (:func:`rank_grasps`).
-    ``fge_config`` is an :class:`untwine.vision.fge.FGEConfig`.
+    ``fge_config`` is an :class:`untwine.vision.fge.FGEConfig`; ``roi`` (bool, the
+    frame's shape) keeps every grasp centre inside it, e.g. inside a bin's walls.
     """
     from untwine.vision.fge import detect_grasps
 
@@ -394,12 +396,14 @@ def detect_emap_grasps(
             mask = np.zeros(hmap.shape, dtype=bool)
             for x0, y0, x1, y1 in regions:
                 mask[y0:y1, x0:x1] = True
+            if roi is not None:
+                mask &= roi
             grasps = detect_grasps(hmap, gripper, fge_config, mask=mask)
         if not grasps:
-            grasps = detect_grasps(hmap, gripper, fge_config)
+            grasps = detect_grasps(hmap, gripper, fge_config, mask=roi)
         grasps = rank_grasps(grasps, result.emap, cfg.graspability_weight)
     else:
-        grasps = detect_grasps(hmap, gripper, fge_config)
+        grasps = detect_grasps(hmap, gripper, fge_config, mask=roi)
     timing = dict(result.timing_ms)
     timing["grasps"] = 1e3 * (time.perf_counter() - t0)
     return grasps, dataclasses.replace(result, regions=regions, timing_ms=timing)

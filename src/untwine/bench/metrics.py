@@ -1,0 +1,152 @@
+"""Bin-picking metrics exactly as the thesis defines them (3.5.1, 4.4.2).
+
+* goal attempts: picks and pulls, the actions that carry parts to the goal
+  bin (drops into the buffer bin are not goal attempts);
+* success: a goal attempt that transports exactly one part to the goal bin;
+* success rate = successes / goal attempts;
+* completion = successes / parts in the main bin at the start;
+* action efficiency = successes / all attempts (picks + drops + pulls);
+* MPPH (mean picks per hour) = successes per hour of modelled motion time
+  plus measured compute time;
+* failure modes: A = a goal attempt that transported nothing, B = one that
+  transported several parts.
+
+An attempt on which the policy found nothing to do counts as an attempt with
+failure A (the robot spent a cycle and nothing left the bin).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+GOAL_KINDS = ("pick", "pull")
+
+
+@dataclass
+class AttemptRecord:
+    """One attempt of an episode, as the benchmark logs it."""
+
+    episode: str
+    index: int
+    kind: str | None
+    """pick / drop / pull, or None when the policy found no action."""
+    n_transported: int
+    failure: str | None
+    duration_s: float
+    compute_s: float
+    bin: str = "main"
+    grasp: dict | None = None
+    action: dict | None = None
+    moved: list[int] = field(default_factory=list)
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def is_goal(self) -> bool:
+        return self.kind in GOAL_KINDS or self.kind is None
+
+    @property
+    def success(self) -> bool:
+        return self.kind in GOAL_KINDS and self.n_transported == 1
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "episode": self.episode,
+            "index": self.index,
+            "kind": self.kind,
+            "bin": self.bin,
+            "n_transported": self.n_transported,
+            "failure": self.failure,
+            "duration_s": self.duration_s,
+            "compute_s": self.compute_s,
+            "grasp": self.grasp,
+            "action": self.action,
+            "moved": self.moved,
+            "info": self.info,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> AttemptRecord:
+        return cls(
+            episode=d["episode"],
+            index=int(d["index"]),
+            kind=d.get("kind"),
+            n_transported=int(d["n_transported"]),
+            failure=d.get("failure"),
+            duration_s=float(d["duration_s"]),
+            compute_s=float(d["compute_s"]),
+            bin=d.get("bin", "main"),
+            grasp=d.get("grasp"),
+            action=d.get("action"),
+            moved=list(d.get("moved", [])),
+            info=dict(d.get("info", {})),
+        )
+
+
+@dataclass
+class Metrics:
+    attempts: int
+    goal_attempts: int
+    successes: int
+    parts_at_start: int
+    success_rate: float
+    completion: float
+    action_efficiency: float
+    mpph: float
+    failures: dict[str, int]
+    actions: dict[str, int]
+    drop_rate: float
+    pull_rate: float
+    successful_pull_rate: float
+    motion_s: float
+    compute_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def _ratio(a: float, b: float) -> float:
+    return float(a) / float(b) if b > 0 else 0.0
+
+
+def compute_metrics(attempts: Iterable[AttemptRecord], parts_at_start: int) -> Metrics:
+    """Metrics of a set of attempts; ``parts_at_start`` summed over their episodes.
+
+    Zero goal attempts give a success rate of 0 (nothing was achieved), never a
+    division by zero.
+    """
+    records = list(attempts)
+    goal = [r for r in records if r.is_goal]
+    successes = sum(1 for r in records if r.success)
+    failures = {"A": 0, "B": 0}
+    for r in goal:
+        if r.kind is None or r.n_transported == 0:
+            failures["A"] += 1
+        elif r.n_transported > 1:
+            failures["B"] += 1
+    actions = {"pick": 0, "drop": 0, "pull": 0, "none": 0}
+    for r in records:
+        actions[r.kind or "none"] = actions.get(r.kind or "none", 0) + 1
+    pulls_ok = sum(1 for r in records if r.kind == "pull" and r.n_transported == 1)
+    motion = sum(r.duration_s for r in records)
+    compute = sum(r.compute_s for r in records)
+    hours = (motion + compute) / 3600.0
+    n = len(records)
+    return Metrics(
+        attempts=n,
+        goal_attempts=len(goal),
+        successes=successes,
+        parts_at_start=parts_at_start,
+        success_rate=_ratio(successes, len(goal)),
+        completion=min(_ratio(successes, parts_at_start), 1.0),
+        action_efficiency=_ratio(successes, n),
+        mpph=_ratio(successes, hours),
+        failures=failures,
+        actions=actions,
+        drop_rate=_ratio(actions["drop"], n),
+        pull_rate=_ratio(actions["pull"], n),
+        successful_pull_rate=_ratio(pulls_ok, n),
+        motion_s=motion,
+        compute_s=compute,
+    )

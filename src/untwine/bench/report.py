@@ -1,0 +1,178 @@
+"""Tables in the thesis's layout (rows policies, columns shapes, seen / unseen
+averages) with the thesis's figures beside ours, as a terminal table, Markdown
+and a bar chart."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from rich.table import Table
+
+from untwine.bench.thesis import thesis_value
+
+METRICS = {
+    "replenish": ["success_rate"],
+    "empty": ["success_rate", "completion", "action_efficiency", "mpph"],
+}
+TITLES = {
+    "success_rate": "Success rate (%)",
+    "completion": "Completion (%)",
+    "action_efficiency": "Action efficiency (%)",
+    "mpph": "Mean picks per hour",
+    "drop_rate": "Dropping rate (%)",
+    "pull_rate": "Pulling rate (%)",
+}
+
+
+def _shape_group(shape: str) -> str:
+    from untwine.errors import UntwineError
+    from untwine.sim.parts import get_shape
+
+    try:
+        tags = get_shape(shape).tags
+    except UntwineError:  # user part files count as unseen
+        return "unseen"
+    return "unseen" if "unseen" in tags else "seen"
+
+
+def grid(rows: list[dict[str, Any]], task: str, metric: str) -> tuple[list[str], list[str], dict]:
+    """(policies, columns, {(policy, column): (ours, thesis)}) for one metric."""
+    rows = [r for r in rows if r["task"] == task]
+    policies = list(dict.fromkeys(r["policy"] for r in rows))
+    shapes = list(dict.fromkeys(r["shape"] for r in rows))
+    groups = {s: _shape_group(s) for s in shapes}
+    ordered = [s for s in shapes if groups[s] == "seen"] + [
+        s for s in shapes if groups[s] == "unseen"
+    ]
+    columns = list(ordered)
+    for g in ("seen", "unseen"):
+        if any(groups[s] == g for s in shapes):
+            columns.append(f"{g} avg")
+    scale = 1.0 if metric == "mpph" else 100.0
+    cells: dict[tuple[str, str], tuple[float | None, float | None]] = {}
+    for p in policies:
+        for s in ordered:
+            r = next((x for x in rows if x["policy"] == p and x["shape"] == s), None)
+            ours = None if r is None or r["episodes"] == 0 else r[metric] * scale
+            cells[(p, s)] = (ours, thesis_value(task, metric, p, Path(s).stem))
+        for g in ("seen", "unseen"):
+            vals = [cells[(p, s)][0] for s in ordered if groups[s] == g]
+            vals = [v for v in vals if v is not None]
+            if any(groups[s] == g for s in shapes):
+                avg = sum(vals) / len(vals) if vals else None
+                cells[(p, f"{g} avg")] = (avg, thesis_value(task, metric, p, g))
+    return policies, columns, cells
+
+
+def _fmt(ours: float | None, thesis: float | None, metric: str) -> str:
+    digits = 0 if metric == "mpph" else 1
+    a = "-" if ours is None else f"{ours:.{digits}f}"
+    return a if thesis is None else f"{a} ({thesis:.{digits}f})"
+
+
+def rich_tables(rows: list[dict[str, Any]], task: str) -> list[Table]:
+    out = []
+    for metric in METRICS[task]:
+        policies, columns, cells = grid(rows, task, metric)
+        t = Table(title=f"{task}: {TITLES[metric]} - ours (thesis)")
+        t.add_column("policy")
+        for c in columns:
+            t.add_column(c, justify="right")
+        for p in policies:
+            t.add_row(p, *(_fmt(*cells.get((p, c), (None, None)), metric) for c in columns))
+        out.append(t)
+    failures = Table(title=f"{task}: failure modes and actions (counts)")
+    for c in ("policy", "shape", "attempts", "A", "B", "picks", "drops", "pulls"):
+        failures.add_column(c, justify="right")
+    for r in rows:
+        if r["task"] == task:
+            failures.add_row(
+                r["policy"],
+                r["shape"],
+                str(r["attempts"]),
+                str(r["failures"]["A"]),
+                str(r["failures"]["B"]),
+                str(r["actions"]["pick"]),
+                str(r["actions"]["drop"]),
+                str(r["actions"]["pull"]),
+            )
+    out.append(failures)
+    return out
+
+
+def markdown(rows: list[dict[str, Any]], task: str) -> str:
+    lines = []
+    for metric in METRICS[task]:
+        policies, columns, cells = grid(rows, task, metric)
+        lines.append(f"### {task}: {TITLES[metric]} - ours (thesis)\n")
+        lines.append("| policy | " + " | ".join(columns) + " |")
+        lines.append("|---" * (len(columns) + 1) + "|")
+        for p in policies:
+            vals = [_fmt(*cells.get((p, c), (None, None)), metric) for c in columns]
+            lines.append(f"| {p} | " + " | ".join(vals) + " |")
+        lines.append("")
+    lines.append(f"### {task}: failure modes and actions\n")
+    lines.append("| policy | shape | attempts | A | B | picks | drops | pulls |")
+    lines.append("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        if r["task"] == task:
+            lines.append(
+                f"| {r['policy']} | {r['shape']} | {r['attempts']} | "
+                f"{r['failures']['A']} | {r['failures']['B']} | {r['actions']['pick']} "
+                f"| {r['actions']['drop']} | {r['actions']['pull']} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def bar_chart(rows: list[dict[str, Any]], task: str, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    metrics = [m for m in METRICS[task] if m != "mpph"]
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 4), squeeze=False)
+    for ax, metric in zip(axes[0], metrics, strict=True):
+        policies, columns, cells = grid(rows, task, metric)
+        x = np.arange(len(columns))
+        width = 0.8 / max(len(policies), 1)
+        for i, p in enumerate(policies):
+            vals = [cells.get((p, c), (None, None))[0] or 0.0 for c in columns]
+            ax.bar(x + i * width - 0.4 + width / 2, vals, width, label=p)
+        ax.set_xticks(x, [Path(c).stem for c in columns], rotation=30, ha="right")
+        ax.set_ylim(0, 100)
+        ax.set_title(TITLES[metric])
+        ax.grid(axis="y", alpha=0.3)
+    axes[0][0].legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_report(doc: dict[str, Any], folder: Path) -> Path:
+    """A folder with the tables as Markdown, a bar chart per task and the pictures."""
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = doc["results"]
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    parts = [
+        "# untwine benchmark\n",
+        "Figures in parentheses are the thesis's own (table 3.3 for replenish, "
+        "table 3.4 for empty; the latter are real-robot results).\n",
+    ]
+    for task in tasks:
+        parts.append(markdown(rows, task))
+        chart = bar_chart(rows, task, folder / f"{task}.png")
+        parts.append(f"![{task}]({chart.name})\n")
+    pics = sorted((folder / "pictures").glob("*.png")) if (folder / "pictures").is_dir() else []
+    if pics:
+        parts.append("## Sample attempts\n")
+        parts.extend(f"![{p.stem}](pictures/{p.name})\n" for p in pics)
+    parts.append("## Configuration\n")
+    cfg = {k: v for k, v in doc["config"].items() if k != "episodes"}
+    parts.append("```\n" + "\n".join(f"{k}: {v}" for k, v in cfg.items()) + "\n```\n")
+    (folder / "README.md").write_text("\n".join(parts))
+    return folder / "README.md"

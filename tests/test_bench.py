@@ -1,0 +1,199 @@
+"""The benchmark runner: same seeds, same results on every backend; interrupt and resume."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from untwine.bench.commands import plan
+from untwine.bench.runner import BenchRun, execute, load_run, write_json
+from untwine.cli import main
+
+
+def _args(**kw) -> argparse.Namespace:
+    base = dict(
+        task="empty",
+        policy=["fge", "random"],
+        shapes="u_bolt",
+        lift="weld",
+        episodes=1,
+        parts=3,
+        attempts=2,
+        seed=4,
+        workers=1,
+        backend="local",
+        ray_address=None,
+        json_out=None,
+        report=None,
+        resume=None,
+    )
+    base.update(kw)
+    return argparse.Namespace(**base)
+
+
+def _fingerprint(run: BenchRun) -> dict:
+    out = {}
+    for key, e in sorted(run.episodes.items()):
+        assert e["valid"], e["error"]
+        out[key] = [
+            (
+                a["kind"],
+                a["n_transported"],
+                tuple(a["moved"]),
+                None
+                if a["grasp"] is None
+                else (round(a["grasp"]["u"], 3), round(a["grasp"]["v"], 3)),
+            )
+            for a in e["attempts"]
+        ]
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference() -> dict:
+    run = plan(_args())
+    execute(run, workers=1)
+    return _fingerprint(run)
+
+
+def test_same_bins_for_every_policy() -> None:
+    run = plan(_args())
+    seeds = {s.policy: s.seed for s in run.specs}
+    assert seeds["fge"] == seeds["random"]
+
+
+def test_two_workers_match_one(reference: dict) -> None:
+    run = plan(_args())
+    execute(run, workers=2)
+    assert _fingerprint(run) == reference
+
+
+def test_ray_backend_matches_local(reference: dict) -> None:
+    pytest.importorskip("ray")
+    run = plan(_args())
+    execute(run, backend="ray")
+    assert _fingerprint(run) == reference
+
+
+def test_resume_runs_only_what_is_missing(tmp_path: Path, reference: dict) -> None:
+    run = plan(_args())
+    first = run.specs[0]
+    partial = BenchRun(run.config, [first])
+    execute(partial, workers=1)
+    doc = BenchRun(run.config, run.specs, dict(partial.episodes)).document()
+    assert doc["complete"] is False
+    write_json(tmp_path / "log.json", doc)
+    resumed = load_run(tmp_path / "log.json")
+    assert [s.key for s in resumed.missing] == [s.key for s in run.specs[1:]]
+    ran: list[str] = []
+    execute(resumed, workers=1, on_done=lambda r: ran.append(r["key"]))
+    assert ran == [s.key for s in run.specs[1:]]
+    assert _fingerprint(resumed) == reference
+
+
+def test_json_shape_and_report(tmp_path: Path) -> None:
+    out = tmp_path / "b.json"
+    rc = main(
+        [
+            "bench",
+            "--task",
+            "replenish",
+            "--policy",
+            "fge",
+            "--shapes",
+            "u_bolt",
+            "--parts",
+            "4",
+            "--attempts",
+            "2",
+            "--lift",
+            "weld",
+            "--workers",
+            "1",
+            "--json",
+            str(out),
+            "--report",
+            str(tmp_path / "rep"),
+        ]
+    )
+    assert rc == 0
+    doc = json.loads(out.read_text())
+    (row,) = doc["results"]
+    for key in (
+        "policy",
+        "task",
+        "shape",
+        "success_rate",
+        "completion",
+        "action_efficiency",
+        "mpph",
+    ):
+        assert key in row
+    assert set(row["failures"]) == {"A", "B"}
+    assert 0.0 <= row["success_rate"] <= 1.0
+    assert len(doc["attempts"]) == 2 and doc["config"]["lift"] == "weld"
+    assert (tmp_path / "rep" / "README.md").exists() and (
+        tmp_path / "rep" / "replenish.png"
+    ).exists()
+    assert list((tmp_path / "rep" / "pictures").glob("*.png"))
+
+
+def test_bad_arguments_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "--task", "empty", "--policy", "nope"]) == 2
+    assert "known policies" in capsys.readouterr().err
+    assert main(["bench", "--task", "empty", "--shapes", "no_such_shape"]) == 2
+    assert main(["bench", "--resume", "/nonexistent/log.json"]) == 2
+    assert main(["bench"]) == 2
+
+
+def test_ctrl_c_keeps_finished_episodes_and_resume_finishes(tmp_path: Path) -> None:
+    out = tmp_path / "run.json"
+    cmd = [
+        sys.executable,
+        "-m",
+        "untwine.cli",
+        "bench",
+        "--task",
+        "empty",
+        "--policy",
+        "fge",
+        "--shapes",
+        "u_bolt,s_hook,c_ring",
+        "--parts",
+        "3",
+        "--attempts",
+        "2",
+        "--lift",
+        "weld",
+        "--workers",
+        "1",
+        "--json",
+        str(out),
+    ]
+    env = dict(os.environ, MUJOCO_GL="egl")
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if out.exists() and json.loads(out.read_text())["episodes"]:
+            break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    doc = json.loads(out.read_text())
+    if proc.returncode == 0:  # it finished before the signal arrived
+        assert doc["complete"]
+        return
+    assert proc.returncode == 130, err
+    assert "--resume" in err
+    assert 1 <= len(doc["episodes"]) < 3 and not doc["complete"]
+    assert main(["bench", "--resume", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["complete"] and len(doc["episodes"]) == 3
