@@ -23,8 +23,6 @@ COMMANDS: dict[str, str] = {
     "sim": "untwine.sim.commands",
     "view": "untwine.sim.commands",
     "bench": "untwine.bench.commands",
-    "collect": "untwine.oracle.commands",
-    "data": "untwine.oracle.commands",
     "demo": "untwine.bench.commands",
 }
 
