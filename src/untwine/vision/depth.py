@@ -277,6 +277,14 @@ class DepthFrame:
         meta["floor_depth"] = float(floor_depth)
         return DepthFrame(data=h, pixel_size=float(ps), meta=meta)
 
+    @property
+    def knows_world(self) -> bool:
+        """Whether pixels map to world coordinates (height maps, posed cameras)."""
+        src = self.meta.get("source")
+        if isinstance(src, DepthFrame):
+            return src.pose is not None
+        return self.intrinsics is None or self.pose is not None
+
     def grasp_to_world(self, u: float, v: float, height: float) -> np.ndarray:
         """World position of a grasp found on this height map at pixel (u, v)."""
         src = self.meta.get("source")

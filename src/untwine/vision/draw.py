@@ -137,9 +137,12 @@ def overlay(
 def save_png(image: np.ndarray, path: str | Path) -> Path:
     """Write an RGB image, creating the folder; a clear error if that is impossible."""
     path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        Image.fromarray(image).save(path)
+        Image.fromarray(image).save(tmp, format="PNG")
+        tmp.replace(path)  # an existing picture is replaced whole or not at all
     except (OSError, ValueError) as exc:
+        tmp.unlink(missing_ok=True) if tmp.parent.is_dir() else None
         raise UntwineError(f"cannot write {path}: {exc}") from None
     return path

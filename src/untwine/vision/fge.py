@@ -462,7 +462,7 @@ def grasps_from_maps(
         # work pixel centre -> input pixel centre
         u = (col + 0.5) / scale - 0.5
         v = (row + 0.5) / scale - 0.5
-        pos = hm.grasp_to_world(u, v, level)
+        pos = hm.grasp_to_world(u, v, level) if hm.knows_world else None
         grasps.append(
             Grasp(
                 float(u),
@@ -471,9 +471,9 @@ def grasps_from_maps(
                 width,
                 level,
                 float(s[row, col]),
-                tuple(float(x) for x in pos),
+                None if pos is None else tuple(float(x) for x in pos),  # type: ignore[arg-type]
             )
-        )  # type: ignore[arg-type]
+        )
     return grasps
 
 
