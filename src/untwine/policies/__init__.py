@@ -37,6 +37,12 @@ def _load_builtin() -> None:
     # importing the modules registers their policies
     from untwine.policies import analytic  # noqa: F401
 
+    try:  # the full-state supervisor (needs numpy/opencv only; acts on a simulated cell)
+        from untwine.oracle import policy as _oracle  # noqa: F401
+    except ImportError as exc:  # pragma: no cover - a partial install
+        if "untwine.oracle" not in str(exc):
+            raise
+
 
 def policy_names() -> list[str]:
     _load_builtin()
