@@ -28,26 +28,36 @@ def _rod(angle: float, size: int = 120, pixel_size: float = 0.001) -> DepthFrame
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_fast_matches_reference(seed: int) -> None:
-    """Tolerance: the templates are rasterised differently (rotated rectangles vs the
-    Minkowski sum of two digital lines), so the graspable sets may differ on template
-    borders: at least 97% of pixels agree on graspability, fingertip heights agree (90%
-    exactly, 95% within one step of the sweep), and the fast top grasp scores within 10% of
-    its fast score on the reference map."""
+    """Exact agreement away from the border (a template's reach), where the chained
+    dilations of the fast version see fewer pixels than the correlation."""
     frame, _ = random_scene(seed, n_parts=5, size=(128, 128), pixel_size=0.001)
     fast, _, _ = fge.graspability(frame, config=CFG)
     ref, _, _ = fge.graspability_reference(frame, config=CFG)
-    agree = np.mean((fast.score > 0) == (ref.score > 0))
-    assert agree >= 0.97, agree
     np.testing.assert_array_equal(fast.levels, ref.levels)
-    top = fge.grasps_from_maps(fast, frame, 1.0, config=CFG)[0]
-    r, c = int(round(top.v)), int(round(top.u))
-    assert ref.score[r, c] >= 0.9 * fast.score[r, c]
-    # where both pick the same orientation they pick the same fingertip height
-    both = (fast.score > 0) & (ref.score > 0) & (fast.orientation == ref.orientation)
-    dl = np.abs(fast.level[both] - ref.level[both])
-    step = float(fast.levels[0] - fast.levels[1])
-    assert np.mean(dl < 1e-6) > 0.90
-    assert np.mean(dl < step + 1e-6) > 0.95
+    reach = int(np.ceil((GripperModel().footprint / 2) / 0.001)) + 1
+    inner = (slice(reach, -reach), slice(reach, -reach))
+    np.testing.assert_array_equal(fast.score[inner] > 0, ref.score[inner] > 0)
+    np.testing.assert_allclose(fast.score[inner], ref.score[inner], atol=1e-5)
+    np.testing.assert_allclose(fast.level[inner], ref.level[inner], atol=1e-7)
+
+
+@pytest.mark.parametrize("yaw", list(np.arange(8) * np.pi / 8))
+def test_digital_templates_cover_the_rotated_rectangles(yaw: float) -> None:
+    """The digital templates contain (almost all of) the ideal rotated rectangles, so
+    the fast detector never misses material that the paper's templates would see."""
+    g = fge._PixelGripper.of(GripperModel(), 0.001)
+    t = fge.templates(yaw, g)
+    r = 40
+    contact = fge._mask(t.contact, r)
+    ideal = fge.rect_mask(yaw, 0.0, g.opening - 1, g.width - 1, r)
+    assert not (ideal & ~contact).any()
+    assert (contact & ideal).sum() / (contact | ideal).sum() > 0.85
+    fingers = fge._mask(t.fingers, r)
+    ideal = fge.rect_mask(yaw, g.finger_centre, g.thickness - 1, g.width - 1, r) | fge.rect_mask(
+        yaw, -g.finger_centre, g.thickness - 1, g.width - 1, r
+    )
+    assert (ideal & ~fingers).sum() <= 0.02 * ideal.sum()
+    assert (fingers & ideal).sum() / (fingers | ideal).sum() > 0.55
 
 
 @pytest.mark.parametrize("angle", [0.0, 0.4, 1.2, 2.0])

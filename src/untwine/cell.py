@@ -126,13 +126,13 @@ class Action:
         hmap: DepthFrame,
         kind: ActionKind = "pick",
         bin: str = "main",
-        margin: float = 0.004,
+        margin: float = 0.0,
         **params: Any,
     ) -> Action:
         """Build an action from a perceived grasp and the height map it was found on.
 
         ``hmap.grasp_to_world(u, v, height)`` gives the world grasp point;
-        ``margin`` widens the perceived opening so the jaws clear the part.
+        ``margin`` widens the perceived opening (FGE's width already has clearance).
         """
         p = np.asarray(hmap.grasp_to_world(grasp.u, grasp.v, grasp.height), dtype=np.float64)
         width = params.pop("width", float(grasp.width) + 2.0 * margin)

@@ -31,9 +31,17 @@ def observe_bin(cell: SimCell, bin: str = "main", with_mask: bool = True) -> Obs
     x0, y0 = int(cols[0]), int(rows[0])
     w, h = int(cols[-1] - x0 + 1), int(rows[-1] - y0 + 1)
     crop = frame.crop(x0, y0, w, h)
+    floor_depth = float(crop.pose[2, 3]) if crop.pose is not None else None
+    if floor_depth is not None:
+        # the camera sees the inner faces of the walls as ramps; they are solid from the
+        # floor to the rim, and that is what grasp planning must avoid
+        outside = ~bin_interior_mask(cell.cfg, crop, bin, margin=0.0)
+        rim = floor_depth - cell.cfg.bin(bin).inner[2]
+        data = crop.data.copy()
+        data[outside] = np.minimum(np.nan_to_num(data[outside], nan=rim), rim)
+        crop = crop.replace(data=data)
     roi = bin_interior_mask(cell.cfg, crop, bin, margin=ROI_MARGIN)
     mask = None if full.mask is None else full.mask[y0 : y0 + h, x0 : x0 + w].copy()
-    floor_depth = float(crop.pose[2, 3]) if crop.pose is not None else None
     return Observation(frame=crop, mask=mask, bin=bin, roi=roi, floor_depth=floor_depth)
 
 

@@ -15,15 +15,21 @@ The method, on a height map above the bin floor:
 
 Two implementations share the sweep and the peak picking:
 
-* :func:`graspability_reference` applies rasterised rotated templates by
-  explicit binary correlation for every orientation and height, exactly as
-  the paper describes it (slow, obviously correct);
-* :func:`graspability` (used everywhere) uses that "template meets material
+* :func:`graspability_reference` applies the templates by explicit binary
+  correlation for every orientation and every height of the sweep, exactly
+  as the paper describes it (slow, obviously correct);
+* :func:`graspability` (used everywhere) uses that "a template meets material
   above h" is the same as "the grey-level dilation of the height map by the
   template exceeds h". One dilation per template and orientation then serves
-  every height of the sweep, and each rotated rectangle is dilated as the
-  Minkowski sum of two digital line segments. The two agree to within the
-  rasterisation of the templates (tests/test_fge.py states the tolerance).
+  every height of the sweep, and each template is dilated as a chain of small
+  factors (a digital line along the jaw, one along the closing direction, the
+  two finger offsets) whose Minkowski sum it is by construction.
+
+Both use the same templates (:func:`templates`), so they agree exactly away
+from the image border (within a template's reach of the border the chained
+dilation ignores pixels outside the image at each step); tests/test_fge.py
+holds them together and checks that the digital templates cover the ideal
+rotated rectangles.
 """
 
 from __future__ import annotations
@@ -47,12 +53,13 @@ class FGEConfig:
 
     n_orientations: int = 8
     """Gripper orientations over a half turn (8: every 22.5 degrees)."""
-    threshold_step: float = 0.002
+    threshold_step: float = 0.0015
     """Spacing of the fingertip heights of the sweep."""
     max_thresholds: int = 24
     """At most this many heights; the step widens for tall piles."""
-    min_contact: float = 0.002
-    """Material must rise this far above the fingertips between the jaws."""
+    min_contact: float = 0.003
+    """Material must rise this far above the fingertips between the jaws (about the
+    radius of a 6 mm rod: shallower pinches squeeze a round part out of the jaws)."""
     floor_margin: float = 0.0005
     """Fingertips stay at least this far above the bin floor."""
     work_pixel_size: float | None = 0.001
@@ -125,7 +132,14 @@ def _axes(yaw: float) -> tuple[np.ndarray, np.ndarray]:
     return closing, jaw
 
 
-def _rect_mask(yaw: float, centre: float, length: float, width: float, radius: int) -> np.ndarray:
+def _mask(points: np.ndarray, radius: int) -> np.ndarray:
+    """A (2r+1, 2r+1) bool template indexed [dv + r, du + r] from offsets (du, dv)."""
+    m = np.zeros((2 * radius + 1, 2 * radius + 1), bool)
+    m[points[:, 1] + radius, points[:, 0] + radius] = True
+    return m
+
+
+def rect_mask(yaw: float, centre: float, length: float, width: float, radius: int) -> np.ndarray:
     """Pixels whose centres lie in a rotated rectangle (pixel units).
 
     The rectangle spans ``centre +- length/2`` along the closing direction and
@@ -141,29 +155,71 @@ def _rect_mask(yaw: float, centre: float, length: float, width: float, radius: i
     return (np.abs(a - centre) <= length / 2 + eps) & (np.abs(b) <= width / 2 + eps)
 
 
-def _line_kernel(direction: np.ndarray, length: float) -> np.ndarray:
-    """A digital line segment of ``length`` pixels centred on the anchor (uint8 kernel)."""
-    return _line_kernel_cached(float(direction[0]), float(direction[1]), float(length))
+def _line_points(direction: np.ndarray, length: float) -> np.ndarray:
+    """Offsets (n, 2) of a 4-connected digital line segment of ``length`` pixels centred on 0.
 
-
-@functools.lru_cache(maxsize=512)
-def _line_kernel_cached(dx: float, dy: float, length: float) -> np.ndarray:
-    direction = np.array([dx, dy])
+    4-connected (a diagonal step gets the pixel of its corner too) so that the
+    Minkowski sum of two such lines is a solid parallelogram without holes.
+    """
     n = max(int(np.ceil(length * 2)), 1)
     t = np.linspace(-length / 2, length / 2, n + 1) if length > 0 else np.zeros(1)
-    pts = np.unique(np.rint(np.outer(t, direction)).astype(int), axis=0)
-    r = int(np.abs(pts).max()) if len(pts) else 0
+    pts = np.rint(np.outer(t, direction)).astype(int)
+    corners = np.stack([pts[1:, 0], pts[:-1, 1]], axis=1)
+    return np.unique(np.concatenate([pts, corners]), axis=0)
+
+
+def _minkowski(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.unique((a[:, None, :] + b[None, :, :]).reshape(-1, 2), axis=0)
+
+
+def _kernel(points: np.ndarray) -> np.ndarray:
+    """A square uint8 kernel, anchor at its centre, with ones at the offsets (du, dv)."""
+    r = int(np.abs(points).max()) if len(points) else 0
     k = np.zeros((2 * r + 1, 2 * r + 1), np.uint8)
-    k[pts[:, 1] + r, pts[:, 0] + r] = 1
+    k[points[:, 1] + r, points[:, 0] + r] = 1
     return k
 
 
-def _points_kernel(offsets: np.ndarray) -> np.ndarray:
-    pts = np.rint(offsets).astype(int)
-    r = int(np.abs(pts).max())
-    k = np.zeros((2 * r + 1, 2 * r + 1), np.uint8)
-    k[pts[:, 1] + r, pts[:, 0] + r] = 1
-    return k
+@dataclass(frozen=True)
+class _Templates:
+    """The gripper's templates at one orientation, as factors of Minkowski sums.
+
+    contact = across (+) along;  fingers = across (+) finger (+) shifts.
+    ``across`` runs along the jaw (finger width), ``along`` along the closing
+    direction (the opening), ``finger`` is one finger's thickness, ``shifts``
+    the two finger centres. Both implementations use exactly these sets.
+    """
+
+    across: np.ndarray
+    along: np.ndarray
+    finger: np.ndarray
+    shifts: np.ndarray
+
+    @property
+    def contact(self) -> np.ndarray:
+        return _minkowski(self.across, self.along)
+
+    @property
+    def fingers(self) -> np.ndarray:
+        return _minkowski(_minkowski(self.across, self.finger), self.shifts)
+
+
+@functools.lru_cache(maxsize=256)
+def _templates_cached(
+    yaw: float, opening: float, thickness: float, width: float, finger_centre: float
+) -> _Templates:
+    closing, jaw = _axes(yaw)
+    shifts = np.rint(np.array([closing * finger_centre, -closing * finger_centre])).astype(int)
+    return _Templates(
+        _line_points(jaw, width - 1),
+        _line_points(closing, opening - 1),
+        _line_points(closing, thickness),
+        shifts,
+    )
+
+
+def templates(yaw: float, g: _PixelGripper) -> _Templates:
+    return _templates_cached(float(yaw), g.opening, g.thickness, g.width, g.finger_centre)
 
 
 @dataclass(frozen=True)
@@ -292,12 +348,10 @@ def graspability(
     t1 = time.perf_counter()
     if len(levels):
         for oi, yaw in enumerate(yaws):
-            closing, jaw = _axes(yaw)
-            across = cv2.dilate(height, _line_kernel(jaw, g.width - 1))
-            m_con = cv2.dilate(across, _line_kernel(closing, g.opening - 1))
-            finger = cv2.dilate(across, _line_kernel(closing, g.thickness - 1))
-            offs = np.array([closing * g.finger_centre, -closing * g.finger_centre])
-            m_fin = cv2.dilate(finger, _points_kernel(offs))
+            t = templates(yaw, g)
+            across = cv2.dilate(height, _kernel(t.across))
+            m_con = cv2.dilate(across, _kernel(t.along))
+            m_fin = cv2.dilate(cv2.dilate(across, _kernel(t.finger)), _kernel(t.shifts))
             m_all = np.maximum(m_con, m_fin)
             # fingertip heights h that work: lo <= h < hi; take the deepest level of the sweep
             lo = np.maximum(m_fin, m_all - np.float32(g.insertion))
@@ -335,12 +389,11 @@ def graspability_reference(
     best = np.zeros(height.shape, np.float32)
     arg_o = np.zeros(height.shape, np.int32)
     arg_l = np.zeros(height.shape, np.float32)
-    radius = int(np.ceil(np.hypot(g.opening / 2 + g.thickness, g.width / 2))) + 1
     for oi, yaw in enumerate(yaws):
-        contact = _rect_mask(yaw, 0.0, g.opening - 1, g.width - 1, radius)
-        fingers = _rect_mask(yaw, g.finger_centre, g.thickness - 1, g.width - 1, radius) | (
-            _rect_mask(yaw, -g.finger_centre, g.thickness - 1, g.width - 1, radius)
-        )
+        t = templates(yaw, g)
+        radius = int(max(np.abs(t.contact).max(), np.abs(t.fingers).max()))
+        contact = _mask(t.contact, radius)
+        fingers = _mask(t.fingers, radius)
         whole = contact | fingers
         b = np.zeros(height.shape, bool)
         deepest = np.zeros(height.shape, np.float32)
