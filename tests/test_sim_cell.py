@@ -103,6 +103,31 @@ def test_weld_pick_counts_one_and_empty_pick_is_A(cell: SimCell) -> None:
     assert miss.transported == [] and miss.failure == "A"
 
 
+def test_weld_lift_finds_the_part_beside_the_grasp_centre(cell: SimCell) -> None:
+    _spread(cell, ["u_bolt", "u_bolt", "u_bolt"])
+    a = skeleton_grasp(cell, 2)
+    off = cell.shapes[2].radius + 0.003  # the centre lies just beside the rod, on the floor
+    x, y = a.x + off * math.cos(a.yaw), a.y + off * math.sin(a.yaw)
+    assert cell.part_under(x, y) is None
+    hit = cell.part_between_jaws(x, y, a.yaw, width=2 * off + 0.004)
+    assert hit is not None and hit[0] == 2
+    assert cell.part_between_jaws(x, y, a.yaw, width=0.002) is None  # too narrow to reach it
+    out = cell.execute(Action("pick", x, y, 0.003, yaw=a.yaw, width=2 * off + 0.004, lift="weld"))
+    assert out.transported == [2]
+
+
+def test_return_parts_refills_the_main_bin(cell: SimCell) -> None:
+    cell.reset(["u_bolt:4"], seed=3)
+    cell.set_part_pose(1, (0.0, -0.27, 0.02))  # in the goal bin
+    cell.set_part_pose(3, (0.0, 0.27, 0.02))  # in the buffer bin
+    mujoco.mj_forward(cell.model, cell.data)
+    assert cell.part_locations().count("main") == 2
+    cell.return_parts([1, 3], settle_time=1.5)
+    assert cell.part_locations() == ["main"] * 4
+    with pytest.raises(UntwineError):
+        cell.return_parts([7])
+
+
 def test_part_alone_comes_up_alone_with_the_gripper(cell: SimCell) -> None:
     _spread(cell, ["u_bolt", "s_hook", "c_ring"])
     out = cell.execute(skeleton_grasp(cell, 1))

@@ -138,7 +138,7 @@ def _loop(spec: EpisodeSpec, cell: Any, policy: Any) -> list[dict[str, Any]]:
             rec = AttemptRecord(spec.key, index, None, 0, "A", 0.0, decision.compute_s, bin_name)
         else:
             if action.kind == "pick" and spec.lift == "weld":
-                action = _weld_action(action, obs, decision)
+                action = dataclasses.replace(action, lift="weld")
             outcome = cell.execute(action)
             if not outcome.valid:
                 raise PhysicsError("physics became invalid during the attempt")
@@ -163,37 +163,10 @@ def _loop(spec: EpisodeSpec, cell: Any, policy: Any) -> list[dict[str, Any]]:
         if spec.pictures:
             _picture(spec, rec, decision, shots)
         if spec.task == "replenish":
-            from untwine.sim.observe import return_parts
-
             away = [i for i, where in enumerate(cell.part_locations()) if where != "main"]
             if away:
-                return_parts(cell, away)
+                cell.return_parts(away)
     return records
-
-
-def _weld_action(action: Any, obs: Any, decision: Any) -> Any:
-    """Weld lift: the part between the jaws nearest the grasp centre is the target.
-
-    The thesis's simulator lifts "the grasping target at the output grasp
-    position"; a parallel-jaw grasp centre may fall just beside the part it
-    would close on, so the point lifted is the first part pixel along the
-    closing line, from the centre outwards (the centre itself when it is on a
-    part or when nothing is between the jaws).
-    """
-    import numpy as np
-
-    g = decision.grasp
-    if g is None or obs.mask is None or decision.height_map is None:
-        return dataclasses.replace(action, lift="weld")
-    hm = decision.height_map
-    c, s = np.cos(g.yaw), -np.sin(g.yaw)
-    half = 0.5 * g.width / hm.pixel_size
-    for t in sorted(np.arange(-half, half + 0.5, 0.5), key=abs):
-        u, v = int(round(g.u + t * c)), int(round(g.v + t * s))
-        if 0 <= v < obs.mask.shape[0] and 0 <= u < obs.mask.shape[1] and obs.mask[v, u] >= 0:
-            p = hm.grasp_to_world(u, v, float(hm.data[v, u]))
-            return dataclasses.replace(action, x=float(p[0]), y=float(p[1]), lift="weld")
-    return dataclasses.replace(action, lift="weld")
 
 
 def _picture(spec: EpisodeSpec, rec: AttemptRecord, decision: Any, shots: dict) -> None:

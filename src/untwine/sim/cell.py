@@ -179,32 +179,50 @@ class SimCell:
 
     def _drop_parts(self) -> None:
         """Random collision-free poses above the main bin, lowest free layer first."""
-        b = self.cfg.bin("main")
-        rng = self._rng
         for i in range(self.n_parts):  # park everything far away first
             self.set_part_pose(i, (5.0 + 0.3 * i, 5.0, 1.0))
         level = 0.0
-        for i, shape in enumerate(self.shapes):
-            r = shape.bounding_radius
-            hx = max(0.5 * b.inner[0] - r - 0.003, 0.0)
-            hy = max(0.5 * b.inner[1] - r - 0.003, 0.0)
-            z = max(level, r + 0.002)
-            placed = False
-            for attempt in range(400):
-                pos = (
-                    b.center[0] + rng.uniform(-hx, hx),
-                    b.center[1] + rng.uniform(-hy, hy),
-                    z,
-                )
-                self.set_part_pose(i, pos, _uniform_quat(rng))
-                if not self._part_collides(i):
-                    placed = True
-                    break
-                if attempt % 25 == 24:
-                    z += 0.015
-            if not placed:
-                raise UntwineError(f"could not place part {i} ({shape.name}) without collisions")
+        for i in range(self.n_parts):
+            z = self._place_part(i, level)
             level = max(level, z - 0.03)
+
+    def _place_part(self, i: int, level: float, bin: str = "main") -> float:
+        """Pose part ``i`` at random, collision-free, above ``bin`` from height ``level`` up.
+
+        Returns the height it was placed at (it rises 15 mm every 25 failed tries).
+        """
+        b = self.cfg.bin(bin)
+        rng = self._rng
+        shape = self.shapes[i]
+        r = shape.bounding_radius
+        hx = max(0.5 * b.inner[0] - r - 0.003, 0.0)
+        hy = max(0.5 * b.inner[1] - r - 0.003, 0.0)
+        z = max(level, r + 0.002)
+        for attempt in range(400):
+            pos = (b.center[0] + rng.uniform(-hx, hx), b.center[1] + rng.uniform(-hy, hy), z)
+            self.set_part_pose(i, pos, _uniform_quat(rng))
+            if not self._part_collides(i):
+                return z
+            if attempt % 25 == 24:
+                z += 0.015
+        raise UntwineError(f"could not place part {i} ({shape.name}) without collisions")
+
+    def return_parts(self, indices: Sequence[int], settle_time: float = 2.0) -> float:
+        """Drop parts ``indices`` back into the main bin from collision-free poses, then settle.
+
+        The replenish task calls this after every attempt so that every attempt faces a
+        full bin. Parts are placed above the pile (from 12 cm up, or higher where the pile
+        is in the way) in the order given; returns the simulated settling time.
+        """
+        if self.model is None or self.data is None:
+            raise UntwineError("the cell is empty: call reset(parts, seed) first")
+        for i in indices:
+            if not 0 <= i < self.n_parts:
+                raise UntwineError(f"no part {i}: the cell holds {self.n_parts}")
+            self.set_part_pose(i, (5.0 + 0.3 * i, 5.0, 1.0))  # out of the way while placing
+        for i in indices:
+            self._place_part(i, 0.12)
+        return self.settle(settle_time)
 
     def settle(self, max_time: float) -> float:
         """Simulate until every part is slower than ``settle_speed``; return the sim time."""
@@ -544,11 +562,14 @@ class SimCell:
         self._modelled += float(d.time - t0)
 
     # -------------------------------------------------------------- weld lift
-    def part_under(self, x: float, y: float) -> tuple[int, np.ndarray] | None:
+    def part_under(
+        self, x: float, y: float, forward: bool = True
+    ) -> tuple[int, np.ndarray] | None:
         """The part hit by a vertical ray down through (x, y), and the hit point."""
         m, d, idx = self.model, self.data, self.idx
         assert m is not None and d is not None and idx is not None
-        mujoco.mj_forward(m, d)
+        if forward:
+            mujoco.mj_forward(m, d)
         groups = np.zeros(6, dtype=np.uint8)
         groups[PART_GROUP] = 1
         gid = np.array([-1], dtype=np.int32)
@@ -560,12 +581,34 @@ class SimCell:
             return None
         return int(idx.geom_part[gid[0]]), np.array([x, y, top - dist])
 
+    def part_between_jaws(
+        self, x: float, y: float, yaw: float, width: float | None = None, step: float = 0.0005
+    ) -> tuple[int, np.ndarray] | None:
+        """The part a parallel-jaw grasp at (x, y, yaw) would close on, and the point hit.
+
+        The part right under the centre when there is one; otherwise vertical rays
+        along the closing line, from the centre outwards to ``width / 2`` on either
+        side (alternating), and the first part hit.
+        """
+        hit = self.part_under(x, y)
+        if hit is not None:
+            return hit
+        gm = self.cfg.gripper.model
+        half = 0.5 * (gm.max_opening if width is None else min(max(width, 0.0), gm.max_opening))
+        c, s = math.cos(yaw), math.sin(yaw)
+        for k in range(1, int(half / step) + 1):
+            for t in (k * step, -k * step):
+                hit = self.part_under(x + t * c, y + t * s, forward=False)
+                if hit is not None:
+                    return hit
+        return None
+
     def _weld_lift(self, a: Action) -> dict:
         m, d, idx = self.model, self.data, self.idx
         assert m is not None and d is not None and idx is not None
         gr = self.cfg.gripper
         b = self.cfg.bin(a.bin)
-        hit = self.part_under(a.x, a.y)
+        hit = self.part_between_jaws(a.x, a.y, a.yaw, a.width)
         self._modelled += self._approach_time(a.x, a.y, a.z, 0.0)
         if hit is None:
             self._modelled += 0.5

@@ -43,28 +43,3 @@ def observe_bin(cell: SimCell, bin: str = "main", with_mask: bool = True) -> Obs
     roi = bin_interior_mask(cell.cfg, crop, bin, margin=ROI_MARGIN)
     mask = None if full.mask is None else full.mask[y0 : y0 + h, x0 : x0 + w].copy()
     return Observation(frame=crop, mask=mask, bin=bin, roi=roi, floor_depth=floor_depth)
-
-
-def return_parts(cell: SimCell, indices: list[int], settle_time: float = 2.0) -> None:
-    """Drop parts back into the main bin from random collision-free poses, then settle.
-
-    The replenish task uses this after every attempt so the bin stays full.
-    """
-    from untwine.sim.cell import _uniform_quat
-
-    b = cell.cfg.bin("main")
-    rng = cell._rng
-    for i in indices:
-        shape = cell.shapes[i]
-        r = shape.bounding_radius
-        hx = max(0.5 * b.inner[0] - r - 0.003, 0.0)
-        hy = max(0.5 * b.inner[1] - r - 0.003, 0.0)
-        z = 0.12
-        for attempt in range(200):
-            pos = (b.center[0] + rng.uniform(-hx, hx), b.center[1] + rng.uniform(-hy, hy), z)
-            cell.set_part_pose(i, pos, _uniform_quat(rng))
-            if not cell._part_collides(i):
-                break
-            if attempt % 20 == 19:
-                z += 0.02
-    cell.settle(settle_time)
