@@ -24,6 +24,8 @@ COMMANDS: dict[str, str] = {
     "view": "untwine.sim.commands",
     "bench": "untwine.bench.commands",
     "demo": "untwine.bench.commands",
+    "collect": "untwine.oracle.commands",
+    "data": "untwine.oracle.commands",
 }
 
 

@@ -112,8 +112,13 @@ def execute(
     backend: str = "local",
     ray_address: str | None = None,
     on_done: Callable[[dict[str, Any]], None] | None = None,
+    fn: Callable[[Any], dict[str, Any]] = run_episode,
 ) -> None:
     """Run the missing episodes; ``on_done`` sees each result as it arrives.
+
+    ``fn`` runs one spec and returns its JSON-ready result with the spec's
+    ``key`` (default: a benchmark episode; data collection passes its own).
+    It must be a module-level function so that worker processes can import it.
 
     KeyboardInterrupt propagates after the finished episodes were handed to
     ``on_done``; episodes in flight are abandoned.
@@ -128,19 +133,22 @@ def execute(
             on_done(result)
 
     if backend == "ray":
-        _execute_ray(todo, ray_address, finish)
+        _execute_ray(todo, ray_address, finish, fn)
     elif backend == "local":
         if workers <= 1:
             for spec in todo:
-                finish(run_episode(spec))
+                finish(fn(spec))
         else:
-            _execute_pool(todo, workers, finish)
+            _execute_pool(todo, workers, finish, fn)
     else:
         raise UntwineError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
 
 
 def _execute_pool(
-    todo: list[EpisodeSpec], workers: int, finish: Callable[[dict[str, Any]], None]
+    todo: list[Any],
+    workers: int,
+    finish: Callable[[dict[str, Any]], None],
+    fn: Callable[[Any], dict[str, Any]] = run_episode,
 ) -> None:
     import multiprocessing as mp
 
@@ -149,7 +157,7 @@ def _execute_pool(
     pending: set[Future] = set()
     try:
         for spec in todo:
-            pending.add(pool.submit(run_episode, spec))
+            pending.add(pool.submit(fn, spec))
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for f in done:
@@ -165,7 +173,10 @@ def _execute_pool(
 
 
 def _execute_ray(
-    todo: list[EpisodeSpec], address: str | None, finish: Callable[[dict[str, Any]], None]
+    todo: list[Any],
+    address: str | None,
+    finish: Callable[[dict[str, Any]], None],
+    fn: Callable[[Any], dict[str, Any]] = run_episode,
 ) -> None:
     try:
         import ray
@@ -184,7 +195,7 @@ def _execute_ray(
             raise UntwineError(f"cannot reach the Ray cluster at {address}: {exc}") from None
         started = True
     try:
-        remote = ray.remote(num_cpus=1)(run_episode)
+        remote = ray.remote(num_cpus=1)(fn)
         refs = [remote.remote(s) for s in todo]
         while refs:
             ready, refs = ray.wait(refs, num_returns=1)

@@ -114,8 +114,14 @@ def _project(
 
 
 def _pair_crossings(
-    sa: np.ndarray, ea: np.ndarray, ha0: np.ndarray, ha1: np.ndarray,
-    sb: np.ndarray, eb: np.ndarray, hb0: np.ndarray, hb1: np.ndarray,
+    sa: np.ndarray,
+    ea: np.ndarray,
+    ha0: np.ndarray,
+    ha1: np.ndarray,
+    sb: np.ndarray,
+    eb: np.ndarray,
+    hb0: np.ndarray,
+    hb1: np.ndarray,
     same: bool,
 ) -> list[tuple[int, int, float, float, float, float]]:
     """Crossings between two sets of projected segments: (i, j, x, y, height_i, height_j)."""
@@ -264,9 +270,7 @@ def annotate(
         minus[c.under] += 1
     d = np.asarray(direction, dtype=np.float64)
     d = d / np.linalg.norm(d)
-    return Annotation(
-        (float(d[0]), float(d[1]), float(d[2])), ids, plus, minus, tuple(cs)
-    )
+    return Annotation((float(d[0]), float(d[1]), float(d[2])), ids, plus, minus, tuple(cs))
 
 
 def view_directions(n: int = 48, min_elevation: float = math.pi / 4) -> np.ndarray:

@@ -160,8 +160,9 @@ class OraclePolicy(Policy):
     ) -> tuple[int, Grasp] | None:
         best: tuple[tuple[int, float], int, Grasp] | None = None
         # parts that failed before go last (stable: the supervisor's order otherwise)
-        order = sorted(range(len(plan.candidates)), key=lambda i: self._fails.get(
-            plan.candidates[i], 0))
+        order = sorted(
+            range(len(plan.candidates)), key=lambda i: self._fails.get(plan.candidates[i], 0)
+        )
         for i in order:
             part = plan.candidates[i]
             grasps = part_grasps(maps, hmap, scale, (mask == part) & roi, self, self.fge)
@@ -180,8 +181,9 @@ class OraclePolicy(Policy):
         from untwine.errors import UntwineError
         from untwine.sim.cell import skeleton_grasp
 
-        order = sorted(range(len(plan.candidates)), key=lambda i: self._fails.get(
-            plan.candidates[i], 0))
+        order = sorted(
+            range(len(plan.candidates)), key=lambda i: self._fails.get(plan.candidates[i], 0)
+        )
         for i in order:
             part = plan.candidates[i]
             try:
@@ -190,8 +192,15 @@ class OraclePolicy(Policy):
                 continue
             if plan.kind == "pull":
                 a = Action(
-                    "pull", a.x, a.y, a.z, yaw=a.yaw, width=a.width, bin=obs.bin,
-                    pull_angle=plan.pull_angles[i], pull_distance=self.config.pull_distance,
+                    "pull",
+                    a.x,
+                    a.y,
+                    a.z,
+                    yaw=a.yaw,
+                    width=a.width,
+                    bin=obs.bin,
+                    pull_angle=plan.pull_angles[i],
+                    pull_distance=self.config.pull_distance,
                 )
             else:
                 a = Action("pick", a.x, a.y, a.z, yaw=a.yaw, width=a.width, bin=obs.bin)

@@ -1,0 +1,211 @@
+"""``untwine collect`` (Algorithm 1 data collection) and ``untwine data check|show``."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from untwine.errors import UntwineError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    c = sub.add_parser(
+        "collect",
+        help="collect PickNet/PullNet data with the full-state supervisor (Algorithm 1)",
+        description="Drop parts, let the algorithmic supervisor pick and pull, and label "
+        "every attempt that takes parts out (thesis 3.4). One shard per episode; "
+        "interrupt at any time and finish with --resume.",
+    )
+    c.add_argument(
+        "--shapes",
+        default="seen",
+        help="comma-separated shapes or part files, or 'seen' (the training shapes, default)",
+    )
+    c.add_argument("--parts", type=int, default=10, help="parts per drop (default 10)")
+    c.add_argument("--episodes", type=int, default=1, help="drops per shape")
+    c.add_argument("--out", type=Path, required=True, metavar="DIR")
+    c.add_argument("--workers", type=int, default=2)
+    c.add_argument("--backend", choices=("local", "ray"), default="local")
+    c.add_argument("--ray-address", default=None)
+    c.add_argument("--resume", action="store_true", help="finish the dataset in --out")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--size", type=int, default=256, help="sample side in pixels (default 256)")
+    c.add_argument("--lift", choices=("gripper", "weld"), default="gripper")
+    c.add_argument(
+        "--max-attempts",
+        type=int,
+        default=None,
+        help="attempts per drop at most (default 3 x parts)",
+    )
+    c.set_defaults(func=run_collect)
+
+    d = sub.add_parser("data", help="verify or draw a collected dataset")
+    dsub = d.add_subparsers(dest="data_command", metavar="ACTION", required=True)
+    ck = dsub.add_parser("check", help="verify every shard and the manifest, report counts")
+    ck.add_argument("dir", type=Path)
+    ck.set_defaults(func=run_check)
+    sh = dsub.add_parser("show", help="draw one sample with its labels")
+    sh.add_argument("dir", type=Path)
+    sh.add_argument("--index", type=int, default=0)
+    sh.add_argument(
+        "--kind",
+        choices=("any", "pick", "pull"),
+        default="any",
+        help="count only samples of this kind",
+    )
+    sh.add_argument("--out", type=Path, default=None, metavar="PNG")
+    sh.set_defaults(func=run_show)
+
+
+def _progress_run(col: Any, workers: int, backend: str, address: str | None) -> int:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from untwine.bench.runner import execute
+    from untwine.oracle.collect import collect_episode
+
+    console = Console(stderr=True)
+    todo = col.missing
+    with Progress(
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        "{task.fields[samples]} samples",
+        console=console,
+    ) as progress:
+        bar = progress.add_task(
+            "episodes",
+            total=len(col.specs),
+            completed=len(col.specs) - len(todo),
+            samples=col.totals()["samples"],
+        )
+
+        def done(result: dict) -> None:
+            if result.get("shard") is None:  # the shard could not be written: not finished
+                col.episodes.pop(result["key"], None)
+            col.write_manifest()
+            progress.update(bar, advance=1, samples=col.totals()["samples"])
+            if result.get("error"):
+                first = result["error"].splitlines()[0]
+                progress.console.print(f"[yellow]episode {result['key']} ended early: {first}")
+
+        try:
+            execute(col, workers, backend, address, on_done=done, fn=collect_episode)  # type: ignore[arg-type]
+        except KeyboardInterrupt:
+            progress.stop()
+            col.write_manifest()
+            console.print(
+                f"interrupted: {len(col.episodes)} of {len(col.specs)} episodes kept in "
+                f"{col.out}; finish with `untwine collect --out {col.out} --resume`"
+            )
+            return 130
+    return 0
+
+
+def run_collect(args: argparse.Namespace) -> int:
+    from untwine.bench.commands import resolve_shapes
+    from untwine.oracle.dataset import (
+        MANIFEST,
+        open_collection,
+        plan_collection,
+        remove_temporaries,
+    )
+
+    if args.workers < 1:
+        raise UntwineError(f"--workers must be at least 1, got {args.workers}")
+    out: Path = args.out
+    if args.resume:
+        col = open_collection(out)
+        removed = remove_temporaries(out)
+        if removed:
+            Console(stderr=True).print(f"removed {removed} temporary file(s) of interrupted writes")
+    else:
+        if (out / MANIFEST).exists():
+            raise UntwineError(f"{out} already holds a dataset: add --resume or choose a new --out")
+        shapes = resolve_shapes(args.shapes)
+        col = plan_collection(
+            out,
+            shapes,
+            args.parts,
+            args.episodes,
+            args.seed,
+            args.size,
+            args.lift,
+            args.max_attempts,
+        )
+        out.mkdir(parents=True, exist_ok=True)
+    col.config["workers"] = args.workers
+    col.config["backend"] = args.backend
+    col.write_manifest()
+    t0 = time.perf_counter()
+    rc = _progress_run(col, args.workers, args.backend, args.ray_address)
+    if rc:
+        return rc
+    wall = time.perf_counter() - t0
+    _print_counts(col.totals()["per_shape"], f"collected in {out}")
+    worker_s = sum(float(e.get("wall_s") or 0.0) for e in col.episodes.values())
+    n = col.totals()["samples"]
+    if worker_s > 0:
+        Console().print(
+            f"{n} samples, {len(col.episodes)} episodes; this run {wall:.0f} s wall; "
+            f"{3600 * n / worker_s:.0f} samples per core-hour (episode time)"
+        )
+    return 0
+
+
+def _print_counts(per_shape: dict[str, dict[str, int]], title: str) -> None:
+    table = Table(title=title)
+    for col in ("shape", "PickMap", "SepMap", "PullNet", "samples"):
+        table.add_column(col, justify="right")
+    tot = {"pick": 0, "sep": 0, "pull": 0}
+    for shape, c in per_shape.items():
+        table.add_row(shape, str(c["pick"]), str(c["sep"]), str(c["pull"]), str(sum(c.values())))
+        for k in tot:
+            tot[k] += c[k]
+    table.add_row(
+        "all", str(tot["pick"]), str(tot["sep"]), str(tot["pull"]), str(sum(tot.values()))
+    )
+    Console().print(table)
+
+
+def run_check(args: argparse.Namespace) -> int:
+    from untwine.oracle.dataset import check_dataset
+
+    rep = check_dataset(args.dir)
+    _print_counts(rep.per_shape, f"{args.dir}: {rep.shards} of {rep.planned} episodes")
+    console = Console()
+    for n in rep.notes:
+        console.print(f"note: {n}")
+    for p in rep.problems:
+        console.print(f"[red]problem: {p}")
+    if rep.ok:
+        console.print("ok: every shard and the manifest agree")
+        return 0
+    return 1
+
+
+def run_show(args: argparse.Namespace) -> int:
+    from untwine.oracle.dataset import draw_sample, load_sample, sample_index
+
+    items = sample_index(args.dir)
+    if args.kind != "any":
+        items = [it for it in items if it[1] == args.kind]
+    if not items:
+        raise UntwineError(
+            f"{args.dir}: no samples{'' if args.kind == 'any' else ' of ' + args.kind}"
+        )
+    if not 0 <= args.index < len(items):
+        raise UntwineError(f"--index must be in 0..{len(items) - 1}, got {args.index}")
+    path, kind, i = items[args.index]
+    sample = load_sample(path, kind, i)
+    out = args.out or (args.dir / f"sample-{args.index}.png")
+    draw_sample(sample, out)
+    Console().print(
+        f"{sample['label']} sample from {path.name} (attempt {sample['attempt']}): {out}"
+    )
+    return 0

@@ -1,0 +1,500 @@
+"""The dataset on disk: shards, manifest, resume, verification and pictures.
+
+Layout of a dataset folder::
+
+    manifest.json              config, code version, one entry per finished episode, totals
+    <shape>-<episode>.npz      one shard per episode (see untwine.oracle.collect)
+    .<name>.tmp-<pid>          a shard being written (never read; removed on resume)
+
+The shards are the truth: a shard exists under its final name only once it is
+complete, so a collector killed at any instant (even ``kill -9``) leaves at
+worst a hidden temporary file and a manifest one episode behind. ``resume``
+rebuilds the manifest from the shards, deletes temporary files and runs the
+episodes that have no shard, so no episode is done twice or skipped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import time
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from untwine.errors import UntwineError
+from untwine.oracle.collect import LABELS, CollectSpec
+
+MANIFEST = "manifest.json"
+FORMAT = "untwine-dataset"
+VERSION = 1
+PICK_KEYS = {
+    "pick_depth": np.float32,
+    "pick_maps": np.uint8,
+    "pick_pixel_size": np.float32,
+    "pick_attempt": np.int32,
+    "pick_part": np.int32,
+    "pick_label": np.uint8,
+    "pick_n_out": np.int32,
+}
+PULL_KEYS = {
+    "pull_depth": np.float32,
+    "pull_map": np.float16,
+    "pull_point": np.float32,
+    "pull_angle": np.float32,
+    "pull_image_angle": np.float32,
+    "pull_pixel_size": np.float32,
+    "pull_attempt": np.int32,
+    "pull_part": np.int32,
+}
+
+
+def code_version() -> dict[str, str | None]:
+    from untwine import __version__
+
+    commit = None
+    try:
+        root = Path(__file__).resolve().parents[3]
+        r = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+        commit = r.stdout.strip() or None if r.returncode == 0 else None
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return {"untwine": __version__, "commit": commit}
+
+
+@dataclass
+class Collection:
+    """A dataset being collected: its configuration, episodes, and the finished ones."""
+
+    out: Path
+    config: dict[str, Any]
+    specs: list[CollectSpec]
+    episodes: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @property
+    def missing(self) -> list[CollectSpec]:
+        return [s for s in self.specs if s.key not in self.episodes]
+
+    def totals(self) -> dict[str, Any]:
+        counts = dict.fromkeys(LABELS, 0)
+        per_shape: dict[str, dict[str, int]] = {}
+        for s in self.specs:
+            e = self.episodes.get(s.key)
+            if e is None:
+                continue
+            row = per_shape.setdefault(s.shape, dict.fromkeys(LABELS, 0))
+            for k in LABELS:
+                counts[k] += int(e["counts"][k])
+                row[k] += int(e["counts"][k])
+        return {"counts": counts, "per_shape": per_shape, "samples": sum(counts.values())}
+
+    def manifest(self) -> dict[str, Any]:
+        done = [s for s in self.specs if s.key in self.episodes]
+        eps = []
+        for s in done:
+            e = self.episodes[s.key]
+            eps.append(
+                {
+                    k: e.get(k)
+                    for k in (
+                        "key",
+                        "shard",
+                        "counts",
+                        "attempts",
+                        "parts_at_start",
+                        "valid",
+                        "error",
+                        "wall_s",
+                        "timing",
+                    )
+                }
+                | {"seed": s.seed}
+            )
+        t = self.totals()
+        return {
+            "format": FORMAT,
+            "version": VERSION,
+            "config": self.config,
+            "episodes": eps,
+            "counts": t["counts"],
+            "per_shape": t["per_shape"],
+            "samples": t["samples"],
+            "complete": not self.missing,
+            "updated": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        }
+
+    def write_manifest(self) -> None:
+        write_json_atomic(self.out / MANIFEST, self.manifest())
+
+
+def write_json_atomic(path: Path, doc: dict[str, Any]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "w") as f:
+            json.dump(doc, f, indent=1)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise UntwineError(f"cannot write {path}: {exc}") from None
+
+
+def plan_collection(
+    out: Path,
+    shapes: list[str],
+    n_parts: int,
+    episodes: int,
+    seed: int = 0,
+    size: int = 256,
+    lift: str = "gripper",
+    max_attempts: int | None = None,
+    sigma: float = 0.006,
+) -> Collection:
+    """The episodes of a new dataset (``episodes`` per shape), seeded like the benchmark."""
+    from untwine.bench.tasks import bin_seed
+    from untwine.sim.world import CellConfig
+
+    if not 1 <= n_parts <= 200:
+        raise UntwineError(f"--parts must be in 1..200, got {n_parts}")
+    if episodes < 1:
+        raise UntwineError(f"--episodes must be at least 1, got {episodes}")
+    if not 32 <= size <= 1024:
+        raise UntwineError(f"--size must be in 32..1024 pixels, got {size}")
+    if lift not in ("gripper", "weld"):
+        raise UntwineError(f"--lift must be gripper or weld, got {lift!r}")
+    attempts = 3 * n_parts if max_attempts is None else max_attempts
+    if attempts < 1:
+        raise UntwineError(f"--max-attempts must be at least 1, got {attempts}")
+    if not 0 < sigma < 0.1:
+        raise UntwineError(f"the PullMap sigma must be in (0, 0.1) m, got {sigma}")
+    specs = [
+        CollectSpec(
+            shape, ep, bin_seed(seed, shape, ep), n_parts, attempts, str(out), size, lift, sigma
+        )
+        for shape in shapes
+        for ep in range(episodes)
+    ]
+    config = {
+        "shapes": shapes,
+        "parts": n_parts,
+        "episodes_per_shape": episodes,
+        "seed": seed,
+        "size": size,
+        "lift": lift,
+        "max_attempts": attempts,
+        "sigma": sigma,
+        "max_idle": 5,
+        "supervisor": _supervisor_config(),
+        "cell": _jsonable(dataclasses.asdict(CellConfig())),
+        "code": code_version(),
+        "specs": [dataclasses.replace(s, out="").to_dict() for s in specs],
+    }
+    return Collection(Path(out), config, specs)
+
+
+def _supervisor_config() -> dict[str, Any]:
+    from untwine.oracle.supervisor import SupervisorConfig
+
+    return dataclasses.asdict(SupervisorConfig())
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+def shard_files(out: Path) -> list[Path]:
+    """Complete shards of a dataset (hidden temporary files are never listed)."""
+    return sorted(p for p in Path(out).glob("*.npz") if not p.name.startswith("."))
+
+
+def read_meta(path: Path) -> dict[str, Any]:
+    with np.load(path, allow_pickle=False) as z:
+        return json.loads(str(z["meta"][()]))
+
+
+def open_collection(out: Path) -> Collection:
+    """A dataset to resume: its manifest's config, episodes rebuilt from the shards."""
+    out = Path(out)
+    path = out / MANIFEST
+    try:
+        doc = json.loads(path.read_text())
+        if doc.get("format") != FORMAT:
+            raise KeyError("format")
+        config = doc["config"]
+        specs = [CollectSpec(**dict(s, out=str(out))) for s in config["specs"]]
+    except FileNotFoundError:
+        raise UntwineError(f"{out}: no {MANIFEST} to resume from") from None
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise UntwineError(f"{path}: not an untwine dataset manifest ({exc})") from None
+    col = Collection(out, config, specs)
+    listed = {e["key"]: e for e in doc.get("episodes", [])}
+    by_shard = {s.shard: s for s in specs}
+    for p in shard_files(out):
+        spec = by_shard.get(p.name)
+        if spec is None:
+            continue
+        e = listed.get(spec.key)
+        if e is None or e.get("shard") != p.name:
+            try:
+                e = read_meta(p)
+            except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+                raise UntwineError(f"{p}: unreadable shard ({exc}); delete it to redo") from None
+        col.episodes[spec.key] = e
+    return col
+
+
+def remove_temporaries(out: Path) -> int:
+    n = 0
+    for p in Path(out).glob(".*.tmp-*"):
+        try:
+            p.unlink()
+            n += 1
+        except OSError:
+            pass
+    return n
+
+
+# ------------------------------------------------------------------ checking
+@dataclass
+class CheckReport:
+    shards: int = 0
+    counts: dict[str, int] = field(default_factory=lambda: dict.fromkeys(LABELS, 0))
+    per_shape: dict[str, dict[str, int]] = field(default_factory=dict)
+    problems: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    planned: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def check_shard(path: Path, size: int | None = None) -> tuple[dict[str, Any], dict[str, int]]:
+    """Verify one shard's arrays against its metadata; returns (meta, counts)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            names = set(z.files)
+            missing = ({"meta"} | set(PICK_KEYS) | set(PULL_KEYS)) - names
+            if missing:
+                raise ValueError(f"missing arrays {sorted(missing)}")
+            meta = json.loads(str(z["meta"][()]))
+            arrays = {k: z[k] for k in (*PICK_KEYS, *PULL_KEYS)}
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
+        raise UntwineError(f"{path.name}: unreadable ({exc})") from None
+    for k, dt in (PICK_KEYS | PULL_KEYS).items():
+        if arrays[k].dtype != dt:
+            raise UntwineError(f"{path.name}: {k} is {arrays[k].dtype}, expected {np.dtype(dt)}")
+    n, m = len(arrays["pick_depth"]), len(arrays["pull_depth"])
+    s = size or (arrays["pick_depth"].shape[-1] if n else arrays["pull_depth"].shape[-1])
+    shapes = {
+        "pick_depth": (n, s, s),
+        "pick_maps": (n, 2, s, s),
+        "pull_depth": (m, s, s),
+        "pull_map": (m, s, s),
+        "pull_point": (m, 2),
+    }
+    for k, shp in shapes.items():
+        if arrays[k].shape != shp:
+            raise UntwineError(f"{path.name}: {k} has shape {arrays[k].shape}, expected {shp}")
+    for k in PICK_KEYS:
+        if len(arrays[k]) != n:
+            raise UntwineError(f"{path.name}: {k} holds {len(arrays[k])} entries, not {n}")
+    for k in PULL_KEYS:
+        if len(arrays[k]) != m:
+            raise UntwineError(f"{path.name}: {k} holds {len(arrays[k])} entries, not {m}")
+    for k in ("pick_depth", "pull_depth"):
+        a = arrays[k]
+        if a.size and (not np.all(np.isfinite(a)) or a.min() < 0 or a.max() > 1.0):
+            raise UntwineError(f"{path.name}: {k} is not a height map in [0, 1] m")
+    maps = arrays["pick_maps"]
+    if maps.size and maps.max() > 1:
+        raise UntwineError(f"{path.name}: pick_maps must be 0/1")
+    labels = arrays["pick_label"]
+    for i in range(n):
+        on = maps[i].reshape(2, -1).any(axis=1)
+        if labels[i] not in (0, 1) or on[1 - labels[i]] or not on[labels[i]]:
+            raise UntwineError(f"{path.name}: pick sample {i} has inconsistent maps/label")
+    pm = arrays["pull_map"].astype(np.float32)
+    if pm.size and (not np.all(np.isfinite(pm)) or pm.min() < 0 or pm.max() > 1.0):
+        raise UntwineError(f"{path.name}: pull_map must lie in [0, 1]")
+    counts = {"pick": int((labels == 0).sum()), "sep": int((labels == 1).sum()), "pull": m}
+    if meta.get("counts") != counts:
+        raise UntwineError(
+            f"{path.name}: holds {counts} but its metadata says {meta.get('counts')}"
+        )
+    if meta.get("shard") != path.name:
+        raise UntwineError(f"{path.name}: metadata names another shard ({meta.get('shard')})")
+    return meta, counts
+
+
+def check_dataset(out: Path) -> CheckReport:
+    """Verify every shard and the manifest; report the counts."""
+    out = Path(out)
+    rep = CheckReport()
+    try:
+        doc = json.loads((out / MANIFEST).read_text())
+    except FileNotFoundError:
+        raise UntwineError(f"{out}: no {MANIFEST} (not a dataset folder)") from None
+    except json.JSONDecodeError as exc:
+        raise UntwineError(f"{out / MANIFEST}: broken JSON ({exc})") from None
+    if doc.get("format") != FORMAT:
+        raise UntwineError(f"{out / MANIFEST}: not an untwine dataset manifest")
+    config = doc.get("config", {})
+    size = config.get("size")
+    specs = {CollectSpec(**dict(s, out=str(out))).shard: s for s in config.get("specs", [])}
+    rep.planned = len(specs)
+    listed = {e["shard"]: e for e in doc.get("episodes", []) if e.get("shard")}
+    seen_keys: set[str] = set()
+    for p in shard_files(out):
+        try:
+            meta, counts = check_shard(p, size)
+        except UntwineError as exc:
+            rep.problems.append(str(exc))
+            continue
+        if p.name not in specs:
+            rep.problems.append(f"{p.name}: not an episode of this dataset's plan")
+            continue
+        key = meta.get("key")
+        if key in seen_keys:
+            rep.problems.append(f"{p.name}: episode {key} appears twice")
+        seen_keys.add(key)
+        rep.shards += 1
+        shape = specs[p.name]["shape"]
+        row = rep.per_shape.setdefault(shape, dict.fromkeys(LABELS, 0))
+        for k in LABELS:
+            rep.counts[k] += counts[k]
+            row[k] += counts[k]
+        e = listed.get(p.name)
+        if e is None:
+            rep.notes.append(f"{p.name}: not in the manifest yet (run collect --resume)")
+        elif e.get("counts") != counts:
+            rep.problems.append(f"{p.name}: manifest says {e.get('counts')}, shard holds {counts}")
+        if not meta.get("valid", True):
+            first = str(meta.get("error") or "").splitlines()[:1]
+            rep.notes.append(f"{p.name}: episode ended early: {first[0] if first else '?'}")
+    present = {p.name for p in shard_files(out)}
+    for name in listed:
+        if name not in present:
+            rep.problems.append(f"{name}: listed in the manifest but missing")
+    temps = list(out.glob(".*.tmp-*"))
+    if temps:
+        rep.notes.append(f"{len(temps)} temporary file(s) of interrupted writes (ignored)")
+    if rep.shards < rep.planned:
+        rep.notes.append(f"{rep.planned - rep.shards} planned episode(s) not collected yet")
+    if doc.get("counts") is None:
+        rep.problems.append("manifest has no counts")
+    elif set(listed) == present:
+        totals = doc.get("counts")
+        if totals is not None and totals != rep.counts:
+            rep.problems.append(f"manifest totals {totals} differ from the shards' {rep.counts}")
+    return rep
+
+
+# ------------------------------------------------------------------ samples
+def sample_index(out: Path) -> list[tuple[Path, str, int]]:
+    """Every sample as (shard, 'pick' or 'pull', index in the shard), in a fixed order."""
+    items: list[tuple[Path, str, int]] = []
+    for p in shard_files(out):
+        meta = read_meta(p)
+        c = meta["counts"]
+        items += [(p, "pick", i) for i in range(c["pick"] + c["sep"])]
+        items += [(p, "pull", i) for i in range(c["pull"])]
+    return items
+
+
+def load_sample(path: Path, kind: str, i: int) -> dict[str, Any]:
+    with np.load(path, allow_pickle=False) as z:
+        if kind == "pick":
+            return {
+                "kind": "pick",
+                "label": LABELS[int(z["pick_label"][i])],
+                "depth": z["pick_depth"][i],
+                "pickmap": z["pick_maps"][i, 0],
+                "sepmap": z["pick_maps"][i, 1],
+                "pixel_size": float(z["pick_pixel_size"][i]),
+                "attempt": int(z["pick_attempt"][i]),
+                "part": int(z["pick_part"][i]),
+                "shard": path.name,
+            }
+        return {
+            "kind": "pull",
+            "label": "pull",
+            "depth": z["pull_depth"][i],
+            "pullmap": z["pull_map"][i].astype(np.float32),
+            "point": tuple(float(x) for x in z["pull_point"][i]),
+            "angle": float(z["pull_angle"][i]),
+            "pixel_size": float(z["pull_pixel_size"][i]),
+            "attempt": int(z["pull_attempt"][i]),
+            "part": int(z["pull_part"][i]),
+            "shard": path.name,
+        }
+
+
+def draw_sample(sample: dict[str, Any], path: Path) -> Path:
+    """A PNG of one sample: the height map and its label map(s) overlaid (fig. 3.7)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    depth = sample["depth"]
+    ps = sample["pixel_size"]
+    extent = (0, depth.shape[1] * ps * 100, depth.shape[0] * ps * 100, 0)  # cm
+    if sample["kind"] == "pick":
+        panels = [
+            ("height map", None),
+            ("PickMap", sample["pickmap"]),
+            ("SepMap", sample["sepmap"]),
+        ]
+    else:
+        panels = [("height map (pull points right)", None), ("PullMap", sample["pullmap"])]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4.4))
+    low = depth[depth < depth.max() - 1e-4]  # the walls reach the rim: scale to the pile
+    vmax = float(low.max()) * 1000 if low.size and low.max() > 0 else None
+    for ax, (title, m) in zip(np.atleast_1d(axes), panels, strict=True):
+        ax.imshow(depth * 1000, cmap="gray", extent=extent, vmin=0, vmax=vmax)
+        if m is not None:
+            ax.imshow(
+                np.ma.masked_where(m <= 0.01, m),
+                cmap="autumn",
+                alpha=0.6,
+                extent=extent,
+                vmin=0,
+                vmax=1,
+            )
+        if sample["kind"] == "pull":
+            u, v = sample["point"]
+            x, y = (u + 0.5) * ps * 100, (v + 0.5) * ps * 100
+            ax.annotate(
+                "",
+                xy=(x + 3, y),
+                xytext=(x, y),
+                arrowprops={"arrowstyle": "->", "color": "cyan", "lw": 2},
+            )
+        ax.set_title(title)
+        ax.set_xlabel("cm")
+    fig.suptitle(
+        f"{sample['shard']} attempt {sample['attempt']}: {sample['label']} (part {sample['part']})"
+    )
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
