@@ -16,6 +16,7 @@ on the first candidate, and ``info['fallback']`` says so.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import cv2
@@ -59,6 +60,35 @@ def clip_walls(hmap: Any, roi: np.ndarray) -> Any:
     return hmap.replace(data=np.where(roi, data, np.minimum(data, top)).astype(np.float32))
 
 
+def grasp_purity(
+    grasp: Grasp, hmap: Any, mask: np.ndarray, part: int, gripper: Any, min_contact: float
+) -> float:
+    """Share of the material between the jaws (above the fingertips) that is ``part``.
+
+    The jaws close on everything that rises above the fingertip level inside
+    the closing rectangle; a grasp centred on the target but deep enough to
+    reach a neighbour lifts the neighbour too (or instead).
+    """
+    ps = float(hmap.pixel_size)
+    c, s = math.cos(grasp.yaw), math.sin(grasp.yaw)
+    closing, jaw = np.array([c, -s]), np.array([s, c])
+    half_t = 0.5 * grasp.width / ps
+    half_s = 0.5 * gripper.finger_width / ps
+    t = np.arange(-half_t, half_t + 0.5, 0.5)
+    q = np.arange(-half_s, half_s + 0.5, 0.5)
+    tt, qq = np.meshgrid(t, q)
+    u = np.rint(grasp.u + tt * closing[0] + qq * jaw[0]).astype(int)
+    v = np.rint(grasp.v + tt * closing[1] + qq * jaw[1]).astype(int)
+    h, w = mask.shape
+    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    u, v = u[inside], v[inside]
+    data = np.nan_to_num(hmap.data[v, u], nan=0.0)
+    above = data > grasp.height + min_contact
+    if not above.any():
+        return 0.0
+    return float((mask[v[above], u[above]] == part).mean())
+
+
 def part_grasps(
     maps: GraspabilityMaps,
     hmap: Any,
@@ -97,7 +127,7 @@ class OraclePolicy(Policy):
     ) -> None:
         super().__init__(**kwargs)
         self.config = config or SupervisorConfig()
-        self.fge = fge or FGEConfig(top_k=5, min_score=0.1)
+        self.fge = fge or FGEConfig(top_k=8, min_score=0.1)
         self._fails: dict[int, int] = {}
         self._target: int | None = None
 
@@ -125,7 +155,8 @@ class OraclePolicy(Policy):
             return d
         roi = obs.roi if obs.roi is not None else np.ones(obs.mask.shape, bool)
         maps, scale, _ = graspability(clip_walls(hmap, roi), self.gripper, self.fge, roi)
-        chosen = self._choose(plan, maps, hmap, scale, obs.mask, roi)
+        radii = {i: float(sh.radius) for i, sh in enumerate(cell.shapes)}
+        chosen = self._choose(plan, maps, hmap, scale, obs.mask, roi, radii)
         if chosen is None:
             return self._fallback(d, plan, cell, obs)
         i, grasp = chosen
@@ -157,6 +188,7 @@ class OraclePolicy(Policy):
         scale: float,
         mask: np.ndarray,
         roi: np.ndarray,
+        radii: dict[int, float],
     ) -> tuple[int, Grasp] | None:
         best: tuple[tuple[int, float], int, Grasp] | None = None
         # parts that failed before go last (stable: the supervisor's order otherwise)
@@ -169,13 +201,27 @@ class OraclePolicy(Policy):
             if not grasps:
                 continue
             fails = self._fails.get(part, 0)
-            g = grasps[fails % len(grasps)]  # after a failure, the next grasp on the part
+            ranked = self._rank(grasps, hmap, mask, part, radii.get(part, 0.003))
+            g = ranked[fails % len(ranked)]  # after a failure, the next grasp on the part
             if plan.rule not in ("a", "b"):
                 return i, g
             key = (-fails, g.score)
             if best is None or key > best[0]:
                 best = (key, i, g)
         return None if best is None else (best[1], best[2])
+
+    def _rank(
+        self, grasps: list[Grasp], hmap: Any, mask: np.ndarray, part: int, radius: float
+    ) -> list[Grasp]:
+        """Grasps on the target, best first: clean (only the target between the jaws), narrow."""
+        snug = 2 * radius + 2 * self.fge.width_margin
+
+        def quality(g: Grasp) -> float:
+            purity = grasp_purity(g, hmap, mask, part, self.gripper, self.fge.min_contact)
+            excess = max(g.width - snug, 0.0)
+            return g.score * purity**4 * max(1.0 - excess / 0.03, 0.2)
+
+        return sorted(grasps, key=quality, reverse=True)
 
     def _fallback(self, d: Decision, plan: Plan, cell: Any, obs: Observation) -> Decision:
         from untwine.errors import UntwineError
@@ -211,3 +257,21 @@ class OraclePolicy(Policy):
             return d
         d.info["fallback"] = "none"
         return d
+
+
+@register(
+    "oracle_pull",
+    "the supervisor, pulling whenever every part is tangled and a direction frees one",
+)
+class OraclePullPolicy(OraclePolicy):
+    """Like ``oracle`` but rule (c) applies at any number of parts (rule (d) only as fallback).
+
+    Not the thesis's rule set: with a single bin (no buffer bin to drop into)
+    lifting the least-buried tangled part carries its neighbours along; a pull
+    along a direction in which it is free separates it instead.
+    """
+
+    name = "oracle_pull"
+
+    def __init__(self, config: SupervisorConfig | None = None, **kwargs: Any) -> None:
+        super().__init__(config=config or SupervisorConfig(pull_below=10**6), **kwargs)
