@@ -707,14 +707,31 @@ def crop_to_bin(cfg: CellConfig, frame: DepthFrame, bin: str, margin: float = 0.
     )
 
 
+def hand_wall_clearance(
+    cfg: CellConfig, b: BinSpec, x: float, y: float, yaw: float, width: float
+) -> float:
+    """Room (m) between the hand's footprint at (x, y, yaw), fingers open to ``width``, and
+    the nearest wall of bin ``b`` (negative: the palm or a finger would be on the wall)."""
+    gm = cfg.gripper.model
+    along = max(0.5 * width + gm.finger_thickness, 0.5 * gm.footprint + 0.004)  # palm
+    across = max(0.5 * gm.finger_width, 0.012)
+    c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
+    hx, hy = along * c + across * s, along * s + across * c
+    return min(
+        0.5 * b.inner[0] - abs(x - b.center[0]) - hx, 0.5 * b.inner[1] - abs(y - b.center[1]) - hy
+    )
+
+
 def skeleton_grasp(cell: SimCell, part: int, kind: str = "pick") -> Action:
     """A grasp across the rod of ``part`` from its known skeleton (full-state oracle).
 
     Candidates are the skeleton's segment midpoints; the jaws close across the
     local tangent. A candidate is refused when other stretches of the same
-    part pass under either finger above the fingertips; among the rest the one
-    nearest the part's centre in x-y (least torque in the grasp) wins, higher
-    points breaking ties.
+    part pass under either finger above the fingertips, or when the hand (open
+    fingers and palm) would not clear the walls of the part's bin; among the
+    rest the one nearest the part's centre in x-y (least torque in the grasp)
+    wins, higher points and then more room to the walls breaking ties (on a
+    ring every point is as near the centre).
     """
     gm = cell.cfg.gripper.model
     shape = cell.shapes[part]
@@ -727,6 +744,8 @@ def skeleton_grasp(cell: SimCell, part: int, kind: str = "pick") -> Action:
     r = shape.radius
     width = 2 * r + 0.012
     dense = np.vstack([np.linspace(a, b, 6) for a, b in seg])
+    loc = cell.part_locations()[part]
+    box = cell.cfg.bin(loc if loc != "outside" else "main")
     best: tuple[float, Action] | None = None
     for k, p in enumerate(mids):
         t = seg[k, 1] - seg[k, 0]
@@ -748,7 +767,12 @@ def skeleton_grasp(cell: SimCell, part: int, kind: str = "pick") -> Action:
         )
         if under_finger.any():
             continue
-        score = -math.hypot(p[0] - centre[0], p[1] - centre[1]) + 0.2 * p[2]
+        room = hand_wall_clearance(cell.cfg, box, float(p[0]), float(p[1]), yaw, width)
+        if room < 0.002:
+            continue  # the palm or a finger would land on the wall
+        score = (
+            -math.hypot(p[0] - centre[0], p[1] - centre[1]) + 0.2 * p[2] + 0.1 * min(room, 0.02)
+        )
         if best is None or score > best[0]:
             best = (score, Action(kind, float(p[0]), float(p[1]), float(tip), yaw=yaw, width=width))  # type: ignore[arg-type]
     if best is None:

@@ -71,9 +71,13 @@ def run_sim(args: argparse.Namespace) -> int:
             import mujoco
 
             renderer = mujoco.Renderer(cell.model, 360, 480)
+            shown = mujoco.MjvOption()
+            shown.geomgroup[:] = 1  # the gripper too (its group is hidden from the depth camera)
+            shown.sitegroup[:] = 0
+            view = _video_camera()
 
             def grab(c) -> None:  # noqa: ANN001
-                renderer.update_scene(c.data, camera=_video_camera())
+                renderer.update_scene(c.data, camera=view, scene_option=shown)
                 frames.append(renderer.render().copy())
 
             cell.frame_callback = grab
@@ -112,10 +116,11 @@ def _video_camera():  # noqa: ANN202
     import mujoco
 
     cam = mujoco.MjvCamera()
-    cam.lookat[:] = (0.0, -0.1, 0.12)
-    cam.distance = 0.9
+    # from the side of the row of bins and high enough to see into them
+    cam.lookat[:] = (0.0, -0.12, 0.06)
+    cam.distance = 0.85
     cam.azimuth = 0.0
-    cam.elevation = -35.0
+    cam.elevation = -62.0
     return cam
 
 
@@ -145,24 +150,26 @@ def _save_depth(depth: np.ndarray, path: str) -> None:
 
 
 def _save_video(frames: list[np.ndarray], path: str) -> None:
+    """Write an mp4 with imageio-ffmpeg; a PNG sequence only when those packages are missing."""
     if not frames:
         raise UntwineError("no video frames were recorded")
     try:
         import imageio.v2 as imageio
-
-        with imageio.get_writer(path, fps=30) as w:
-            for f in frames:
-                w.append_data(f)
+        import imageio_ffmpeg  # noqa: F401 - imageio needs it for mp4
+    except ImportError:
+        out = Path(path).with_suffix("")
+        out.mkdir(parents=True, exist_ok=True)
+        for i, f in enumerate(frames):
+            _save_png(f, str(out / f"frame_{i:04d}.png"))
+        print(
+            f"no mp4 writer (pip install imageio imageio-ffmpeg): "
+            f"wrote {len(frames)} frames to {out}/"
+        )
         return
-    except Exception:  # noqa: BLE001 - fall back to a PNG sequence
-        pass
-    out = Path(path).with_suffix("")
-    out.mkdir(parents=True, exist_ok=True)
-    for i, f in enumerate(frames):
-        _save_png(f, str(out / f"frame_{i:04d}.png"))
-    print(
-        f"no mp4 writer (pip install imageio imageio-ffmpeg): wrote {len(frames)} frames to {out}/"
-    )
+    # macro_block_size 1: keep the frame size as rendered (the codec pads odd sizes itself)
+    with imageio.get_writer(path, fps=30, codec="libx264", macro_block_size=1) as w:
+        for f in frames:
+            w.append_data(np.ascontiguousarray(f))
 
 
 def run_view(args: argparse.Namespace) -> int:

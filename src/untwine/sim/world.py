@@ -81,6 +81,9 @@ class GripperSpec:
     pad_friction: float = 1.0
     pad_torsion: float = 0.03  # m, torsional friction length of the finger pads
     close_time: float = 0.30  # s, closing target ramp
+    pad_solref: tuple[float, float] = (0.005, 1.0)
+    pad_solimp: tuple[float, float, float, float, float] = (0.99, 0.999, 0.0002, 0.5, 2.0)
+    pad_condim: int = 6
     # MuJoCo's soft friction lets a pinched rod creep and turn out of the jaws within a second;
     # with hold_assist a part pinched by both pads is welded to the hand until the jaws open
     hold_assist: bool = True
@@ -360,11 +363,11 @@ def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
             mass=0.03,
         )
         pad.contype, pad.conaffinity = _GRIPPER, _PART | _BIN
-        pad.condim = 6
+        pad.condim = gr.pad_condim
         pad.priority = 1
         pad.friction = [gr.pad_friction, gr.pad_torsion, 0.0002]
-        pad.solimp = [0.99, 0.999, 0.0002, 0.5, 2.0]
-        pad.solref = [0.005, 1.0]
+        pad.solimp = list(gr.pad_solimp)
+        pad.solref = list(gr.pad_solref)
         pad.solmix = 1000.0
         a = spec.add_actuator(
             name=f"act_finger_{side}", target=f"finger_{side}", trntype=mujoco.mjtTrn.mjTRN_JOINT
