@@ -123,6 +123,7 @@ def _pair_crossings(
     hb0: np.ndarray,
     hb1: np.ndarray,
     same: bool,
+    closed: bool = False,
 ) -> list[tuple[int, int, float, float, float, float]]:
     """Crossings between two sets of projected segments: (i, j, x, y, height_i, height_j)."""
     r = (ea - sa)[:, None, :]  # (Na, 1, 2)
@@ -137,7 +138,8 @@ def _pair_crossings(
     if same:
         n = len(sa)
         i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-        hit &= j > i + 1  # neighbours share a vertex, not a crossing
+        neighbours = (j <= i + 1) | (closed & (i == 0) & (j == n - 1))
+        hit &= ~neighbours  # neighbours share a vertex, not a crossing
     ii, jj = np.nonzero(hit)
     out = []
     for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
@@ -182,7 +184,8 @@ def find_crossings(
         for b in ids[k:] if include_self else ids[k + 1 :]:
             if np.any(hi[a] < lo[b]) or np.any(hi[b] < lo[a]):
                 continue
-            for i, j, x, y, h1, h2 in _pair_crossings(*proj[a], *proj[b], same=a == b):
+            pairs = _pair_crossings(*proj[a], *proj[b], same=a == b, closed=bool(closed[a]))
+            for i, j, x, y, h1, h2 in pairs:
                 out.append(Crossing(a, b, i, j, (x, y), h1, h2))
     return out
 
@@ -205,7 +208,9 @@ def find_crossings_reference(
             for i in range(len(segs[a][0])):
                 p0, p1 = basis @ segs[a][0][i], basis @ segs[a][1][i]
                 for j in range(len(segs[b][0])):
-                    if a == b and j <= i + 1:
+                    if a == b and (
+                        j <= i + 1 or (closed[a] and i == 0 and j == len(segs[a][0]) - 1)
+                    ):
                         continue
                     q0, q1 = basis @ segs[b][0][j], basis @ segs[b][1][j]
                     # solve p0 + t (p1 - p0) = q0 + u (q1 - q0) in the plane

@@ -1,0 +1,197 @@
+"""The supervisor on hand-made configurations with known answers (thesis 3.4.1, figs. 3.4, 3.5)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from untwine.errors import UntwineError
+from untwine.oracle.crossings import (
+    annotate,
+    find_crossings,
+    find_crossings_reference,
+    view_directions,
+)
+from untwine.oracle.supervisor import SupervisorConfig, plan_pull, recog_tangle
+
+
+def ring(centre, normal_axis: str, r: float = 0.03, n: int = 24) -> np.ndarray:
+    """A closed circle of radius r; its plane is normal to world x, y or z."""
+    a = np.linspace(0, 2 * math.pi, n, endpoint=False)
+    c, s = r * np.cos(a), r * np.sin(a)
+    z = np.zeros(n)
+    pts = {"z": (c, s, z), "y": (c, z, s), "x": (z, c, s)}[normal_axis]
+    return np.stack(pts, axis=1) + np.asarray(centre, float)
+
+
+def rod(p, q, n: int = 6) -> np.ndarray:
+    return np.linspace(np.asarray(p, float), np.asarray(q, float), n)
+
+
+def test_interlocked_rings_each_have_both_signs() -> None:
+    # chain links: a flat ring and a ring standing through it, tilted so the top view sees both
+    a = ring((0, 0, 0.01), "z")
+    b = ring((0.03, 0, 0.01), "y")
+    tilt = np.radians(30)
+    rot = np.array(
+        [[1, 0, 0], [0, math.cos(tilt), -math.sin(tilt)], [0, math.sin(tilt), math.cos(tilt)]]
+    )
+    b = (b - (0.03, 0, 0.01)) @ rot.T + (0.03, 0, 0.01)
+    ann = annotate([a, b], [True, True])
+    assert ann.plus[0] >= 1 and ann.minus[0] >= 1
+    assert ann.plus[1] >= 1 and ann.minus[1] >= 1
+    assert sorted(ann.signs(0)) == sorted(-x for x in ann.signs(1))
+    # linked rings: no translation frees either, so pull planning finds nothing and the
+    # supervisor falls back to lifting the least-buried one (rule d)
+    assert plan_pull([a, b], [True, True], [0, 1]) is None
+    plan = recog_tangle([a, b], [True, True])
+    assert plan.kind == "pick" and plan.rule == "d"
+
+
+def test_part_lying_across_another_top_is_liftable() -> None:
+    bottom = rod((-0.05, 0, 0.003), (0.05, 0, 0.003))
+    top = rod((0, -0.05, 0.009), (0, 0.05, 0.009))
+    ann = annotate([bottom, top])
+    assert ann.signs(0) == [-1] and ann.signs(1) == [1]
+    assert ann.untangled(1) and not ann.untangled(0)
+    plan = recog_tangle([bottom, top])
+    assert plan.kind == "pick" and plan.rule == "b" and plan.part == 1
+
+
+def test_separated_parts_have_no_crossings() -> None:
+    sk = [ring((x, 0, 0.003), "z", r=0.02) for x in (-0.06, 0.0, 0.06)]
+    ann = annotate(sk, [True] * 3)
+    assert not ann.crossings
+    plan = recog_tangle(sk, [True] * 3)
+    assert plan.kind == "pick" and plan.rule == "a" and set(plan.candidates) == {0, 1, 2}
+
+
+def test_rule_d_lifts_the_least_buried_of_four_tangled() -> None:
+    # three rods woven in a cycle (0 over 1, 1 over 2, 2 over 0) and a fourth over 1, under 2
+    def lay(p, q, z):
+        r = rod((*p, 0.0), (*q, 0.0))
+        r[:, 2] = [z(x, y) for x, y in r[:, :2]]
+        return r
+
+    r0 = lay((-0.05, -0.02), (0.05, -0.02), lambda x, y: 0.006 - 0.1 * x)
+    r1 = lay((-0.04, -0.05), (0.02, 0.05), lambda x, y: 0.006 + 0.05 * y)
+    r2 = lay((0.04, -0.05), (-0.02, 0.05), lambda x, y: 0.005 - 0.05 * y)
+    r3 = lay((-0.05, 0.035), (0.05, 0.035), lambda x, y: 0.005 + 0.4 * x)
+    sk = [r0, r1, r2, r3]
+    ann = annotate(sk)
+    assert [ann.minus[p] for p in range(4)] == [1, 2, 1, 1]
+    assert [ann.plus[p] for p in range(4)] == [1, 1, 2, 1]
+    plan = recog_tangle(sk)
+    assert plan.kind == "pick" and plan.rule == "d"
+    assert plan.part == 2  # fewest -1, then the most +1
+
+
+def hook_over_hook() -> tuple[list[np.ndarray], list[bool]]:
+    """Hook A hangs over rod B: A's shank lies on B, its curl comes up from under B.
+
+    B runs along y at x = 0. A's shank lies along x on top of B; beyond x > 0 it
+    bends down and curls back under B, its tip just past it (x < 0). Top-down, A
+    is above B at the shank crossing and below it at the curl. Moving A up and
+    along +x slides the curl tip out from under B; moving it along -x does not.
+    """
+    b = rod((0.0, -0.06, 0.008), (0.0, 0.06, 0.008), n=9)
+    a = np.array(
+        [
+            [-0.06, 0.0, 0.012],
+            [-0.02, 0.0, 0.012],
+            [0.02, 0.0, 0.012],
+            [0.03, 0.0, 0.008],  # down past the rod
+            [0.02, 0.012, 0.0015],
+            [-0.002, 0.012, 0.0015],  # under B, a short curl tip
+        ]
+    )
+    return [a, b], [False, False]
+
+
+def test_hook_over_hook_pull_planning_finds_a_freeing_direction() -> None:
+    sk, closed = hook_over_hook()
+    vert = annotate(sk, closed)
+    assert vert.plus[0] == 1 and vert.minus[0] == 1  # A: over at the shank, under at the curl
+    plan = recog_tangle(sk, closed)
+    assert plan.kind == "pull" and plan.rule == "c"
+    dirs = view_directions()
+    # only some directions free the hooked part: check the planner's claim independently
+    free_a = [k for k, d in enumerate(dirs) if annotate(sk, closed, d).minus[0] == 0]
+    assert 0 < len(free_a) < len(dirs)
+    assert plan.feasible[0] == free_a
+    i = plan.candidates.index(0) if 0 in plan.candidates else 0
+    d = np.array(plan.directions[i])
+    part = plan.candidates[i]
+    assert annotate(sk, closed, d).minus[part] == 0
+    # the horizontal pull follows the view direction's horizontal component
+    assert plan.pull_angles[i] == pytest.approx(math.atan2(d[1], d[0]))
+    if part == 0:
+        assert d[0] > 0  # A slides out along +x, its curl leaving the rod it hangs under
+
+
+def test_no_pull_below_two_parts_means_rule_d() -> None:
+    sk, closed = hook_over_hook()
+    plan = recog_tangle(sk, closed, config=SupervisorConfig(pull_below=0))
+    assert plan.kind == "pick" and plan.rule == "d"
+
+
+def test_view_directions_cover_the_cap() -> None:
+    d = view_directions(48, math.pi / 4)
+    assert d.shape == (48, 3)
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0, atol=1e-12)
+    elev = np.arcsin(d[:, 2])
+    assert elev.min() >= math.pi / 4 - 1e-9 and elev.max() <= math.pi / 2
+    az = np.arctan2(d[:, 1], d[:, 0])
+    assert np.ptp(az) > 5.0  # all round the vertical
+    np.testing.assert_array_equal(d, view_directions(48, math.pi / 4))  # fixed set
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fast_crossings_match_the_reference(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    sk = [
+        np.cumsum(rng.normal(0, 0.01, (12, 3)), axis=0) + rng.uniform(-0.03, 0.03, 3)
+        for _ in range(5)
+    ]
+    closed = [bool(i % 2) for i in range(5)]
+    for direction in [(0, 0, 1), *view_directions(4)]:
+        for include_self in (False, True):
+            fast = find_crossings(sk, closed, direction, include_self=include_self)
+            ref = find_crossings_reference(sk, closed, direction, include_self=include_self)
+            key = [(c.a, c.b, c.seg_a, c.seg_b) for c in fast]
+            assert key == [(c.a, c.b, c.seg_a, c.seg_b) for c in ref]
+            for f, r in zip(fast, ref, strict=True):
+                np.testing.assert_allclose(f.point, r.point, atol=1e-9)
+                assert f.height_a == pytest.approx(r.height_a, abs=1e-9)
+                assert f.height_b == pytest.approx(r.height_b, abs=1e-9)
+
+
+def test_self_crossings_are_ignored_by_default() -> None:
+    coil = np.stack(
+        [
+            0.02 * np.cos(np.linspace(0, 4 * np.pi, 40)),
+            np.linspace(0, 0.03, 40),
+            0.02 * np.sin(np.linspace(0, 4 * np.pi, 40)) + 0.02,
+        ],
+        axis=1,
+    )  # a coil lying on its side: an oblique view crosses itself
+    d = (0.0, 0.6, 0.8)
+    assert annotate([coil], direction=d).crossings == ()
+    assert annotate([coil], direction=d, include_self=True).minus[0] > 0
+    assert recog_tangle([coil]).rule == "a"
+
+
+def test_active_parts_only_and_bad_input() -> None:
+    bottom = rod((-0.05, 0, 0.003), (0.05, 0, 0.003))
+    top = rod((0, -0.05, 0.009), (0, 0.05, 0.009))
+    plan = recog_tangle([bottom, top], active=[0])  # the top part already left the bin
+    assert plan.rule == "a" and plan.candidates == [0]
+    assert recog_tangle([bottom], active=[]).kind == "none"
+    with pytest.raises(UntwineError, match="view direction"):
+        annotate([bottom], direction=(0, 0, 0))
+    with pytest.raises(UntwineError, match="skeleton"):
+        annotate([np.zeros((1, 3))])
+    with pytest.raises(UntwineError, match="out of range"):
+        annotate([bottom], parts=[3])
