@@ -1,0 +1,134 @@
+"""Data collection (Algorithm 1): labels, shards, kill -9 and resume, check and show."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from untwine.cli import main
+from untwine.oracle.collect import Framing, gaussian_map, rotation_to_right, shard_name
+from untwine.oracle.dataset import (
+    MANIFEST,
+    check_dataset,
+    check_shard,
+    load_sample,
+    sample_index,
+    shard_files,
+)
+
+ARGS = ["--shapes", "u_bolt", "--parts", "3", "--max-attempts", "2", "--size", "64"]
+
+
+def test_rotation_turns_the_pull_direction_right() -> None:
+    for ang in np.linspace(-math.pi, math.pi, 9):
+        d = (math.cos(ang), math.sin(ang))
+        m = rotation_to_right(d, 64)
+        np.testing.assert_allclose(m[:, :2] @ np.array(d), [1.0, 0.0], atol=1e-12)
+        centre = np.array([31.5, 31.5, 1.0])
+        np.testing.assert_allclose(m @ centre, centre[:2], atol=1e-12)
+
+
+def test_framing_and_gaussian() -> None:
+    f = Framing.of((40, 50), 100)
+    assert (f.pad_x, f.pad_y, f.side) == (0, 5, 50)
+    u, v = f.point(24.5, 19.5)  # the crop centre lands on the sample centre
+    assert u == pytest.approx(49.5) and v == pytest.approx(49.5)
+    g = gaussian_map(32, 10.0, 20.0, 2.0).astype(np.float32)
+    assert g.dtype == np.float32 and g.max() == pytest.approx(1.0, abs=1e-3)
+    assert np.unravel_index(g.argmax(), g.shape) == (20, 10)
+    assert shard_name("u_bolt", 3) == "u_bolt-00003.npz"
+    assert shard_name("parts/my part.json", 0) != shard_name("other/my part.json", 0)
+
+
+def _wait_for_shard(out: Path, proc: subprocess.Popen, limit: float = 120.0) -> None:
+    t0 = time.time()
+    while time.time() - t0 < limit:
+        if shard_files(out):
+            return
+        if proc.poll() is not None:
+            raise AssertionError(
+                f"collector ended early: {proc.stderr.read() if proc.stderr else ''}"
+            )
+        time.sleep(0.05)
+    raise AssertionError("no shard appeared in time")
+
+
+def test_kill_and_resume_loses_nothing_and_duplicates_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "ds"
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    cmd = [
+        sys.executable,
+        "-m",
+        "untwine.cli",
+        "collect",
+        *ARGS,
+        "--episodes",
+        "4",
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+    ]
+    proc = subprocess.Popen(
+        cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        _wait_for_shard(out, proc)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+    first = shard_files(out)
+    assert first and (out / MANIFEST).exists()
+    for p in first:  # whatever is under a final name is complete
+        check_shard(p)
+    stamps = {p.name: p.stat().st_mtime_ns for p in first}
+    assert main(["collect", "--out", str(out), "--resume", "--workers", "1"]) == 0
+    shards = shard_files(out)
+    assert [p.name for p in shards] == [f"u_bolt-{i:05d}.npz" for i in range(4)]  # no gaps
+    for name, stamp in stamps.items():  # finished episodes were not redone
+        assert (out / name).stat().st_mtime_ns == stamp
+    keys = [check_shard(p)[0]["key"] for p in shards]
+    assert len(set(keys)) == 4  # no duplicates
+    assert not list(out.glob(".*.tmp-*"))
+    rep = check_dataset(out)
+    assert rep.ok and rep.shards == 4, rep.problems
+    doc = json.loads((out / MANIFEST).read_text())
+    assert doc["complete"] and len(doc["episodes"]) == 4
+    assert doc["counts"] == rep.counts and doc["samples"] == sum(rep.counts.values())
+    assert doc["config"]["code"]["untwine"] and "cell" in doc["config"]
+    assert rep.counts["pick"] + rep.counts["sep"] > 0  # 3 loose parts: something came out
+    # the resumed dataset cannot be collected over
+    assert main(["collect", *ARGS, "--episodes", "1", "--out", str(out)]) == 2
+
+
+def test_samples_check_and_show(tmp_path: Path) -> None:
+    out = tmp_path / "ds"
+    assert main(["collect", *ARGS, "--episodes", "1", "--out", str(out), "--workers", "1"]) == 0
+    assert main(["data", "check", str(out)]) == 0
+    items = sample_index(out)
+    assert items
+    s = load_sample(*items[0])
+    assert s["depth"].shape == (64, 64) and s["depth"].dtype == np.float32
+    assert s["pixel_size"] == pytest.approx(0.26 / 64, rel=0.1)
+    if s["kind"] == "pick":
+        assert (s["pickmap"].any()) != (s["sepmap"].any())  # exactly one map carries the mask
+    png = tmp_path / "s.png"
+    assert main(["data", "show", str(out), "--index", "0", "--out", str(png)]) == 0
+    assert png.stat().st_size > 1000
+    assert main(["data", "show", str(out), "--index", "999"]) == 2
+    # a damaged shard is found; a temporary file is ignored
+    shard = shard_files(out)[0]
+    data = shard.read_bytes()
+    (out / f".{shard.name}.tmp-1").write_bytes(data[:100])
+    shard.write_bytes(data[: len(data) // 2])
+    assert main(["data", "check", str(out)]) == 1
+    assert main(["data", "check", str(tmp_path / "nowhere")]) == 2
