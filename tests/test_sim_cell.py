@@ -12,6 +12,7 @@ from untwine.cell import Action, Cell
 from untwine.errors import PhysicsError, UntwineError
 from untwine.sim import SimCell
 from untwine.sim.cell import skeleton_grasp
+from untwine.sim.parts import shape_names
 
 G = 9.81
 
@@ -137,7 +138,8 @@ def test_part_alone_comes_up_alone_with_the_gripper(cell: SimCell) -> None:
 
 
 def _hold_in_air(cell: SimCell, part: int, z: float) -> None:
-    """Put the closed gripper around ``part`` (already posed) and engage the grip."""
+    """Put the closed gripper around ``part`` (already posed) and squeeze (call it, and step,
+    inside ``cell.gripping()``: friction alone holds the part unless hold_assist is on)."""
     a = skeleton_grasp(cell, part)
     gm = cell.cfg.gripper.model
     close = 0.5 * gm.max_opening - cell.shapes[part].radius + 0.0003
@@ -146,15 +148,18 @@ def _hold_in_air(cell: SimCell, part: int, z: float) -> None:
     for k in range(2):
         cell.data.ctrl[cell.idx.finger_act[k]] = squeeze
     cell.step(50)
-    cell._engage_hold(part)
+    if cell.cfg.gripper.hold_assist:
+        cell._engage_hold(part)
 
 
 def test_wrist_force_equals_hanging_weight(cell: SimCell) -> None:
     cell.reset_empty(["square_ring"])
     r = cell.shapes[0].radius
     cell.set_part_pose(0, (0.0, 0.0, 0.15), _quat_z(0.2))
-    _hold_in_air(cell, 0, 0.15)
-    cell.step(600)
+    mujoco.mj_forward(cell.model, cell.data)  # the grasp is planned on the posed part
+    with cell.gripping():
+        _hold_in_air(cell, 0, 0.15)
+        cell.step(600)
     mass = float(cell.model.body_subtreemass[cell.idx.part_bodies[0]])
     assert mass == pytest.approx(cell.shapes[0].mass, rel=1e-3)
     fz = float(cell.wrench()[2])
@@ -173,8 +178,9 @@ def test_interlocked_rings_come_up_together(cell: SimCell) -> None:
     s = math.sqrt(0.5)
     cell.set_part_pose(1, (R, 0.0, z), [s, s, 0.0, 0.0])
     mujoco.mj_forward(cell.model, cell.data)
-    _hold_in_air(cell, 0, z)
-    cell.step(750)
+    with cell.gripping():
+        _hold_in_air(cell, 0, z)
+        cell.step(750)
     m0 = float(cell.model.body_subtreemass[cell.idx.part_bodies[0]])
     m1 = float(cell.model.body_subtreemass[cell.idx.part_bodies[1]])
     z1 = float(cell.part_positions()[1][2])
@@ -185,7 +191,8 @@ def test_interlocked_rings_come_up_together(cell: SimCell) -> None:
     cell._ft, cell._t_start, cell._modelled = [], float(cell.data.time), 0.0
     from untwine.sim.cell import Waypoint
 
-    cell._run_segment(Waypoint(target[0], target[1], 0.3, target[3], target[4], 0.6))
+    with cell.gripping():
+        cell._run_segment(Waypoint(target[0], target[1], 0.3, target[3], target[4], 0.6))
     pos = cell.part_positions()
     assert pos[0][2] > 0.2 and pos[1][2] > 0.15
 
@@ -215,11 +222,13 @@ def test_physics_blowup_is_caught(cell: SimCell) -> None:
         cell.execute(Action("pick", 0, 0, 0.003))
 
 
-@pytest.mark.parametrize("name", ["u_bolt", "s_hook", "c_ring", "square_ring", "bent_hook", "coil"])
-def test_isolated_part_of_each_training_shape_is_lifted(cell: SimCell, name: str) -> None:
-    # small version of benchmarks/sim_fidelity.py (20 seeded trials per shape there)
+@pytest.mark.parametrize("name", shape_names())
+def test_isolated_part_of_each_catalog_shape_is_lifted(cell: SimCell, name: str) -> None:
+    # small version of benchmarks/sim_fidelity.py (20 seeded trials per shape there);
+    # friction alone holds the part (no hold assist), seed 4 lies against a wall
+    assert not cell.cfg.gripper.hold_assist
     ok = 0
-    for seed in range(3):
+    for seed in (0, 1, 4):
         cell.reset([f"{name}:1"], seed=seed)
         ok += cell.execute(skeleton_grasp(cell, 0)).transported == [0]
-    assert ok >= 2
+    assert ok == 3

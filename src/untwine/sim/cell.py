@@ -10,9 +10,10 @@ position servos; the approach in free air above the pile is not simulated
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -455,6 +456,30 @@ class SimCell:
         descend_t = (z_pre - z_grasp) / 0.15
         self._run_segment(Waypoint(x, y, z_grasp, yaw, open_q, descend_t))
         squeeze = half_open + 0.02  # beyond closed: the force limit sets the grip
+        with self.gripping():
+            info = self._grip_and_carry(a, x, y, z_grasp, yaw, width, squeeze)
+        self._wait_landed(1.0)
+        self._set_arm((*gr.home, 0.0), 0.0)
+        dest = self.cfg.bin("buffer" if a.kind == "drop" else "goal")
+        self._modelled += self._approach_time(
+            dest.center[0], dest.center[1], b.inner[2] + 0.08, 0.0
+        )
+        return info
+
+    def _grip_and_carry(
+        self,
+        a: Action,
+        x: float,
+        y: float,
+        z_grasp: float,
+        yaw: float,
+        width: float,
+        squeeze: float,
+    ) -> dict:
+        """Close, (pull,) lift, carry to the goal or buffer bin and open the jaws."""
+        gr = self.cfg.gripper
+        b = self.cfg.bin(a.bin)
+        rim = b.inner[2]
         self._run_segment(Waypoint(x, y, z_grasp, yaw, squeeze, gr.close_time))
         self._hold(0.08)
         info: dict = {"grasp": [x, y, z_grasp, yaw], "width": width}
@@ -485,10 +510,19 @@ class SimCell:
         )
         self._release_holds()
         self._run_segment(Waypoint(dest.center[0], dest.center[1], z_lift, yaw, 0.0, 0.12))
-        self._wait_landed(1.0)
-        self._set_arm((*gr.home, 0.0), 0.0)
-        self._modelled += self._approach_time(dest.center[0], dest.center[1], z_lift, 0.0)
         return info
+
+    @contextlib.contextmanager
+    def gripping(self) -> Iterator[None]:
+        """Physics settings for while the jaws hold something (noslip sweeps), then restore."""
+        m = self.model
+        assert m is not None
+        before = int(m.opt.noslip_iterations)
+        m.opt.noslip_iterations = max(before, self.cfg.gripper.hold_noslip_iterations)
+        try:
+            yield
+        finally:
+            m.opt.noslip_iterations = before
 
     def _pinched_parts(self) -> list[int]:
         """Parts touched by both finger pads right now."""
@@ -562,9 +596,7 @@ class SimCell:
         self._modelled += float(d.time - t0)
 
     # -------------------------------------------------------------- weld lift
-    def part_under(
-        self, x: float, y: float, forward: bool = True
-    ) -> tuple[int, np.ndarray] | None:
+    def part_under(self, x: float, y: float, forward: bool = True) -> tuple[int, np.ndarray] | None:
         """The part hit by a vertical ray down through (x, y), and the hit point."""
         m, d, idx = self.model, self.data, self.idx
         assert m is not None and d is not None and idx is not None
@@ -770,9 +802,7 @@ def skeleton_grasp(cell: SimCell, part: int, kind: str = "pick") -> Action:
         room = hand_wall_clearance(cell.cfg, box, float(p[0]), float(p[1]), yaw, width)
         if room < 0.002:
             continue  # the palm or a finger would land on the wall
-        score = (
-            -math.hypot(p[0] - centre[0], p[1] - centre[1]) + 0.2 * p[2] + 0.1 * min(room, 0.02)
-        )
+        score = -math.hypot(p[0] - centre[0], p[1] - centre[1]) + 0.2 * p[2] + 0.1 * min(room, 0.02)
         if best is None or score > best[0]:
             best = (score, Action(kind, float(p[0]), float(p[1]), float(tip), yaw=yaw, width=width))  # type: ignore[arg-type]
     if best is None:

@@ -81,12 +81,18 @@ class GripperSpec:
     pad_friction: float = 1.0
     pad_torsion: float = 0.03  # m, torsional friction length of the finger pads
     close_time: float = 0.30  # s, closing target ramp
-    pad_solref: tuple[float, float] = (0.005, 1.0)
-    pad_solimp: tuple[float, float, float, float, float] = (0.99, 0.999, 0.0002, 0.5, 2.0)
+    # Pad contacts: the probe's very hard pads (solimp 0.99/0.999 over 0.2 mm, solref 5 ms,
+    # 2.5 steps) made the squeezed rod chatter (0.6 mm in and out, contact lost every 35 ms)
+    # and drop about half of some shapes; 10 ms (5 steps) and solimp 0.95/0.99 hold steadily.
+    pad_solref: tuple[float, float] = (0.01, 1.0)
+    pad_solimp: tuple[float, float, float, float, float] = (0.95, 0.99, 0.001, 0.5, 2.0)
     pad_condim: int = 6
-    # MuJoCo's soft friction lets a pinched rod creep and turn out of the jaws within a second;
-    # with hold_assist a part pinched by both pads is welded to the hand until the jaws open
-    hold_assist: bool = True
+    # noslip iterations while the jaws are closed (grasp to release): soft friction alone
+    # lets a 3-D hook turn out of the jaws; 3 sweeps stop that, settling runs without
+    hold_noslip_iterations: int = 3
+    # hold_assist welds a part pinched by both pads to the hand until the jaws open; with the
+    # pads above, friction alone holds every catalog shape, so it is off by default
+    hold_assist: bool = False
     speed: float = 0.5  # m/s, horizontal
     vspeed: float = 0.25  # m/s, vertical
     yaw_speed: float = 3.0  # rad/s
