@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "sim": "untwine.sim.commands",
     "view": "untwine.sim.commands",
     "bench": "untwine.bench.commands",
+    "train": "untwine.learn.commands",
     "demo": "untwine.bench.commands",
     "collect": "untwine.oracle.commands",
     "data": "untwine.oracle.commands",

@@ -34,14 +34,9 @@ def register(name: str, doc: str = "") -> Callable[[Callable[..., Policy]], Call
 
 
 def _load_builtin() -> None:
-    # importing the modules registers their policies
-    from untwine.policies import analytic  # noqa: F401
-
-    try:  # the full-state supervisor (needs numpy/opencv only; acts on a simulated cell)
-        from untwine.oracle import policy as _oracle  # noqa: F401
-    except ImportError as exc:  # pragma: no cover - a partial install
-        if "untwine.oracle" not in str(exc):
-            raise
+    # importing the modules registers their policies (none imports torch or MuJoCo at load)
+    from untwine.oracle import policy as _oracle  # noqa: F401
+    from untwine.policies import analytic, learned  # noqa: F401
 
 
 def policy_names() -> list[str]:

@@ -1,0 +1,62 @@
+"""``untwine train picknet|pullnet --data DIR ...``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rich.console import Console
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "train",
+        help="train PickNet or PullNet on a collected dataset",
+        description="Train PickNet or PullNet on data from `untwine collect`. "
+        "Uses CUDA when present, the CPU otherwise.",
+    )
+    p.add_argument("kind", choices=("picknet", "pullnet"))
+    p.add_argument("--data", type=Path, required=True, help="dataset folder")
+    p.add_argument("--epochs", type=int, default=10)
+    p.add_argument("--batch", type=int, default=8)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--backbone", choices=("resnet18", "resnet34", "resnet50"), default="resnet18")
+    p.add_argument("--size", type=int, default=128, help="input size in pixels (multiple of 32)")
+    p.add_argument("--device", default="auto", help="auto, cpu or cuda")
+    p.add_argument("--out", type=Path, default=None, help="default: runs/<kind>")
+    p.add_argument("--limit", type=int, default=None, help="use at most this many samples")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-augment", action="store_true")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.safetensors")
+    p.set_defaults(func=run_train)
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from untwine.learn.train import TrainConfig, train
+
+    cfg = TrainConfig(
+        kind=args.kind,
+        data=str(args.data),
+        out=str(args.out or Path("runs") / args.kind),
+        epochs=args.epochs,
+        batch=args.batch,
+        lr=args.lr,
+        backbone=args.backbone,
+        size=args.size,
+        device=args.device,
+        seed=args.seed,
+        augment=not args.no_augment,
+        limit=args.limit,
+    )
+    result = train(cfg, resume=args.resume)
+    console = Console()
+    h = result["history"]
+    if h:
+        best = max(h, key=lambda r: r["val_metric"])
+        console.print(
+            f"best epoch {best['epoch']}: val metric {best['val_metric']:.3f}, "
+            f"val loss {best['val_loss']:.4f}"
+        )
+    console.print(f"samples: {result['samples']}; {result['wall_s']:.0f} s")
+    console.print(f"weights: {result['best']} (resume from {result['last']})")
+    return 0

@@ -1,0 +1,144 @@
+"""PickNet and PullNet (thesis 3.3): ResNet encoders, full-resolution affordance maps.
+
+* :class:`PickNet`: ResNet encoder with U-Net skip connections to two maps,
+  PickMap (an isolated part can be picked here) and SepMap (a tangled part is
+  here: separate it). Trained with MSE on sigmoid outputs.
+* :class:`PullNet`: ResNet encoder and bilinear upsampling to one PullMap
+  (grasping here and pulling to the right of the image frees one part).
+  Trained with BCE on logits; the eight pull directions come from rotating
+  the input by pi*i/4 (:func:`untwine.learn.infer.pull_maps`).
+
+The input is one channel: the height map above the bin floor divided by
+:data:`HEIGHT_SCALE` and clipped to [0, 1], resized to the network's input
+size. No pretrained weights exist here, so the encoders start from scratch and
+their first convolution takes one channel instead of a triplicated depth.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+from torchvision.models import resnet18, resnet34, resnet50
+
+from untwine.errors import UntwineError
+
+HEIGHT_SCALE = 0.1
+"""Metres of height mapped to 1.0 at the network input (taller is clipped)."""
+
+BACKBONES = {"resnet18": resnet18, "resnet34": resnet34, "resnet50": resnet50}
+
+
+def _encoder(name: str) -> tuple[nn.Module, list[int]]:
+    try:
+        build = BACKBONES[name]
+    except KeyError:
+        raise UntwineError(f"unknown backbone {name!r}; known: {', '.join(BACKBONES)}") from None
+    net = build(weights=None)
+    net.conv1 = nn.Conv2d(1, 64, kernel_size=7, stride=2, padding=3, bias=False)
+    expansion = 4 if name == "resnet50" else 1
+    channels = [64, 64 * expansion, 128 * expansion, 256 * expansion, 512 * expansion]
+    return net, channels
+
+
+class _Features(nn.Module):
+    """The ResNet trunk, returning the features at strides 2, 4, 8, 16 and 32."""
+
+    def __init__(self, backbone: str) -> None:
+        super().__init__()
+        net, self.channels = _encoder(backbone)
+        self.stem = nn.Sequential(net.conv1, net.bn1, net.relu)
+        self.pool = net.maxpool
+        self.layers = nn.ModuleList([net.layer1, net.layer2, net.layer3, net.layer4])
+
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        feats = [self.stem(x)]
+        y = self.pool(feats[0])
+        for layer in self.layers:
+            y = layer(y)
+            feats.append(y)
+        return feats
+
+
+def _block(cin: int, cout: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, 3, padding=1, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
+        nn.Conv2d(cout, cout, 3, padding=1, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
+    )
+
+
+class PickNet(nn.Module):
+    """Height map (B, 1, H, W) -> PickMap and SepMap (B, 2, H, W) in [0, 1].
+
+    The U-Net decoder climbs back to stride 2 through skip connections at
+    strides 16, 8, 4 and 2; the last factor of 2 is bilinear (a full-resolution
+    convolution would triple the cost on a CPU for no gain at these scales).
+    """
+
+    def __init__(self, backbone: str = "resnet18", width: int = 16) -> None:
+        super().__init__()
+        self.backbone_name = backbone
+        self.encoder = _Features(backbone)
+        c = self.encoder.channels
+        w = width
+        self.up4 = _block(c[4] + c[3], 8 * w)
+        self.up3 = _block(8 * w + c[2], 4 * w)
+        self.up2 = _block(4 * w + c[1], 2 * w)
+        self.up1 = _block(2 * w + c[0], w)
+        self.head = nn.Conv2d(w, 2, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        f = self.encoder(x)
+        y = f[4]
+        for block, skip in ((self.up4, f[3]), (self.up3, f[2]), (self.up2, f[1]), (self.up1, f[0])):
+            y = F.interpolate(y, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+            y = block(torch.cat([y, skip], dim=1))
+        y = F.interpolate(self.head(y), size=x.shape[-2:], mode="bilinear", align_corners=False)
+        return torch.sigmoid(y)
+
+
+class PullNet(nn.Module):
+    """Height map (B, 1, H, W) -> PullMap logits (B, 1, H, W) for pulling to the right."""
+
+    def __init__(self, backbone: str = "resnet18", width: int = 64) -> None:
+        super().__init__()
+        self.backbone_name = backbone
+        self.encoder = _Features(backbone)
+        c = self.encoder.channels
+        self.reduce = nn.Sequential(
+            nn.Conv2d(c[4] + c[3], width, 1), nn.BatchNorm2d(width), nn.ReLU(inplace=True)
+        )
+        self.refine = _block(width + c[1], width)
+        self.head = nn.Conv2d(width, 1, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        f = self.encoder(x)
+        deep = torch.cat(
+            [F.interpolate(f[4], size=f[3].shape[-2:], mode="bilinear", align_corners=False), f[3]],
+            dim=1,
+        )
+        y = self.reduce(deep)
+        y = F.interpolate(y, size=f[1].shape[-2:], mode="bilinear", align_corners=False)
+        y = self.refine(torch.cat([y, f[1]], dim=1))
+        y = self.head(y)
+        return F.interpolate(y, size=x.shape[-2:], mode="bilinear", align_corners=False)
+
+
+NETWORKS = {"picknet": PickNet, "pullnet": PullNet}
+
+
+def make_network(kind: str, backbone: str = "resnet18") -> nn.Module:
+    try:
+        cls = NETWORKS[kind]
+    except KeyError:
+        raise UntwineError(f"unknown network {kind!r}; known: {', '.join(NETWORKS)}") from None
+    return cls(backbone)
+
+
+def normalise_height(height: torch.Tensor) -> torch.Tensor:
+    """Metres above the floor -> network input in [0, 1] (NaN counts as floor)."""
+    return torch.nan_to_num(height, nan=0.0).clamp(0.0, HEIGHT_SCALE) / HEIGHT_SCALE

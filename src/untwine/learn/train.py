@@ -1,0 +1,298 @@
+"""Training PickNet and PullNet: progress, validation metric, safetensors checkpoints, resume.
+
+Checkpoints (``OUT/<kind>.safetensors``) hold the weights, with the network
+kind, backbone, input size and training history in the file's metadata, so a
+checkpoint alone is enough to rebuild the network. ``OUT/last.safetensors``
+adds the optimizer state for ``--resume``; ``OUT/<kind>.safetensors`` is the
+epoch with the best validation metric.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from safetensors.torch import load_file, save_file
+from torch.utils.data import DataLoader
+
+from untwine.errors import UntwineError
+from untwine.learn.augment import Augment
+from untwine.learn.data import SampleSet, load_arrays, split
+from untwine.learn.nets import make_network
+
+
+@dataclass
+class TrainConfig:
+    kind: str = "picknet"
+    data: str = "data"
+    out: str = "runs/picknet"
+    epochs: int = 10
+    batch: int = 8
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    backbone: str = "resnet18"
+    size: int = 128
+    device: str = "auto"
+    val_fraction: float = 0.15
+    seed: int = 0
+    augment: bool = True
+    limit: int | None = None
+    """Use at most this many samples (for data-size studies)."""
+    threads: int | None = None
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise UntwineError("--device cuda asked for, but no CUDA device is available")
+    try:
+        return torch.device(name)
+    except RuntimeError:
+        raise UntwineError(f"unknown device {name!r}: use auto, cpu or cuda") from None
+
+
+def loss_fn(kind: str, out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    if kind == "picknet":
+        return F.mse_loss(out, target)
+    return F.binary_cross_entropy_with_logits(out, target)
+
+
+@torch.no_grad()
+def task_metric(kind: str, out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Per-sample success of the prediction, as a policy would use it.
+
+    PickNet: the best pixel of the map that carries the sample's label (PickMap
+    for a clean pick, SepMap for a tangle) falls on the labelled part. PullNet:
+    the best pixel lies within 3 sigma-ish (8 % of the image side) of the pull point.
+    """
+    b = out.shape[0]
+    if kind == "picknet":
+        which = target.flatten(2).amax(-1).argmax(1)  # labelled channel
+        maps = out[torch.arange(b), which].flatten(1)
+        labels = target[torch.arange(b), which].flatten(1)
+        best = maps.argmax(1)
+        return labels[torch.arange(b), best] > 0.5
+    side = out.shape[-1]
+    pred = out.flatten(1).argmax(1)
+    true = target.flatten(1).argmax(1)
+    du = (pred % side - true % side).float()
+    dv = (pred // side - true // side).float()
+    return torch.hypot(du, dv) <= 0.08 * side
+
+
+def _state_tensors(opt: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict]:
+    sd = opt.state_dict()
+    tensors: dict[str, torch.Tensor] = {}
+    scalars: dict[str, dict[str, Any]] = {}
+    for pid, st in sd["state"].items():
+        for k, v in st.items():
+            if torch.is_tensor(v):
+                tensors[f"opt.{pid}.{k}"] = v.detach().cpu().contiguous()
+            else:
+                scalars.setdefault(str(pid), {})[k] = v
+    return tensors, {"param_groups": sd["param_groups"], "scalars": scalars}
+
+
+def _restore_optimizer(
+    opt: torch.optim.Optimizer, tensors: dict[str, torch.Tensor], meta: dict
+) -> None:
+    state: dict[int, dict[str, Any]] = {}
+    for key, v in tensors.items():
+        if key.startswith("opt."):
+            _, pid, k = key.split(".", 2)
+            state.setdefault(int(pid), {})[k] = v
+    for pid, extra in meta.get("scalars", {}).items():
+        state.setdefault(int(pid), {}).update(extra)
+    opt.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
+
+
+def save_checkpoint(
+    path: Path,
+    model: torch.nn.Module,
+    meta: dict[str, Any],
+    opt: torch.optim.Optimizer | None = None,
+) -> None:
+    tensors = {f"model.{k}": v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    meta = dict(meta)
+    if opt is not None:
+        t, m = _state_tensors(opt)
+        tensors.update(t)
+        meta["optimizer"] = m
+    tmp = path.with_name(f".{path.name}.tmp")
+    save_file(tensors, str(tmp), metadata={"untwine": json.dumps(meta)})
+    tmp.replace(path)
+
+
+def read_checkpoint(path: Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    from safetensors import safe_open
+
+    path = Path(path)
+    if not path.is_file():
+        raise UntwineError(f"{path}: no such checkpoint")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            meta = json.loads((f.metadata() or {}).get("untwine", "{}"))
+        tensors = load_file(str(path))
+    except Exception as exc:  # safetensors raises its own error types
+        raise UntwineError(f"{path}: not a readable safetensors checkpoint ({exc})") from None
+    if "kind" not in meta:
+        raise UntwineError(f"{path}: not an untwine checkpoint (no metadata)")
+    return tensors, meta
+
+
+def load_network(path: Path, device: str = "cpu") -> tuple[torch.nn.Module, dict[str, Any]]:
+    """A network in eval mode from a checkpoint, and the checkpoint's metadata."""
+    tensors, meta = read_checkpoint(path)
+    model = make_network(meta["kind"], meta["backbone"])
+    weights = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
+    model.load_state_dict(weights)
+    model.to(pick_device(device)).eval()
+    return model, meta
+
+
+def evaluate(
+    model: torch.nn.Module, loader: DataLoader, kind: str, device: torch.device
+) -> tuple[float, float]:
+    model.eval()
+    losses, hits, n = 0.0, 0, 0
+    with torch.no_grad():
+        for x, y in loader:
+            x, y = x.to(device), y.to(device)
+            out = model(x)
+            losses += float(loss_fn(kind, out, y)) * len(x)
+            hits += int(task_metric(kind, out, y).sum())
+            n += len(x)
+    return losses / max(n, 1), hits / max(n, 1)
+
+
+def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) -> dict[str, Any]:
+    """Train one network; returns the history and the paths written."""
+    if cfg.kind not in ("picknet", "pullnet"):
+        raise UntwineError(f"unknown network {cfg.kind!r}; known: picknet, pullnet")
+    if cfg.epochs < 1 or cfg.batch < 1:
+        raise UntwineError("--epochs and --batch must be at least 1")
+    if cfg.size < 32 or cfg.size % 32:
+        raise UntwineError(f"--size must be a multiple of 32, at least 32; got {cfg.size}")
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    device = pick_device(cfg.device)
+    torch.manual_seed(cfg.seed)
+    arrays = load_arrays(Path(cfg.data), cfg.kind, cfg.limit)
+    train_a, val_a = split(arrays, cfg.val_fraction, cfg.seed)
+    if len(train_a) == 0 or len(val_a) == 0:
+        raise UntwineError(
+            f"{cfg.data}: too few {cfg.kind} samples to train and validate ({len(arrays)})"
+        )
+    aug = Augment(rotate=cfg.kind == "picknet") if cfg.augment else None
+    train_set = SampleSet(train_a, aug, cfg.size, cfg.seed)
+    val_set = SampleSet(val_a, None, cfg.size, cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    train_loader = DataLoader(
+        train_set,
+        batch_size=cfg.batch,
+        shuffle=True,
+        generator=gen,
+        drop_last=len(train_set) > cfg.batch,
+    )
+    val_loader = DataLoader(val_set, batch_size=cfg.batch)
+    model = make_network(cfg.kind, cfg.backbone).to(device)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    last_path, best_path = out / "last.safetensors", out / f"{cfg.kind}.safetensors"
+    history: list[dict[str, float]] = []
+    start = 0
+    if resume and last_path.exists():
+        tensors, meta = read_checkpoint(last_path)
+        model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+        _restore_optimizer(opt, tensors, meta["optimizer"])
+        history = meta.get("history", [])
+        start = len(history)
+    counts = _label_counts(cfg.kind, train_a, val_a)
+    best = max((h["val_metric"] for h in history), default=-1.0)
+    t_start = time.perf_counter() - sum(h["seconds"] for h in history)
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+    with Progress(
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        disable=not show_progress,
+    ) as progress:
+        for epoch in range(start, cfg.epochs):
+            train_set.epoch = epoch
+            model.train()
+            t0 = time.perf_counter()
+            task = progress.add_task(f"epoch {epoch + 1}/{cfg.epochs}", total=len(train_loader))
+            total, n = 0.0, 0
+            for x, y in train_loader:
+                x, y = x.to(device), y.to(device)
+                loss = loss_fn(cfg.kind, model(x), y)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                total += float(loss.detach()) * len(x)
+                n += len(x)
+                progress.advance(task)
+            val_loss, val_metric = evaluate(model, val_loader, cfg.kind, device)
+            row = {
+                "epoch": epoch + 1,
+                "train_loss": total / max(n, 1),
+                "val_loss": val_loss,
+                "val_metric": val_metric,
+                "seconds": time.perf_counter() - t0,
+            }
+            history.append(row)
+            progress.console.print(
+                f"epoch {epoch + 1}: train loss {row['train_loss']:.4f}, val loss "
+                f"{val_loss:.4f}, val {_metric_name(cfg.kind)} {val_metric:.3f} "
+                f"({row['seconds']:.0f} s)"
+            )
+            meta = {
+                "kind": cfg.kind,
+                "backbone": cfg.backbone,
+                "size": cfg.size,
+                "config": asdict(cfg),
+                "history": history,
+                "samples": counts,
+                "device": str(device),
+                "wall_s": time.perf_counter() - t_start,
+            }
+            save_checkpoint(last_path, model, meta, opt)
+            if val_metric > best:
+                best = val_metric
+                save_checkpoint(best_path, model, dict(meta, best_epoch=epoch + 1))
+    return {
+        "history": history,
+        "best": str(best_path),
+        "last": str(last_path),
+        "samples": counts,
+        "wall_s": time.perf_counter() - t_start,
+    }
+
+
+def _metric_name(kind: str) -> str:
+    return "argmax-on-target" if kind == "picknet" else "argmax-near-pull-point"
+
+
+def _label_counts(kind: str, train_a: Any, val_a: Any) -> dict[str, int]:
+    if kind == "pullnet":
+        return {"train": len(train_a), "val": len(val_a)}
+    out = {}
+    for name, a in (("train", train_a), ("val", val_a)):
+        has = a.labels.reshape(len(a), 2, -1).max(-1) > 0
+        out[f"{name}_pick"] = int(has[:, 0].sum())
+        out[f"{name}_sep"] = int(has[:, 1].sum())
+    return out
+
+
+def as_numpy(t: torch.Tensor) -> np.ndarray:
+    return t.detach().cpu().numpy()

@@ -1,0 +1,206 @@
+"""Chapter 3's learned policies: ``picknet``, ``pd`` (pick or drop) and ``pdp`` (pick, drop, pull).
+
+* ``picknet``: PickMap's best pixel, grasped with FGE's orientation there, picked.
+* ``pd``: main bin: pick where PickMap's maximum beats SepMap's, otherwise grasp
+  at SepMap's best pixel and drop into the buffer bin. Buffer bin: PickNet
+  again (pick, or drop once more); after three drops in a row without
+  untangling, pick to the goal bin anyway (thesis 3.5.1).
+* ``pdp``: as ``pd``, but in the buffer bin a losing PickMap triggers
+  PullNet's pull (position and one of eight directions) instead of a drop
+  (fig. 3.2).
+
+Weights default to the checkpoints shipped in ``untwine/data/weights``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from untwine.cell import Action, Observation
+from untwine.errors import UntwineError
+from untwine.policies import register
+from untwine.policies.base import Decision, Policy
+from untwine.vision.depth import DepthFrame
+from untwine.vision.fge import FGEConfig, GraspabilityMaps, graspability, grasps_from_maps
+from untwine.vision.grasp import Grasp
+
+WEIGHTS = Path(__file__).resolve().parents[1] / "data" / "weights"
+MAX_DROPS = 3
+
+
+def _weights(path: str | Path | None, kind: str) -> Path:
+    p = Path(path) if path is not None else WEIGHTS / f"{kind}.safetensors"
+    if not p.is_file():
+        raise UntwineError(
+            f"no trained {kind} weights at {p}: train them with "
+            f"`untwine train {kind} --data DIR` or pass {kind}=PATH"
+        )
+    return p
+
+
+def _threads() -> None:
+    import torch
+
+    torch.set_num_threads(1)  # benchmark workers run one per core
+
+
+def grasp_on_affordance(
+    hmap: DepthFrame,
+    affordance: np.ndarray,
+    roi: np.ndarray | None,
+    gripper: Any,
+    config: FGEConfig,
+) -> tuple[Grasp | None, GraspabilityMaps]:
+    """The grasp at the affordance map's best pixel where FGE finds a collision-free grasp.
+
+    The affordance (on ``hmap``'s pixels) decides where; FGE decides the
+    orientation, opening and fingertip height there, and vetoes pixels where
+    no collision-free grasp exists.
+    """
+    maps, scale, _ = graspability(hmap, gripper, config, roi)
+    h, w = maps.score.shape
+    a = cv2.resize(
+        np.nan_to_num(affordance, nan=0.0).astype(np.float32), (w, h), interpolation=cv2.INTER_AREA
+    )
+    rank = np.where(maps.score > 0, a * (0.5 + 0.5 * maps.score), -1.0)
+    if rank.max() <= 0:
+        return None, maps
+    grasps = grasps_from_maps(
+        maps,
+        hmap,
+        scale,
+        gripper,
+        FGEConfig(**{**config.__dict__, "top_k": 1, "min_score": 0.0}),
+        score=np.maximum(rank, 0.0),
+    )
+    return (grasps[0] if grasps else None), maps
+
+
+class _Learned(Policy):
+    def __init__(
+        self,
+        picknet: str | Path | None = None,
+        pullnet: str | Path | None = None,
+        config: FGEConfig | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        from untwine.learn.infer import PickNetModel
+
+        _threads()
+        self.config = config or FGEConfig()
+        self.picknet = PickNetModel(_weights(picknet, "picknet"))
+        self.pullnet_path = pullnet
+        self.drops = 0
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self.drops = 0
+
+    def _grasp(
+        self, obs: Observation, hmap: DepthFrame, affordance: np.ndarray, d: Decision, kind: str
+    ) -> Decision:
+        g, _ = grasp_on_affordance(hmap, affordance, obs.roi, self.gripper, self.config)
+        if g is not None:
+            d.grasp = g
+            d.candidates = [g]
+            d.action = Action.from_grasp(g, hmap, kind=kind, bin=obs.bin)  # type: ignore[arg-type]
+        return d
+
+    def _pick_or_sep(self, obs: Observation) -> tuple[DepthFrame, np.ndarray, np.ndarray, Decision]:
+        hmap = obs.height_map()
+        pick, sep = self.picknet.maps(hmap)
+        if obs.roi is not None:
+            pick = np.where(obs.roi, pick, 0.0)
+            sep = np.where(obs.roi, sep, 0.0)
+        d = Decision(
+            height_map=hmap,
+            roi=obs.roi,
+            maps={"pick": pick, "sep": sep},
+            info={"pick_max": float(pick.max()), "sep_max": float(sep.max())},
+        )
+        return hmap, pick, sep, d
+
+    def observe_outcome(self, record: Any) -> None:
+        if record.kind == "drop":
+            self.drops += 1
+        elif record.kind in ("pick", "pull"):
+            self.drops = 0
+
+    def next_bin(self, locations: list[str]) -> str:
+        return "buffer" if "buffer" in locations else "main"
+
+
+@register("picknet", "PickMap's best pixel, FGE's orientation there, picked (table 3.3)")
+class PickNetPolicy(_Learned):
+    """PickNet alone, main bin only."""
+
+    name = "picknet"
+
+    def decide(self, obs: Observation, cell: Any = None) -> Decision:
+        hmap, pick, _, d = self._pick_or_sep(obs)
+        return self._grasp(obs, hmap, pick, d, "pick")
+
+    def next_bin(self, locations: list[str]) -> str:
+        return "main"
+
+
+@register("pd", "PickNet with dropping into the buffer bin (table 3.4)")
+class PDPolicy(_Learned):
+    """Pick or drop with PickNet; three drops in a row end in a pick."""
+
+    name = "pd"
+    uses_buffer = True
+
+    def decide(self, obs: Observation, cell: Any = None) -> Decision:
+        hmap, pick, sep, d = self._pick_or_sep(obs)
+        if pick.max() >= sep.max() or self.drops >= MAX_DROPS:
+            return self._grasp(obs, hmap, pick if pick.max() > 0 else sep, d, "pick")
+        return self._separate(obs, hmap, sep, d)
+
+    def _separate(
+        self, obs: Observation, hmap: DepthFrame, sep: np.ndarray, d: Decision
+    ) -> Decision:
+        return self._grasp(obs, hmap, sep, d, "drop")
+
+
+@register("pdp", "PickNet, dropping and PullNet's pulling in the buffer bin (fig. 3.2)")
+class PDPPolicy(PDPolicy):
+    """Pick, drop into the buffer bin, pull there."""
+
+    name = "pdp"
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        from untwine.learn.infer import PullNetModel
+
+        self.pullnet = PullNetModel(_weights(self.pullnet_path, "pullnet"))
+
+    def _separate(
+        self, obs: Observation, hmap: DepthFrame, sep: np.ndarray, d: Decision
+    ) -> Decision:
+        if obs.bin != "buffer":
+            return self._grasp(obs, hmap, sep, d, "drop")
+        choice = self.pullnet.choose(hmap, obs.roi)
+        spot = np.zeros(hmap.shape, np.float32)
+        r = max(2, int(round(0.004 / (hmap.pixel_size or 0.001))))
+        cv2.circle(spot, (int(round(choice.u)), int(round(choice.v))), r, 1.0, -1)
+        d.maps["pull"] = spot
+        d.info.update(pull_index=choice.index, pull_score=choice.score)
+        g, _ = grasp_on_affordance(hmap, spot, obs.roi, self.gripper, self.config)
+        if g is None:
+            return self._grasp(obs, hmap, sep, d, "drop")
+        p0 = np.asarray(hmap.grasp_to_world(g.u, g.v, g.height))
+        p1 = np.asarray(
+            hmap.grasp_to_world(g.u + choice.direction[0], g.v + choice.direction[1], g.height)
+        )
+        angle = math.atan2(p1[1] - p0[1], p1[0] - p0[0])
+        d.grasp = g
+        d.candidates = [g]
+        d.action = Action.from_grasp(g, hmap, kind="pull", bin=obs.bin, pull_angle=angle)
+        return d

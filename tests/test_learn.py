@@ -1,0 +1,118 @@
+"""PickNet / PullNet: shapes, augmentation alignment, PullNet's rotation bookkeeping,
+a tiny training run that lowers the loss, checkpoints that load, shipped weights."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from untwine.learn.augment import Augment, AugmentConfig
+from untwine.learn.infer import PullNetModel, rotate_about_centre
+from untwine.learn.nets import PickNet, PullNet
+from untwine.learn.train import TrainConfig, load_network, train
+from untwine.oracle.collect import rotation_to_right, write_shard
+from untwine.vision.depth import DepthFrame
+
+
+@pytest.mark.parametrize("size", [64, 96])
+def test_output_shapes(size: int) -> None:
+    x = torch.rand(2, 1, size, size)
+    with torch.no_grad():
+        p = PickNet().eval()(x)
+        q = PullNet().eval()(x)
+    assert p.shape == (2, 2, size, size) and float(p.min()) >= 0 and float(p.max()) <= 1
+    assert q.shape == (2, 1, size, size)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_augmentation_keeps_image_and_labels_aligned(seed: int) -> None:
+    torch.manual_seed(seed)
+    img = torch.zeros(1, 64, 64)
+    img[0, 20:30, 10:50] = 1.0
+    img[0, 30:50, 40:46] = 1.0
+    lab = torch.stack([img[0], torch.zeros(64, 64)])
+    aug = Augment(AugmentConfig(noise_std=0.0, gamma=(1.0, 1.0)))
+    a, b = aug(img, lab)
+    inter = ((a[0] > 0.5) & (b[0] > 0.5)).sum()
+    union = ((a[0] > 0.5) | (b[0] > 0.5)).sum()
+    assert float(inter) / float(union) > 0.8
+    assert float(b[1].abs().max()) == 0.0  # the empty map stays empty
+
+
+class _ArrowNet(torch.nn.Module):
+    """A stand-in PullNet: high where a pixel's value plus the value 10 px to its right
+    is highest, i.e. at the tail of an 'arrow' that points right."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        shifted = torch.zeros_like(x)
+        shifted[..., :-10] = x[..., 10:]
+        return 20.0 * (x + 0.5 * shifted) - 10.0
+
+
+@pytest.mark.parametrize("k", range(8))
+def test_pullnet_rotation_bookkeeping(k: int) -> None:
+    """Only one of the eight directions is right; the choice must find it and map the
+    point and the direction back to the unrotated image."""
+    size = 64
+    c = (size - 1) / 2
+    # the direction that rotation k turns to +u, built like the training samples are
+    inv = np.linalg.inv(np.vstack([rotate_about_centre(np.pi * k / 4, size), [0, 0, 1]]))
+    d = inv[:2, :2] @ np.array([1.0, 0.0])
+    d /= np.linalg.norm(d)
+    np.testing.assert_allclose(
+        rotation_to_right((d[0], d[1]), size), rotate_about_centre(np.pi * k / 4, size), atol=1e-9
+    )
+    tail = np.array([c - 8 * d[0], c - 8 * d[1]])
+    head = tail + 10 * d
+    h = np.zeros((size, size), np.float32)
+    for p, value in ((tail, 0.05), (head, 0.025)):
+        u, v = np.rint(p).astype(int)
+        h[v - 1 : v + 2, u - 1 : u + 2] = value
+    model = PullNetModel.__new__(PullNetModel)
+    model.net, model.size, model.device = _ArrowNet(), size, torch.device("cpu")
+    choice = model.choose(DepthFrame(h, pixel_size=0.001))
+    assert choice.index == k
+    np.testing.assert_allclose(choice.direction, d, atol=1e-6)
+    assert np.hypot(choice.u - tail[0], choice.v - tail[1]) <= 2.5  # within the 3x3 marker
+
+
+def _fake_dataset(folder, n: int = 12, size: int = 64) -> None:
+    """Shards in the collector's format: a bar per image, PickMap = the bar."""
+    rng = np.random.default_rng(0)
+    for shard in range(3):
+        depth = np.zeros((n, size, size), np.float32)
+        maps = np.zeros((n, 2, size, size), np.uint8)
+        for i in range(n):
+            u, v = rng.integers(8, size - 24, 2)
+            depth[i, v : v + 5, u : u + 16] = 0.006
+            maps[i, i % 2, v : v + 5, u : u + 16] = 1
+        write_shard(
+            folder / f"fake-{shard}.npz",
+            {"pick_depth": depth, "pick_maps": maps},
+            {"episode": shard},
+        )
+
+
+def test_tiny_training_lowers_the_loss_and_resumes(tmp_path) -> None:
+    _fake_dataset(tmp_path / "data")
+    cfg = TrainConfig(
+        kind="picknet",
+        data=str(tmp_path / "data"),
+        out=str(tmp_path / "run"),
+        epochs=3,
+        batch=8,
+        size=64,
+        lr=3e-3,
+        augment=False,
+        val_fraction=0.34,
+        threads=1,
+    )
+    result = train(cfg, show_progress=False)
+    h = result["history"]
+    assert h[-1]["train_loss"] < h[0]["train_loss"]
+    model, meta = load_network(tmp_path / "run" / "picknet.safetensors")
+    assert not model.training and meta["kind"] == "picknet" and meta["size"] == 64
+    cfg.epochs = 4
+    again = train(cfg, resume=True, show_progress=False)
+    assert len(again["history"]) == 4 and again["history"][:3] == h
