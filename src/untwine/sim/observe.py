@@ -16,7 +16,20 @@ from untwine.sim.cell import SimCell, bin_interior_mask
 WALL_BAND = 0.015
 """Metres of wall kept around the inner floor in the crop."""
 ROI_MARGIN = 0.004
-"""Grasp centres stay this far inside the walls."""
+"""Grasp centres stay at least this far inside the walls."""
+
+
+def roi_margin(cell: SimCell) -> float:
+    """How far grasp centres stay inside the walls: at least ``ROI_MARGIN``, and far enough
+    that a finger of the open gripper ends inside the wall band of the crop.
+
+    Beyond the crop (the camera sees about 23 mm past the walls) grasp detection knows
+    nothing and takes it for free space; with a 15 mm band and a 4 mm margin the far finger
+    of a 45 mm opening reached past it, and FGE ranked the walls themselves as the best
+    grasps in a bin holding one part.
+    """
+    gm = cell.cfg.gripper.model
+    return max(ROI_MARGIN, 0.5 * gm.footprint - WALL_BAND + 0.002)
 
 
 def observe_bin(cell: SimCell, bin: str = "main", with_mask: bool = True) -> Observation:
@@ -40,6 +53,6 @@ def observe_bin(cell: SimCell, bin: str = "main", with_mask: bool = True) -> Obs
         data = crop.data.copy()
         data[outside] = np.minimum(np.nan_to_num(data[outside], nan=rim), rim)
         crop = crop.replace(data=data)
-    roi = bin_interior_mask(cell.cfg, crop, bin, margin=ROI_MARGIN)
+    roi = bin_interior_mask(cell.cfg, crop, bin, margin=roi_margin(cell))
     mask = None if full.mask is None else full.mask[y0 : y0 + h, x0 : x0 + w].copy()
     return Observation(frame=crop, mask=mask, bin=bin, roi=roi, floor_depth=floor_depth)

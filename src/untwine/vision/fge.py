@@ -271,9 +271,15 @@ def _prepare(
     return height, float(frame.pixel_size), scale, mask
 
 
-def _levels(height: np.ndarray, config: FGEConfig) -> np.ndarray:
-    """Fingertip heights of the sweep, from just under the top down to the floor."""
-    top = float(np.max(height)) if height.size else 0.0
+def _levels(height: np.ndarray, config: FGEConfig, mask: np.ndarray | None = None) -> np.ndarray:
+    """Fingertip heights of the sweep, from just under the top down to the floor.
+
+    The top is the highest point where a grasp may be centred (``mask``): tall
+    obstacles outside it (bin walls drawn solid up to the rim) would otherwise
+    stretch the sweep's step past the thickness of a part lying on the floor.
+    """
+    region = height[mask] if mask is not None and mask.any() else height
+    top = float(np.max(region)) if region.size else 0.0
     start = top - config.min_contact - 0.5 * config.threshold_step
     if start < config.floor_margin:
         return np.zeros(0, np.float32)
@@ -338,7 +344,7 @@ def graspability(
     config = config or FGEConfig()
     t0 = time.perf_counter()
     height, ps, scale, mask = _prepare(hmap, config, mask)
-    levels = _levels(height, config)
+    levels = _levels(height, config, mask)
     g = _PixelGripper.of(gripper, ps)
     yaws = _yaws(config.n_orientations)
     best = np.zeros(height.shape, np.float32)
@@ -383,7 +389,7 @@ def graspability_reference(
     gripper = gripper or GripperModel()
     config = config or FGEConfig()
     height, ps, scale, mask = _prepare(hmap, config, mask)
-    levels = _levels(height, config)
+    levels = _levels(height, config, mask)
     g = _PixelGripper.of(gripper, ps)
     yaws = _yaws(config.n_orientations)
     best = np.zeros(height.shape, np.float32)
