@@ -83,8 +83,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     d = sub.add_parser("demo", help="the main job: fge against emap on the empty task")
     d.add_argument("--out", type=Path, default=Path("out/demo"))
-    d.add_argument("--episodes", type=int, default=1)
-    d.add_argument("--parts", type=int, default=12)
+    d.add_argument("--episodes", type=int, default=2)
+    d.add_argument("--parts", type=int, default=20)
     d.add_argument("--workers", type=int, default=2)
     d.set_defaults(func=run_demo)
 

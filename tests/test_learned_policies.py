@@ -1,0 +1,89 @@
+"""The pick / drop / pull logic of picknet, pd and pdp, with stand-in networks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from untwine.bench.metrics import AttemptRecord
+from untwine.cell import Observation
+from untwine.errors import UntwineError
+from untwine.learn.infer import PullChoice
+from untwine.policies import make_policy
+from untwine.policies.base import Policy
+from untwine.policies.learned import PDPolicy, PDPPolicy, PickNetPolicy
+from untwine.vision.fge import FGEConfig
+from untwine.vision.synthetic import random_scene
+
+
+class _Maps:
+    """A stand-in PickNet returning fixed maximum levels for PickMap and SepMap."""
+
+    def __init__(self, pick: float, sep: float) -> None:
+        self.pick, self.sep = pick, sep
+
+    def maps(self, hmap):
+        h = np.nan_to_num(hmap.data) > 0.003
+        return self.pick * h.astype(np.float32), self.sep * h.astype(np.float32)
+
+
+class _Pull:
+    def choose(self, hmap, mask=None):
+        v, u = np.argwhere(np.nan_to_num(hmap.data) > 0.003)[0]
+        return PullChoice(float(u), float(v), (1.0, 0.0), 0, 0.9, np.zeros((8, 4, 4)))
+
+
+def _make(cls, pick: float, sep: float):
+    """A learned policy whose networks are stand-ins (no weights needed)."""
+    p = cls.__new__(cls)
+    Policy.__init__(p)
+    p.config, p.picknet, p.pullnet, p.drops = FGEConfig(), _Maps(pick, sep), _Pull(), 0
+    return p
+
+
+@pytest.fixture(scope="module")
+def obs() -> Observation:
+    frame, _ = random_scene(3, n_parts=6, size=(200, 200), pixel_size=0.001)
+    return Observation(frame=frame, bin="main")
+
+
+def test_picknet_always_picks(obs: Observation) -> None:
+    a = _make(PickNetPolicy, 0.2, 0.9).act(obs)
+    assert a is not None and a.kind == "pick"
+
+
+def test_pd_drops_when_sepmap_wins_then_picks_after_three_drops(obs: Observation) -> None:
+    p = _make(PDPolicy, 0.2, 0.9)
+    for _ in range(3):
+        a = p.act(obs)
+        assert a is not None and a.kind == "drop"
+        p.observe_outcome(AttemptRecord("e", 0, "drop", 2, None, 1.0, 0.0))
+    a = p.act(obs)
+    assert a is not None and a.kind == "pick"
+
+
+def test_pd_picks_when_pickmap_wins(obs: Observation) -> None:
+    a = _make(PDPolicy, 0.9, 0.2).act(obs)
+    assert a is not None and a.kind == "pick"
+
+
+def test_pdp_pulls_in_the_buffer_and_drops_in_the_main_bin(obs: Observation) -> None:
+    p = _make(PDPPolicy, 0.2, 0.9)
+    a = p.act(obs)
+    assert a is not None and a.kind == "drop"
+    buffer = Observation(frame=obs.frame, bin="buffer")
+    a = p.act(buffer)
+    assert a is not None and a.kind == "pull" and a.bin == "buffer"
+    # the pull points along +u of the image, which is world +x for this height map
+    assert abs(np.cos(a.pull_angle) - 1.0) < 1e-6
+
+
+def test_buffer_first() -> None:
+    p = _make(PDPolicy, 0.2, 0.9)
+    assert p.next_bin(["main", "buffer", "goal"]) == "buffer"
+    assert p.next_bin(["main", "goal"]) == "main"
+
+
+def test_missing_weights_is_a_clear_error(tmp_path) -> None:
+    with pytest.raises(UntwineError, match="untwine train picknet"):
+        make_policy("picknet", picknet=tmp_path / "none.safetensors")
