@@ -21,6 +21,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--backbone", choices=("resnet18", "resnet34", "resnet50"), default="resnet18")
+    p.add_argument(
+        "--stages",
+        type=int,
+        choices=(3, 4),
+        default=3,
+        help="ResNet stages the encoder uses (4 = the whole backbone)",
+    )
     p.add_argument("--size", type=int, default=128, help="input size in pixels (multiple of 32)")
     p.add_argument("--device", default="auto", help="auto, cpu or cuda")
     p.add_argument("--out", type=Path, default=None, help="default: runs/<kind>")

@@ -12,6 +12,11 @@ The input is one channel: the height map above the bin floor divided by
 :data:`HEIGHT_SCALE` and clipped to [0, 1], resized to the network's input
 size. No pretrained weights exist here, so the encoders start from scratch and
 their first convolution takes one channel instead of a triplicated depth.
+
+``stages`` sets how many of the ResNet's four stages the encoder uses. The
+default, 3 (features down to stride 16), suits 128-256 px inputs trained from
+scratch on a CPU: the fourth stage holds three quarters of a ResNet18's
+weights and at 128 px sees a 4x4 grid, larger than a whole part.
 """
 
 from __future__ import annotations
@@ -42,14 +47,17 @@ def _encoder(name: str) -> tuple[nn.Module, list[int]]:
 
 
 class _Features(nn.Module):
-    """The ResNet trunk, returning the features at strides 2, 4, 8, 16 and 32."""
+    """The ResNet trunk, returning the features at strides 2, 4, 8, ... (one per stage)."""
 
-    def __init__(self, backbone: str) -> None:
+    def __init__(self, backbone: str, stages: int = 4) -> None:
         super().__init__()
-        net, self.channels = _encoder(backbone)
+        if stages not in (3, 4):
+            raise UntwineError(f"a ResNet has 3 or 4 stages to use, not {stages}")
+        net, channels = _encoder(backbone)
+        self.channels = channels[: stages + 1]
         self.stem = nn.Sequential(net.conv1, net.bn1, net.relu)
         self.pool = net.maxpool
-        self.layers = nn.ModuleList([net.layer1, net.layer2, net.layer3, net.layer4])
+        self.layers = nn.ModuleList([net.layer1, net.layer2, net.layer3, net.layer4][:stages])
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
         feats = [self.stem(x)]
@@ -71,72 +79,73 @@ def _block(cin: int, cout: int) -> nn.Sequential:
     )
 
 
+def _up(y: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    return F.interpolate(y, size=like.shape[-2:], mode="bilinear", align_corners=False)
+
+
 class PickNet(nn.Module):
     """Height map (B, 1, H, W) -> PickMap and SepMap (B, 2, H, W) in [0, 1].
 
-    The U-Net decoder climbs back to stride 2 through skip connections at
-    strides 16, 8, 4 and 2; the last factor of 2 is bilinear (a full-resolution
-    convolution would triple the cost on a CPU for no gain at these scales).
+    The U-Net decoder climbs from the deepest stage back to stride 2 through a
+    skip connection at every stride; the last factor of 2 is bilinear (a
+    full-resolution convolution would triple the cost on a CPU for no gain at
+    these scales).
     """
 
-    def __init__(self, backbone: str = "resnet18", width: int = 16) -> None:
+    def __init__(self, backbone: str = "resnet18", stages: int = 3, width: int = 16) -> None:
         super().__init__()
-        self.backbone_name = backbone
-        self.encoder = _Features(backbone)
+        self.encoder = _Features(backbone, stages)
         c = self.encoder.channels
-        w = width
-        self.up4 = _block(c[4] + c[3], 8 * w)
-        self.up3 = _block(8 * w + c[2], 4 * w)
-        self.up2 = _block(4 * w + c[1], 2 * w)
-        self.up1 = _block(2 * w + c[0], w)
-        self.head = nn.Conv2d(w, 2, 1)
+        widths = [width * 2**k for k in range(len(c) - 1)]  # stride 2, 4, 8, ...
+        blocks = []
+        deep = c[-1]
+        for level in range(len(c) - 2, -1, -1):
+            blocks.append(_block(deep + c[level], widths[level]))
+            deep = widths[level]
+        self.decoder = nn.ModuleList(blocks)
+        self.head = nn.Conv2d(width, 2, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         f = self.encoder(x)
-        y = f[4]
-        for block, skip in ((self.up4, f[3]), (self.up3, f[2]), (self.up2, f[1]), (self.up1, f[0])):
-            y = F.interpolate(y, size=skip.shape[-2:], mode="bilinear", align_corners=False)
-            y = block(torch.cat([y, skip], dim=1))
-        y = F.interpolate(self.head(y), size=x.shape[-2:], mode="bilinear", align_corners=False)
-        return torch.sigmoid(y)
+        y = f[-1]
+        for block, skip in zip(self.decoder, reversed(f[:-1]), strict=True):
+            y = block(torch.cat([_up(y, skip), skip], dim=1))
+        return torch.sigmoid(_up(self.head(y), x))
 
 
 class PullNet(nn.Module):
-    """Height map (B, 1, H, W) -> PullMap logits (B, 1, H, W) for pulling to the right."""
+    """Height map (B, 1, H, W) -> PullMap logits (B, 1, H, W) for pulling to the right.
 
-    def __init__(self, backbone: str = "resnet18", width: int = 64) -> None:
+    The two deepest stages are merged, reduced, upsampled bilinearly to stride 4,
+    refined with the stride-4 features and upsampled bilinearly to full size.
+    """
+
+    def __init__(self, backbone: str = "resnet18", stages: int = 3, width: int = 64) -> None:
         super().__init__()
-        self.backbone_name = backbone
-        self.encoder = _Features(backbone)
+        self.encoder = _Features(backbone, stages)
         c = self.encoder.channels
         self.reduce = nn.Sequential(
-            nn.Conv2d(c[4] + c[3], width, 1), nn.BatchNorm2d(width), nn.ReLU(inplace=True)
+            nn.Conv2d(c[-1] + c[-2], width, 1), nn.BatchNorm2d(width), nn.ReLU(inplace=True)
         )
         self.refine = _block(width + c[1], width)
         self.head = nn.Conv2d(width, 1, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         f = self.encoder(x)
-        deep = torch.cat(
-            [F.interpolate(f[4], size=f[3].shape[-2:], mode="bilinear", align_corners=False), f[3]],
-            dim=1,
-        )
-        y = self.reduce(deep)
-        y = F.interpolate(y, size=f[1].shape[-2:], mode="bilinear", align_corners=False)
-        y = self.refine(torch.cat([y, f[1]], dim=1))
-        y = self.head(y)
-        return F.interpolate(y, size=x.shape[-2:], mode="bilinear", align_corners=False)
+        y = self.reduce(torch.cat([_up(f[-1], f[-2]), f[-2]], dim=1))
+        y = self.refine(torch.cat([_up(y, f[1]), f[1]], dim=1))
+        return _up(self.head(y), x)
 
 
 NETWORKS = {"picknet": PickNet, "pullnet": PullNet}
 
 
-def make_network(kind: str, backbone: str = "resnet18") -> nn.Module:
+def make_network(kind: str, backbone: str = "resnet18", stages: int = 3) -> nn.Module:
     try:
         cls = NETWORKS[kind]
     except KeyError:
         raise UntwineError(f"unknown network {kind!r}; known: {', '.join(NETWORKS)}") from None
-    return cls(backbone)
+    return cls(backbone, stages)
 
 
 def normalise_height(height: torch.Tensor) -> torch.Tensor:

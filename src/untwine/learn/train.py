@@ -37,6 +37,7 @@ class TrainConfig:
     lr: float = 1e-3
     weight_decay: float = 1e-4
     backbone: str = "resnet18"
+    stages: int = 3
     size: int = 128
     device: str = "auto"
     val_fraction: float = 0.15
@@ -150,7 +151,7 @@ def read_checkpoint(path: Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]
 def load_network(path: Path, device: str = "cpu") -> tuple[torch.nn.Module, dict[str, Any]]:
     """A network in eval mode from a checkpoint, and the checkpoint's metadata."""
     tensors, meta = read_checkpoint(path)
-    model = make_network(meta["kind"], meta["backbone"])
+    model = make_network(meta["kind"], meta["backbone"], int(meta.get("stages", 4)))
     weights = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
     model.load_state_dict(weights)
     model.to(pick_device(device)).eval()
@@ -202,7 +203,7 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
         drop_last=len(train_set) > cfg.batch,
     )
     val_loader = DataLoader(val_set, batch_size=cfg.batch)
-    model = make_network(cfg.kind, cfg.backbone).to(device)
+    model = make_network(cfg.kind, cfg.backbone, cfg.stages).to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
