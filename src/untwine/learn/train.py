@@ -151,7 +151,7 @@ def read_checkpoint(path: Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]
 def load_network(path: Path, device: str = "cpu") -> tuple[torch.nn.Module, dict[str, Any]]:
     """A network in eval mode from a checkpoint, and the checkpoint's metadata."""
     tensors, meta = read_checkpoint(path)
-    model = make_network(meta["kind"], meta["backbone"], int(meta.get("stages", 4)))
+    model = make_network(meta["kind"], meta["backbone"], int(meta["stages"]))
     weights = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
     model.load_state_dict(weights)
     model.to(pick_device(device)).eval()
@@ -260,6 +260,7 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
             meta = {
                 "kind": cfg.kind,
                 "backbone": cfg.backbone,
+                "stages": cfg.stages,
                 "size": cfg.size,
                 "config": asdict(cfg),
                 "history": history,
