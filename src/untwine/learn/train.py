@@ -272,13 +272,79 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
             if val_metric > best:
                 best = val_metric
                 save_checkpoint(best_path, model, dict(meta, best_epoch=epoch + 1))
+    wall = time.perf_counter() - t_start
+    card = write_model_card(best_path, cfg, history, counts, str(device), wall)
     return {
         "history": history,
         "best": str(best_path),
         "last": str(last_path),
+        "card": str(card),
         "samples": counts,
-        "wall_s": time.perf_counter() - t_start,
+        "wall_s": wall,
     }
+
+
+def write_model_card(
+    weights: Path,
+    cfg: TrainConfig,
+    history: list[dict[str, float]],
+    counts: dict[str, int],
+    device: str,
+    wall_s: float,
+) -> Path:
+    """``<kind>.md`` beside the weights: data, settings, hardware, time, metrics, command."""
+    import platform
+
+    from untwine.oracle.dataset import shard_files
+
+    best = max(history, key=lambda r: r["val_metric"])
+    shapes = sorted({p.stem.rsplit("-", 1)[0] for p in shard_files(Path(cfg.data))})
+    cmd = (
+        f"untwine train {cfg.kind} --data {cfg.data} --epochs {cfg.epochs} --batch "
+        f"{cfg.batch} --lr {cfg.lr} --backbone {cfg.backbone} --stages {cfg.stages} "
+        f"--size {cfg.size} --seed {cfg.seed}"
+        + ("" if cfg.augment else " --no-augment")
+        + ("" if cfg.limit is None else f" --limit {cfg.limit}")
+    )
+    rows = "\n".join(
+        f"| {h['epoch']} | {h['train_loss']:.4f} | {h['val_loss']:.4f} | "
+        f"{h['val_metric']:.3f} | {h['seconds']:.0f} |"
+        for h in history
+    )
+    facts = [
+        (
+            "network",
+            f"{cfg.kind}, {cfg.backbone} encoder, {cfg.stages} stages, input "
+            f"{cfg.size} px, one height channel (metres / 0.1, clipped)",
+        ),
+        ("data", f"`{cfg.data}`: shapes {', '.join(shapes)}"),
+        ("samples", ", ".join(f"{k} {v}" for k, v in counts.items())),
+        (
+            "training",
+            f"{len(history)} epochs, batch {cfg.batch}, AdamW lr {cfg.lr}, weight "
+            f"decay {cfg.weight_decay}, augmentation "
+            f"{'table 3.1' if cfg.augment else 'off'}",
+        ),
+        (
+            "best epoch",
+            f"{best['epoch']}: validation {_metric_name(cfg.kind)} "
+            f"{best['val_metric']:.3f}, loss {best['val_loss']:.4f}",
+        ),
+        ("hardware", f"{device} ({platform.machine()}, {torch.get_num_threads()} threads)"),
+        ("wall time", f"{wall_s / 60:.1f} min"),
+    ]
+    table = "\n".join(f"| {k} | {v} |" for k, v in facts)
+    text = (
+        f"# {cfg.kind} model card\n\n"
+        f"Weights: `{weights.name}` (safetensors; network kind, backbone, stages and input "
+        "size in its metadata).\nTrained from scratch by this project; no pretrained weights "
+        f"were used.\n\n| | |\n|---|---|\n{table}\n\nCommand:\n\n```\n{cmd}\n```\n\n"
+        "| epoch | train loss | val loss | val metric | seconds |\n|---|---|---|---|---|\n"
+        f"{rows}\n"
+    )
+    path = weights.with_suffix(".md")
+    path.write_text(text)
+    return path
 
 
 def _metric_name(kind: str) -> str:
