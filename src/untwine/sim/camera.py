@@ -54,17 +54,10 @@ class DepthCamera:
     ) -> tuple[DepthFrame, np.ndarray | None]:
         r = self.renderer
         r.update_scene(data, camera=cam_id, scene_option=self.option)
-        r.enable_depth_rendering()
-        depth = r.render().astype(np.float32).copy()
-        r.disable_depth_rendering()
-        mask = None
-        if with_mask:
-            r.enable_segmentation_rendering()
-            seg = r.render()
-            r.disable_segmentation_rendering()
-            ids, types = seg[..., 0], seg[..., 1]
-            geom_ids = np.where(types == int(mujoco.mjtObj.mjOBJ_GEOM), ids, -1)
-            mask = self._lut[np.where(geom_ids >= 0, geom_ids, len(self._lut) - 1)]
+        try:
+            depth, mask = self._one_pass(with_mask)
+        except AttributeError:  # a MuJoCo whose Renderer hides its context: two passes
+            depth, mask = self._two_passes(with_mask)
         far = float(self.model.vis.map.zfar * self.model.stat.extent)
         depth[depth >= 0.999 * far] = np.nan
         if noise if noise is not None else self.spec.noise:
@@ -78,6 +71,67 @@ class DepthCamera:
             meta={"camera": str(mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_CAMERA, cam_id))},
         )
         return frame, mask
+
+
+    def _one_pass(self, with_mask: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """Depth and (optionally) part ids from a single segmentation-coloured render.
+
+        MuJoCo's ``Renderer`` draws the same flat-coloured (segmentation) scene for depth
+        and for segmentation, and renders it once per request; reading the colour and the
+        depth buffer of one pass gives both for the price of one.
+        """
+        r = self.renderer
+        scene, ctx, rect = r._scene, r._mjr_context, r._rect  # noqa: SLF001
+        flags = scene.flags.copy()
+        try:
+            scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+            scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+            mujoco.mjr_render(rect, scene, ctx)
+            h, w = self.spec.height, self.spec.width
+            zbuf = np.empty((h, w), np.float32)
+            rgb = np.empty((h, w, 3), np.uint8) if with_mask else None
+            mujoco.mjr_readPixels(rgb, zbuf, rect, ctx)
+        finally:
+            np.copyto(scene.flags, flags)
+        extent = float(self.model.stat.extent)
+        near = np.float32(self.model.vis.map.znear * extent)
+        far = np.float32(self.model.vis.map.zfar * extent)
+        # reversed-Z perspective depth buffer to metres (as mujoco.Renderer does)
+        c = np.float32(-0.5) * (-(far + near) / (far - near)) - np.float32(0.5)
+        dd = np.float32(-0.5) * (-(np.float32(2) * far * near) / (far - near))
+        with np.errstate(divide="ignore", invalid="ignore"):  # empty pixels: far, then NaN
+            depth = (dd / (zbuf.astype(np.float64) + c)).astype(np.float32)[::-1].copy()
+        mask = None
+        if rgb is not None:
+            seg = (
+                rgb[..., 0].astype(np.int32)
+                | (rgb[..., 1].astype(np.int32) << 8)
+                | (rgb[..., 2].astype(np.int32) << 16)
+            )
+            # segmentation colour k + 1 is scene geom k; 0 is the background
+            lut = np.full(scene.ngeom + 1, -1, np.int32)
+            geom_type = int(mujoco.mjtObj.mjOBJ_GEOM)
+            for k in range(scene.ngeom):
+                g = scene.geoms[k]
+                if g.segid >= 0 and g.objtype == geom_type and 0 <= g.objid < len(self._lut) - 1:
+                    lut[g.segid + 1] = self._lut[g.objid]
+            mask = lut[np.clip(seg, 0, scene.ngeom)][::-1].copy()
+        return depth, mask
+
+    def _two_passes(self, with_mask: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        r = self.renderer
+        r.enable_depth_rendering()
+        depth = r.render().astype(np.float32).copy()
+        r.disable_depth_rendering()
+        mask = None
+        if with_mask:
+            r.enable_segmentation_rendering()
+            seg = r.render()
+            r.disable_segmentation_rendering()
+            ids, types = seg[..., 0], seg[..., 1]
+            geom_ids = np.where(types == int(mujoco.mjtObj.mjOBJ_GEOM), ids, -1)
+            mask = self._lut[np.where(geom_ids >= 0, geom_ids, len(self._lut) - 1)]
+        return depth, mask
 
 
 def add_structured_light_noise(

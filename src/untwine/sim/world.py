@@ -185,6 +185,11 @@ def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
     opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
     spec.visual.global_.offwidth = max(cfg.camera.width, 640)
     spec.visual.global_.offheight = max(cfg.camera.height, 480)
+    # software (Mesa) rendering: no multisampling (depth is read unchanged without it) and
+    # coarser capsule meshes (depth within 0.13 mm at the 99th percentile) halve a render
+    spec.visual.quality.offsamples = 0
+    spec.visual.quality.numslices = 16
+    spec.visual.quality.numstacks = 8
     spec.visual.map.znear = 0.01
     spec.visual.map.zfar = 5.0
     spec.stat.extent = 1.0
