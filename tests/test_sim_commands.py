@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import cv2
+import pytest
 
 from untwine.cli import main
 
@@ -32,3 +33,18 @@ def test_bad_input_and_no_display_exit_2(monkeypatch, capsys) -> None:
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     assert main(["view", "--parts", "u_bolt:2"]) == 2
     assert "display" in capsys.readouterr().err
+
+
+def test_video_is_a_real_mp4(tmp_path) -> None:  # noqa: ANN001
+    pytest.importorskip("imageio_ffmpeg")
+    import imageio.v2 as imageio
+    import numpy as np
+
+    from untwine.sim.commands import _save_video
+
+    frames = [np.full((36, 48, 3), 40 * k, np.uint8) for k in range(5)]
+    out = tmp_path / "pick.mp4"
+    _save_video(frames, str(out))
+    reader = imageio.get_reader(str(out))
+    assert reader.count_frames() == 5 and reader.get_data(0).shape == (36, 48, 3)
+    assert not (tmp_path / "pick").exists()  # no PNG fallback
