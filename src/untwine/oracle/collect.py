@@ -60,6 +60,9 @@ class CollectSpec:
     lift: str = "gripper"
     sigma: float = 0.006
     """Standard deviation of the PullMap Gaussian, metres."""
+    supervisor: str = "oracle"
+    """The full-state policy that acts: ``oracle`` (thesis rules) or ``oracle_pull``
+    (pulls whenever every part is tangled: more PullNet samples)."""
 
     @property
     def key(self) -> str:
@@ -274,7 +277,7 @@ def collect_episode(spec: CollectSpec) -> dict[str, Any]:
     A physics failure ends the episode: the samples labelled before it are
     kept (they came from valid states), and the summary says what happened.
     """
-    from untwine.oracle.policy import OraclePolicy
+    from untwine.policies import make_policy
     from untwine.sim import SimCell
     from untwine.sim.observe import observe_bin
 
@@ -288,7 +291,7 @@ def collect_episode(spec: CollectSpec) -> dict[str, Any]:
     cell = None
     try:
         t0 = time.perf_counter()
-        policy = OraclePolicy(seed=spec.seed)
+        policy = make_policy(spec.supervisor, seed=spec.seed)
         policy.reset(spec.seed)
         cell = SimCell()
         cell.reset([f"{spec.shape}:{spec.n_parts}"], seed=spec.seed)

@@ -42,6 +42,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="attempts per drop at most (default 3 x parts)",
     )
+    c.add_argument(
+        "--supervisor",
+        choices=("oracle", "oracle_pull"),
+        default="oracle",
+        help="oracle: the thesis's rules; oracle_pull: pull whenever every part is "
+        "tangled (many more PullNet samples)",
+    )
     c.set_defaults(func=run_collect)
 
     d = sub.add_parser("data", help="verify or draw a collected dataset")
@@ -137,6 +144,7 @@ def run_collect(args: argparse.Namespace) -> int:
             args.size,
             args.lift,
             args.max_attempts,
+            supervisor=args.supervisor,
         )
         out.mkdir(parents=True, exist_ok=True)
     col.config["workers"] = args.workers

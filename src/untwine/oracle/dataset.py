@@ -159,6 +159,7 @@ def plan_collection(
     lift: str = "gripper",
     max_attempts: int | None = None,
     sigma: float = 0.006,
+    supervisor: str = "oracle",
 ) -> Collection:
     """The episodes of a new dataset (``episodes`` per shape), seeded like the benchmark."""
     from untwine.bench.tasks import bin_seed
@@ -179,7 +180,16 @@ def plan_collection(
         raise UntwineError(f"the PullMap sigma must be in (0, 0.1) m, got {sigma}")
     specs = [
         CollectSpec(
-            shape, ep, bin_seed(seed, shape, ep), n_parts, attempts, str(out), size, lift, sigma
+            shape,
+            ep,
+            bin_seed(seed, shape, ep),
+            n_parts,
+            attempts,
+            str(out),
+            size,
+            lift,
+            sigma,
+            supervisor,
         )
         for shape in shapes
         for ep in range(episodes)
@@ -193,6 +203,7 @@ def plan_collection(
         "lift": lift,
         "max_attempts": attempts,
         "sigma": sigma,
+        "supervisor_policy": supervisor,
         "max_idle": 5,
         "supervisor": _supervisor_config(),
         "cell": _jsonable(dataclasses.asdict(CellConfig())),
