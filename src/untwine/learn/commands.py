@@ -16,7 +16,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "Uses CUDA when present, the CPU otherwise.",
     )
     p.add_argument("kind", choices=("picknet", "pullnet"))
-    p.add_argument("--data", type=Path, required=True, help="dataset folder")
+    p.add_argument(
+        "--data", action="append", required=True, help="dataset folder (repeat to train on several)"
+    )
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--lr", type=float, default=1e-3)
@@ -43,7 +45,7 @@ def run_train(args: argparse.Namespace) -> int:
 
     cfg = TrainConfig(
         kind=args.kind,
-        data=str(args.data),
+        data=",".join(args.data),
         out=str(args.out or Path("runs") / args.kind),
         epochs=args.epochs,
         batch=args.batch,

@@ -37,16 +37,26 @@ class Arrays:
         return Arrays(self.images[idx], self.labels[idx], self.shard[idx], self.names)
 
 
-def load_arrays(folder: Path, kind: str, limit: int | None = None) -> Arrays:
-    """All samples of ``kind`` ("picknet" or "pullnet") in a dataset folder."""
+def load_arrays(folders: str | Path | list[Path], kind: str, limit: int | None = None) -> Arrays:
+    """All samples of ``kind`` ("picknet" or "pullnet") in one or several dataset folders
+    (a list, or one string with folders separated by commas)."""
     from untwine.oracle.dataset import shard_files
 
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise UntwineError(f"{folder}: no such dataset folder (make one with `untwine collect`)")
-    files = shard_files(folder)
-    if not files:
-        raise UntwineError(f"{folder}: no shards in it (make one with `untwine collect`)")
+    if isinstance(folders, str):
+        folders = [Path(f) for f in folders.split(",") if f]
+    elif isinstance(folders, Path):
+        folders = [folders]
+    files: list[Path] = []
+    for folder in folders:
+        if not folder.is_dir():
+            raise UntwineError(
+                f"{folder}: no such dataset folder (make one with `untwine collect`)"
+            )
+        found = shard_files(folder)
+        if not found:
+            raise UntwineError(f"{folder}: no shards in it (make one with `untwine collect`)")
+        files.extend(found)
+    folder = ", ".join(str(f) for f in folders)
     prefix, label_key = ("pick", "pick_maps") if kind == "picknet" else ("pull", "pull_map")
     if kind not in ("picknet", "pullnet"):
         raise UntwineError(f"unknown network {kind!r}; known: picknet, pullnet")

@@ -185,7 +185,7 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
         torch.set_num_threads(cfg.threads)
     device = pick_device(cfg.device)
     torch.manual_seed(cfg.seed)
-    arrays = load_arrays(Path(cfg.data), cfg.kind, cfg.limit)
+    arrays = load_arrays(cfg.data, cfg.kind, cfg.limit)
     train_a, val_a = split(arrays, cfg.val_fraction, cfg.seed)
     if len(train_a) == 0 or len(val_a) == 0:
         raise UntwineError(
@@ -298,9 +298,12 @@ def write_model_card(
     from untwine.oracle.dataset import shard_files
 
     best = max(history, key=lambda r: r["val_metric"])
-    shapes = sorted({p.stem.rsplit("-", 1)[0] for p in shard_files(Path(cfg.data))})
+    shapes = sorted(
+        {p.stem.rsplit("-", 1)[0] for d in cfg.data.split(",") for p in shard_files(Path(d))}
+    )
+    data_args = " ".join(f"--data {d}" for d in cfg.data.split(","))
     cmd = (
-        f"untwine train {cfg.kind} --data {cfg.data} --epochs {cfg.epochs} --batch "
+        f"untwine train {cfg.kind} {data_args} --epochs {cfg.epochs} --batch "
         f"{cfg.batch} --lr {cfg.lr} --backbone {cfg.backbone} --stages {cfg.stages} "
         f"--size {cfg.size} --seed {cfg.seed}"
         + ("" if cfg.augment else " --no-augment")
