@@ -614,33 +614,47 @@ class SimCell:
         return int(idx.geom_part[gid[0]]), np.array([x, y, top - dist])
 
     def part_between_jaws(
-        self, x: float, y: float, yaw: float, width: float | None = None, step: float = 0.0005
+        self,
+        x: float,
+        y: float,
+        yaw: float,
+        width: float | None = None,
+        z: float | None = None,
+        step: float = 0.0005,
     ) -> tuple[int, np.ndarray] | None:
         """The part a parallel-jaw grasp at (x, y, yaw) would close on, and the point hit.
 
-        The part right under the centre when there is one; otherwise vertical rays
-        along the closing line, from the centre outwards to ``width / 2`` on either
-        side (alternating), and the first part hit.
+        Vertical rays over the band the closing jaws sweep (``width`` along the
+        closing direction, the finger width across it), from the centre
+        outwards. With a fingertip height ``z``, parts whose top there is above
+        the fingertips come first (those are what the jaws close on); then, or
+        without ``z``, the hit nearest the centre.
         """
-        hit = self.part_under(x, y)
-        if hit is not None:
-            return hit
+        mujoco.mj_forward(self.model, self.data)
         gm = self.cfg.gripper.model
         half = 0.5 * (gm.max_opening if width is None else min(max(width, 0.0), gm.max_opening))
         c, s = math.cos(yaw), math.sin(yaw)
-        for k in range(1, int(half / step) + 1):
-            for t in (k * step, -k * step):
-                hit = self.part_under(x + t * c, y + t * s, forward=False)
-                if hit is not None:
+        along = sorted(np.arange(-half, half + 1e-9, step), key=abs)
+        across = (0.0, 0.25 * gm.finger_width, -0.25 * gm.finger_width,
+                  0.5 * gm.finger_width, -0.5 * gm.finger_width)
+        fallback = None
+        for t in along:
+            for w in across:
+                hit = self.part_under(x + t * c - w * s, y + t * s + w * c, forward=False)
+                if hit is None:
+                    continue
+                if z is None or hit[1][2] > z:
                     return hit
-        return None
+                if fallback is None:
+                    fallback = hit
+        return fallback
 
     def _weld_lift(self, a: Action) -> dict:
         m, d, idx = self.model, self.data, self.idx
         assert m is not None and d is not None and idx is not None
         gr = self.cfg.gripper
         b = self.cfg.bin(a.bin)
-        hit = self.part_between_jaws(a.x, a.y, a.yaw, a.width)
+        hit = self.part_between_jaws(a.x, a.y, a.yaw, a.width, z=a.z)
         self._modelled += self._approach_time(a.x, a.y, a.z, 0.0)
         if hit is None:
             self._modelled += 0.5
