@@ -61,7 +61,7 @@ def run_train(args: argparse.Namespace) -> int:
     console = Console()
     h = result["history"]
     if h:
-        best = max(h, key=lambda r: r["val_metric"])
+        best = max(h, key=lambda r: (r["val_metric"], -r["val_loss"]))
         console.print(
             f"best epoch {best['epoch']}: val metric {best['val_metric']:.3f}, "
             f"val loss {best['val_loss']:.4f}"

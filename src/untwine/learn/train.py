@@ -217,7 +217,7 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
         history = meta.get("history", [])
         start = len(history)
     counts = _label_counts(cfg.kind, train_a, val_a)
-    best = max((h["val_metric"] for h in history), default=-1.0)
+    best = max((_rank(h) for h in history), default=(-1.0, -float("inf")))
     t_start = time.perf_counter() - sum(h["seconds"] for h in history)
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
 
@@ -269,8 +269,8 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
                 "wall_s": time.perf_counter() - t_start,
             }
             save_checkpoint(last_path, model, meta, opt)
-            if val_metric > best:
-                best = val_metric
+            if _rank(row) > best:  # the task metric, ties broken by the validation loss
+                best = _rank(row)
                 save_checkpoint(best_path, model, dict(meta, best_epoch=epoch + 1))
     wall = time.perf_counter() - t_start
     card = write_model_card(best_path, cfg, history, counts, str(device), wall)
@@ -297,7 +297,7 @@ def write_model_card(
 
     from untwine.oracle.dataset import shard_files
 
-    best = max(history, key=lambda r: r["val_metric"])
+    best = max(history, key=_rank)
     shapes = sorted(
         {p.stem.rsplit("-", 1)[0] for d in cfg.data.split(",") for p in shard_files(Path(d))}
     )
@@ -348,6 +348,11 @@ def write_model_card(
     path = weights.with_suffix(".md")
     path.write_text(text)
     return path
+
+
+def _rank(row: dict[str, float]) -> tuple[float, float]:
+    """Order of epochs: higher task metric first, then lower validation loss."""
+    return (row["val_metric"], -row["val_loss"])
 
 
 def _metric_name(kind: str) -> str:
