@@ -12,6 +12,7 @@ from untwine.learn.infer import PullNetModel, rotate_about_centre
 from untwine.learn.nets import PickNet, PullNet
 from untwine.learn.train import TrainConfig, load_network, train
 from untwine.oracle.collect import rotation_to_right, write_shard
+from untwine.policies.learned import WEIGHTS
 from untwine.vision.depth import DepthFrame
 
 
@@ -116,3 +117,14 @@ def test_tiny_training_lowers_the_loss_and_resumes(tmp_path) -> None:
     cfg.epochs = 4
     again = train(cfg, resume=True, show_progress=False)
     assert len(again["history"]) == 4 and again["history"][:3] == h
+@pytest.mark.parametrize("kind", ["picknet", "pullnet"])
+def test_shipped_weights_load_and_run(kind: str) -> None:
+    path = WEIGHTS / f"{kind}.safetensors"
+    assert path.is_file(), f"shipped {kind} weights are missing: {path}"
+    model, meta = load_network(path)
+    assert meta["kind"] == kind and not model.training
+    s = int(meta["size"])
+    with torch.no_grad():
+        out = model(torch.zeros(1, 1, s, s))
+    assert out.shape[-2:] == (s, s) and torch.isfinite(out).all()
+    assert (WEIGHTS / f"{kind}.md").is_file(), "a model card goes with the weights"
