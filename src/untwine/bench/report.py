@@ -83,7 +83,8 @@ def rich_tables(rows: list[dict[str, Any]], task: str) -> list[Table]:
             t.add_row(p, *(_fmt(*cells.get((p, c), (None, None)), metric) for c in columns))
         out.append(t)
     failures = Table(title=f"{task}: failure modes and actions (counts)")
-    for c in ("policy", "shape", "attempts", "A", "B", "picks", "drops", "pulls"):
+    for c in ("policy", "shape", "attempts", "A", "B", "picks", "drops", "pulls",
+              "decision (ms)"):
         failures.add_column(c, justify="right")
     for r in rows:
         if r["task"] == task:
@@ -96,6 +97,7 @@ def rich_tables(rows: list[dict[str, Any]], task: str) -> list[Table]:
                 str(r["actions"]["pick"]),
                 str(r["actions"]["drop"]),
                 str(r["actions"]["pull"]),
+                f"{r.get('decision_ms_median', 0):.0f}",
             )
     out.append(failures)
     return out
@@ -113,14 +115,15 @@ def markdown(rows: list[dict[str, Any]], task: str) -> str:
             lines.append(f"| {p} | " + " | ".join(vals) + " |")
         lines.append("")
     lines.append(f"### {task}: failure modes and actions\n")
-    lines.append("| policy | shape | attempts | A | B | picks | drops | pulls |")
-    lines.append("|---|---|---|---|---|---|---|---|")
+    lines.append("| policy | shape | attempts | A | B | picks | drops | pulls | decision (ms) |")
+    lines.append("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         if r["task"] == task:
             lines.append(
                 f"| {r['policy']} | {r['shape']} | {r['attempts']} | "
                 f"{r['failures']['A']} | {r['failures']['B']} | {r['actions']['pick']} "
-                f"| {r['actions']['drop']} | {r['actions']['pull']} |"
+                f"| {r['actions']['drop']} | {r['actions']['pull']} "
+                f"| {r.get('decision_ms_median', 0):.0f} |"
             )
     return "\n".join(lines) + "\n"
 

@@ -72,6 +72,8 @@ def summarise(episodes: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
             "invalid_episodes": len(eps) - len(valid),
         }
         row.update(m.to_dict())
+        decisions = sorted(r.compute_s for r in records)
+        row["decision_ms_median"] = 1e3 * decisions[len(decisions) // 2] if decisions else 0.0
         rows.append(row)
     return rows
 
