@@ -137,3 +137,19 @@ def test_load_depth_bad_inputs(tmp_path) -> None:
         load_depth(good, pixel_size=-1.0, height_range=0.1)
     with pytest.raises(UntwineError, match="needs --pixel-size"):
         load_depth(good)
+
+
+def test_vision_runs_without_the_simulator() -> None:
+    """untwine.vision must run on a robot PC without MuJoCo or torch."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "import untwine.vision.commands, untwine.vision.emap, untwine.vision.fge\n"
+        "bad = [m for m in ('mujoco', 'torch', 'untwine.sim', 'untwine.bench') "
+        "if m in sys.modules]\n"
+        "assert not bad, bad\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
