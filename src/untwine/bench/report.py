@@ -83,8 +83,7 @@ def rich_tables(rows: list[dict[str, Any]], task: str) -> list[Table]:
             t.add_row(p, *(_fmt(*cells.get((p, c), (None, None)), metric) for c in columns))
         out.append(t)
     failures = Table(title=f"{task}: failure modes and actions (counts)")
-    for c in ("policy", "shape", "attempts", "A", "B", "picks", "drops", "pulls",
-              "decision (ms)"):
+    for c in ("policy", "shape", "attempts", "A", "B", "picks", "drops", "pulls", "decision (ms)"):
         failures.add_column(c, justify="right")
     for r in rows:
         if r["task"] == task:

@@ -13,6 +13,7 @@ import json
 import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -163,7 +164,15 @@ def _execute_pool(
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for f in done:
-                finish(f.result())
+                try:
+                    result = f.result()
+                except BrokenProcessPool:
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    raise UntwineError(
+                        "a worker process crashed (killed, or a fault in native code); the "
+                        "finished episodes are kept: run again with --resume"
+                    ) from None
+                finish(result)
     except KeyboardInterrupt:
         for f in pending:
             f.cancel()

@@ -74,6 +74,21 @@ def _observe(cell: Any, bin: str) -> Any:
     return observe_bin(cell, bin)
 
 
+def preload_torch() -> None:
+    """Import torch and torchvision before any OpenGL context exists in this process.
+
+    torchvision loads triton's LLVM, which segfaults once Mesa's software
+    renderer (llvmpipe, behind MuJoCo's EGL rendering here) is loaded. Worker
+    processes run many episodes, so the first one imports them up front
+    whatever its policy.
+    """
+    try:
+        import torchvision.models  # noqa: F401
+        import torchvision.transforms.v2  # noqa: F401
+    except ImportError:  # a vision-only install has no learned policies
+        pass
+
+
 def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
     """Run one episode in this process; returns a JSON-ready result.
 
@@ -81,6 +96,7 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
     error is reported in the result rather than raised, so one bad episode
     does not stop a benchmark.
     """
+    preload_torch()
     t0 = time.perf_counter()
     result: dict[str, Any] = {
         "key": spec.key,
