@@ -9,6 +9,11 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+# torchvision before any MuJoCo render in this process (see untwine.bench.tasks.preload_torch)
+from untwine.bench.tasks import preload_torch  # noqa: E402
+
+preload_torch()
+
 REAL_DEPTH = Path(__file__).resolve().parents[1].parent / "shared" / "real-depth"
 REAL_PIXEL_SIZE = 0.0005  # metres per pixel, from the images' README
 REAL_HEIGHT_RANGE = 0.13  # metres for grey levels 0..255
