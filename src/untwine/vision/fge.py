@@ -309,27 +309,54 @@ def _sweep(lo: np.ndarray, hi: np.ndarray, levels: np.ndarray) -> tuple[np.ndarr
     return ok, np.where(ok, deepest, 0.0).astype(np.float32)
 
 
-def _score_orientation(
-    b: np.ndarray,
-    deepest: np.ndarray,
-    mask: np.ndarray | None,
-    sigma_px: float,
-    oi: int,
-    best: np.ndarray,
-    arg_o: np.ndarray,
-    arg_l: np.ndarray,
-) -> None:
-    """Smooth the graspable map of one orientation and keep it where it beats the others."""
-    if mask is not None:
-        b = b & mask
-    if not b.any():
-        return
-    g = _blur(b, sigma_px)
-    g[~b] = 0.0
-    better = g > best
-    best[better] = g[better]
-    arg_o[better] = oi
-    arg_l[better] = deepest[better]
+class _Sweep:
+    """What both implementations share: the prepared height map, the sweep of fingertip
+    heights, the gripper in pixels, and the best graspability found so far."""
+
+    def __init__(
+        self,
+        hmap: DepthFrame,
+        gripper: GripperModel | None,
+        config: FGEConfig | None,
+        mask: np.ndarray | None,
+    ) -> None:
+        self.gripper = gripper or GripperModel()
+        self.config = config or FGEConfig()
+        self.height, self.ps, self.scale, self.mask = _prepare(hmap, self.config, mask)
+        self.levels = _levels(self.height, self.config, self.mask)
+        self.g = _PixelGripper.of(self.gripper, self.ps)
+        self.yaws = _yaws(self.config.n_orientations)
+        self.best = np.zeros(self.height.shape, np.float32)
+        self.arg_o = np.zeros(self.height.shape, np.int32)
+        self.arg_l = np.zeros(self.height.shape, np.float32)
+
+    def keep(self, b: np.ndarray, deepest: np.ndarray, oi: int) -> None:
+        """Smooth the graspable map of one orientation and keep it where it beats the others."""
+        if self.mask is not None:
+            b = b & self.mask
+        if not b.any():
+            return
+        g = _blur(b, self.config.blur_sigma / self.ps)
+        g[~b] = 0.0
+        better = g > self.best
+        self.best[better] = g[better]
+        self.arg_o[better] = oi
+        self.arg_l[better] = deepest[better]
+
+    def result(
+        self, timing: dict[str, float] | None = None
+    ) -> tuple[GraspabilityMaps, float, np.ndarray | None]:
+        maps = GraspabilityMaps(
+            self.best,
+            self.arg_o,
+            self.arg_l,
+            self.yaws,
+            self.levels,
+            self.height,
+            self.ps,
+            timing or {},
+        )
+        return maps, self.scale, self.mask
 
 
 # ------------------------------------------------------------ fast version
@@ -340,20 +367,12 @@ def graspability(
     mask: np.ndarray | None = None,
 ) -> tuple[GraspabilityMaps, float, np.ndarray | None]:
     """Graspability maps by grey-level dilation (the fast implementation)."""
-    gripper = gripper or GripperModel()
-    config = config or FGEConfig()
     t0 = time.perf_counter()
-    height, ps, scale, mask = _prepare(hmap, config, mask)
-    levels = _levels(height, config, mask)
-    g = _PixelGripper.of(gripper, ps)
-    yaws = _yaws(config.n_orientations)
-    best = np.zeros(height.shape, np.float32)
-    arg_o = np.zeros(height.shape, np.int32)
-    arg_l = np.zeros(height.shape, np.float32)
-    sigma = config.blur_sigma / ps
+    sw = _Sweep(hmap, gripper, config, mask)
+    g, height = sw.g, sw.height
     t1 = time.perf_counter()
-    if len(levels):
-        for oi, yaw in enumerate(yaws):
+    if len(sw.levels):
+        for oi, yaw in enumerate(sw.yaws):
             t = templates(yaw, g)
             across = cv2.dilate(height, _kernel(t.across))
             m_con = cv2.dilate(across, _kernel(t.along))
@@ -361,21 +380,10 @@ def graspability(
             m_all = np.maximum(m_con, m_fin)
             # fingertip heights h that work: lo <= h < hi; take the deepest level of the sweep
             lo = np.maximum(m_fin, m_all - np.float32(g.insertion))
-            hi = m_con - np.float32(config.min_contact)
-            b, deepest = _sweep(lo, hi, levels)
-            _score_orientation(b, deepest, mask, sigma, oi, best, arg_o, arg_l)
+            hi = m_con - np.float32(sw.config.min_contact)
+            sw.keep(*_sweep(lo, hi, sw.levels), oi)
     t2 = time.perf_counter()
-    maps = GraspabilityMaps(
-        best,
-        arg_o,
-        arg_l,
-        yaws,
-        levels,
-        height,
-        ps,
-        {"prepare": (t1 - t0) * 1e3, "graspability": (t2 - t1) * 1e3},
-    )
-    return maps, scale, mask
+    return sw.result({"prepare": (t1 - t0) * 1e3, "graspability": (t2 - t1) * 1e3})
 
 
 # -------------------------------------------------------- reference version
@@ -386,57 +394,32 @@ def graspability_reference(
     mask: np.ndarray | None = None,
 ) -> tuple[GraspabilityMaps, float, np.ndarray | None]:
     """Graspability by explicit template correlation per orientation and height (slow)."""
-    gripper = gripper or GripperModel()
-    config = config or FGEConfig()
-    height, ps, scale, mask = _prepare(hmap, config, mask)
-    levels = _levels(height, config, mask)
-    g = _PixelGripper.of(gripper, ps)
-    yaws = _yaws(config.n_orientations)
-    best = np.zeros(height.shape, np.float32)
-    arg_o = np.zeros(height.shape, np.int32)
-    arg_l = np.zeros(height.shape, np.float32)
-    for oi, yaw in enumerate(yaws):
-        t = templates(yaw, g)
+    sw = _Sweep(hmap, gripper, config, mask)
+    height, min_contact, insertion = sw.height, sw.config.min_contact, sw.gripper.insertion_depth
+
+    def meets(threshold: float, template: np.ndarray) -> np.ndarray:
+        """Where the template meets material above ``threshold``."""
+        above = (height > threshold).astype(np.int32)
+        return ndimage.correlate(above, template.astype(np.int32), mode="constant", cval=0) > 0
+
+    for oi, yaw in enumerate(sw.yaws):
+        t = templates(yaw, sw.g)
         radius = int(max(np.abs(t.contact).max(), np.abs(t.fingers).max()))
         contact = _mask(t.contact, radius)
         fingers = _mask(t.fingers, radius)
         whole = contact | fingers
         b = np.zeros(height.shape, bool)
         deepest = np.zeros(height.shape, np.float32)
-        for level in levels:  # from the top down: the last level that works is the deepest
-            touches = (
-                ndimage.correlate(
-                    (height > level + config.min_contact).astype(np.int32),
-                    contact.astype(np.int32),
-                    mode="constant",
-                    cval=0,
-                )
-                > 0
+        for level in sw.levels:  # from the top down: the last level that works is the deepest
+            ok = (
+                meets(level + min_contact, contact)
+                & ~meets(level, fingers)
+                & ~meets(level + insertion, whole)
             )
-            hits = (
-                ndimage.correlate(
-                    (height > level).astype(np.int32),
-                    fingers.astype(np.int32),
-                    mode="constant",
-                    cval=0,
-                )
-                > 0
-            )
-            palm = (
-                ndimage.correlate(
-                    (height > level + gripper.insertion_depth).astype(np.int32),
-                    whole.astype(np.int32),
-                    mode="constant",
-                    cval=0,
-                )
-                > 0
-            )
-            ok = touches & ~hits & ~palm
             b |= ok
             deepest[ok] = level
-        _score_orientation(b, deepest, mask, config.blur_sigma / ps, oi, best, arg_o, arg_l)
-    maps = GraspabilityMaps(best, arg_o, arg_l, yaws, levels, height, ps)
-    return maps, scale, mask
+        sw.keep(b, deepest, oi)
+    return sw.result()
 
 
 # ----------------------------------------------------------- peak picking
