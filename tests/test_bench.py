@@ -14,8 +14,9 @@ from pathlib import Path
 import pytest
 
 from untwine.bench.commands import plan
-from untwine.bench.runner import BenchRun, execute, load_run, write_json
+from untwine.bench.runner import BenchRun, execute, load_run
 from untwine.cli import main
+from untwine.files import write_json_atomic
 
 
 def _args(**kw) -> argparse.Namespace:
@@ -90,7 +91,7 @@ def test_resume_runs_only_what_is_missing(tmp_path: Path, reference: dict) -> No
     execute(partial, workers=1)
     doc = BenchRun(run.config, run.specs, dict(partial.episodes)).document()
     assert doc["complete"] is False
-    write_json(tmp_path / "log.json", doc)
+    write_json_atomic(tmp_path / "log.json", doc)
     resumed = load_run(tmp_path / "log.json")
     assert [s.key for s in resumed.missing] == [s.key for s in run.specs[1:]]
     ran: list[str] = []

@@ -196,7 +196,8 @@ def run_tasks(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from untwine.bench.report import rich_tables, write_report
-    from untwine.bench.runner import execute, load_run, write_json
+    from untwine.bench.runner import execute, load_run
+    from untwine.files import write_json_atomic
 
     if args.workers < 1:
         raise UntwineError(f"--workers must be at least 1, got {args.workers}")
@@ -227,14 +228,14 @@ def run_tasks(args: argparse.Namespace) -> int:
                 first = result["error"].splitlines()[0]
                 progress.console.print(f"[yellow]episode {result['key']} invalid: {first}")
             if out is not None:
-                write_json(out, run.document())
+                write_json_atomic(out, run.document())
 
         try:
             execute(run, args.workers, args.backend, args.ray_address, on_done=done)
         except KeyboardInterrupt:
             progress.stop()
             if out is not None:
-                write_json(out, run.document())
+                write_json_atomic(out, run.document())
                 console.print(
                     f"interrupted: {len(run.episodes)} of {len(run.specs)} episodes "
                     f"kept in {out}; finish with `untwine bench --resume {out}`"
@@ -246,7 +247,7 @@ def run_tasks(args: argparse.Namespace) -> int:
     doc = run.document()
     doc["config"]["wall_s"] = wall
     if out is not None:
-        write_json(out, doc)
+        write_json_atomic(out, doc)
     stdout = Console()
     task = run.config["task"]
     for t in rich_tables(doc["results"], task):

@@ -10,7 +10,6 @@ cell and policy.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -77,16 +76,6 @@ def summarise(episodes: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
         row["decision_ms_median"] = 1e3 * decisions[len(decisions) // 2] if decisions else 0.0
         rows.append(row)
     return rows
-
-
-def write_json(path: Path, doc: dict[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(json.dumps(doc, indent=1))
-        tmp.replace(path)
-    except OSError as exc:
-        raise UntwineError(f"cannot write {path}: {exc}") from None
 
 
 def load_run(path: Path) -> BenchRun:

@@ -22,6 +22,7 @@ from safetensors.torch import load_file, save_file
 from torch.utils.data import DataLoader
 
 from untwine.errors import UntwineError
+from untwine.files import atomic_write
 from untwine.learn.augment import Augment
 from untwine.learn.data import SampleSet, load_arrays, split
 from untwine.learn.nets import make_network
@@ -126,9 +127,8 @@ def save_checkpoint(
         t, m = _state_tensors(opt)
         tensors.update(t)
         meta["optimizer"] = m
-    tmp = path.with_name(f".{path.name}.tmp")
-    save_file(tensors, str(tmp), metadata={"untwine": json.dumps(meta)})
-    tmp.replace(path)
+    with atomic_write(path) as tmp:
+        save_file(tensors, str(tmp), metadata={"untwine": json.dumps(meta)})
 
 
 def read_checkpoint(path: Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:

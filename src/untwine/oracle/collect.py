@@ -27,7 +27,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import time
 import traceback
 import zlib
@@ -39,6 +38,7 @@ import cv2
 import numpy as np
 
 from untwine.errors import PhysicsError, UntwineError
+from untwine.files import atomic_write
 
 MAX_IDLE = 5
 """Re-drop after this many consecutive attempts that take nothing out (Algorithm 1)."""
@@ -370,15 +370,6 @@ def collect_episode(spec: CollectSpec) -> dict[str, Any]:
 
 
 def write_shard(path: Path, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
-    """Write ``path`` atomically: a hidden temporary file, fsync, then rename into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    """Write ``path`` atomically (:func:`untwine.files.atomic_write`)."""
+    with atomic_write(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)

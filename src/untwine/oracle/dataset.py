@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import subprocess
 import time
 import zipfile
@@ -28,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from untwine.errors import UntwineError
+from untwine.files import write_json_atomic
 from untwine.oracle.collect import LABELS, CollectSpec
 
 MANIFEST = "manifest.json"
@@ -135,18 +135,6 @@ class Collection:
 
     def write_manifest(self) -> None:
         write_json_atomic(self.out / MANIFEST, self.manifest())
-
-
-def write_json_atomic(path: Path, doc: dict[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "w") as f:
-            json.dump(doc, f, indent=1)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise UntwineError(f"cannot write {path}: {exc}") from None
 
 
 def plan_collection(

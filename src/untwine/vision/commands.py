@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -11,6 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from untwine.errors import UntwineError
+from untwine.files import write_json_atomic
 from untwine.vision.depth import CameraIntrinsics, DepthFrame
 from untwine.vision.draw import overlay, save_png
 from untwine.vision.fge import FGEConfig, detect_grasps
@@ -137,21 +137,10 @@ def run_detect(args: argparse.Namespace) -> int:
             "grasps": [g.to_dict() for g in grasps],
             "timing_ms": timing,
         }
-        _write_json(Path(args.json_out), doc)
+        write_json_atomic(args.json_out, doc, indent=2)
         console.print(f"grasps written to {args.json_out}")
     if args.overlay:
         pic = overlay(hm, grasps, side_map=side, title=f"{args.method}: {len(grasps)} grasps")
         save_png(pic, args.overlay)
         console.print(f"overlay written to {args.overlay}")
     return 0
-
-
-def _write_json(path: Path, doc: dict) -> None:
-    """Write JSON atomically: a temporary file renamed into place."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(doc, indent=2))
-        tmp.replace(path)
-    except OSError as exc:
-        raise UntwineError(f"cannot write {path}: {exc}") from None

@@ -10,6 +10,7 @@ import numpy as np
 from PIL import Image
 
 from untwine.errors import UntwineError
+from untwine.files import atomic_write
 from untwine.vision.depth import DepthFrame
 from untwine.vision.grasp import Grasp, GripperModel
 
@@ -70,26 +71,17 @@ def draw_grasps(
             cv2.polylines(out, [pts], True, (0, 0, 0), 1, cv2.LINE_AA)
         cu, cv_ = int(round((g.u + 0.5) * zoom)), int(round((g.v + 0.5) * zoom))
         cv2.circle(out, (cu, cv_), max(2, int(2 * zoom)), colour, -1, cv2.LINE_AA)
-        cv2.putText(
-            out,
-            str(rank + 1),
-            (cu + 4, cv_ - 4),
-            cv2.FONT_HERSHEY_SIMPLEX,
-            0.4 * max(zoom, 1.0),
-            (255, 255, 255),
-            2,
-            cv2.LINE_AA,
-        )
-        cv2.putText(
-            out,
-            str(rank + 1),
-            (cu + 4, cv_ - 4),
-            cv2.FONT_HERSHEY_SIMPLEX,
-            0.4 * max(zoom, 1.0),
-            (0, 0, 0),
-            1,
-            cv2.LINE_AA,
-        )
+        for ink, thickness in (((255, 255, 255), 2), ((0, 0, 0), 1)):  # outlined number
+            cv2.putText(
+                out,
+                str(rank + 1),
+                (cu + 4, cv_ - 4),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.4 * max(zoom, 1.0),
+                ink,
+                thickness,
+                cv2.LINE_AA,
+            )
     return out
 
 
@@ -137,12 +129,9 @@ def overlay(
 def save_png(image: np.ndarray, path: str | Path) -> Path:
     """Write an RGB image, creating the folder; a clear error if that is impossible."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        Image.fromarray(image).save(tmp, format="PNG")
-        tmp.replace(path)  # an existing picture is replaced whole or not at all
-    except (OSError, ValueError) as exc:
-        tmp.unlink(missing_ok=True) if tmp.parent.is_dir() else None
+        with atomic_write(path) as tmp:  # an existing picture is replaced whole or not at all
+            Image.fromarray(image).save(tmp, format="PNG")
+    except ValueError as exc:
         raise UntwineError(f"cannot write {path}: {exc}") from None
     return path
