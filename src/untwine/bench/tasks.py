@@ -67,13 +67,6 @@ def default_counts(task: str) -> tuple[int, int]:
     raise UntwineError(f"unknown task {task!r}; known tasks: {', '.join(TASKS)}")
 
 
-def _observe(cell: Any, bin: str) -> Any:
-    """An observation of one bin, cropped to it, with the grasp region set."""
-    from untwine.sim.observe import observe_bin
-
-    return observe_bin(cell, bin)
-
-
 def preload_torch() -> None:
     """Import torch and torchvision before any OpenGL context exists in this process.
 
@@ -135,6 +128,8 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
 
 
 def _loop(spec: EpisodeSpec, cell: Any, policy: Any) -> list[dict[str, Any]]:
+    from untwine.sim.observe import observe_bin
+
     records: list[dict[str, Any]] = []
     budget = spec.attempts
     idle = 0
@@ -147,7 +142,7 @@ def _loop(spec: EpisodeSpec, cell: Any, policy: Any) -> list[dict[str, Any]]:
             if left == 0 or idle >= MAX_IDLE:
                 break
         bin_name = policy.next_bin(locations) if hasattr(policy, "next_bin") else "main"
-        obs = _observe(cell, bin_name)
+        obs = observe_bin(cell, bin_name)
         action = policy.act(obs, cell if policy.needs_state else None)
         decision = policy.last
         if action is None:

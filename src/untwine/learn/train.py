@@ -15,7 +15,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 from safetensors.torch import load_file, save_file
@@ -368,7 +367,3 @@ def _label_counts(kind: str, train_a: Any, val_a: Any) -> dict[str, int]:
         out[f"{name}_pick"] = int(has[:, 0].sum())
         out[f"{name}_sep"] = int(has[:, 1].sum())
     return out
-
-
-def as_numpy(t: torch.Tensor) -> np.ndarray:
-    return t.detach().cpu().numpy()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -43,8 +44,6 @@ class Policy:
             self.rng = np.random.default_rng(seed)
 
     def act(self, obs: Observation, cell: Any = None) -> Action | None:
-        import time
-
         t0 = time.perf_counter()
         decision = self.decide(obs, cell)
         decision.compute_s = time.perf_counter() - t0
