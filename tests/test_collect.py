@@ -15,7 +15,13 @@ import numpy as np
 import pytest
 
 from untwine.cli import main
-from untwine.oracle.collect import Framing, gaussian_map, rotation_to_right, shard_name
+from untwine.oracle.collect import (
+    Framing,
+    gaussian_map,
+    rotation_to_right,
+    scene_parts,
+    shard_name,
+)
 from untwine.oracle.dataset import (
     MANIFEST,
     check_dataset,
@@ -121,6 +127,7 @@ def test_samples_check_and_show(tmp_path: Path) -> None:
     assert s["pixel_size"] == pytest.approx(0.26 / 64, rel=0.1)
     if s["kind"] == "pick":
         assert (s["pickmap"].any()) != (s["sepmap"].any())  # exactly one map carries the mask
+        assert s["scene"].shape == (2, 64, 64) and not (s["scene"][0].any() and s["scene"][1].any())
     png = tmp_path / "s.png"
     assert main(["data", "show", str(out), "--index", "0", "--out", str(png)]) == 0
     assert png.stat().st_size > 1000
@@ -132,3 +139,15 @@ def test_samples_check_and_show(tmp_path: Path) -> None:
     shard.write_bytes(data[: len(data) // 2])
     assert main(["data", "check", str(out)]) == 1
     assert main(["data", "check", str(tmp_path / "nowhere")]) == 2
+
+
+def test_scene_labels_name_the_liftable_or_the_least_buried_parts() -> None:
+    vertical = {"minus": {"0": 0, "1": 0, "2": 2}, "plus": {"0": 0, "1": 2, "2": 0}}
+    plan = {"rule": "b", "candidates": [0, 1], "vertical": vertical}
+    assert scene_parts(plan, target=1, moved=[1]) == ([0, 1], [])
+    # the target's lift brought another part out: it was not free after all
+    assert scene_parts(plan, target=1, moved=[1, 2]) == ([0], [])
+    tangled = {"minus": {"0": 1, "1": 1, "2": 3}, "plus": {"0": 2, "1": 1, "2": 2}}
+    plan = {"rule": "d", "candidates": [0, 1, 2], "vertical": tangled}
+    assert scene_parts(plan, target=0, moved=[0, 2]) == ([], [0, 1])
+    assert scene_parts(None, target=0, moved=[0]) == ([], [])

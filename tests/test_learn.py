@@ -7,10 +7,18 @@ import numpy as np
 import pytest
 import torch
 
+from untwine.errors import UntwineError
 from untwine.learn.augment import Augment, AugmentConfig
+from untwine.learn.data import load_arrays
 from untwine.learn.infer import PullNetModel, rotate_about_centre
 from untwine.learn.nets import PickNet, PullNet
-from untwine.learn.train import TrainConfig, load_network, train
+from untwine.learn.train import (
+    TrainConfig,
+    balanced_accuracy,
+    decision_counts,
+    load_network,
+    train,
+)
 from untwine.oracle.collect import rotation_to_right, write_shard
 from untwine.policies.learned import WEIGHTS
 from untwine.vision.depth import DepthFrame
@@ -90,7 +98,7 @@ def _fake_dataset(folder, n: int = 12, size: int = 64) -> None:
             maps[i, i % 2, v : v + 5, u : u + 16] = 1
         write_shard(
             folder / f"fake-{shard}.npz",
-            {"pick_depth": depth, "pick_maps": maps},
+            {"pick_depth": depth, "pick_maps": maps, "pick_scene": maps},
             {"episode": shard},
         )
 
@@ -117,6 +125,8 @@ def test_tiny_training_lowers_the_loss_and_resumes(tmp_path) -> None:
     cfg.epochs = 4
     again = train(cfg, resume=True, show_progress=False)
     assert len(again["history"]) == 4 and again["history"][:3] == h
+
+
 @pytest.mark.parametrize("kind", ["picknet", "pullnet"])
 def test_shipped_weights_load_and_run(kind: str) -> None:
     path = WEIGHTS / f"{kind}.safetensors"
@@ -128,3 +138,34 @@ def test_shipped_weights_load_and_run(kind: str) -> None:
         out = model(torch.zeros(1, 1, s, s))
     assert out.shape[-2:] == (s, s) and torch.isfinite(out).all()
     assert (WEIGHTS / f"{kind}.md").is_file(), "a model card goes with the weights"
+
+
+def test_scene_labels_are_required_unless_outcome_labels_are_asked_for(tmp_path) -> None:
+    depth = np.zeros((2, 32, 32), np.float32)
+    maps = np.zeros((2, 2, 32, 32), np.uint8)
+    maps[0, 0, 3:5, 3:9] = 1
+    maps[1, 1, 9:12, 3:9] = 1
+    write_shard(tmp_path / "old-0.npz", {"pick_depth": depth, "pick_maps": maps}, {})
+    with pytest.raises(UntwineError, match="--labels outcome"):
+        load_arrays(tmp_path, "picknet")
+    assert len(load_arrays(tmp_path, "picknet", labels="outcome")) == 2
+    empty = np.zeros_like(maps)
+    empty[1] = maps[1]
+    write_shard(
+        tmp_path / "old-0.npz", {"pick_depth": depth, "pick_maps": maps, "pick_scene": empty}, {}
+    )
+    a = load_arrays(tmp_path, "picknet")  # a sample whose scene maps are empty is left out
+    assert len(a) == 1 and a.labels[0, 1].any() and not a.labels[0, 0].any()
+
+
+def test_decision_counts_compare_the_two_maxima() -> None:
+    target = torch.zeros(4, 2, 8, 8)
+    target[0, 0, 1, 1] = target[1, 0, 2, 2] = target[2, 1, 3, 3] = target[3, 1, 4, 4] = 1
+    out = torch.zeros(4, 2, 8, 8)
+    out[0, 0, 0, 0] = 0.9  # pick label, picks
+    out[1, 1, 0, 0] = 0.9  # pick label, separates
+    out[2, 1, 0, 0] = 0.9  # sep label, separates
+    out[3, 1, 0, 0] = 0.9  # sep label, separates
+    counts = decision_counts(out, target)
+    assert counts.tolist() == [[1, 1], [0, 2]]
+    assert balanced_accuracy(counts) == pytest.approx(0.75)

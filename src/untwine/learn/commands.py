@@ -35,6 +35,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=None, help="default: runs/<kind>")
     p.add_argument("--limit", type=int, default=None, help="use at most this many samples")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--labels",
+        choices=("scene", "outcome"),
+        default="scene",
+        help="PickNet: dense supervisor maps of every part (default) or the thesis's "
+        "outcome of the one attempt",
+    )
     p.add_argument("--no-augment", action="store_true")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.safetensors")
     p.set_defaults(func=run_train)
@@ -56,6 +63,7 @@ def run_train(args: argparse.Namespace) -> int:
         seed=args.seed,
         augment=not args.no_augment,
         limit=args.limit,
+        labels=args.labels,
     )
     result = train(cfg, resume=args.resume)
     console = Console()

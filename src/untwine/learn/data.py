@@ -1,8 +1,11 @@
 """Training data from ``untwine collect`` datasets, held in memory as compact arrays.
 
 PickNet samples: height map (S, S) metres and two uint8 maps (PickMap,
-SepMap). PullNet samples: height map rotated so the pull points right and a
-Gaussian PullMap. The split into training and validation is by shard
+SepMap): the supervisor's dense scene labels (``labels="scene"``, every
+liftable part in PickMap, or the least buried tangled parts in SepMap) or the
+thesis's outcome labels of the one attempt (``labels="outcome"``).
+PullNet samples: height map rotated so the pull points right and a Gaussian
+PullMap. The split into training and validation is by shard
 (episode), so no bin appears on both sides.
 """
 
@@ -37,10 +40,25 @@ class Arrays:
         return Arrays(self.images[idx], self.labels[idx], self.shard[idx], self.names)
 
 
-def load_arrays(folders: str | Path | list[Path], kind: str, limit: int | None = None) -> Arrays:
+LABELS = ("scene", "outcome")
+
+
+def load_arrays(
+    folders: str | Path | list[Path],
+    kind: str,
+    limit: int | None = None,
+    labels: str = "scene",
+) -> Arrays:
     """All samples of ``kind`` ("picknet" or "pullnet") in one or several dataset folders
-    (a list, or one string with folders separated by commas)."""
-    from untwine.oracle.dataset import shard_files
+    (a list, or one string with folders separated by commas).
+
+    PickNet ``labels``: ``scene`` (dense supervisor maps; samples whose maps are
+    empty are left out) or ``outcome`` (the attempt's outcome).
+    """
+    from untwine.oracle.dataset import SCENE_KEY, shard_files
+
+    if labels not in LABELS:
+        raise UntwineError(f"unknown labels {labels!r}; known: {', '.join(LABELS)}")
 
     if isinstance(folders, str):
         folders = [Path(f) for f in folders.split(",") if f]
@@ -57,7 +75,8 @@ def load_arrays(folders: str | Path | list[Path], kind: str, limit: int | None =
             raise UntwineError(f"{folder}: no shards in it (make one with `untwine collect`)")
         files.extend(found)
     folder = ", ".join(str(f) for f in folders)
-    prefix, label_key = ("pick", "pick_maps") if kind == "picknet" else ("pull", "pull_map")
+    pick_key = SCENE_KEY if labels == "scene" else "pick_maps"
+    prefix, label_key = ("pick", pick_key) if kind == "picknet" else ("pull", "pull_map")
     if kind not in ("picknet", "pullnet"):
         raise UntwineError(f"unknown network {kind!r}; known: picknet, pullnet")
     images, labels, shard = [], [], []
@@ -67,10 +86,20 @@ def load_arrays(folders: str | Path | list[Path], kind: str, limit: int | None =
             with np.load(path, allow_pickle=False) as z:
                 depth = z[f"{prefix}_depth"]
                 lab = z[label_key]
-        except (OSError, KeyError, ValueError) as exc:
+        except KeyError:
+            if label_key != SCENE_KEY:
+                raise UntwineError(f"{path}: unreadable shard; run `untwine data check`") from None
+            raise UntwineError(
+                f"{path}: collected before scene labels existed; train on it with "
+                "--labels outcome, or collect again"
+            ) from None
+        except (OSError, ValueError) as exc:
             raise UntwineError(
                 f"{path}: unreadable shard ({exc}); run `untwine data check`"
             ) from None
+        if kind == "picknet" and len(depth):
+            keep = lab.reshape(len(lab), -1).any(axis=1)
+            depth, lab = depth[keep], lab[keep]
         if len(depth) == 0:
             continue
         if lab.ndim == 3:

@@ -45,6 +45,8 @@ class TrainConfig:
     augment: bool = True
     limit: int | None = None
     """Use at most this many samples (for data-size studies)."""
+    labels: str = "scene"
+    """PickNet labels: ``scene`` (dense supervisor maps) or ``outcome`` (thesis)."""
     threads: int | None = None
 
 
@@ -157,19 +159,42 @@ def load_network(path: Path, device: str = "cpu") -> tuple[torch.nn.Module, dict
     return model, meta
 
 
+@torch.no_grad()
+def decision_counts(out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """PickNet's pick-or-separate decision (pd's rule: PickMap's maximum beats SepMap's)
+    against the labelled channel: a (2, 2) count matrix [label, decision]."""
+    which = target.flatten(2).amax(-1).argmax(1)
+    top = out.flatten(2).amax(-1)
+    sep = (top[:, 1] > top[:, 0]).long()
+    counts = torch.zeros(2, 2, dtype=torch.long)
+    counts.index_put_((which.cpu(), sep.cpu()), torch.ones_like(sep.cpu()), accumulate=True)
+    return counts
+
+
+def balanced_accuracy(counts: torch.Tensor) -> float:
+    """Mean over the labels present of the share decided right."""
+    rates = [float(counts[i, i]) / float(counts[i].sum()) for i in range(2) if counts[i].sum()]
+    return sum(rates) / len(rates) if rates else 0.0
+
+
 def evaluate(
     model: torch.nn.Module, loader: DataLoader, kind: str, device: torch.device
-) -> tuple[float, float]:
+) -> tuple[float, float, float | None]:
+    """Validation loss, task metric and (PickNet) the decision's balanced accuracy."""
     model.eval()
     losses, hits, n = 0.0, 0, 0
+    counts = torch.zeros(2, 2, dtype=torch.long)
     with torch.no_grad():
         for x, y in loader:
             x, y = x.to(device), y.to(device)
             out = model(x)
             losses += float(loss_fn(kind, out, y)) * len(x)
             hits += int(task_metric(kind, out, y).sum())
+            if kind == "picknet":
+                counts += decision_counts(out, y)
             n += len(x)
-    return losses / max(n, 1), hits / max(n, 1)
+    decision = balanced_accuracy(counts) if kind == "picknet" else None
+    return losses / max(n, 1), hits / max(n, 1), decision
 
 
 def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) -> dict[str, Any]:
@@ -184,7 +209,7 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
         torch.set_num_threads(cfg.threads)
     device = pick_device(cfg.device)
     torch.manual_seed(cfg.seed)
-    arrays = load_arrays(cfg.data, cfg.kind, cfg.limit)
+    arrays = load_arrays(cfg.data, cfg.kind, cfg.limit, cfg.labels)
     train_a, val_a = split(arrays, cfg.val_fraction, cfg.seed)
     if len(train_a) == 0 or len(val_a) == 0:
         raise UntwineError(
@@ -242,7 +267,7 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
                 total += float(loss.detach()) * len(x)
                 n += len(x)
                 progress.advance(task)
-            val_loss, val_metric = evaluate(model, val_loader, cfg.kind, device)
+            val_loss, val_metric, decision = evaluate(model, val_loader, cfg.kind, device)
             row = {
                 "epoch": epoch + 1,
                 "train_loss": total / max(n, 1),
@@ -250,11 +275,14 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
                 "val_metric": val_metric,
                 "seconds": time.perf_counter() - t0,
             }
+            if decision is not None:
+                row["val_decision"] = decision
             history.append(row)
             progress.console.print(
                 f"epoch {epoch + 1}: train loss {row['train_loss']:.4f}, val loss "
-                f"{val_loss:.4f}, val {_metric_name(cfg.kind)} {val_metric:.3f} "
-                f"({row['seconds']:.0f} s)"
+                f"{val_loss:.4f}, val {_metric_name(cfg.kind)} {val_metric:.3f}"
+                + ("" if decision is None else f", pick-or-separate {decision:.3f}")
+                + f" ({row['seconds']:.0f} s)"
             )
             meta = {
                 "kind": cfg.kind,
@@ -307,10 +335,11 @@ def write_model_card(
         f"--size {cfg.size} --seed {cfg.seed}"
         + ("" if cfg.augment else " --no-augment")
         + ("" if cfg.limit is None else f" --limit {cfg.limit}")
+        + ("" if cfg.kind != "picknet" else f" --labels {cfg.labels}")
     )
     rows = "\n".join(
         f"| {h['epoch']} | {h['train_loss']:.4f} | {h['val_loss']:.4f} | "
-        f"{h['val_metric']:.3f} | {h['seconds']:.0f} |"
+        f"{h['val_metric']:.3f} | {_fmt(h.get('val_decision'))} | {h['seconds']:.0f} |"
         for h in history
     )
     facts = [
@@ -320,6 +349,7 @@ def write_model_card(
             f"{cfg.size} px, one height channel (metres / 0.1, clipped)",
         ),
         ("data", f"`{cfg.data}`: shapes {', '.join(shapes)}"),
+        *([("labels", LABEL_TEXT[cfg.labels])] if cfg.kind == "picknet" else []),
         ("samples", ", ".join(f"{k} {v}" for k, v in counts.items())),
         (
             "training",
@@ -330,7 +360,12 @@ def write_model_card(
         (
             "best epoch",
             f"{best['epoch']}: validation {_metric_name(cfg.kind)} "
-            f"{best['val_metric']:.3f}, loss {best['val_loss']:.4f}",
+            f"{best['val_metric']:.3f}, loss {best['val_loss']:.4f}"
+            + (
+                ""
+                if best.get("val_decision") is None
+                else f", pick-or-separate balanced accuracy {best['val_decision']:.3f}"
+            ),
         ),
         ("hardware", f"{device} ({platform.machine()}, {torch.get_num_threads()} threads)"),
         ("wall time", f"{wall_s / 60:.1f} min"),
@@ -341,12 +376,25 @@ def write_model_card(
         f"Weights: `{weights.name}` (safetensors; network kind, backbone, stages and input "
         "size in its metadata).\nTrained from scratch by this project; no pretrained weights "
         f"were used.\n\n| | |\n|---|---|\n{table}\n\nCommand:\n\n```\n{cmd}\n```\n\n"
-        "| epoch | train loss | val loss | val metric | seconds |\n|---|---|---|---|---|\n"
+        "| epoch | train loss | val loss | val metric | pick-or-separate | seconds |\n"
+        "|---|---|---|---|---|---|\n"
         f"{rows}\n"
     )
     path = weights.with_suffix(".md")
     path.write_text(text)
     return path
+
+
+LABEL_TEXT = {
+    "scene": "scene labels: every liftable part in PickMap, or (all tangled) the least "
+    "buried parts in SepMap, from the supervisor's full state",
+    "outcome": "outcome labels (thesis): the attempted part in PickMap if it came out alone, "
+    "in SepMap otherwise",
+}
+
+
+def _fmt(x: float | None) -> str:
+    return "" if x is None else f"{x:.3f}"
 
 
 def _rank(row: dict[str, float]) -> tuple[float, float]:

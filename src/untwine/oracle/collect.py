@@ -13,6 +13,16 @@ labelled from what left the main bin:
   (+u) and a 2-D Gaussian at the pull point;
 * nothing out -> no sample.
 
+Every PickNet sample also carries *scene labels* (``pick_scene``), dense maps
+of the whole bin from the supervisor's full state rather than from the one
+attempt: when RecogTangle finds liftable parts (rules a, b), PickMap = the
+masks of all of them (less the target when its lift brought others out) and
+SepMap = 0; when every part is tangled (rules c, d), SepMap = the masks of the
+least buried parts (fewest ``-1`` crossings, the ones a drop or pull should
+take) and PickMap = 0. One attempt thus teaches every part in view, and the
+maps keep the meaning the pd / pdp rule needs (PickMap's maximum beats
+SepMap's exactly when there is a part to pick).
+
 Samples hold the height map of the bin crop the policy saw (metres above the
 floor, float32, missing pixels as 0) padded to a square and resized to
 ``size x size``, with its pixel size; masks are uint8 0/1, PullMaps float16.
@@ -158,7 +168,8 @@ class _Samples:
     def __init__(self, size: int) -> None:
         self.size = size
         self.pick: dict[str, list] = {
-            k: [] for k in ("depth", "maps", "pixel_size", "attempt", "part", "label", "n_out")
+            k: []
+            for k in ("depth", "maps", "scene", "pixel_size", "attempt", "part", "label", "n_out")
         }
         self.pull: dict[str, list] = {
             k: []
@@ -180,6 +191,7 @@ class _Samples:
         p, q = self.pick, self.pull
         out["pick_depth"] = np.array(p["depth"], np.float32).reshape(-1, s, s)
         out["pick_maps"] = np.array(p["maps"], np.uint8).reshape(-1, 2, s, s)
+        out["pick_scene"] = np.array(p["scene"], np.uint8).reshape(-1, 2, s, s)
         out["pick_pixel_size"] = np.array(p["pixel_size"], np.float32)
         out["pick_attempt"] = np.array(p["attempt"], np.int32)
         out["pick_part"] = np.array(p["part"], np.int32)
@@ -216,6 +228,23 @@ def _target_of(decision: Any, obs: Any) -> int:
     return -1
 
 
+def scene_parts(plan: dict[str, Any] | None, target: int, moved: list[int]) -> tuple[list, list]:
+    """The parts of the scene labels: (PickMap parts, SepMap parts) of one observed bin.
+
+    ``plan`` is the supervisor's plan (:meth:`Plan.to_dict`); without one there
+    are no scene labels. A liftable target whose lift brought others out was not
+    free after all (the projection missed a hook): it leaves PickMap.
+    """
+    if not plan or plan.get("rule") is None or not plan.get("candidates"):
+        return [], []
+    cands = [int(c) for c in plan["candidates"]]
+    if plan["rule"] in ("a", "b"):
+        return [c for c in cands if not (c == target and len(moved) > 1)], []
+    minus = {int(k): int(v) for k, v in (plan.get("vertical") or {}).get("minus", {}).items()}
+    least = min(minus.get(c, 0) for c in cands)
+    return [], [c for c in cands if minus.get(c, 0) == least]
+
+
 def label_attempt(
     samples: _Samples,
     spec: CollectSpec,
@@ -243,6 +272,15 @@ def label_attempt(
         maps = np.stack([zero, framing.mask(obs.mask == part)])
     samples.pick["depth"].append(depth)
     samples.pick["maps"].append(maps)
+    pick_parts, sep_parts = scene_parts(decision.info.get("plan"), target, moved)
+    samples.pick["scene"].append(
+        np.stack(
+            [
+                framing.mask(np.isin(obs.mask, pick_parts)),
+                framing.mask(np.isin(obs.mask, sep_parts)),
+            ]
+        )
+    )
     samples.pick["pixel_size"].append(ps)
     samples.pick["attempt"].append(index)
     samples.pick["part"].append(part)

@@ -42,6 +42,8 @@ PICK_KEYS = {
     "pick_label": np.uint8,
     "pick_n_out": np.int32,
 }
+SCENE_KEY = "pick_scene"
+"""Dense supervisor labels (n, 2, s, s) uint8; shards collected before them lack it."""
 PULL_KEYS = {
     "pull_depth": np.float32,
     "pull_map": np.float16,
@@ -179,8 +181,8 @@ def plan_collection(
             sigma,
             supervisor,
         )
+        for ep in range(episodes)  # episode-major: a collection stopped early covers every shape
         for shape in shapes
-        for ep in range(episodes)
     ]
     config = {
         "shapes": shapes,
@@ -294,6 +296,7 @@ def check_shard(path: Path, size: int | None = None) -> tuple[dict[str, Any], di
                 raise ValueError(f"missing arrays {sorted(missing)}")
             meta = json.loads(str(z["meta"][()]))
             arrays = {k: z[k] for k in (*PICK_KEYS, *PULL_KEYS)}
+            scene = z[SCENE_KEY] if SCENE_KEY in names else None
     except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
         raise UntwineError(f"{path.name}: unreadable ({exc})") from None
     for k, dt in (PICK_KEYS | PULL_KEYS).items():
@@ -324,6 +327,14 @@ def check_shard(path: Path, size: int | None = None) -> tuple[dict[str, Any], di
     maps = arrays["pick_maps"]
     if maps.size and maps.max() > 1:
         raise UntwineError(f"{path.name}: pick_maps must be 0/1")
+    if scene is not None:
+        if scene.shape != (n, 2, s, s) or scene.dtype != np.uint8:
+            raise UntwineError(
+                f"{path.name}: {SCENE_KEY} is {scene.dtype} {scene.shape}, "
+                f"expected uint8 {(n, 2, s, s)}"
+            )
+        if scene.size and scene.max() > 1:
+            raise UntwineError(f"{path.name}: {SCENE_KEY} must be 0/1")
     labels = arrays["pick_label"]
     for i in range(n):
         on = maps[i].reshape(2, -1).any(axis=1)
@@ -420,7 +431,9 @@ def sample_index(out: Path) -> list[tuple[Path, str, int]]:
 def load_sample(path: Path, kind: str, i: int) -> dict[str, Any]:
     with np.load(path, allow_pickle=False) as z:
         if kind == "pick":
+            scene = z[SCENE_KEY][i] if SCENE_KEY in z.files else None
             return {
+                "scene": scene,
                 "kind": "pick",
                 "label": LABELS[int(z["pick_label"][i])],
                 "depth": z["pick_depth"][i],
@@ -461,6 +474,8 @@ def draw_sample(sample: dict[str, Any], path: Path) -> Path:
             ("PickMap", sample["pickmap"]),
             ("SepMap", sample["sepmap"]),
         ]
+        if sample.get("scene") is not None:
+            panels += [("scene PickMap", sample["scene"][0]), ("scene SepMap", sample["scene"][1])]
     else:
         panels = [("height map (pull points right)", None), ("PullMap", sample["pullmap"])]
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4.4))
