@@ -198,3 +198,29 @@ def test_ctrl_c_keeps_finished_episodes_and_resume_finishes(tmp_path: Path) -> N
     assert main(["bench", "--resume", str(out)]) == 0
     doc = json.loads(out.read_text())
     assert doc["complete"] and len(doc["episodes"]) == 3
+
+
+def test_decision_time_benchmark_times_every_policy(capsys: pytest.CaptureFixture[str]) -> None:
+    from untwine.bench.decide import bench_decisions
+
+    rows = bench_decisions(["fge", "pdp"], ["u_bolt"], bins=1, parts=3, repeats=1)
+    assert [r.policy for r in rows] == ["fge", "pdp", "pdp (pull branch)"]
+    assert all(0 < r.median_ms <= r.max_ms and r.n == 1 for r in rows)
+    assert (
+        main(
+            [
+                "bench",
+                "decide",
+                "--policy",
+                "fge",
+                "--shapes",
+                "u_bolt",
+                "--parts",
+                "2",
+                "--repeats",
+                "1",
+            ]
+        )
+        == 0
+    )
+    assert "decision time per attempt" in capsys.readouterr().out

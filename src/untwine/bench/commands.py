@@ -26,9 +26,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "target",
         nargs="?",
-        choices=("tasks", "perception"),
+        choices=("tasks", "perception", "decide"),
         default="tasks",
-        help="tasks (default) or perception speed on real depth images",
+        help="tasks (default), perception speed on real depth images, or decide: "
+        "decision time per attempt of each policy (perception + networks)",
     )
     p.add_argument("--task", choices=("replenish", "empty"), default=None)
     p.add_argument(
@@ -92,6 +93,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run_bench(args: argparse.Namespace) -> int:
     if args.target == "perception":
         return _bench_perception(args)
+    if args.target == "decide":
+        return _bench_decide(args)
     if args.resume is None and args.task is None:
         raise UntwineError("give --task replenish|empty (or `untwine bench perception`)")
     return run_tasks(args)
@@ -116,6 +119,26 @@ def _bench_perception(args: argparse.Namespace) -> int:
             f"{statistics.median(r.emap_ms for r in rows):.1f}",
             "",
         )
+    Console().print(table)
+    return 0
+
+
+def _bench_decide(args: argparse.Namespace) -> int:
+    from untwine.bench.decide import bench_decisions
+
+    policies = args.policy or ["fge", "emap", "picknet", "pd", "pdp"]
+    shapes = resolve_shapes(args.shapes or "u_bolt,s_hook,c_ring")
+    rows = bench_decisions(
+        policies, shapes, args.episodes, args.parts or 20, args.repeats, args.seed
+    )
+    table = Table(
+        title=f"decision time per attempt, one core ({args.parts or 20} parts, "
+        f"{args.episodes} bin(s) per shape: {', '.join(shapes)})"
+    )
+    for col in ("policy", "median (ms)", "slowest (ms)", "decisions"):
+        table.add_column(col, justify="right")
+    for r in rows:
+        table.add_row(r.policy, f"{r.median_ms:.0f}", f"{r.max_ms:.0f}", str(r.n))
     Console().print(table)
     return 0
 
