@@ -31,6 +31,11 @@ from untwine.errors import UntwineError
 HEIGHT_SCALE = 0.1
 """Metres of height mapped to 1.0 at the network input (taller is clipped)."""
 
+HEAD_BIAS = {"picknet": -3.0, "pullnet": -5.0}
+"""Initial logit of the output heads: near the share of labelled pixels (sigmoid(-3) = 0.05),
+so training starts from "nothing here" instead of 0.5 everywhere, which an MSE on sigmoid
+outputs takes several epochs to unlearn."""
+
 BACKBONES = {"resnet18": resnet18, "resnet34": resnet34, "resnet50": resnet50}
 
 
@@ -104,6 +109,7 @@ class PickNet(nn.Module):
             deep = widths[level]
         self.decoder = nn.ModuleList(blocks)
         self.head = nn.Conv2d(width, 2, 1)
+        nn.init.constant_(self.head.bias, HEAD_BIAS["picknet"])
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         f = self.encoder(x)
@@ -129,6 +135,7 @@ class PullNet(nn.Module):
         )
         self.refine = _block(width + c[1], width)
         self.head = nn.Conv2d(width, 1, 1)
+        nn.init.constant_(self.head.bias, HEAD_BIAS["pullnet"])
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         f = self.encoder(x)
