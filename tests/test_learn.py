@@ -169,3 +169,16 @@ def test_decision_counts_compare_the_two_maxima() -> None:
     counts = decision_counts(out, target)
     assert counts.tolist() == [[1, 1], [0, 2]]
     assert balanced_accuracy(counts) == pytest.approx(0.75)
+
+
+def test_limit_takes_whole_episodes_and_keeps_validation(tmp_path) -> None:
+    from untwine.learn.data import limit_episodes, split
+
+    _fake_dataset(tmp_path, n=6)
+    a = load_arrays(tmp_path, "picknet")
+    train_a, val_a = split(a, 0.34, 0)
+    small = limit_episodes(train_a, 7, 0)
+    assert len(small) == 7 and set(small.shard) <= set(train_a.shard)
+    assert len(limit_episodes(train_a, 10**6, 0)) == len(train_a)
+    with pytest.raises(UntwineError):
+        limit_episodes(train_a, 0, 0)

@@ -33,7 +33,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--size", type=int, default=128, help="input size in pixels (multiple of 32)")
     p.add_argument("--device", default="auto", help="auto, cpu or cuda")
     p.add_argument("--out", type=Path, default=None, help="default: runs/<kind>")
-    p.add_argument("--limit", type=int, default=None, help="use at most this many samples")
+    p.add_argument(
+        "--limit",
+        type=int,
+        default=None,
+        help="train on at most this many samples (whole episodes; the validation set "
+        "stays the same: data-size studies)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--labels",

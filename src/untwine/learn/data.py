@@ -46,7 +46,6 @@ LABELS = ("scene", "outcome")
 def load_arrays(
     folders: str | Path | list[Path],
     kind: str,
-    limit: int | None = None,
     labels: str = "scene",
 ) -> Arrays:
     """All samples of ``kind`` ("picknet" or "pullnet") in one or several dataset folders
@@ -80,7 +79,6 @@ def load_arrays(
     if kind not in ("picknet", "pullnet"):
         raise UntwineError(f"unknown network {kind!r}; known: picknet, pullnet")
     images, labels, shard = [], [], []
-    total = 0
     for i, path in enumerate(files):
         try:
             with np.load(path, allow_pickle=False) as z:
@@ -107,9 +105,6 @@ def load_arrays(
         images.append(depth.astype(np.float16))
         labels.append(lab.astype(np.float16 if kind == "pullnet" else np.uint8))
         shard.append(np.full(len(depth), i, np.int32))
-        total += len(depth)
-        if limit is not None and total >= limit:
-            break
     if not images:
         raise UntwineError(f"{folder}: no {kind} samples in its shards")
     arrays = Arrays(
@@ -118,8 +113,6 @@ def load_arrays(
         np.concatenate(shard),
         [p.name for p in files],
     )
-    if limit is not None:
-        arrays = arrays.take(np.arange(min(limit, len(arrays))))
     return arrays
 
 
@@ -134,6 +127,23 @@ def split(arrays: Arrays, val_fraction: float, seed: int) -> tuple[Arrays, Array
         val = np.zeros(len(arrays), bool)
         val[: max(1, int(len(arrays) * val_fraction))] = True
     return arrays.take(np.flatnonzero(~val)), arrays.take(np.flatnonzero(val))
+
+
+def limit_episodes(arrays: Arrays, limit: int | None, seed: int) -> Arrays:
+    """At most ``limit`` samples, as whole episodes in a seeded random order (every shape
+    stays represented; for data-size studies against one fixed validation set)."""
+    if limit is None or limit >= len(arrays):
+        return arrays
+    if limit < 1:
+        raise UntwineError(f"--limit must be at least 1, got {limit}")
+    shards = np.unique(arrays.shard)
+    np.random.default_rng(seed + 1).shuffle(shards)
+    keep: list[int] = []
+    for s in shards:
+        keep.extend(np.flatnonzero(arrays.shard == s).tolist())
+        if len(keep) >= limit:
+            break
+    return arrays.take(np.array(sorted(keep[:limit])))
 
 
 class SampleSet(Dataset):

@@ -23,7 +23,7 @@ from torch.utils.data import DataLoader
 from untwine.errors import UntwineError
 from untwine.files import atomic_write
 from untwine.learn.augment import Augment
-from untwine.learn.data import SampleSet, load_arrays, split
+from untwine.learn.data import SampleSet, limit_episodes, load_arrays, split
 from untwine.learn.nets import make_network
 
 
@@ -44,7 +44,8 @@ class TrainConfig:
     seed: int = 0
     augment: bool = True
     limit: int | None = None
-    """Use at most this many samples (for data-size studies)."""
+    """Train on at most this many samples, whole episodes, validating on the same samples as
+    without a limit (for data-size studies)."""
     labels: str = "scene"
     """PickNet labels: ``scene`` (dense supervisor maps) or ``outcome`` (thesis)."""
     threads: int | None = None
@@ -209,8 +210,9 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
         torch.set_num_threads(cfg.threads)
     device = pick_device(cfg.device)
     torch.manual_seed(cfg.seed)
-    arrays = load_arrays(cfg.data, cfg.kind, cfg.limit, cfg.labels)
+    arrays = load_arrays(cfg.data, cfg.kind, cfg.labels)
     train_a, val_a = split(arrays, cfg.val_fraction, cfg.seed)
+    train_a = limit_episodes(train_a, cfg.limit, cfg.seed)
     if len(train_a) == 0 or len(val_a) == 0:
         raise UntwineError(
             f"{cfg.data}: too few {cfg.kind} samples to train and validate ({len(arrays)})"
