@@ -34,12 +34,19 @@ def atomic_write(path: str | Path) -> Iterator[Path]:
         yield tmp
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())  # as open() would make it (some writers use 0600)
         os.replace(tmp, path)
     except OSError as exc:
         raise UntwineError(f"cannot write {path}: {exc}") from None
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def write_json_atomic(path: str | Path, doc: Any, indent: int = 1) -> None:

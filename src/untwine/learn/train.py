@@ -341,7 +341,9 @@ def write_model_card(
     )
     rows = "\n".join(
         f"| {h['epoch']} | {h['train_loss']:.4f} | {h['val_loss']:.4f} | "
-        f"{h['val_metric']:.3f} | {_fmt(h.get('val_decision'))} | {h['seconds']:.0f} |"
+        f"{h['val_metric']:.3f} |"
+        + (f" {_fmt(h.get('val_decision'))} |" if cfg.kind == "picknet" else "")
+        + f" {h['seconds']:.0f} |"
         for h in history
     )
     facts = [
@@ -378,9 +380,13 @@ def write_model_card(
         f"Weights: `{weights.name}` (safetensors; network kind, backbone, stages and input "
         "size in its metadata).\nTrained from scratch by this project; no pretrained weights "
         f"were used.\n\n| | |\n|---|---|\n{table}\n\nCommand:\n\n```\n{cmd}\n```\n\n"
-        "| epoch | train loss | val loss | val metric | pick-or-separate | seconds |\n"
-        "|---|---|---|---|---|---|\n"
-        f"{rows}\n"
+        + (
+            "| epoch | train loss | val loss | val metric | pick-or-separate | seconds |\n"
+            "|---|---|---|---|---|---|\n"
+            if cfg.kind == "picknet"
+            else "| epoch | train loss | val loss | val metric | seconds |\n|---|---|---|---|---|\n"
+        )
+        + f"{rows}\n"
     )
     path = weights.with_suffix(".md")
     path.write_text(text)
