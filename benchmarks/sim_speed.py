@@ -27,8 +27,10 @@ def main() -> None:
             cell.reset([f"{args.shape}:{n}"], seed=seed)
             walls.append(cell.timing["place_s"] + cell.timing["settle_s"])
             sims.append(cell.timing["settle_sim_s"])
-        print(f"settle {n} parts: {statistics.median(walls):.2f} s wall "
-              f"(median of {args.seeds}; {statistics.median(sims):.2f} s simulated)")
+        print(
+            f"settle {n} parts: {statistics.median(walls):.2f} s wall "
+            f"(median of {args.seeds}; {statistics.median(sims):.2f} s simulated)"
+        )
     picks = []
     for seed in range(args.seeds):
         cell.reset([f"{args.shape}:20"], seed=seed)
@@ -38,8 +40,10 @@ def main() -> None:
             out = cell.execute(action)
             _ = len(out.transported)
         picks.append(time.perf_counter() - t)
-    print(f"pick attempt, 20 parts (observe + FGE + execute + count): "
-          f"{statistics.median(picks):.2f} s wall (median of {args.seeds})")
+    print(
+        f"pick attempt, 20 parts (observe + FGE + execute + count): "
+        f"{statistics.median(picks):.2f} s wall (median of {args.seeds})"
+    )
     cam = cell._cam()
     for with_mask in (False, True):
         ts = []

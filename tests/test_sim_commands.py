@@ -14,8 +14,24 @@ def test_sim_command_writes_pictures_and_json(tmp_path) -> None:
     out = tmp_path / "o.json"
     depth = tmp_path / "d.png"
     rgb = tmp_path / "rgb.png"
-    rc = main(["sim", "--parts", "u_bolt:3", "--parts", "c_ring:2", "--seed", "2", "--pick",
-               "--depth", str(depth), "--rgb", str(rgb), "--json", str(out)])
+    rc = main(
+        [
+            "sim",
+            "--parts",
+            "u_bolt:3",
+            "--parts",
+            "c_ring:2",
+            "--seed",
+            "2",
+            "--pick",
+            "--depth",
+            str(depth),
+            "--rgb",
+            str(rgb),
+            "--json",
+            str(out),
+        ]
+    )
     assert rc == 0
     doc = json.loads(out.read_text())
     assert len(doc["parts"]) == 5 and {"shape", "pose"} <= set(doc["parts"][0])

@@ -72,7 +72,6 @@ class DepthCamera:
         )
         return frame, mask
 
-
     def _one_pass(self, with_mask: bool) -> tuple[np.ndarray, np.ndarray | None]:
         """Depth and (optionally) part ids from a single segmentation-coloured render.
 

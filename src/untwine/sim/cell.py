@@ -635,8 +635,13 @@ class SimCell:
         half = 0.5 * (gm.max_opening if width is None else min(max(width, 0.0), gm.max_opening))
         c, s = math.cos(yaw), math.sin(yaw)
         along = sorted(np.arange(-half, half + 1e-9, step), key=abs)
-        across = (0.0, 0.25 * gm.finger_width, -0.25 * gm.finger_width,
-                  0.5 * gm.finger_width, -0.5 * gm.finger_width)
+        across = (
+            0.0,
+            0.25 * gm.finger_width,
+            -0.25 * gm.finger_width,
+            0.5 * gm.finger_width,
+            -0.5 * gm.finger_width,
+        )
         fallback = None
         for t in along:
             for w in across:

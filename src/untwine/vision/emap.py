@@ -326,10 +326,18 @@ def select_regions(
     n_obj = box_sum(ii_o)
     area = (x1 - x0) * (y1 - y0)
     mid = result.segments.midpoints
-    n_seg = np.array(
-        [np.count_nonzero((mid[:, 0] >= bx0) & (mid[:, 0] < bx1) & (mid[:, 1] >= by0)
-                          & (mid[:, 1] < by1)) for bx0, by0, bx1, by1 in b]
-    ) if len(mid) else np.zeros(len(b), dtype=np.int64)
+    n_seg = (
+        np.array(
+            [
+                np.count_nonzero(
+                    (mid[:, 0] >= bx0) & (mid[:, 0] < bx1) & (mid[:, 1] >= by0) & (mid[:, 1] < by1)
+                )
+                for bx0, by0, bx1, by1 in b
+            ]
+        )
+        if len(mid)
+        else np.zeros(len(b), dtype=np.int64)
+    )
     ok = (n_obj >= np.maximum(cfg.min_object_fraction * area, 1)) & (n_seg >= cfg.min_segments)
     mean_e = box_sum(ii_e) / np.maximum(n_obj, 1)
     cost = np.where(ok, mean_e + cfg.region_object_weight * (1.0 - n_obj / area), np.inf)

@@ -104,9 +104,7 @@ def _gli_core(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) ->
     return out
 
 
-def gli(
-    a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray
-) -> np.ndarray | float:
+def gli(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray | float:
     """Gauss linking integral between segments a0->a1 and b0->b1 (thesis eq. 2.1).
 
     Arguments are arrays of shape ``(..., 3)`` that broadcast against each
@@ -323,8 +321,12 @@ def _hough_segments(grey: np.ndarray, min_length_px: float) -> np.ndarray | None
     """Fallback detector: Canny edges + probabilistic Hough, (n, 4) x0, y0, x1, y1."""
     edges = cv2.Canny(cv2.GaussianBlur(grey, (5, 5), 1.0), 20, 60)
     lines = cv2.HoughLinesP(
-        edges, 1.0, np.pi / 180.0, threshold=15,
-        minLineLength=max(3.0, float(min_length_px)), maxLineGap=2.0,
+        edges,
+        1.0,
+        np.pi / 180.0,
+        threshold=15,
+        minLineLength=max(3.0, float(min_length_px)),
+        maxLineGap=2.0,
     )
     if lines is None:
         return None
@@ -514,8 +516,9 @@ def centre_pair(abs_t: np.ndarray, zero: float = ZERO_GLI) -> tuple[int, int] | 
     return i, j
 
 
-def centre_mask(segments: EdgeSegments, pair: tuple[int, int] | None,
-                shape: tuple[int, int], thickness: int = 3) -> np.ndarray:
+def centre_mask(
+    segments: EdgeSegments, pair: tuple[int, int] | None, shape: tuple[int, int], thickness: int = 3
+) -> np.ndarray:
     """Image-size binary mask covering both centre segments and the area between them."""
     mask = np.zeros(shape, dtype=np.uint8)
     if pair is None or len(segments) == 0:
@@ -525,8 +528,13 @@ def centre_mask(segments: EdgeSegments, pair: tuple[int, int] | None,
     hull = cv2.convexHull(pts)
     cv2.fillConvexPoly(mask, hull, 1)
     for a, b in segments.pixels[list(pair)]:
-        cv2.line(mask, tuple(int(x) for x in np.rint(a)), tuple(int(x) for x in np.rint(b)),
-                 1, max(1, int(thickness)))
+        cv2.line(
+            mask,
+            tuple(int(x) for x in np.rint(a)),
+            tuple(int(x) for x in np.rint(b)),
+            1,
+            max(1, int(thickness)),
+        )
     return mask.astype(bool)
 
 
