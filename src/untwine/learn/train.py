@@ -374,6 +374,7 @@ def write_model_card(
         ("hardware", f"{device} ({platform.machine()}, {torch.get_num_threads()} threads)"),
         ("wall time", f"{wall_s / 60:.1f} min"),
     ]
+    facts += [("collected by", c) for c in _collect_commands(cfg.data)]
     table = "\n".join(f"| {k} | {v} |" for k, v in facts)
     text = (
         f"# {cfg.kind} model card\n\n"
@@ -391,6 +392,28 @@ def write_model_card(
     path = weights.with_suffix(".md")
     path.write_text(text)
     return path
+
+
+def _collect_commands(data: str) -> list[str]:
+    """For each dataset folder: the ``untwine collect`` command its manifest records."""
+    out = []
+    for d in data.split(","):
+        try:
+            doc = json.loads((Path(d) / "manifest.json").read_text())
+            c = doc["config"]
+            cmd = (
+                f"`untwine collect --shapes {','.join(c['shapes'])} --parts {c['parts']} "
+                f"--episodes {c['episodes_per_shape']} --seed {c['seed']} --size {c['size']} "
+                f"--lift {c['lift']} --supervisor {c.get('supervisor_policy', 'oracle')} "
+                f"--out {d}`"
+            )
+            counts = doc.get("counts", {})
+            out.append(
+                cmd + "; samples by outcome: " + ", ".join(f"{k} {v}" for k, v in counts.items())
+            )
+        except (OSError, KeyError, ValueError, TypeError):
+            out.append(f"`{d}`: no readable manifest")
+    return out
 
 
 LABEL_TEXT = {
