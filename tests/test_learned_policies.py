@@ -87,3 +87,21 @@ def test_buffer_first() -> None:
 def test_missing_weights_is_a_clear_error(tmp_path) -> None:
     with pytest.raises(UntwineError, match="untwine train picknet"):
         make_policy("picknet", picknet=tmp_path / "none.safetensors")
+
+
+def test_learned_policies_avoid_their_misses(obs: Observation) -> None:
+    from untwine.policies.base import MISS_RADIUS
+
+    p = _make(PickNetPolicy, 0.9, 0.1)
+    p.act(obs)
+    g = p.last.grasp
+    assert g is not None
+    p.observe_outcome(AttemptRecord("e", 0, "pick", 0, "A", 1.0, 0.0, "main", grasp=g.to_dict()))
+    p.act(obs)
+    again = p.last.grasp
+    assert again is not None
+    assert np.hypot(again.u - g.u, again.v - g.v) * obs.frame.pixel_size > MISS_RADIUS
+    # a miss in the buffer bin does not block the main bin
+    p.misses = {"buffer": [(g.u, g.v)]}
+    p.act(obs)
+    assert p.last.grasp is not None and (p.last.grasp.u, p.last.grasp.v) == (g.u, g.v)

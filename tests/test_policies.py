@@ -40,3 +40,31 @@ def test_random_policy_is_seeded() -> None:
     obs = Observation(frame=frame)
     a = [make_policy("random", seed=3).act(obs) for _ in range(2)]
     assert a[0] == a[1]
+
+
+@pytest.mark.parametrize("name", ["fge", "emap", "random"])
+def test_a_miss_is_not_tried_again_until_something_moves(name: str) -> None:
+    from untwine.bench.metrics import AttemptRecord
+    from untwine.policies.base import MISS_RADIUS
+
+    frame, _ = random_scene(5, n_parts=8, size=(220, 220), pixel_size=0.001)
+    obs = Observation(frame=frame, bin="main")
+    policy = make_policy(name, seed=0)
+    first = policy.act(obs)
+    g = policy.last.grasp
+    assert first is not None and g is not None
+    miss = AttemptRecord("e", 0, "pick", 0, "A", 1.0, 0.0, "main", grasp=g.to_dict())
+    policy.observe_outcome(miss)
+    for _ in range(3):
+        policy.rng = np.random.default_rng(0)  # random: same draw, the miss must still be avoided
+        policy.act(obs)
+        again = policy.last.grasp
+        if again is None:
+            break
+        assert np.hypot(again.u - g.u, again.v - g.v) * 0.001 > MISS_RADIUS
+    moved = AttemptRecord("e", 1, "pick", 1, None, 1.0, 0.0, "main", grasp=g.to_dict(), moved=[3])
+    policy.observe_outcome(moved)
+    assert policy.misses == {}
+    policy.reset(0)
+    policy.act(obs)
+    assert policy.last.grasp is not None

@@ -181,9 +181,10 @@ def _loop(spec: EpisodeSpec, cell: Any, policy: Any) -> list[dict[str, Any]]:
 
 
 def _picture(spec: EpisodeSpec, rec: AttemptRecord, decision: Any, shots: dict) -> None:
-    """Save the first success and the first failure of an episode, grasp drawn."""
-    kind = "success" if rec.success else "failure"
-    if shots[kind] or decision.height_map is None:
+    """Save the first success, failure, drop and pull of an episode, grasp drawn."""
+    # drops and pulls are neither success nor failure: they do not aim at the goal bin
+    kind = rec.kind if rec.kind in ("drop", "pull") else ("success" if rec.success else "failure")
+    if shots.get(kind) or decision.height_map is None:
         return
     from untwine.vision.draw import overlay, save_png
 

@@ -30,6 +30,7 @@ class FGEPolicy(Policy):
         hmap = obs.height_map()
         maps, scale, _ = graspability(hmap, self.gripper, self.config, obs.roi)
         grasps = grasps_from_maps(maps, hmap, scale, self.gripper, self.config)
+        grasps = [g for g in grasps if self.allowed(obs.bin, g, hmap)]
         d = Decision(
             candidates=grasps,
             height_map=hmap,
@@ -55,6 +56,7 @@ class EmapPolicy(Policy):
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
         hmap = obs.height_map()
         grasps, result = detect_emap_grasps(hmap, self.gripper, self.config, roi=obs.roi)
+        grasps = [g for g in grasps if self.allowed(obs.bin, g, hmap)]
         d = Decision(
             candidates=grasps,
             height_map=hmap,
@@ -81,6 +83,7 @@ class RandomPolicy(Policy):
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
         hmap = obs.height_map()
         grasps = detect_grasps(hmap, self.gripper, self.config, obs.roi)
+        grasps = [g for g in grasps if self.allowed(obs.bin, g, hmap)]
         d = Decision(candidates=grasps, height_map=hmap)
         if grasps:
             g = grasps[int(self.rng.integers(len(grasps)))]

@@ -27,8 +27,19 @@ class Decision:
     info: dict[str, Any] = field(default_factory=dict)
 
 
+MISS_RADIUS = 0.01
+"""Metres around a grasp that took nothing out in which no grasp is tried again until
+something moves (a deterministic policy would otherwise repeat it forever)."""
+
+
 class Policy:
-    """Base class. Subclasses implement :meth:`decide`; :meth:`act` times it."""
+    """Base class. Subclasses implement :meth:`decide`; :meth:`act` times it.
+
+    Every policy remembers its misses: grasps (height-map pixels of a bin) whose
+    attempt moved nothing. Until an attempt moves a part, :meth:`blocked` masks
+    a disc of :data:`MISS_RADIUS` around each, and :meth:`allowed` rejects grasps
+    inside one, so the next attempt tries elsewhere.
+    """
 
     name = "policy"
     needs_state = False
@@ -37,11 +48,47 @@ class Policy:
         self.gripper = gripper or GripperModel()
         self.rng = np.random.default_rng(seed)
         self.last = Decision()
+        self.misses: dict[str, list[tuple[float, float]]] = {}
 
     def reset(self, seed: int | None = None) -> None:
         """Start a new episode (policies with memory forget it here)."""
         if seed is not None:
             self.rng = np.random.default_rng(seed)
+        self.misses = {}
+
+    def observe_outcome(self, record: Any) -> None:
+        """Learn from an attempt's record (``kind``, ``bin``, ``grasp`` dict, ``moved``)."""
+        if getattr(record, "kind", None) is None:
+            return
+        if getattr(record, "moved", None):
+            self.misses.clear()  # a bin changed (a drop changes two): old misses say nothing
+            return
+        grasp, bin = getattr(record, "grasp", None), getattr(record, "bin", None)
+        if isinstance(grasp, dict) and bin is not None:
+            self.misses.setdefault(bin, []).append((float(grasp["u"]), float(grasp["v"])))
+
+    def _miss_radius_px(self, hmap: DepthFrame) -> float:
+        return MISS_RADIUS / float(hmap.pixel_size or 0.001)
+
+    def blocked(self, bin: str, hmap: DepthFrame) -> np.ndarray | None:
+        """Pixels of ``hmap`` near this bin's misses (None when there are none)."""
+        misses = self.misses.get(bin)
+        if not misses:
+            return None
+        h, w = hmap.shape
+        vv, uu = np.mgrid[0:h, 0:w]
+        r2 = self._miss_radius_px(hmap) ** 2
+        out = np.zeros((h, w), bool)
+        for u, v in misses:
+            out |= (uu - u) ** 2 + (vv - v) ** 2 <= r2
+        return out
+
+    def allowed(self, bin: str, grasp: Grasp, hmap: DepthFrame) -> bool:
+        """False for a grasp within :data:`MISS_RADIUS` of a miss in ``bin``."""
+        r2 = self._miss_radius_px(hmap) ** 2
+        return all(
+            (grasp.u - u) ** 2 + (grasp.v - v) ** 2 > r2 for u, v in self.misses.get(bin, ())
+        )
 
     def act(self, obs: Observation, cell: Any = None) -> Action | None:
         t0 = time.perf_counter()

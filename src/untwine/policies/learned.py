@@ -55,13 +55,16 @@ def grasp_on_affordance(
     roi: np.ndarray | None,
     gripper: Any,
     config: FGEConfig,
+    blocked: np.ndarray | None = None,
 ) -> tuple[Grasp | None, GraspabilityMaps]:
     """The grasp at the affordance map's best pixel where FGE finds a collision-free grasp.
 
     The affordance (on ``hmap``'s pixels) decides where; FGE decides the
     orientation, opening and fingertip height there, and vetoes pixels where
-    no collision-free grasp exists.
+    no collision-free grasp exists. ``blocked`` pixels (earlier misses) are out.
     """
+    if blocked is not None:
+        affordance = np.where(blocked, 0.0, affordance)
     maps, scale, _ = graspability(hmap, gripper, config, roi)
     h, w = maps.score.shape
     a = cv2.resize(
@@ -105,7 +108,9 @@ class _Learned(Policy):
     def _grasp(
         self, obs: Observation, hmap: DepthFrame, affordance: np.ndarray, d: Decision, kind: str
     ) -> Decision:
-        g, _ = grasp_on_affordance(hmap, affordance, obs.roi, self.gripper, self.config)
+        g, _ = grasp_on_affordance(
+            hmap, affordance, obs.roi, self.gripper, self.config, self.blocked(obs.bin, hmap)
+        )
         if g is not None:
             d.grasp = g
             d.candidates = [g]
@@ -127,6 +132,7 @@ class _Learned(Policy):
         return hmap, pick, sep, d
 
     def observe_outcome(self, record: Any) -> None:
+        super().observe_outcome(record)
         if record.kind == "drop":
             self.drops += 1
         elif record.kind in ("pick", "pull"):
@@ -186,13 +192,15 @@ class PDPPolicy(PDPolicy):
     ) -> Decision:
         if obs.bin != "buffer":
             return self._grasp(obs, hmap, sep, d, "drop")
-        choice = self.pullnet.choose(hmap, obs.roi)
+        blocked = self.blocked(obs.bin, hmap)
+        region = obs.roi if blocked is None else ~blocked & (True if obs.roi is None else obs.roi)
+        choice = self.pullnet.choose(hmap, region)
         spot = np.zeros(hmap.shape, np.float32)
         r = max(2, int(round(0.004 / (hmap.pixel_size or 0.001))))
         cv2.circle(spot, (int(round(choice.u)), int(round(choice.v))), r, 1.0, -1)
         d.maps["pull"] = spot
         d.info.update(pull_index=choice.index, pull_score=choice.score)
-        g, _ = grasp_on_affordance(hmap, spot, obs.roi, self.gripper, self.config)
+        g, _ = grasp_on_affordance(hmap, spot, obs.roi, self.gripper, self.config, blocked)
         if g is None:
             return self._grasp(obs, hmap, sep, d, "drop")
         p0 = np.asarray(hmap.grasp_to_world(g.u, g.v, g.height))
