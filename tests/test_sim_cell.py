@@ -232,3 +232,17 @@ def test_isolated_part_of_each_catalog_shape_is_lifted(cell: SimCell, name: str)
         cell.reset([f"{name}:1"], seed=seed)
         ok += cell.execute(skeleton_grasp(cell, 0)).transported == [0]
     assert ok == 3
+
+
+@pytest.mark.parametrize("shape", ["s_hook", "zigzag"])
+def test_a_part_dropped_into_the_buffer_lands_on_its_floor(shape: str) -> None:
+    """Released above the rim, a rod hits the floor at ~2.4 m/s; it must not sink through."""
+    cell = SimCell()
+    try:
+        cell.reset([f"{shape}:1"], seed=0)
+        outcome = cell.execute(skeleton_grasp(cell, 0, kind="drop"))
+        assert outcome.moved == [0] and cell.part_locations() == ["buffer"]
+        lowest = float(cell.part_skeletons()[0][:, 2].min())
+        assert 0.0 < lowest < 0.01  # the skeleton lies one rod radius above the floor
+    finally:
+        cell.close()

@@ -34,6 +34,10 @@ class BinSpec:
     center: tuple[float, float]
     inner: tuple[float, float, float] = (0.225, 0.225, 0.225)
     wall: float = 0.01
+    floor: float = 0.05
+    """Floor slab thickness below z = 0. Thick on purpose: a rod dropped into a bin from
+    above the rim moves ~5 mm per step at impact; through a 1 cm slab its centre could
+    pass the slab's middle and be pushed out below, stuck in the floor and unliftable."""
     friction: float = 0.40  # table 3.2: static 0.40 (dynamic 0.35)
 
     def contains(self, p: np.ndarray, margin: float = 0.0) -> np.ndarray:
@@ -278,7 +282,7 @@ def _add_bin(wb: mujoco.MjsBody, b: BinSpec) -> None:
     w = b.wall
     cx, cy = b.center
     boxes = [
-        ([cx, cy, -w / 2], [sx / 2 + w, sy / 2 + w, w / 2]),  # floor, top face at z = 0
+        ([cx, cy, -b.floor / 2], [sx / 2 + w, sy / 2 + w, b.floor / 2]),  # top face at z = 0
         ([cx + sx / 2 + w / 2, cy, sz / 2], [w / 2, sy / 2 + w, sz / 2]),
         ([cx - sx / 2 - w / 2, cy, sz / 2], [w / 2, sy / 2 + w, sz / 2]),
         ([cx, cy + sy / 2 + w / 2, sz / 2], [sx / 2, w / 2, sz / 2]),
