@@ -38,6 +38,7 @@ def _make(cls, pick: float, sep: float):
     p = cls.__new__(cls)
     Policy.__init__(p)
     p.config, p.picknet, p.pullnet, p.drops = FGEConfig(), _Maps(pick, sep), _Pull(), 0
+    p.stuck = set()
     return p
 
 
@@ -105,3 +106,14 @@ def test_learned_policies_avoid_their_misses(obs: Observation) -> None:
     p.misses = {"buffer": [(g.u, g.v)]}
     p.act(obs)
     assert p.last.grasp is not None and (p.last.grasp.u, p.last.grasp.v) == (g.u, g.v)
+
+
+def test_a_buffer_without_a_grasp_sends_the_policy_back_to_the_main_bin() -> None:
+    p = _make(PDPolicy, 0.9, 0.1)
+    both = ["main", "buffer", "goal"]
+    assert p.next_bin(both) == "buffer"
+    p.observe_outcome(AttemptRecord("e", 0, None, 0, "A", 0.0, 0.0, "buffer"))
+    assert p.next_bin(both) == "main"
+    assert p.next_bin(["buffer", "goal"]) == "buffer"  # nowhere else to go
+    p.observe_outcome(AttemptRecord("e", 1, "pick", 1, None, 1.0, 0.0, "main", moved=[2]))
+    assert p.next_bin(both) == "buffer"

@@ -100,10 +100,13 @@ class _Learned(Policy):
         self.picknet = PickNetModel(_weights(picknet, "picknet"))
         self.pullnet_path = pullnet
         self.drops = 0
+        self.stuck: set[str] = set()
+        """Bins where the last decision found no grasp, until an attempt moves something."""
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
         self.drops = 0
+        self.stuck = set()
 
     def _grasp(
         self, obs: Observation, hmap: DepthFrame, affordance: np.ndarray, d: Decision, kind: str
@@ -133,13 +136,21 @@ class _Learned(Policy):
 
     def observe_outcome(self, record: Any) -> None:
         super().observe_outcome(record)
+        if record.kind is None:
+            self.stuck.add(getattr(record, "bin", "main"))
+        elif getattr(record, "moved", None):
+            self.stuck.clear()
         if record.kind == "drop":
             self.drops += 1
         elif record.kind in ("pick", "pull"):
             self.drops = 0
 
     def next_bin(self, locations: list[str]) -> str:
-        return "buffer" if "buffer" in locations else "main"
+        """The buffer bin first while it holds parts, unless no grasp was found there
+        (a part against its wall): then the main bin, until something moves."""
+        if "buffer" in locations and ("buffer" not in self.stuck or "main" not in locations):
+            return "buffer"
+        return "main"
 
 
 @register("picknet", "PickMap's best pixel, FGE's orientation there, picked (table 3.3)")
