@@ -63,8 +63,8 @@ def grasp_on_affordance(
     orientation, opening and fingertip height there, and vetoes pixels where
     no collision-free grasp exists. Pixels rank by affordance times FGE's
     graspability: within a part the affordance covers evenly, the grasp the
-    jaws can best close on wins (this cut grasps that took nothing out from
-    20 to 13 in 148 attempts of pd on the empty task). ``blocked`` pixels
+    jaws can best close on wins (grasps that took nothing out in pd on the empty
+    task: 20 of 148 attempts before, 13 of 156 with it). ``blocked`` pixels
     (earlier misses) are out.
     """
     if blocked is not None:
