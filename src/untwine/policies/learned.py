@@ -9,6 +9,8 @@
   PullNet's pull (position and one of eight directions) instead of a drop
   (fig. 3.2).
 
+"Best pixel" is the peak of the map weighted by FGE's graspability there
+(:func:`grasp_on_affordance`); FGE also gives the orientation, opening and height.
 Weights default to the checkpoints shipped in ``untwine/data/weights``.
 """
 
@@ -57,7 +59,7 @@ def grasp_on_affordance(
     config: FGEConfig,
     blocked: np.ndarray | None = None,
 ) -> tuple[Grasp | None, GraspabilityMaps]:
-    """The grasp at the affordance map's best pixel where FGE finds a collision-free grasp.
+    """The grasp where the affordance map, weighted by FGE graspability, peaks.
 
     The affordance (on ``hmap``'s pixels) decides where; FGE decides the
     orientation, opening and fingertip height there, and vetoes pixels where
