@@ -5,19 +5,16 @@ core: torch and OpenCV limited to one thread, as in benchmark workers). A
 decision is everything between the observation and the action: height map,
 FGE, networks, the grasp. ``pdp`` decides like ``pd`` in the main bin; its
 slowest branch, the buffer bin's pull (PickNet, then PullNet over eight
-rotations, then FGE at the pull point), is timed on its own as
-``pdp (pull branch)``.
+rotations, then FGE at the pull point, :meth:`PDPPolicy.pull_decision`), is
+timed on its own as ``pdp (pull branch)``.
 """
 
 from __future__ import annotations
 
 import statistics
-import time
 from dataclasses import dataclass
-from typing import Any
 
-import numpy as np
-
+from untwine.bench.perception import timings_ms
 from untwine.errors import UntwineError
 
 
@@ -27,17 +24,6 @@ class DecisionTiming:
     median_ms: float
     max_ms: float
     n: int
-
-
-def _pull_branch(policy: Any, obs: Any) -> None:
-    from untwine.policies.learned import grasp_on_affordance
-
-    hmap = obs.height_map()
-    policy.picknet.maps(hmap)
-    choice = policy.pullnet.choose(hmap, obs.roi)
-    spot = np.zeros(hmap.shape, np.float32)
-    spot[int(round(choice.v)), int(round(choice.u))] = 1.0
-    grasp_on_affordance(hmap, spot, obs.roi, policy.gripper, policy.config)
 
 
 def bench_decisions(
@@ -75,24 +61,17 @@ def bench_decisions(
                 cell.reset([f"{shape}:{parts}"], seed=seed * 1000 + b)
                 obs = observe_bin(cell, "main")
                 for name, policy in made.items():
+                    policy.reset(seed)
                     state = cell if policy.needs_state else None
-                    for _ in range(repeats + 1):  # the first call warms up
-                        policy.reset(seed)
-                        policy.act(obs, state)
-                        times[name].append(policy.last.compute_s)
-                    del times[name][-repeats - 1]
+                    times[name] += timings_ms(lambda p=policy, o=obs, s=state: p.act(o, s), repeats)
                     if name == "pdp":
-                        for r in range(repeats + 1):
-                            t0 = time.perf_counter()
-                            _pull_branch(policy, obs)
-                            if r:
-                                times["pdp (pull branch)"].append(time.perf_counter() - t0)
+                        times["pdp (pull branch)"] += timings_ms(
+                            lambda p=policy, o=obs: p.pull_decision(o), repeats
+                        )
     finally:
         cell.close()
         torch.set_num_threads(threads)
         cv2.setNumThreads(cv_threads)
     return [
-        DecisionTiming(name, statistics.median(t) * 1e3, max(t) * 1e3, len(t))
-        for name, t in times.items()
-        if t
+        DecisionTiming(name, statistics.median(t), max(t), len(t)) for name, t in times.items() if t
     ]

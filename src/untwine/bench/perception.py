@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,14 +33,19 @@ class PerceptionTiming:
     n_grasps: int
 
 
-def _median_ms(fn, repeats: int) -> float:
-    fn()  # warm-up
+def timings_ms(fn: Callable[[], object], repeats: int) -> list[float]:
+    """Milliseconds of each of ``repeats`` calls of ``fn``, after one warm-up call."""
+    fn()
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
         times.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times)
+    return times
+
+
+def _median_ms(fn: Callable[[], object], repeats: int) -> float:
+    return statistics.median(timings_ms(fn, repeats))
 
 
 def bench_perception(

@@ -207,8 +207,19 @@ class PDPPolicy(PDPolicy):
     def _separate(
         self, obs: Observation, hmap: DepthFrame, sep: np.ndarray, d: Decision
     ) -> Decision:
-        if obs.bin != "buffer":
-            return self._grasp(obs, hmap, sep, d, "drop")
+        if obs.bin == "buffer" and self._pull(obs, hmap, d):
+            return d
+        return self._grasp(obs, hmap, sep, d, "drop")
+
+    def pull_decision(self, obs: Observation) -> Decision:
+        """The buffer bin's pull on its own, whatever PickNet's maps say (pdp's slowest
+        branch, for timing): PickNet, PullNet over eight rotations, FGE at the pull point."""
+        hmap, _, _, d = self._pick_or_sep(obs)
+        self._pull(obs, hmap, d)
+        return d
+
+    def _pull(self, obs: Observation, hmap: DepthFrame, d: Decision) -> bool:
+        """Fill ``d`` with PullNet's pull; False when FGE finds no grasp at its point."""
         blocked = self.blocked(obs.bin, hmap)
         region = obs.roi if blocked is None else ~blocked & (True if obs.roi is None else obs.roi)
         choice = self.pullnet.choose(hmap, region)
@@ -219,7 +230,7 @@ class PDPPolicy(PDPolicy):
         d.info.update(pull_index=choice.index, pull_score=choice.score)
         g, _ = grasp_on_affordance(hmap, spot, obs.roi, self.gripper, self.config, blocked)
         if g is None:
-            return self._grasp(obs, hmap, sep, d, "drop")
+            return False
         p0 = np.asarray(hmap.grasp_to_world(g.u, g.v, g.height))
         p1 = np.asarray(
             hmap.grasp_to_world(g.u + choice.direction[0], g.v + choice.direction[1], g.height)
@@ -228,4 +239,4 @@ class PDPPolicy(PDPolicy):
         d.grasp = g
         d.candidates = [g]
         d.action = Action.from_grasp(g, hmap, kind="pull", bin=obs.bin, pull_angle=angle)
-        return d
+        return True
