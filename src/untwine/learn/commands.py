@@ -54,7 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from untwine.learn.train import TrainConfig, train
+    from untwine.learn.train import TrainConfig, epoch_rank, train
 
     cfg = TrainConfig(
         kind=args.kind,
@@ -75,7 +75,7 @@ def run_train(args: argparse.Namespace) -> int:
     console = Console()
     h = result["history"]
     if h:
-        best = max(h, key=lambda r: (r["val_metric"], -r["val_loss"]))
+        best = max(h, key=epoch_rank)
         console.print(
             f"best epoch {best['epoch']}: val metric {best['val_metric']:.3f}, "
             f"val loss {best['val_loss']:.4f}"

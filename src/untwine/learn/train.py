@@ -243,7 +243,7 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
         history = meta.get("history", [])
         start = len(history)
     counts = _label_counts(cfg.kind, train_a, val_a)
-    best = max((_rank(h) for h in history), default=(-1.0, -float("inf")))
+    best = max((epoch_rank(h) for h in history), default=(-1.0, -float("inf")))
     t_start = time.perf_counter() - sum(h["seconds"] for h in history)
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
 
@@ -298,8 +298,8 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
                 "wall_s": time.perf_counter() - t_start,
             }
             save_checkpoint(last_path, model, meta, opt)
-            if _rank(row) > best:  # the task metric, ties broken by the validation loss
-                best = _rank(row)
+            if epoch_rank(row) > best:  # the task metric, ties broken by the validation loss
+                best = epoch_rank(row)
                 save_checkpoint(best_path, model, dict(meta, best_epoch=epoch + 1))
     wall = time.perf_counter() - t_start
     card = write_model_card(best_path, cfg, history, counts, str(device), wall)
@@ -326,7 +326,7 @@ def write_model_card(
 
     from untwine.oracle.dataset import shard_files
 
-    best = max(history, key=_rank)
+    best = max(history, key=epoch_rank)
     shapes = sorted(
         {p.stem.rsplit("-", 1)[0] for d in cfg.data.split(",") for p in shard_files(Path(d))}
     )
@@ -428,7 +428,7 @@ def _fmt(x: float | None) -> str:
     return "" if x is None else f"{x:.3f}"
 
 
-def _rank(row: dict[str, float]) -> tuple[float, float]:
+def epoch_rank(row: dict[str, float]) -> tuple[float, float]:
     """Order of epochs: higher task metric first, then lower validation loss."""
     return (row["val_metric"], -row["val_loss"])
 
