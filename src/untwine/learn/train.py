@@ -396,10 +396,12 @@ def write_model_card(
 
 def _collect_commands(data: str) -> list[str]:
     """For each dataset folder: the ``untwine collect`` command its manifest records."""
+    from untwine.oracle.dataset import read_manifest
+
     out = []
     for d in data.split(","):
         try:
-            doc = json.loads((Path(d) / "manifest.json").read_text())
+            doc = read_manifest(Path(d))
             c = doc["config"]
             cmd = (
                 f"`untwine collect --shapes {','.join(c['shapes'])} --parts {c['parts']} "
@@ -411,7 +413,7 @@ def _collect_commands(data: str) -> list[str]:
             out.append(
                 cmd + "; samples by outcome: " + ", ".join(f"{k} {v}" for k, v in counts.items())
             )
-        except (OSError, KeyError, ValueError, TypeError):
+        except (UntwineError, OSError, KeyError, TypeError):
             out.append(f"`{d}`: no readable manifest")
     return out
 

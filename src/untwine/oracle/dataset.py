@@ -353,18 +353,25 @@ def check_shard(path: Path, size: int | None = None) -> tuple[dict[str, Any], di
     return meta, counts
 
 
-def check_dataset(out: Path) -> CheckReport:
-    """Verify every shard and the manifest; report the counts."""
+def read_manifest(out: Path) -> dict[str, Any]:
+    """The manifest of the dataset folder ``out``; a clear error when it is not one."""
     out = Path(out)
-    rep = CheckReport()
     try:
         doc = json.loads((out / MANIFEST).read_text())
     except FileNotFoundError:
         raise UntwineError(f"{out}: no {MANIFEST} (not a dataset folder)") from None
     except json.JSONDecodeError as exc:
         raise UntwineError(f"{out / MANIFEST}: broken JSON ({exc})") from None
-    if doc.get("format") != FORMAT:
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise UntwineError(f"{out / MANIFEST}: not an untwine dataset manifest")
+    return doc
+
+
+def check_dataset(out: Path) -> CheckReport:
+    """Verify every shard and the manifest; report the counts."""
+    out = Path(out)
+    rep = CheckReport()
+    doc = read_manifest(out)
     config = doc.get("config", {})
     size = config.get("size")
     specs = {CollectSpec(**dict(s, out=str(out))).shard: s for s in config.get("specs", [])}
