@@ -16,6 +16,7 @@ from untwine.learn.train import (
     TrainConfig,
     balanced_accuracy,
     decision_counts,
+    learning_rate,
     load_network,
     train,
 )
@@ -125,6 +126,17 @@ def test_tiny_training_lowers_the_loss_and_resumes(tmp_path) -> None:
     cfg.epochs = 4
     again = train(cfg, resume=True, show_progress=False)
     assert len(again["history"]) == 4 and again["history"][:3] == h
+
+
+def test_cosine_schedule_decays_from_lr_to_five_percent() -> None:
+    cfg = TrainConfig(lr=2e-3)
+    rates = [learning_rate(cfg, step, 50) for step in range(50)]
+    assert rates[0] == pytest.approx(2e-3) and rates[-1] == pytest.approx(1e-4)
+    assert all(a >= b for a, b in zip(rates, rates[1:], strict=False))
+    flat = TrainConfig(lr=2e-3, schedule="constant")
+    assert {learning_rate(flat, step, 50) for step in range(50)} == {2e-3}
+    with pytest.raises(UntwineError, match="schedule"):
+        train(TrainConfig(schedule="step"), show_progress=False)
 
 
 @pytest.mark.parametrize("kind", ["picknet", "pullnet"])

@@ -22,6 +22,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument(
+        "--schedule",
+        choices=("cosine", "constant"),
+        default="cosine",
+        help="learning rate: cosine decay from --lr to 5%% of it over --epochs (default), "
+        "or constant",
+    )
     p.add_argument("--backbone", choices=("resnet18", "resnet34", "resnet50"), default="resnet18")
     p.add_argument(
         "--stages",
@@ -63,7 +70,9 @@ def run_train(args: argparse.Namespace) -> int:
         epochs=args.epochs,
         batch=args.batch,
         lr=args.lr,
+        schedule=args.schedule,
         backbone=args.backbone,
+        stages=args.stages,
         size=args.size,
         device=args.device,
         seed=args.seed,

@@ -10,6 +10,7 @@ epoch with the best validation metric.
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -49,6 +50,20 @@ class TrainConfig:
     labels: str = "scene"
     """PickNet labels: ``scene`` (dense supervisor maps) or ``outcome`` (thesis)."""
     threads: int | None = None
+    schedule: str = "cosine"
+    """Learning rate over the run: ``cosine`` (from ``lr`` down to 5% of it at the last step
+    of ``epochs``) or ``constant``."""
+
+
+SCHEDULES = ("cosine", "constant")
+
+
+def learning_rate(cfg: TrainConfig, step: int, total: int) -> float:
+    """The learning rate at optimiser step ``step`` of ``total`` (cosine decay to 5%)."""
+    if cfg.schedule == "constant" or total <= 1:
+        return cfg.lr
+    frac = min(max(step / (total - 1), 0.0), 1.0)
+    return cfg.lr * (0.05 + 0.95 * 0.5 * (1.0 + math.cos(math.pi * frac)))
 
 
 def pick_device(name: str) -> torch.device:
@@ -206,6 +221,8 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
         raise UntwineError("--epochs and --batch must be at least 1")
     if cfg.size < 32 or cfg.size % 32:
         raise UntwineError(f"--size must be a multiple of 32, at least 32; got {cfg.size}")
+    if cfg.schedule not in SCHEDULES:
+        raise UntwineError(f"unknown --schedule {cfg.schedule!r}; known: {', '.join(SCHEDULES)}")
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     device = pick_device(cfg.device)
@@ -260,7 +277,11 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
             t0 = time.perf_counter()
             task = progress.add_task(f"epoch {epoch + 1}/{cfg.epochs}", total=len(train_loader))
             total, n = 0.0, 0
-            for x, y in train_loader:
+            steps = len(train_loader)
+            for i, (x, y) in enumerate(train_loader):
+                lr = learning_rate(cfg, epoch * steps + i, cfg.epochs * steps)
+                for group in opt.param_groups:
+                    group["lr"] = lr
                 x, y = x.to(device), y.to(device)
                 loss = loss_fn(cfg.kind, model(x), y)
                 opt.zero_grad(set_to_none=True)
@@ -334,7 +355,7 @@ def write_model_card(
     cmd = (
         f"untwine train {cfg.kind} {data_args} --epochs {cfg.epochs} --batch "
         f"{cfg.batch} --lr {cfg.lr} --backbone {cfg.backbone} --stages {cfg.stages} "
-        f"--size {cfg.size} --seed {cfg.seed}"
+        f"--size {cfg.size} --seed {cfg.seed} --schedule {cfg.schedule}"
         + ("" if cfg.augment else " --no-augment")
         + ("" if cfg.limit is None else f" --limit {cfg.limit}")
         + ("" if cfg.kind != "picknet" else f" --labels {cfg.labels}")
@@ -357,7 +378,7 @@ def write_model_card(
         ("samples", ", ".join(f"{k} {v}" for k, v in counts.items())),
         (
             "training",
-            f"{len(history)} epochs, batch {cfg.batch}, AdamW lr {cfg.lr}, weight "
+            f"{len(history)} epochs, batch {cfg.batch}, AdamW lr {cfg.lr} ({cfg.schedule}), weight "
             f"decay {cfg.weight_decay}, augmentation "
             f"{'table 3.1' if cfg.augment else 'off'}",
         ),
