@@ -195,3 +195,32 @@ def test_active_parts_only_and_bad_input() -> None:
         annotate([np.zeros((1, 3))])
     with pytest.raises(UntwineError, match="out of range"):
         annotate([bottom], parts=[3])
+
+
+def test_oracle_pdp_drops_where_rule_d_would_lift_and_picks_after_three_drops(
+    monkeypatch,
+) -> None:
+    from types import SimpleNamespace
+
+    from untwine.cell import Action
+    from untwine.oracle.policy import OraclePDPPolicy, OraclePolicy
+    from untwine.policies.base import Decision
+
+    rule = {"now": "d"}
+
+    def fake_decide(self, obs, cell=None):  # the supervisor's plan, without a cell
+        return Decision(action=Action("pick", 0.0, 0.0, 0.01), info={"rule": rule["now"]})
+
+    monkeypatch.setattr(OraclePolicy, "decide", fake_decide)
+    p = OraclePDPPolicy()
+    kinds = []
+    for _ in range(4):
+        a = p.act(SimpleNamespace(bin="main"))
+        kinds.append(a.kind)
+        p.observe_outcome(SimpleNamespace(kind=a.kind, bin="main", moved=[3], grasp=None))
+    assert kinds == ["drop", "drop", "drop", "pick"]  # MAX_DROPS in a row end in a pick
+    rule["now"] = "a"
+    assert p.act(SimpleNamespace(bin="main")).kind == "pick"  # a liftable part: picked
+    assert p.next_bin(["buffer", "main"]) == "buffer"
+    p.observe_outcome(SimpleNamespace(kind=None, bin="buffer", moved=[], grasp=None))
+    assert p.next_bin(["buffer", "main"]) == "main"  # nothing to grasp in the buffer bin

@@ -16,6 +16,7 @@ on the first candidate, and ``info['fallback']`` says so.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -25,7 +26,7 @@ import numpy as np
 from untwine.cell import Action, Observation
 from untwine.oracle.supervisor import Plan, SupervisorConfig, recog_tangle
 from untwine.policies import register
-from untwine.policies.base import Decision, Policy
+from untwine.policies.base import MAX_DROPS, BufferPolicy, Decision, Policy
 from untwine.vision.fge import FGEConfig, GraspabilityMaps, graspability, grasps_from_maps
 from untwine.vision.grasp import Grasp
 
@@ -275,3 +276,33 @@ class OraclePullPolicy(OraclePolicy):
 
     def __init__(self, config: SupervisorConfig | None = None, **kwargs: Any) -> None:
         super().__init__(config=config or SupervisorConfig(pull_below=10**6), **kwargs)
+
+
+@register(
+    "oracle_pdp",
+    "the supervisor with the buffer bin: drop where rule (d) would lift a tangled part",
+)
+class OraclePDPPolicy(OraclePolicy, BufferPolicy):
+    """The supervisor with pdp's actions: the upper bound of ``pd`` / ``pdp`` in this cell.
+
+    Rules (a) / (b) pick; where rule (d) would lift the least buried of tangled parts
+    the part is dropped into the buffer bin instead (in the buffer bin: dropped again),
+    and after :data:`~untwine.policies.base.MAX_DROPS` drops in a row it is picked
+    anyway. Rule (c) pulls when fewer than three tangled parts are left in a bin, as
+    pdp pulls in the buffer bin (fig. 3.2). The bin order is pd's.
+    """
+
+    name = "oracle_pdp"
+
+    def decide(self, obs: Observation, cell: Any = None) -> Decision:
+        d = super().decide(obs, cell)
+        a = d.action
+        tangled = d.info.get("rule") == "d" and self.drops < MAX_DROPS
+        if a is not None and a.kind == "pick" and tangled:
+            d.action = dataclasses.replace(a, kind="drop")
+            d.info["kind"] = "drop"
+        return d
+
+    def observe_outcome(self, record: Any) -> None:
+        OraclePolicy.observe_outcome(self, record)
+        BufferPolicy.observe_outcome(self, record)

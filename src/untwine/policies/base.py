@@ -99,3 +99,46 @@ class Policy:
 
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
         raise NotImplementedError
+
+
+MAX_DROPS = 3
+"""Drops in a row after which a pick goes to the goal bin anyway (thesis 3.5.1)."""
+
+
+class BufferPolicy(Policy):
+    """A policy that also works the buffer bin (pd, pdp, oracle_pdp).
+
+    It counts drops in a row (:data:`MAX_DROPS` of them end in a pick) and
+    remembers the bins where it found no grasp: :meth:`next_bin` serves the buffer
+    bin first while it holds parts, unless no grasp was found there (a part lying
+    against its wall), then the main bin until an attempt moves something.
+    """
+
+    uses_buffer = True
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.drops = 0
+        self.stuck: set[str] = set()
+        """Bins where the last decision found no grasp, until an attempt moves something."""
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self.drops = 0
+        self.stuck = set()
+
+    def observe_outcome(self, record: Any) -> None:
+        super().observe_outcome(record)
+        if record.kind is None:
+            self.stuck.add(getattr(record, "bin", "main"))
+        elif getattr(record, "moved", None):
+            self.stuck.clear()
+        if record.kind == "drop":
+            self.drops += 1
+        elif record.kind in ("pick", "pull"):
+            self.drops = 0
+
+    def next_bin(self, locations: list[str]) -> str:
+        if "buffer" in locations and ("buffer" not in self.stuck or "main" not in locations):
+            return "buffer"
+        return "main"

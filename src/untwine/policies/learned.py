@@ -26,13 +26,12 @@ import numpy as np
 from untwine.cell import Action, Observation
 from untwine.errors import UntwineError
 from untwine.policies import register
-from untwine.policies.base import Decision, Policy
+from untwine.policies.base import MAX_DROPS, BufferPolicy, Decision
 from untwine.vision.depth import DepthFrame
 from untwine.vision.fge import FGEConfig, GraspabilityMaps, graspability, grasps_from_maps
 from untwine.vision.grasp import Grasp
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "data" / "weights"
-MAX_DROPS = 3
 
 
 def _weights(path: str | Path | None, kind: str) -> Path:
@@ -90,7 +89,7 @@ def grasp_on_affordance(
     return (grasps[0] if grasps else None), maps
 
 
-class _Learned(Policy):
+class _Learned(BufferPolicy):
     def __init__(
         self,
         picknet: str | Path | None = None,
@@ -105,14 +104,6 @@ class _Learned(Policy):
         self.config = config or FGEConfig()
         self.picknet = PickNetModel(_weights(picknet, "picknet"))
         self.pullnet_path = pullnet
-        self.drops = 0
-        self.stuck: set[str] = set()
-        """Bins where the last decision found no grasp, until an attempt moves something."""
-
-    def reset(self, seed: int | None = None) -> None:
-        super().reset(seed)
-        self.drops = 0
-        self.stuck = set()
 
     def _grasp(
         self, obs: Observation, hmap: DepthFrame, affordance: np.ndarray, d: Decision, kind: str
@@ -140,30 +131,13 @@ class _Learned(Policy):
         )
         return hmap, pick, sep, d
 
-    def observe_outcome(self, record: Any) -> None:
-        super().observe_outcome(record)
-        if record.kind is None:
-            self.stuck.add(getattr(record, "bin", "main"))
-        elif getattr(record, "moved", None):
-            self.stuck.clear()
-        if record.kind == "drop":
-            self.drops += 1
-        elif record.kind in ("pick", "pull"):
-            self.drops = 0
-
-    def next_bin(self, locations: list[str]) -> str:
-        """The buffer bin first while it holds parts, unless no grasp was found there
-        (a part against its wall): then the main bin, until something moves."""
-        if "buffer" in locations and ("buffer" not in self.stuck or "main" not in locations):
-            return "buffer"
-        return "main"
-
 
 @register("picknet", "PickMap's best pixel, FGE's orientation there, picked (table 3.3)")
 class PickNetPolicy(_Learned):
     """PickNet alone, main bin only."""
 
     name = "picknet"
+    uses_buffer = False
 
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
         hmap, pick, _, d = self._pick_or_sep(obs)
@@ -178,7 +152,6 @@ class PDPolicy(_Learned):
     """Pick or drop with PickNet; three drops in a row end in a pick."""
 
     name = "pd"
-    uses_buffer = True
 
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
         hmap, pick, sep, d = self._pick_or_sep(obs)
