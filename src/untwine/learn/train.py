@@ -348,6 +348,7 @@ def write_model_card(
     from untwine.oracle.dataset import shard_files
 
     best = max(history, key=epoch_rank)
+    threads = _plural(torch.get_num_threads(), "thread")
     shapes = sorted(
         {p.stem.rsplit("-", 1)[0] for d in cfg.data.split(",") for p in shard_files(Path(d))}
     )
@@ -392,7 +393,7 @@ def write_model_card(
                 else f", pick-or-separate balanced accuracy {best['val_decision']:.3f}"
             ),
         ),
-        ("hardware", f"{device} ({platform.machine()}, {torch.get_num_threads()} threads)"),
+        ("hardware", f"{device} ({platform.machine()}, {threads})"),
         ("wall time", f"{wall_s / 60:.1f} min"),
     ]
     facts += [("collected by", c) for c in _collect_commands(cfg.data)]
@@ -445,6 +446,10 @@ LABEL_TEXT = {
     "outcome": "outcome labels (thesis): the attempted part in PickMap if it came out alone, "
     "in SepMap otherwise",
 }
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
 
 
 def _fmt(x: float | None) -> str:
