@@ -194,3 +194,20 @@ def test_limit_takes_whole_episodes_and_keeps_validation(tmp_path) -> None:
     assert len(limit_episodes(train_a, 10**6, 0)) == len(train_a)
     with pytest.raises(UntwineError):
         limit_episodes(train_a, 0, 0)
+
+
+def test_train_command_passes_every_setting_to_the_config(monkeypatch, tmp_path) -> None:
+    import untwine.learn.train as train_mod
+    from untwine.cli import main
+
+    seen = {}
+
+    def fake_train(cfg, resume=False, show_progress=True):
+        seen["cfg"] = cfg
+        return {"history": [], "samples": {}, "wall_s": 0.0, "best": "b", "last": "l"}
+
+    monkeypatch.setattr(train_mod, "train", fake_train)
+    args = ["train", "picknet", "--data", str(tmp_path), "--stages", "4", "--schedule"]
+    assert main([*args, "constant", "--size", "96", "--out", str(tmp_path / "run")]) == 0
+    cfg = seen["cfg"]
+    assert (cfg.stages, cfg.schedule, cfg.size) == (4, "constant", 96)
