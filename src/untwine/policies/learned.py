@@ -26,7 +26,7 @@ import numpy as np
 from untwine.cell import Action, Observation
 from untwine.errors import UntwineError
 from untwine.policies import register
-from untwine.policies.base import MAX_DROPS, BufferPolicy, Decision
+from untwine.policies.base import MAX_DROPS, BufferPolicy, Decision, Policy
 from untwine.vision.depth import DepthFrame
 from untwine.vision.fge import FGEConfig, GraspabilityMaps, graspability, grasps_from_maps
 from untwine.vision.grasp import Grasp
@@ -89,7 +89,7 @@ def grasp_on_affordance(
     return (grasps[0] if grasps else None), maps
 
 
-class _Learned(BufferPolicy):
+class _Learned(Policy):
     def __init__(
         self,
         picknet: str | Path | None = None,
@@ -137,18 +137,14 @@ class PickNetPolicy(_Learned):
     """PickNet alone, main bin only."""
 
     name = "picknet"
-    uses_buffer = False
 
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
         hmap, pick, _, d = self._pick_or_sep(obs)
         return self._grasp(obs, hmap, pick, d, "pick")
 
-    def next_bin(self, locations: list[str]) -> str:
-        return "main"
-
 
 @register("pd", "PickNet with dropping into the buffer bin (table 3.4)")
-class PDPolicy(_Learned):
+class PDPolicy(_Learned, BufferPolicy):
     """Pick or drop with PickNet; three drops in a row end in a pick."""
 
     name = "pd"
