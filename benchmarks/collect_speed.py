@@ -23,14 +23,14 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def run(shapes: list[str], parts: int, episodes: int, workers: int, backend: str) -> dict:
-    from untwine.bench.runner import execute
-    from untwine.oracle.collect import collect_episode
-    from untwine.oracle.dataset import plan_collection
+    from untwine.collect.dataset import plan_collection
+    from untwine.collect.episode import collect_episode
+    from untwine.runs import RunOptions, execute
 
     with tempfile.TemporaryDirectory() as tmp:
         col = plan_collection(Path(tmp), shapes, parts, episodes)
         t0 = time.perf_counter()
-        execute(col, workers, backend, None, fn=collect_episode)  # type: ignore[arg-type]
+        execute(col, collect_episode, RunOptions(workers=workers, backend=backend))
         wall = time.perf_counter() - t0
         totals = col.totals()
     timing: dict[str, float] = {}

@@ -13,12 +13,15 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from untwine.errors import PhysicsError  # noqa: E402
-from untwine.sim.cell import SimCell, skeleton_grasp, top_grasp_action  # noqa: E402
+from untwine.policies import make_policy  # noqa: E402
+from untwine.policies.oracle import part_skeleton_grasp  # noqa: E402
+from untwine.sim import SimCell  # noqa: E402
 from untwine.sim.parts import shape_names  # noqa: E402
 
 
@@ -30,13 +33,14 @@ def main() -> None:
     args = ap.parse_args()
     shapes = args.shapes or shape_names()
     cell = SimCell()
+    fge = make_policy("fge")
     print("isolated pick (oracle grasp across the rod), successes / trials:")
     for name in shapes:
         ok = 0
         for seed in range(args.trials):
             cell.reset([f"{name}:1"], seed=seed)
             with contextlib.suppress(PhysicsError):  # an invalid episode counts as a failure
-                ok += cell.execute(skeleton_grasp(cell, 0)).transported == [0]
+                ok += cell.execute(part_skeleton_grasp(cell, 0)).transported == [0]
         print(f"  {name:12s} {ok}/{args.trials}")
     print("carry-along in a settled bin of 20 (lifts that carried others / lifts with a part):")
     for name in shapes:
@@ -45,9 +49,10 @@ def main() -> None:
             carried = lifted = invalid = 0
             for seed in range(args.lifts):
                 cell.reset([f"{name}:20"], seed=100 + seed)
-                action, _ = top_grasp_action(cell, lift=lift)
+                action = fge.act(cell.observation("main", with_mask=False))
                 if action is None:
                     continue
+                action = dataclasses.replace(action, lift=lift)
                 try:
                     out = cell.execute(action)
                 except PhysicsError:

@@ -12,7 +12,8 @@ import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from untwine.sim.cell import SimCell, top_grasp_action  # noqa: E402
+from untwine.policies import make_policy  # noqa: E402
+from untwine.sim import SimCell  # noqa: E402
 
 
 def main() -> None:
@@ -35,7 +36,7 @@ def main() -> None:
     for seed in range(args.seeds):
         cell.reset([f"{args.shape}:20"], seed=seed)
         t = time.perf_counter()
-        action, _ = top_grasp_action(cell)
+        action = make_policy("fge").act(cell.observation("main", with_mask=False))
         if action is not None:
             out = cell.execute(action)
             _ = len(out.transported)

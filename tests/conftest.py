@@ -9,8 +9,8 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-# torchvision before any MuJoCo render in this process (see untwine.bench.tasks.preload_torch)
-from untwine.bench.tasks import preload_torch  # noqa: E402
+# torchvision before any MuJoCo render in this process (see untwine.runs.preload_torch)
+from untwine.runs import preload_torch  # noqa: E402
 
 preload_torch()
 

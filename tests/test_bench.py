@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import signal
@@ -13,31 +12,25 @@ from pathlib import Path
 
 import pytest
 
-from untwine.bench.commands import plan
-from untwine.bench.runner import BenchRun, execute, load_run
+from untwine.bench.commands import BenchConfig, plan
+from untwine.bench.runner import BenchRun, load_run
+from untwine.bench.tasks import run_episode
 from untwine.cli import main
 from untwine.files import write_json_atomic
+from untwine.runs import RunOptions
+from untwine.runs import execute as run_plan
+
+CONFIG = BenchConfig(
+    task="empty", policies=("fge", "random"), shapes="u_bolt", lift="weld", parts=3, attempts=2
+)
 
 
-def _args(**kw) -> argparse.Namespace:
-    base = dict(
-        task="empty",
-        policy=["fge", "random"],
-        shapes="u_bolt",
-        lift="weld",
-        episodes=1,
-        parts=3,
-        attempts=2,
-        seed=4,
-        workers=1,
-        backend="local",
-        ray_address=None,
-        json_out=None,
-        report=None,
-        resume=None,
-    )
-    base.update(kw)
-    return argparse.Namespace(**base)
+def _plan() -> BenchRun:
+    return plan(CONFIG, RunOptions(seed=4, workers=1))
+
+
+def execute(run: BenchRun, on_done=None, **options) -> None:  # noqa: ANN001
+    run_plan(run, run_episode, RunOptions(**options), on_done=on_done)
 
 
 def _fingerprint(run: BenchRun) -> dict:
@@ -60,32 +53,32 @@ def _fingerprint(run: BenchRun) -> dict:
 
 @pytest.fixture(scope="module")
 def reference() -> dict:
-    run = plan(_args())
+    run = _plan()
     execute(run, workers=1)
     return _fingerprint(run)
 
 
 def test_same_bins_for_every_policy() -> None:
-    run = plan(_args())
+    run = _plan()
     seeds = {s.policy: s.seed for s in run.specs}
     assert seeds["fge"] == seeds["random"]
 
 
 def test_two_workers_match_one(reference: dict) -> None:
-    run = plan(_args())
+    run = _plan()
     execute(run, workers=2)
     assert _fingerprint(run) == reference
 
 
 def test_ray_backend_matches_local(reference: dict) -> None:
     pytest.importorskip("ray")
-    run = plan(_args())
+    run = _plan()
     execute(run, backend="ray")
     assert _fingerprint(run) == reference
 
 
 def test_resume_runs_only_what_is_missing(tmp_path: Path, reference: dict) -> None:
-    run = plan(_args())
+    run = _plan()
     first = run.specs[0]
     partial = BenchRun(run.config, [first])
     execute(partial, workers=1)

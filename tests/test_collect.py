@@ -15,21 +15,10 @@ import numpy as np
 import pytest
 
 from untwine.cli import main
-from untwine.oracle.collect import (
-    Framing,
-    gaussian_map,
-    rotation_to_right,
-    scene_parts,
-    shard_name,
-)
-from untwine.oracle.dataset import (
-    MANIFEST,
-    check_dataset,
-    check_shard,
-    load_sample,
-    sample_index,
-    shard_files,
-)
+from untwine.collect.dataset import check_dataset, check_shard, load_sample, sample_index
+from untwine.collect.episode import shard_name
+from untwine.collect.label import gaussian_map, rotation_to_right, scene_parts
+from untwine.learn.samples import MANIFEST, Framing, shard_files
 
 ARGS = ["--shapes", "u_bolt", "--parts", "3", "--max-attempts", "2", "--size", "64"]
 

@@ -7,8 +7,11 @@ import numpy as np
 import pytest
 import torch
 
+from untwine.collect.episode import write_shard
+from untwine.collect.label import rotation_to_right
 from untwine.errors import UntwineError
 from untwine.learn.augment import Augment, AugmentConfig
+from untwine.learn.checkpoint import load_network
 from untwine.learn.data import load_arrays
 from untwine.learn.infer import PullNetModel, rotate_about_centre
 from untwine.learn.nets import PickNet, PullNet
@@ -17,10 +20,8 @@ from untwine.learn.train import (
     balanced_accuracy,
     decision_counts,
     learning_rate,
-    load_network,
     train,
 )
-from untwine.oracle.collect import rotation_to_right, write_shard
 from untwine.policies.learned import WEIGHTS
 from untwine.vision.depth import DepthFrame
 

@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from untwine.bench.metrics import AttemptRecord
-from untwine.cell import Observation
+from untwine.cell import AttemptRecord, Observation
 from untwine.errors import UntwineError
 from untwine.learn.infer import PullChoice
 from untwine.policies import make_policy

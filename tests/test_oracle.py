@@ -203,8 +203,8 @@ def test_oracle_pdp_drops_where_rule_d_would_lift_and_picks_after_three_drops(
     from types import SimpleNamespace
 
     from untwine.cell import Action
-    from untwine.oracle.policy import OraclePDPPolicy, OraclePolicy
     from untwine.policies.base import Decision
+    from untwine.policies.oracle import OraclePDPPolicy, OraclePolicy
 
     rule = {"now": "d"}
 

@@ -44,7 +44,7 @@ def test_random_policy_is_seeded() -> None:
 
 @pytest.mark.parametrize("name", ["fge", "emap", "random"])
 def test_a_miss_is_not_tried_again_until_something_moves(name: str) -> None:
-    from untwine.bench.metrics import AttemptRecord
+    from untwine.cell import AttemptRecord
     from untwine.policies.base import MISS_RADIUS
 
     frame, _ = random_scene(5, n_parts=8, size=(220, 220), pixel_size=0.001)

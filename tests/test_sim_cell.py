@@ -10,8 +10,8 @@ import pytest
 
 from untwine.cell import Action, Cell
 from untwine.errors import PhysicsError, UntwineError
+from untwine.policies.oracle import part_skeleton_grasp as skeleton_grasp
 from untwine.sim import SimCell
-from untwine.sim.cell import skeleton_grasp
 from untwine.sim.parts import shape_names
 
 G = 9.81

@@ -56,7 +56,7 @@ def test_video_is_a_real_mp4(tmp_path) -> None:  # noqa: ANN001
     import imageio.v2 as imageio
     import numpy as np
 
-    from untwine.sim.commands import _save_video
+    from untwine.scene.commands import _save_video
 
     frames = [np.full((36, 48, 3), 40 * k, np.uint8) for k in range(5)]
     out = tmp_path / "pick.mp4"

@@ -1,4 +1,4 @@
-"""The seam between software and hardware: actions, outcomes and the ``Cell`` protocol.
+"""The seam between software and hardware: actions, outcomes, attempt records, ``Cell``.
 
 Nothing here imports MuJoCo: a real robot cell implements :class:`Cell` with its
 own drivers, :class:`untwine.sim.SimCell` implements it in simulation.
@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 import numpy as np
 
 from untwine.errors import UntwineError
+from untwine.files import jsonable
 
 if TYPE_CHECKING:
     from untwine.vision.depth import DepthFrame
@@ -194,7 +195,7 @@ class Outcome:
             "duration_s": float(self.duration_s),
             "failure": self.failure,
             "valid": bool(self.valid),
-            "info": _jsonable(self.info),
+            "info": jsonable(self.info),
         }
         if with_force:
             d["force"] = {
@@ -214,16 +215,82 @@ def failure_label(n_transported: int) -> str | None:
     return None
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.generic):
-        return x.item()
-    return x
+GOAL_KINDS: tuple[str, ...] = ("pick", "pull")
+"""The actions that carry parts to the goal bin (a drop goes to the buffer bin)."""
+
+
+@dataclass
+class AttemptRecord:
+    """One attempt of an episode as the episode loop records it and policies learn from it.
+
+    An attempt is what a policy decided on one observation: one primitive
+    (``action``), or a sequence of them when the policy asked for more with
+    :meth:`untwine.policies.Policy.follow_up` (``follow_ups``, in order; the
+    closed loop of thesis ch. 5 lifts, reads the wrist force, swings, ...).
+    ``kind`` is the first action's kind, or ``None`` when the policy found no
+    action; ``n_transported`` and ``moved`` sum up the whole attempt; ``grasp``
+    is the perceived grasp (pixel ``u``, ``v`` of the observed bin's height
+    map) the attempt started from.
+    """
+
+    episode: str
+    index: int
+    kind: str | None
+    n_transported: int
+    failure: str | None
+    duration_s: float
+    compute_s: float
+    bin: str = "main"
+    grasp: dict | None = None
+    action: dict | None = None
+    moved: list[int] = field(default_factory=list)
+    info: dict[str, Any] = field(default_factory=dict)
+    follow_ups: list[dict] = field(default_factory=list)
+
+    @property
+    def is_goal(self) -> bool:
+        """Counted as a goal attempt: a pick or pull, or an attempt with no action at all
+        (the robot spent a cycle on the bin; see :mod:`untwine.bench.metrics`)."""
+        return self.kind in GOAL_KINDS or self.kind is None
+
+    @property
+    def success(self) -> bool:
+        return self.kind in GOAL_KINDS and self.n_transported == 1
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "episode": self.episode,
+            "index": self.index,
+            "kind": self.kind,
+            "bin": self.bin,
+            "n_transported": self.n_transported,
+            "failure": self.failure,
+            "duration_s": self.duration_s,
+            "compute_s": self.compute_s,
+            "grasp": self.grasp,
+            "action": self.action,
+            "moved": self.moved,
+            "info": self.info,
+            "follow_ups": self.follow_ups,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> AttemptRecord:
+        return cls(
+            episode=d["episode"],
+            index=int(d["index"]),
+            kind=d.get("kind"),
+            n_transported=int(d["n_transported"]),
+            failure=d.get("failure"),
+            duration_s=float(d["duration_s"]),
+            compute_s=float(d["compute_s"]),
+            bin=d.get("bin", "main"),
+            grasp=d.get("grasp"),
+            action=d.get("action"),
+            moved=list(d.get("moved", [])),
+            info=dict(d.get("info", {})),
+            follow_ups=list(d.get("follow_ups", [])),
+        )
 
 
 @dataclass
@@ -245,7 +312,14 @@ class Observation:
 
 @runtime_checkable
 class Cell(Protocol):
-    """A bin-picking cell, simulated or real."""
+    """A bin-picking cell, simulated or real: what the episode loop drives.
+
+    A real robot cell implements these with its own drivers. ``observation``
+    is what a policy sees of one bin (the depth frame cropped to it, the grasp
+    region, the floor depth); ``part_locations`` says where each part is (a
+    real cell that cannot tell parts apart may report one entry per part it
+    counts in a bin from depth).
+    """
 
     def reset(self, parts: Any, seed: int | None = None) -> None:
         """Fill the main bin with ``parts`` (e.g. ``["u_bolt:20"]``), reproducibly by seed."""
@@ -257,6 +331,14 @@ class Cell(Protocol):
 
     def observe_full(self, bin: str = "main") -> Observation:
         """Depth frame plus the part-id mask where the cell knows it."""
+        ...
+
+    def observation(self, bin: str = "main") -> Observation:
+        """What a policy sees of ``bin``: the frame cropped to it, grasp region, floor depth."""
+        ...
+
+    def part_locations(self) -> list[str]:
+        """Where each part is: ``goal``, ``buffer``, ``main`` or ``outside``."""
         ...
 
     def execute(self, action: Action) -> Outcome:

@@ -20,13 +20,13 @@ from untwine.errors import UntwineError
 # command name -> module that registers it
 COMMANDS: dict[str, str] = {
     "detect": "untwine.vision.commands",
-    "sim": "untwine.sim.commands",
-    "view": "untwine.sim.commands",
+    "sim": "untwine.scene.commands",
+    "view": "untwine.scene.commands",
     "bench": "untwine.bench.commands",
     "train": "untwine.learn.commands",
     "demo": "untwine.bench.commands",
-    "collect": "untwine.oracle.commands",
-    "data": "untwine.oracle.commands",
+    "collect": "untwine.collect.commands",
+    "data": "untwine.collect.commands",
 }
 
 

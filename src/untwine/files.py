@@ -17,6 +17,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from untwine.errors import UntwineError
 
 
@@ -53,3 +55,17 @@ def write_json_atomic(path: str | Path, doc: Any, indent: int = 1) -> None:
     """Write ``doc`` as JSON through :func:`atomic_write`."""
     with atomic_write(path) as tmp:
         tmp.write_text(json.dumps(doc, indent=indent))
+
+
+def jsonable(x: Any) -> Any:
+    """``x`` with numpy arrays and scalars turned into lists and Python numbers, and dict
+    keys into strings, so that :func:`json.dumps` takes it."""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    return x

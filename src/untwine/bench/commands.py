@@ -6,6 +6,7 @@ import argparse
 import statistics
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +14,7 @@ from rich.console import Console
 from rich.table import Table
 
 from untwine.errors import UntwineError
+from untwine.runs import RunOptions, add_run_arguments
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -58,10 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="attempts per episode (default: 50 replenish, 3 x parts empty)",
     )
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--backend", choices=("local", "ray"), default="local")
-    p.add_argument("--ray-address", default=None)
+    add_run_arguments(p)
     p.add_argument("--json", dest="json_out", type=Path, default=None, metavar="OUT.json")
     p.add_argument("--report", type=Path, default=None, metavar="DIR")
     p.add_argument(
@@ -97,7 +96,12 @@ def run_bench(args: argparse.Namespace) -> int:
         return _bench_decide(args)
     if args.resume is None and args.task is None:
         raise UntwineError("give --task replenish|empty (or `untwine bench perception`)")
-    return run_tasks(args)
+    options = RunOptions.from_args(args)
+    if args.resume is not None:
+        from untwine.bench.runner import load_run
+
+        return run_tasks(load_run(args.resume), options, args.json_out or args.resume)
+    return run_tasks(plan(BenchConfig.from_args(args), options), options, args.json_out)
 
 
 def _bench_perception(args: argparse.Namespace) -> int:
@@ -127,6 +131,8 @@ def _bench_decide(args: argparse.Namespace) -> int:
     from untwine.bench.decide import bench_decisions
 
     policies = args.policy or ["fge", "emap", "picknet", "pd", "pdp"]
+    from untwine.sim.parts import resolve_shapes
+
     shapes = resolve_shapes(args.shapes or "u_bolt,s_hook,c_ring")
     rows = bench_decisions(
         policies, shapes, args.episodes, args.parts or 20, args.repeats, args.seed
@@ -143,104 +149,104 @@ def _bench_decide(args: argparse.Namespace) -> int:
     return 0
 
 
-def resolve_shapes(text: str) -> list[str]:
-    from untwine.sim.parts import expand_parts, shape_names
+@dataclass(frozen=True)
+class BenchConfig:
+    """What a benchmark run computes: task, policies, shapes, bins and their size."""
 
-    out: list[str] = []
-    for item in (s.strip() for s in text.split(",")):
-        if not item:
-            continue
-        if item in ("seen", "unseen"):
-            out.extend(shape_names(item))
-            continue
-        expand_parts([f"{item}:1"])  # validates names and part files, clear errors
-        out.append(item)
-    if not out:
-        raise UntwineError("--shapes is empty")
-    return list(dict.fromkeys(out))
+    task: str
+    policies: tuple[str, ...] = ("fge", "emap")
+    shapes: str = "u_bolt,s_hook"
+    """Comma-separated catalog names or part files, or ``seen`` / ``unseen``."""
+    lift: str = "gripper"
+    episodes: int = 1
+    parts: int | None = None
+    """Parts per bin (default: the task's, 30 replenish, 20 empty)."""
+    attempts: int | None = None
+    """Attempts per episode (default: 50 replenish, 3 x parts empty)."""
+    report: Path | None = None
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> BenchConfig:
+        return cls(
+            task=args.task,
+            policies=tuple(args.policy or ("fge", "emap")),
+            shapes=args.shapes or "u_bolt,s_hook",
+            lift=args.lift,
+            episodes=args.episodes,
+            parts=args.parts,
+            attempts=args.attempts,
+            report=args.report,
+        )
 
 
-def plan(args: argparse.Namespace) -> Any:
+def plan(cfg: BenchConfig, options: RunOptions) -> Any:
     """The resolved configuration and episode list of a benchmark run."""
     from untwine.bench.runner import BenchRun
     from untwine.bench.tasks import EpisodeSpec, bin_seed, default_counts
     from untwine.policies import make_policy
+    from untwine.sim.parts import resolve_shapes
 
-    policies = args.policy or ["fge", "emap"]
+    policies = list(cfg.policies)
     for name in policies:
-        make_policy(name)  # unknown names fail here, listing the known ones
-    shapes = resolve_shapes(args.shapes or "u_bolt,s_hook")
-    n_parts, attempts = default_counts(args.task)
-    n_parts = args.parts if args.parts is not None else n_parts
-    if args.task == "empty":
+        make_policy(name)  # unknown names and missing weights fail here, before any worker
+    shapes = resolve_shapes(cfg.shapes)
+    n_parts, attempts = default_counts(cfg.task)
+    n_parts = cfg.parts if cfg.parts is not None else n_parts
+    if cfg.task == "empty":
         attempts = 3 * n_parts
-    attempts = args.attempts if args.attempts is not None else attempts
+    attempts = cfg.attempts if cfg.attempts is not None else attempts
     if n_parts < 1 or n_parts > 200:
         raise UntwineError(f"--parts must be in 1..200, got {n_parts}")
     if attempts < 1:
         raise UntwineError(f"--attempts must be at least 1, got {attempts}")
-    if args.episodes < 1:
-        raise UntwineError(f"--episodes must be at least 1, got {args.episodes}")
-    pictures = str(args.report / "pictures") if args.report else None
+    if cfg.episodes < 1:
+        raise UntwineError(f"--episodes must be at least 1, got {cfg.episodes}")
+    pictures = str(cfg.report / "pictures") if cfg.report else None
     specs = [
         EpisodeSpec(
             policy,
-            args.task,
+            cfg.task,
             shape,
             ep,
-            bin_seed(args.seed, shape, ep),
+            bin_seed(options.seed, shape, ep),
             n_parts,
             attempts,
-            args.lift,
+            cfg.lift,
             pictures if ep == 0 else None,
         )
         for policy in policies
         for shape in shapes
-        for ep in range(args.episodes)
+        for ep in range(cfg.episodes)
     ]
     config = {
-        "task": args.task,
+        "task": cfg.task,
         "policies": policies,
         "shapes": shapes,
-        "lift": args.lift,
-        "episodes_per_shape": args.episodes,
+        "lift": cfg.lift,
+        "episodes_per_shape": cfg.episodes,
         "parts": n_parts,
         "attempts": attempts,
-        "seed": args.seed,
-        "workers": args.workers,
-        "backend": args.backend,
-        "report": str(args.report) if args.report else None,
+        "seed": options.seed,
+        "workers": options.workers,
+        "backend": options.backend,
+        "report": str(cfg.report) if cfg.report else None,
         "episodes": [s.to_dict() for s in specs],
     }
     return BenchRun(config, specs)
 
 
-def run_tasks(args: argparse.Namespace) -> int:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
-
+def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
+    """Run a benchmark's missing episodes, writing the log ``out`` after each one."""
     from untwine.bench.report import rich_tables, write_report
-    from untwine.bench.runner import execute, load_run
+    from untwine.bench.tasks import run_episode
+    from untwine.console import progress_bar
     from untwine.files import write_json_atomic
+    from untwine.runs import execute
 
-    if args.workers < 1:
-        raise UntwineError(f"--workers must be at least 1, got {args.workers}")
-    if args.resume is not None:
-        run = load_run(args.resume)
-        out = args.json_out or args.resume
-    else:
-        run = plan(args)
-        out = args.json_out
     console = Console(stderr=True)
     todo = run.missing
     t0 = time.perf_counter()
-    with Progress(
-        "[progress.description]{task.description}",
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=console,
-        transient=False,
-    ) as progress:
+    with progress_bar(console=console) as progress:
         bar = progress.add_task(
             "episodes", total=len(run.specs), completed=len(run.specs) - len(todo)
         )
@@ -254,7 +260,7 @@ def run_tasks(args: argparse.Namespace) -> int:
                 write_json_atomic(out, run.document())
 
         try:
-            execute(run, args.workers, args.backend, args.ray_address, on_done=done)
+            execute(run, run_episode, options, on_done=done)
         except KeyboardInterrupt:
             progress.stop()
             if out is not None:
@@ -289,25 +295,17 @@ def run_tasks(args: argparse.Namespace) -> int:
 
 def run_demo(args: argparse.Namespace) -> int:
     """fge against emap on the empty task, two shapes, a short run."""
-    ns = argparse.Namespace(
-        target="tasks",
+    cfg = BenchConfig(
         task="empty",
-        policy=["fge", "emap"],
+        policies=("fge", "emap"),
         shapes="u_bolt,s_hook",
-        lift="gripper",
         episodes=args.episodes,
         parts=args.parts,
-        attempts=None,
-        seed=0,
-        workers=args.workers,
-        backend="local",
-        ray_address=None,
-        json_out=args.out / "bench.json",
         report=args.out / "report",
-        resume=None,
     )
+    options = RunOptions(workers=args.workers)
     Console().print(
         f"untwine demo: fge vs emap, empty task, {args.parts} parts of u_bolt and "
         f"s_hook, {args.episodes} episode(s) each, physical gripper"
     )
-    return run_tasks(ns)
+    return run_tasks(plan(cfg, options), options, args.out / "bench.json")

@@ -38,12 +38,11 @@ def bench_decisions(
     import cv2
     import torch
 
-    from untwine.bench.tasks import preload_torch
     from untwine.policies import make_policy
+    from untwine.runs import preload_torch
 
     preload_torch()
     from untwine.sim import SimCell
-    from untwine.sim.observe import observe_bin
 
     if bins < 1 or repeats < 1:
         raise UntwineError("--episodes and --repeats must be at least 1")
@@ -59,7 +58,7 @@ def bench_decisions(
         for shape in shapes:
             for b in range(bins):
                 cell.reset([f"{shape}:{parts}"], seed=seed * 1000 + b)
-                obs = observe_bin(cell, "main")
+                obs = cell.observation("main")
                 for name, policy in made.items():
                     policy.reset(seed)
                     state = cell if policy.needs_state else None

@@ -18,70 +18,10 @@ failure A (the robot spent a cycle and nothing left the bin).
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
-GOAL_KINDS = ("pick", "pull")
-
-
-@dataclass
-class AttemptRecord:
-    """One attempt of an episode, as the benchmark logs it."""
-
-    episode: str
-    index: int
-    kind: str | None
-    """pick / drop / pull, or None when the policy found no action."""
-    n_transported: int
-    failure: str | None
-    duration_s: float
-    compute_s: float
-    bin: str = "main"
-    grasp: dict | None = None
-    action: dict | None = None
-    moved: list[int] = field(default_factory=list)
-    info: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def is_goal(self) -> bool:
-        return self.kind in GOAL_KINDS or self.kind is None
-
-    @property
-    def success(self) -> bool:
-        return self.kind in GOAL_KINDS and self.n_transported == 1
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "episode": self.episode,
-            "index": self.index,
-            "kind": self.kind,
-            "bin": self.bin,
-            "n_transported": self.n_transported,
-            "failure": self.failure,
-            "duration_s": self.duration_s,
-            "compute_s": self.compute_s,
-            "grasp": self.grasp,
-            "action": self.action,
-            "moved": self.moved,
-            "info": self.info,
-        }
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> AttemptRecord:
-        return cls(
-            episode=d["episode"],
-            index=int(d["index"]),
-            kind=d.get("kind"),
-            n_transported=int(d["n_transported"]),
-            failure=d.get("failure"),
-            duration_s=float(d["duration_s"]),
-            compute_s=float(d["compute_s"]),
-            bin=d.get("bin", "main"),
-            grasp=d.get("grasp"),
-            action=d.get("action"),
-            moved=list(d.get("moved", [])),
-            info=dict(d.get("info", {})),
-        )
+from untwine.cell import AttemptRecord
 
 
 @dataclass

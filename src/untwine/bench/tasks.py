@@ -17,19 +17,17 @@ from __future__ import annotations
 
 import dataclasses
 import time
-import traceback
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from untwine.bench.metrics import AttemptRecord
-from untwine.errors import PhysicsError, UntwineError
+from untwine.cell import AttemptRecord
+from untwine.episode import EmptyBin, EpisodeHooks, Step, bin_seed, open_cell, run_attempts
+from untwine.errors import UntwineError
 
 TASKS = ("replenish", "empty")
 LIFTS = ("weld", "gripper")
-MAX_IDLE = 5
-"""The empty task stops after this many consecutive attempts that move nothing."""
+__all__ = ["TASKS", "EpisodeSpec", "bin_seed", "default_counts", "run_episode"]
 
 
 @dataclass(frozen=True)
@@ -53,11 +51,6 @@ class EpisodeSpec:
         return dataclasses.asdict(self)
 
 
-def bin_seed(seed: int, shape: str, episode: int) -> int:
-    """The seed of a bin: the same for every policy."""
-    return (int(seed) * 1_000_003 + zlib.crc32(f"{shape}/{episode}".encode())) % (2**31)
-
-
 def default_counts(task: str) -> tuple[int, int]:
     """(parts, attempts) of the thesis's protocol for a task."""
     if task == "replenish":
@@ -67,21 +60,6 @@ def default_counts(task: str) -> tuple[int, int]:
     raise UntwineError(f"unknown task {task!r}; known tasks: {', '.join(TASKS)}")
 
 
-def preload_torch() -> None:
-    """Import torch and torchvision before any OpenGL context exists in this process.
-
-    torchvision loads triton's LLVM, which segfaults once Mesa's software
-    renderer (llvmpipe, behind MuJoCo's EGL rendering here) is loaded. Worker
-    processes run many episodes, so the first one imports them up front
-    whatever its policy.
-    """
-    try:
-        import torchvision.models  # noqa: F401
-        import torchvision.transforms.v2  # noqa: F401
-    except ImportError:  # a vision-only install has no learned policies
-        pass
-
-
 def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
     """Run one episode in this process; returns a JSON-ready result.
 
@@ -89,6 +67,10 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
     error is reported in the result rather than raised, so one bad episode
     does not stop a benchmark.
     """
+    from untwine.episode import Ending, contained
+    from untwine.policies import make_policy
+    from untwine.runs import preload_torch
+
     preload_torch()
     t0 = time.perf_counter()
     result: dict[str, Any] = {
@@ -99,85 +81,68 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
         "valid": True,
         "error": None,
     }
+    ending = Ending()
     cell = None
-    try:
-        from untwine.policies import make_policy
-        from untwine.sim import SimCell
-
-        policy = make_policy(spec.policy, seed=spec.seed)
-        policy.reset(spec.seed)
-        cell = SimCell()
-        cell.reset([f"{spec.shape}:{spec.n_parts}"], seed=spec.seed)
-        result["settle_s"] = cell.timing.get("settle_s", 0.0)
-        result["parts_at_start"] = cell.part_locations().count("main")
-        result["attempts"] = _loop(spec, cell, policy)
-    except PhysicsError as exc:
-        result["valid"] = False
-        result["error"] = f"physics: {exc}"
-    except UntwineError as exc:
-        result["valid"] = False
-        result["error"] = str(exc)
-    except Exception as exc:  # a bug: keep the run going, keep the evidence
-        result["valid"] = False
-        result["error"] = f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"
-    finally:
-        if cell is not None:
-            cell.close()
+    with contained(ending):
+        try:
+            policy = make_policy(spec.policy, seed=spec.seed)
+            policy.reset(spec.seed)
+            cell = open_cell([f"{spec.shape}:{spec.n_parts}"], spec.seed)
+            result["settle_s"] = cell.timing.get("settle_s", 0.0)
+            result["parts_at_start"] = cell.part_locations().count("main")
+            hooks = task_hooks(spec)
+            records = run_attempts(cell, policy, hooks, spec.key, spec.attempts, spec.lift)
+            result["attempts"] = [r.to_dict() for r in records]
+        finally:
+            if cell is not None:
+                cell.close()
+    result["valid"], result["error"] = ending.valid, ending.error
     result["wall_s"] = time.perf_counter() - t0
     return result
 
 
-def _loop(spec: EpisodeSpec, cell: Any, policy: Any) -> list[dict[str, Any]]:
-    from untwine.sim.observe import observe_bin
+class Pictures:
+    """Saves the first success, failure, drop and pull of an episode, grasp drawn."""
 
-    records: list[dict[str, Any]] = []
-    budget = spec.attempts
-    idle = 0
-    shots = {"success": False, "failure": False}
-    for index in range(budget):
-        locations = cell.part_locations()
-        uses_buffer = getattr(policy, "uses_buffer", False)
-        if spec.task == "empty":
-            left = locations.count("main") + (locations.count("buffer") if uses_buffer else 0)
-            if left == 0 or idle >= MAX_IDLE:
-                break
-        bin_name = policy.next_bin(locations) if hasattr(policy, "next_bin") else "main"
-        obs = observe_bin(cell, bin_name)
-        action = policy.act(obs, cell if policy.needs_state else None)
-        decision = policy.last
-        if action is None:
-            rec = AttemptRecord(spec.key, index, None, 0, "A", 0.0, decision.compute_s, bin_name)
-        else:
-            if action.kind == "pick" and spec.lift == "weld":
-                action = dataclasses.replace(action, lift="weld")
-            outcome = cell.execute(action)
-            if not outcome.valid:
-                raise PhysicsError("physics became invalid during the attempt")
-            n = len(outcome.transported)
-            rec = AttemptRecord(
-                spec.key,
-                index,
-                action.kind,
-                n,
-                outcome.failure if action.kind != "drop" else None,
-                outcome.duration_s,
-                decision.compute_s,
-                bin_name,
-                grasp=decision.grasp.to_dict() if decision.grasp else None,
-                action=action.to_dict(),
-                moved=list(outcome.moved),
-            )
-        if hasattr(policy, "observe_outcome"):
-            policy.observe_outcome(rec)
-        idle = idle + 1 if not rec.moved else 0
-        records.append(rec.to_dict())
-        if spec.pictures:
-            _picture(spec, rec, decision, shots)
-        if spec.task == "replenish":
-            away = [i for i, where in enumerate(cell.part_locations()) if where != "main"]
-            if away:
-                cell.return_parts(away)
-    return records
+    def __init__(self, spec: EpisodeSpec) -> None:
+        self.spec = spec
+        self.shots: dict[str, bool] = {}
+
+    def __call__(self, step: Step) -> None:
+        if self.spec.pictures:
+            _picture(self.spec, step.record, step.decision, self.shots)
+
+
+class Empty(EmptyBin):
+    """``empty``: until the bins the policy works are empty (or it idles), pictures."""
+
+    def __init__(self, spec: EpisodeSpec) -> None:
+        self.pictures = Pictures(spec)
+
+    def after_attempt(self, cell: Any, step: Step) -> None:
+        self.pictures(step)
+
+
+class Replenish(EpisodeHooks):
+    """``replenish``: whatever left the main bin is dropped back in after every attempt."""
+
+    def __init__(self, spec: EpisodeSpec) -> None:
+        self.pictures = Pictures(spec)
+
+    def after_attempt(self, cell: Any, step: Step) -> None:
+        self.pictures(step)
+        away = [i for i, where in enumerate(cell.part_locations()) if where != "main"]
+        if away:
+            cell.return_parts(away)
+
+
+def task_hooks(spec: EpisodeSpec) -> EpisodeHooks:
+    """The episode hooks of ``spec.task``."""
+    if spec.task == "replenish":
+        return Replenish(spec)
+    if spec.task == "empty":
+        return Empty(spec)
+    raise UntwineError(f"unknown task {spec.task!r}; known tasks: {', '.join(TASKS)}")
 
 
 def _picture(spec: EpisodeSpec, rec: AttemptRecord, decision: Any, shots: dict) -> None:

@@ -21,6 +21,7 @@ from torch.utils.data import Dataset
 from untwine.errors import UntwineError
 from untwine.learn.augment import Augment
 from untwine.learn.nets import HEIGHT_SCALE
+from untwine.learn.samples import SCENE_KEY, shard_files
 
 
 @dataclass
@@ -54,8 +55,6 @@ def load_arrays(
     PickNet ``labels``: ``scene`` (dense supervisor maps; samples whose maps are
     empty are left out) or ``outcome`` (the attempt's outcome).
     """
-    from untwine.oracle.dataset import SCENE_KEY, shard_files
-
     if labels not in LABELS:
         raise UntwineError(f"unknown labels {labels!r}; known: {', '.join(LABELS)}")
 
@@ -74,7 +73,7 @@ def load_arrays(
             raise UntwineError(f"{folder}: no shards in it (make one with `untwine collect`)")
         files.extend(found)
     folder = ", ".join(str(f) for f in folders)
-    pick_key = SCENE_KEY if labels == "scene" else "pick_maps"
+    pick_key = SCENE_KEY if labels == "scene" else "pick_maps"  # see learn.samples.PICK_FIELDS
     prefix, label_key = ("pick", pick_key) if kind == "picknet" else ("pull", "pull_map")
     if kind not in ("picknet", "pullnet"):
         raise UntwineError(f"unknown network {kind!r}; known: picknet, pullnet")

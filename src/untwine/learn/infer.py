@@ -1,7 +1,7 @@
 """Inference: height map -> PickMap / SepMap, and the best of eight PullMaps.
 
 Everything runs in eval mode without gradients. Inputs are framed like the
-training samples (:class:`untwine.oracle.collect.Framing`: padded to a square,
+training samples (:class:`untwine.learn.samples.Framing`: padded to a square,
 resized), and maps come back in the observation's pixel frame.
 """
 
@@ -14,9 +14,9 @@ import cv2
 import numpy as np
 import torch
 
+from untwine.learn.checkpoint import load_network
 from untwine.learn.nets import normalise_height
-from untwine.learn.train import load_network
-from untwine.oracle.collect import Framing
+from untwine.learn.samples import Framing
 from untwine.vision.depth import DepthFrame
 
 N_DIRECTIONS = 8

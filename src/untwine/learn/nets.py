@@ -158,3 +158,14 @@ def make_network(kind: str, backbone: str = "resnet18", stages: int = 3) -> nn.M
 def normalise_height(height: torch.Tensor) -> torch.Tensor:
     """Metres above the floor -> network input in [0, 1] (NaN counts as floor)."""
     return torch.nan_to_num(height, nan=0.0).clamp(0.0, HEIGHT_SCALE) / HEIGHT_SCALE
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise UntwineError("--device cuda asked for, but no CUDA device is available")
+    try:
+        return torch.device(name)
+    except RuntimeError:
+        raise UntwineError(f"unknown device {name!r}: use auto, cpu or cuda") from None

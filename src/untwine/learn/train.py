@@ -1,15 +1,12 @@
-"""Training PickNet and PullNet: progress, validation metric, safetensors checkpoints, resume.
+"""Training PickNet and PullNet: progress, validation metric, checkpoints, resume.
 
-Checkpoints (``OUT/<kind>.safetensors``) hold the weights, with the network
-kind, backbone, input size and training history in the file's metadata, so a
-checkpoint alone is enough to rebuild the network. ``OUT/last.safetensors``
-adds the optimizer state for ``--resume``; ``OUT/<kind>.safetensors`` is the
-epoch with the best validation metric.
+Checkpoints (:mod:`untwine.learn.checkpoint`): ``OUT/<kind>.safetensors`` is
+the epoch with the best validation metric, ``OUT/last.safetensors`` adds the
+optimizer state for ``--resume``.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -18,14 +15,15 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F
-from safetensors.torch import load_file, save_file
 from torch.utils.data import DataLoader
 
+from untwine.console import progress_bar
 from untwine.errors import UntwineError
-from untwine.files import atomic_write
 from untwine.learn.augment import Augment
+from untwine.learn.checkpoint import read_checkpoint, restore_optimizer, save_checkpoint
 from untwine.learn.data import SampleSet, limit_episodes, load_arrays, split
-from untwine.learn.nets import make_network
+from untwine.learn.nets import make_network, pick_device
+from untwine.learn.samples import read_manifest, shard_files
 
 
 @dataclass
@@ -66,17 +64,6 @@ def learning_rate(cfg: TrainConfig, step: int, total: int) -> float:
     return cfg.lr * (0.05 + 0.95 * 0.5 * (1.0 + math.cos(math.pi * frac)))
 
 
-def pick_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise UntwineError("--device cuda asked for, but no CUDA device is available")
-    try:
-        return torch.device(name)
-    except RuntimeError:
-        raise UntwineError(f"unknown device {name!r}: use auto, cpu or cuda") from None
-
-
 def loss_fn(kind: str, out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     if kind == "picknet":
         return F.mse_loss(out, target)
@@ -104,75 +91,6 @@ def task_metric(kind: str, out: torch.Tensor, target: torch.Tensor) -> torch.Ten
     du = (pred % side - true % side).float()
     dv = (pred // side - true // side).float()
     return torch.hypot(du, dv) <= 0.08 * side
-
-
-def _state_tensors(opt: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict]:
-    sd = opt.state_dict()
-    tensors: dict[str, torch.Tensor] = {}
-    scalars: dict[str, dict[str, Any]] = {}
-    for pid, st in sd["state"].items():
-        for k, v in st.items():
-            if torch.is_tensor(v):
-                tensors[f"opt.{pid}.{k}"] = v.detach().cpu().contiguous()
-            else:
-                scalars.setdefault(str(pid), {})[k] = v
-    return tensors, {"param_groups": sd["param_groups"], "scalars": scalars}
-
-
-def _restore_optimizer(
-    opt: torch.optim.Optimizer, tensors: dict[str, torch.Tensor], meta: dict
-) -> None:
-    state: dict[int, dict[str, Any]] = {}
-    for key, v in tensors.items():
-        if key.startswith("opt."):
-            _, pid, k = key.split(".", 2)
-            state.setdefault(int(pid), {})[k] = v
-    for pid, extra in meta.get("scalars", {}).items():
-        state.setdefault(int(pid), {}).update(extra)
-    opt.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
-
-
-def save_checkpoint(
-    path: Path,
-    model: torch.nn.Module,
-    meta: dict[str, Any],
-    opt: torch.optim.Optimizer | None = None,
-) -> None:
-    tensors = {f"model.{k}": v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    meta = dict(meta)
-    if opt is not None:
-        t, m = _state_tensors(opt)
-        tensors.update(t)
-        meta["optimizer"] = m
-    with atomic_write(path) as tmp:
-        save_file(tensors, str(tmp), metadata={"untwine": json.dumps(meta)})
-
-
-def read_checkpoint(path: Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
-    from safetensors import safe_open
-
-    path = Path(path)
-    if not path.is_file():
-        raise UntwineError(f"{path}: no such checkpoint")
-    try:
-        with safe_open(str(path), framework="pt") as f:
-            meta = json.loads((f.metadata() or {}).get("untwine", "{}"))
-        tensors = load_file(str(path))
-    except Exception as exc:  # safetensors raises its own error types
-        raise UntwineError(f"{path}: not a readable safetensors checkpoint ({exc})") from None
-    if "kind" not in meta:
-        raise UntwineError(f"{path}: not an untwine checkpoint (no metadata)")
-    return tensors, meta
-
-
-def load_network(path: Path, device: str = "cpu") -> tuple[torch.nn.Module, dict[str, Any]]:
-    """A network in eval mode from a checkpoint, and the checkpoint's metadata."""
-    tensors, meta = read_checkpoint(path)
-    model = make_network(meta["kind"], meta["backbone"], int(meta["stages"]))
-    weights = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
-    model.load_state_dict(weights)
-    model.to(pick_device(device)).eval()
-    return model, meta
 
 
 @torch.no_grad()
@@ -256,21 +174,13 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
     if resume and last_path.exists():
         tensors, meta = read_checkpoint(last_path)
         model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
-        _restore_optimizer(opt, tensors, meta["optimizer"])
+        restore_optimizer(opt, tensors, meta["optimizer"])
         history = meta.get("history", [])
         start = len(history)
     counts = _label_counts(cfg.kind, train_a, val_a)
     best = max((epoch_rank(h) for h in history), default=(-1.0, -float("inf")))
     t_start = time.perf_counter() - sum(h["seconds"] for h in history)
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
-
-    with Progress(
-        "[progress.description]{task.description}",
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeRemainingColumn(),
-        disable=not show_progress,
-    ) as progress:
+    with progress_bar(remaining=True, disable=not show_progress) as progress:
         for epoch in range(start, cfg.epochs):
             train_set.epoch = epoch
             model.train()
@@ -345,8 +255,6 @@ def write_model_card(
     """``<kind>.md`` beside the weights: data, settings, hardware, time, metrics, command."""
     import platform
 
-    from untwine.oracle.dataset import shard_files
-
     best = max(history, key=epoch_rank)
     threads = _plural(torch.get_num_threads(), "thread")
     shapes = sorted(
@@ -418,8 +326,6 @@ def write_model_card(
 
 def _collect_commands(data: str) -> list[str]:
     """For each dataset folder: the ``untwine collect`` command its manifest records."""
-    from untwine.oracle.dataset import read_manifest
-
     out = []
     for d in data.split(","):
         try:

@@ -1,14 +1,14 @@
-"""The algorithmic supervisor (thesis 3.4): decide with the simulator's full state.
+"""The algorithmic supervisor's geometry (thesis 3.4): decide from the full state.
+
+Pure geometry on part skeletons (world polylines); no simulator, no torch:
 
 * :mod:`untwine.oracle.crossings`: project skeletons along a view direction,
   find crossings between parts, annotate +1 (above) / -1 (below), fig. 3.4;
 * :mod:`untwine.oracle.supervisor`: RecogTangle rules (a)-(d) and pull
   planning over 48 view directions, fig. 3.5;
-* :mod:`untwine.oracle.policy`: the ``oracle`` and ``oracle_pull`` policies
-  (FGE grasp restricted to the target part's pixels);
-* :mod:`untwine.oracle.collect` / :mod:`untwine.oracle.dataset`: Algorithm 1
-  data collection into sharded npz datasets with a manifest, resumable;
-* :mod:`untwine.oracle.commands`: ``untwine collect`` and ``untwine data``.
+* :mod:`untwine.oracle.grasps`: grasps across a part's rod from its skeleton.
 
-Only ``collect`` imports MuJoCo (lazily); the geometry runs anywhere.
+The policies that act on it (``oracle``, ``oracle_pull``, ``oracle_pdp``) are
+in :mod:`untwine.policies.oracle`; data collection with them is the
+application :mod:`untwine.collect`.
 """

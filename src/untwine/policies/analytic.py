@@ -5,7 +5,6 @@ from __future__ import annotations
 from typing import Any
 
 from untwine.cell import Action, Observation
-from untwine.policies import register
 from untwine.policies.base import Decision, Policy
 from untwine.vision.emap import detect_emap_grasps
 from untwine.vision.fge import FGEConfig, detect_grasps, graspability, grasps_from_maps
@@ -16,7 +15,6 @@ def _pick(obs: Observation, grasp: Grasp, hmap: Any) -> Action:
     return Action.from_grasp(grasp, hmap, kind="pick", bin=obs.bin)
 
 
-@register("fge", "the top-ranked FGE grasp, picked (the thesis's Graspability baseline)")
 class FGEPolicy(Policy):
     """Top FGE grasp (Domae et al. 2014), picked."""
 
@@ -43,7 +41,6 @@ class FGEPolicy(Policy):
         return d
 
 
-@register("emap", "the chapter-2 entanglement-avoiding grasp, picked")
 class EmapPolicy(Policy):
     """Top grasp of the entanglement map's low-entanglement regions (thesis 2.3), picked."""
 
@@ -70,7 +67,6 @@ class EmapPolicy(Policy):
         return d
 
 
-@register("random", "a random FGE candidate, picked (the floor of every table)")
 class RandomPolicy(Policy):
     """A uniformly random FGE candidate, picked."""
 

@@ -1,14 +1,28 @@
-"""What every policy is: ``act(observation) -> Action | None`` plus what it looked at."""
+"""The policy protocol: what the episode loop asks of every policy, and what it looked at.
+
+One attempt, as :func:`untwine.episode.run_attempts` drives it::
+
+    bin = policy.next_bin(cell.part_locations())
+    action = policy.act(cell.observation(bin), cell if policy.needs_state else None)
+    outcome = cell.execute(action)
+    while (more := policy.follow_up(outcome)) is not None:   # force feedback, ch. 5
+        outcome = cell.execute(more)
+    policy.observe_outcome(record)                            # an AttemptRecord
+
+A policy subclasses :class:`Policy` and implements :meth:`Policy.decide`;
+everything else has a default that a single-bin, single-primitive policy keeps.
+"""
 
 from __future__ import annotations
 
 import time
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from untwine.cell import Action, Observation
+from untwine.cell import Action, AttemptRecord, Observation, Outcome
 from untwine.vision.depth import DepthFrame
 from untwine.vision.grasp import Grasp, GripperModel
 
@@ -32,8 +46,15 @@ MISS_RADIUS = 0.01
 something moves (a deterministic policy would otherwise repeat it forever)."""
 
 
-class Policy:
-    """Base class. Subclasses implement :meth:`decide`; :meth:`act` times it.
+class Policy(ABC):
+    """The protocol of every policy. Subclasses implement :meth:`decide`; :meth:`act` times it.
+
+    * ``name``: the registry name; ``needs_state``: ``act`` needs the simulated cell
+      (full state: the supervisor); ``uses_buffer``: the policy works the buffer bin
+      too (the empty task then waits for it to be empty);
+    * :meth:`reset` at the start of an episode, :meth:`next_bin` before each attempt,
+      :meth:`act` to decide, :meth:`follow_up` after each primitive of an attempt,
+      :meth:`observe_outcome` with the attempt's record.
 
     Every policy remembers its misses: grasps (height-map pixels of a bin) whose
     attempt moved nothing. Until an attempt moves a part, :meth:`blocked` masks
@@ -43,6 +64,7 @@ class Policy:
 
     name = "policy"
     needs_state = False
+    uses_buffer = False
 
     def __init__(self, gripper: GripperModel | None = None, seed: int = 0) -> None:
         self.gripper = gripper or GripperModel()
@@ -56,16 +78,25 @@ class Policy:
             self.rng = np.random.default_rng(seed)
         self.misses = {}
 
-    def observe_outcome(self, record: Any) -> None:
-        """Learn from an attempt's record (``kind``, ``bin``, ``grasp`` dict, ``moved``)."""
-        if getattr(record, "kind", None) is None:
+    def next_bin(self, locations: list[str]) -> str:
+        """The bin to observe next, given where every part is (default: the main bin)."""
+        return "main"
+
+    def follow_up(self, outcome: Outcome) -> Action | None:
+        """Another primitive for the same attempt after ``outcome`` (its force trace), or
+        ``None`` to end the attempt (default: one primitive per attempt)."""
+        return None
+
+    def observe_outcome(self, record: AttemptRecord) -> None:
+        """Learn from an attempt's record: remember a grasp that moved nothing."""
+        if record.kind is None:
             return
-        if getattr(record, "moved", None):
+        if record.moved:
             self.misses.clear()  # a bin changed (a drop changes two): old misses say nothing
             return
-        grasp, bin = getattr(record, "grasp", None), getattr(record, "bin", None)
-        if isinstance(grasp, dict) and bin is not None:
-            self.misses.setdefault(bin, []).append((float(grasp["u"]), float(grasp["v"])))
+        if record.grasp is not None:
+            grasp = record.grasp
+            self.misses.setdefault(record.bin, []).append((float(grasp["u"]), float(grasp["v"])))
 
     def _miss_radius_px(self, hmap: DepthFrame) -> float:
         return MISS_RADIUS / float(hmap.pixel_size or 0.001)
@@ -97,8 +128,10 @@ class Policy:
         self.last = decision
         return decision.action
 
+    @abstractmethod
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
-        raise NotImplementedError
+        """The decision on one observation (``cell``: the simulated cell, for
+        ``needs_state`` policies)."""
 
 
 MAX_DROPS = 3
@@ -127,11 +160,11 @@ class BufferPolicy(Policy):
         self.drops = 0
         self.stuck = set()
 
-    def observe_outcome(self, record: Any) -> None:
+    def observe_outcome(self, record: AttemptRecord) -> None:
         super().observe_outcome(record)
         if record.kind is None:
-            self.stuck.add(getattr(record, "bin", "main"))
-        elif getattr(record, "moved", None):
+            self.stuck.add(record.bin)
+        elif record.moved:
             self.stuck.clear()
         if record.kind == "drop":
             self.drops += 1

@@ -25,7 +25,6 @@ import numpy as np
 
 from untwine.cell import Action, Observation
 from untwine.errors import UntwineError
-from untwine.policies import register
 from untwine.policies.base import MAX_DROPS, BufferPolicy, Decision, Policy
 from untwine.vision.depth import DepthFrame
 from untwine.vision.fge import FGEConfig, GraspabilityMaps, graspability, grasps_from_maps
@@ -132,7 +131,6 @@ class _Learned(Policy):
         return hmap, pick, sep, d
 
 
-@register("picknet", "PickMap's best pixel, FGE's orientation there, picked (table 3.3)")
 class PickNetPolicy(_Learned):
     """PickNet alone, main bin only."""
 
@@ -143,7 +141,6 @@ class PickNetPolicy(_Learned):
         return self._grasp(obs, hmap, pick, d, "pick")
 
 
-@register("pd", "PickNet with dropping into the buffer bin (table 3.4)")
 class PDPolicy(_Learned, BufferPolicy):
     """Pick or drop with PickNet; three drops in a row end in a pick."""
 
@@ -161,7 +158,6 @@ class PDPolicy(_Learned, BufferPolicy):
         return self._grasp(obs, hmap, sep, d, "drop")
 
 
-@register("pdp", "PickNet, dropping and PullNet's pulling in the buffer bin (fig. 3.2)")
 class PDPPolicy(PDPolicy):
     """Pick, drop into the buffer bin, pull there."""
 

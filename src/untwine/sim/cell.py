@@ -356,6 +356,11 @@ class SimCell:
         )
         return Observation(frame=frame, mask=mask, bin=bin)
 
+    def observation(self, bin: str = "main", with_mask: bool = True) -> Observation:
+        from untwine.sim.observe import observe_bin
+
+        return observe_bin(self, bin, with_mask)
+
     # ------------------------------------------------------------ executing
     def execute(self, action: Action) -> Outcome:
         """Run a pick, drop or pull and report where every part ended."""

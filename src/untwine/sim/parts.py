@@ -374,3 +374,20 @@ def expand_parts(parts: Iterable[object] | str) -> list[PartShape]:
         else:
             raise UntwineError(f"cannot read part {item!r}: use 'name:count' or a PartShape")
     return out
+
+
+def resolve_shapes(text: str) -> list[str]:
+    """A ``--shapes`` value: comma-separated catalog names or part files, ``seen`` or
+    ``unseen`` for the catalog's groups; each is checked (clear errors), duplicates go."""
+    out: list[str] = []
+    for item in (s.strip() for s in text.split(",")):
+        if not item:
+            continue
+        if item in ("seen", "unseen"):
+            out.extend(shape_names(item))
+            continue
+        expand_parts([f"{item}:1"])  # validates names and part files, clear errors
+        out.append(item)
+    if not out:
+        raise UntwineError("--shapes is empty")
+    return list(dict.fromkeys(out))

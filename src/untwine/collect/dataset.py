@@ -3,7 +3,7 @@
 Layout of a dataset folder::
 
     manifest.json              config, code version, one entry per finished episode, totals
-    <shape>-<episode>.npz      one shard per episode (see untwine.oracle.collect)
+    <shape>-<episode>.npz      one shard per episode (arrays: untwine.learn.samples)
     .<name>.tmp-<pid>          a shard being written (never read; removed on resume)
 
 The shards are the truth: a shard exists under its final name only once it is
@@ -26,34 +26,20 @@ from typing import Any
 
 import numpy as np
 
+from untwine.collect.episode import CollectSpec
+from untwine.episode import MAX_IDLE, bin_seed
 from untwine.errors import UntwineError
-from untwine.files import write_json_atomic
-from untwine.oracle.collect import LABELS, CollectSpec
-
-MANIFEST = "manifest.json"
-FORMAT = "untwine-dataset"
-VERSION = 1
-PICK_KEYS = {
-    "pick_depth": np.float32,
-    "pick_maps": np.uint8,
-    "pick_pixel_size": np.float32,
-    "pick_attempt": np.int32,
-    "pick_part": np.int32,
-    "pick_label": np.uint8,
-    "pick_n_out": np.int32,
-}
-SCENE_KEY = "pick_scene"
-"""Dense supervisor labels (n, 2, s, s) uint8; shards collected before them lack it."""
-PULL_KEYS = {
-    "pull_depth": np.float32,
-    "pull_map": np.float16,
-    "pull_point": np.float32,
-    "pull_angle": np.float32,
-    "pull_image_angle": np.float32,
-    "pull_pixel_size": np.float32,
-    "pull_attempt": np.int32,
-    "pull_part": np.int32,
-}
+from untwine.files import jsonable, write_json_atomic
+from untwine.learn.samples import (
+    FORMAT,
+    LABELS,
+    MANIFEST,
+    SCENE_KEY,
+    VERSION,
+    check_arrays,
+    read_manifest,
+    shard_files,
+)
 
 
 def code_version() -> dict[str, str | None]:
@@ -152,7 +138,6 @@ def plan_collection(
     supervisor: str = "oracle",
 ) -> Collection:
     """The episodes of a new dataset (``episodes`` per shape), seeded like the benchmark."""
-    from untwine.bench.tasks import bin_seed
     from untwine.sim.world import CellConfig
 
     if not 1 <= n_parts <= 200:
@@ -194,9 +179,9 @@ def plan_collection(
         "max_attempts": attempts,
         "sigma": sigma,
         "supervisor_policy": supervisor,
-        "max_idle": 5,
+        "max_idle": MAX_IDLE,
         "supervisor": _supervisor_config(),
-        "cell": _jsonable(dataclasses.asdict(CellConfig())),
+        "cell": jsonable(dataclasses.asdict(CellConfig())),
         "code": code_version(),
         "specs": [dataclasses.replace(s, out="").to_dict() for s in specs],
     }
@@ -207,21 +192,6 @@ def _supervisor_config() -> dict[str, Any]:
     from untwine.oracle.supervisor import SupervisorConfig
 
     return dataclasses.asdict(SupervisorConfig())
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.generic):
-        return x.item()
-    return x
-
-
-def shard_files(out: Path) -> list[Path]:
-    """Complete shards of a dataset (hidden temporary files are never listed)."""
-    return sorted(p for p in Path(out).glob("*.npz") if not p.name.startswith("."))
 
 
 def read_meta(path: Path) -> dict[str, Any]:
@@ -287,62 +257,24 @@ class CheckReport:
 
 
 def check_shard(path: Path, size: int | None = None) -> tuple[dict[str, Any], dict[str, int]]:
-    """Verify one shard's arrays against its metadata; returns (meta, counts)."""
+    """Verify one shard's arrays against the sample format and its metadata; returns
+    (meta, counts)."""
     try:
         with np.load(path, allow_pickle=False) as z:
-            names = set(z.files)
-            missing = ({"meta"} | set(PICK_KEYS) | set(PULL_KEYS)) - names
-            if missing:
-                raise ValueError(f"missing arrays {sorted(missing)}")
+            arrays = {k: z[k] for k in z.files if k != "meta"}
+            if "meta" not in z.files:
+                raise ValueError("missing arrays ['meta']")
             meta = json.loads(str(z["meta"][()]))
-            arrays = {k: z[k] for k in (*PICK_KEYS, *PULL_KEYS)}
-            scene = z[SCENE_KEY] if SCENE_KEY in names else None
     except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
         raise UntwineError(f"{path.name}: unreadable ({exc})") from None
-    for k, dt in (PICK_KEYS | PULL_KEYS).items():
-        if arrays[k].dtype != dt:
-            raise UntwineError(f"{path.name}: {k} is {arrays[k].dtype}, expected {np.dtype(dt)}")
-    n, m = len(arrays["pick_depth"]), len(arrays["pull_depth"])
-    s = size or (arrays["pick_depth"].shape[-1] if n else arrays["pull_depth"].shape[-1])
-    shapes = {
-        "pick_depth": (n, s, s),
-        "pick_maps": (n, 2, s, s),
-        "pull_depth": (m, s, s),
-        "pull_map": (m, s, s),
-        "pull_point": (m, 2),
-    }
-    for k, shp in shapes.items():
-        if arrays[k].shape != shp:
-            raise UntwineError(f"{path.name}: {k} has shape {arrays[k].shape}, expected {shp}")
-    for k in PICK_KEYS:
-        if len(arrays[k]) != n:
-            raise UntwineError(f"{path.name}: {k} holds {len(arrays[k])} entries, not {n}")
-    for k in PULL_KEYS:
-        if len(arrays[k]) != m:
-            raise UntwineError(f"{path.name}: {k} holds {len(arrays[k])} entries, not {m}")
-    for k in ("pick_depth", "pull_depth"):
-        a = arrays[k]
-        if a.size and (not np.all(np.isfinite(a)) or a.min() < 0 or a.max() > 1.0):
-            raise UntwineError(f"{path.name}: {k} is not a height map in [0, 1] m")
+    check_arrays(path.name, arrays, size)
     maps = arrays["pick_maps"]
-    if maps.size and maps.max() > 1:
-        raise UntwineError(f"{path.name}: pick_maps must be 0/1")
-    if scene is not None:
-        if scene.shape != (n, 2, s, s) or scene.dtype != np.uint8:
-            raise UntwineError(
-                f"{path.name}: {SCENE_KEY} is {scene.dtype} {scene.shape}, "
-                f"expected uint8 {(n, 2, s, s)}"
-            )
-        if scene.size and scene.max() > 1:
-            raise UntwineError(f"{path.name}: {SCENE_KEY} must be 0/1")
+    n, m = len(maps), len(arrays["pull_depth"])
     labels = arrays["pick_label"]
     for i in range(n):
         on = maps[i].reshape(2, -1).any(axis=1)
         if labels[i] not in (0, 1) or on[1 - labels[i]] or not on[labels[i]]:
             raise UntwineError(f"{path.name}: pick sample {i} has inconsistent maps/label")
-    pm = arrays["pull_map"].astype(np.float32)
-    if pm.size and (not np.all(np.isfinite(pm)) or pm.min() < 0 or pm.max() > 1.0):
-        raise UntwineError(f"{path.name}: pull_map must lie in [0, 1]")
     counts = {"pick": int((labels == 0).sum()), "sep": int((labels == 1).sum()), "pull": m}
     if meta.get("counts") != counts:
         raise UntwineError(
@@ -351,20 +283,6 @@ def check_shard(path: Path, size: int | None = None) -> tuple[dict[str, Any], di
     if meta.get("shard") != path.name:
         raise UntwineError(f"{path.name}: metadata names another shard ({meta.get('shard')})")
     return meta, counts
-
-
-def read_manifest(out: Path) -> dict[str, Any]:
-    """The manifest of the dataset folder ``out``; a clear error when it is not one."""
-    out = Path(out)
-    try:
-        doc = json.loads((out / MANIFEST).read_text())
-    except FileNotFoundError:
-        raise UntwineError(f"{out}: no {MANIFEST} (not a dataset folder)") from None
-    except json.JSONDecodeError as exc:
-        raise UntwineError(f"{out / MANIFEST}: broken JSON ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise UntwineError(f"{out / MANIFEST}: not an untwine dataset manifest")
-    return doc
 
 
 def check_dataset(out: Path) -> CheckReport:

@@ -1,4 +1,4 @@
-"""The ``oracle`` policy: the algorithmic supervisor acting on the simulator's full state.
+"""The ``oracle`` policies: the algorithmic supervisor acting on the simulator's full state.
 
 Per attempt: RecogTangle on the skeletons of the parts in the observed bin
 (:mod:`untwine.oracle.supervisor`) names the part(s) to lift or pull; the
@@ -23,9 +23,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from untwine.cell import Action, Observation
+from untwine.cell import Action, ActionKind, AttemptRecord, Observation
+from untwine.errors import UntwineError
+from untwine.oracle.grasps import skeleton_grasp
 from untwine.oracle.supervisor import Plan, SupervisorConfig, recog_tangle
-from untwine.policies import register
 from untwine.policies.base import MAX_DROPS, BufferPolicy, Decision, Policy
 from untwine.vision.fge import FGEConfig, GraspabilityMaps, graspability, grasps_from_maps
 from untwine.vision.grasp import Grasp
@@ -37,6 +38,26 @@ def state_of(cell: Any, bin: str) -> tuple[list[np.ndarray], list[bool], list[in
     closed = [bool(s.closed) for s in cell.shapes]
     active = [i for i, where in enumerate(cell.part_locations()) if where == bin]
     return skeletons, closed, active
+
+
+def part_skeleton_grasp(cell: Any, part: int, kind: ActionKind = "pick") -> Action:
+    """:func:`~untwine.oracle.grasps.skeleton_grasp` on part ``part`` of a simulated cell,
+    in the bin it lies in (the main bin when it lies outside every bin)."""
+    shape = cell.shapes[part]
+    loc = cell.part_locations()[part]
+    box = cell.cfg.bin(loc if loc != "outside" else "main")
+    try:
+        return skeleton_grasp(
+            cell.part_skeletons()[part],
+            bool(shape.closed),
+            float(shape.radius),
+            cell.cfg.gripper.model,
+            box.center,
+            box.inner,
+            kind,
+        )
+    except UntwineError:
+        raise UntwineError(f"no clear grasp across part {part} ({shape.name})") from None
 
 
 def _work_mask(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -113,7 +134,6 @@ def part_grasps(
     return grasps_from_maps(maps, hmap, scale, policy.gripper, config, score=score)
 
 
-@register("oracle", "the full-state algorithmic supervisor of 3.4.1 (upper bound, sim only)")
 class OraclePolicy(Policy):
     """RecogTangle + pull planning on the simulator's skeletons, FGE grasp on the target."""
 
@@ -137,16 +157,14 @@ class OraclePolicy(Policy):
         self._fails = {}
         self._target = None
 
-    def observe_outcome(self, record: Any) -> None:
+    def observe_outcome(self, record: AttemptRecord) -> None:
         """Remember a target whose attempt took nothing out: try others (or another grasp) first."""
-        if self._target is not None and getattr(record, "kind", None) and not record.moved:
+        if self._target is not None and record.kind and not record.moved:
             self._fails[self._target] = self._fails.get(self._target, 0) + 1
         self._target = None
 
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
         if cell is None or obs.mask is None:
-            from untwine.errors import UntwineError
-
             raise UntwineError("the oracle policy needs the simulated cell and its part mask")
         skeletons, closed, active = state_of(cell, obs.bin)
         plan = recog_tangle(skeletons, closed, active, self.config)
@@ -225,16 +243,13 @@ class OraclePolicy(Policy):
         return sorted(grasps, key=quality, reverse=True)
 
     def _fallback(self, d: Decision, plan: Plan, cell: Any, obs: Observation) -> Decision:
-        from untwine.errors import UntwineError
-        from untwine.sim.cell import skeleton_grasp
-
         order = sorted(
             range(len(plan.candidates)), key=lambda i: self._fails.get(plan.candidates[i], 0)
         )
         for i in order:
             part = plan.candidates[i]
             try:
-                a = skeleton_grasp(cell, part, kind=plan.kind)  # type: ignore[arg-type]
+                a = part_skeleton_grasp(cell, part, kind=plan.kind)  # type: ignore[arg-type]
             except UntwineError:
                 continue
             if plan.kind == "pull":
@@ -260,10 +275,6 @@ class OraclePolicy(Policy):
         return d
 
 
-@register(
-    "oracle_pull",
-    "the supervisor, pulling whenever every part is tangled and a direction frees one",
-)
 class OraclePullPolicy(OraclePolicy):
     """Like ``oracle`` but rule (c) applies at any number of parts (rule (d) only as fallback).
 
@@ -278,10 +289,6 @@ class OraclePullPolicy(OraclePolicy):
         super().__init__(config=config or SupervisorConfig(pull_below=10**6), **kwargs)
 
 
-@register(
-    "oracle_pdp",
-    "the supervisor with the buffer bin: drop where rule (d) would lift a tangled part",
-)
 class OraclePDPPolicy(OraclePolicy, BufferPolicy):
     """The supervisor with pdp's actions: the upper bound of ``pd`` / ``pdp`` in this cell.
 
@@ -303,6 +310,6 @@ class OraclePDPPolicy(OraclePolicy, BufferPolicy):
             d.info["kind"] = "drop"
         return d
 
-    def observe_outcome(self, record: Any) -> None:
+    def observe_outcome(self, record: AttemptRecord) -> None:
         OraclePolicy.observe_outcome(self, record)
         BufferPolicy.observe_outcome(self, record)

@@ -1,4 +1,4 @@
-"""``untwine sim`` and ``untwine view``: build a bin, take pictures, run the top FGE pick."""
+"""``untwine sim`` and ``untwine view``: build a bin, take pictures, run one FGE attempt."""
 
 from __future__ import annotations
 
@@ -7,9 +7,11 @@ import json
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from untwine.episode import EpisodeHooks, Step, run_attempts
 from untwine.errors import UntwineError
 
 
@@ -17,7 +19,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("sim", help="build and settle a simulated bin, take pictures, pick")
     _scene_args(p)
     p.add_argument("--noise", action="store_true", help="structured-light noise on the depth")
-    p.add_argument("--pick", action="store_true", help="execute the top FGE pick")
+    p.add_argument("--pick", action="store_true", help="one attempt of the fge policy")
     p.add_argument("--weld", action="store_true", help="lift by weld instead of the gripper")
     p.add_argument("--depth", metavar="OUT.png", help="save the depth image (16-bit mm PNG)")
     p.add_argument("--rgb", metavar="OUT.png", help="save a colour picture of the bin")
@@ -64,8 +66,6 @@ def run_sim(args: argparse.Namespace) -> int:
         _save_png(_rgb(cell), args.rgb)
     outcome = None
     if args.pick:
-        from untwine.sim.cell import top_grasp_action
-
         frames: list[np.ndarray] = []
         if args.video:
             import mujoco
@@ -82,13 +82,13 @@ def run_sim(args: argparse.Namespace) -> int:
 
             cell.frame_callback = grab
         t2 = time.perf_counter()
-        action, tm = top_grasp_action(cell, "main", lift="weld" if args.weld else "gripper")
-        if action is None:
-            raise UntwineError("FGE found no graspable point in the main bin")
-        outcome = cell.execute(action)
-        timing.update(tm)
+        step = _one_attempt(cell, "weld" if args.weld else "gripper", timing)
         timing["pick_s"] = time.perf_counter() - t2
         cell.frame_callback = None
+        if not step.outcomes:
+            raise UntwineError("FGE found no graspable point in the main bin")
+        outcome = step.outcomes[0]
+        action = outcome.action
         if args.video:
             _save_video(frames, args.video)
         print(
@@ -110,6 +110,25 @@ def run_sim(args: argparse.Namespace) -> int:
         Path(args.json).write_text(json.dumps(doc, indent=1))
     cell.close()
     return 0
+
+
+def _one_attempt(cell: Any, lift: str, timing: dict[str, float]) -> Step:
+    """One attempt of the ``fge`` policy on the main bin, through the episode loop."""
+    from untwine.policies import make_policy
+
+    class Keep(EpisodeHooks):
+        step: Step | None = None
+
+        def after_attempt(self, cell: Any, step: Step) -> None:
+            self.step = step
+
+    hooks = Keep()
+    loop_timing: dict[str, float] = {}
+    run_attempts(cell, make_policy("fge"), hooks, "sim", 1, lift, loop_timing)
+    timing["observe_s"] = loop_timing["observe"]
+    timing["detect_s"] = loop_timing["decide"]
+    assert hooks.step is not None
+    return hooks.step
 
 
 def _video_camera():  # noqa: ANN202

@@ -11,6 +11,7 @@ from rich.console import Console
 from rich.table import Table
 
 from untwine.errors import UntwineError
+from untwine.runs import RunOptions, add_run_arguments
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,11 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--parts", type=int, default=10, help="parts per drop (default 10)")
     c.add_argument("--episodes", type=int, default=1, help="drops per shape")
     c.add_argument("--out", type=Path, required=True, metavar="DIR")
-    c.add_argument("--workers", type=int, default=2)
-    c.add_argument("--backend", choices=("local", "ray"), default="local")
-    c.add_argument("--ray-address", default=None)
+    add_run_arguments(c)
     c.add_argument("--resume", action="store_true", help="finish the dataset in --out")
-    c.add_argument("--seed", type=int, default=0)
     c.add_argument("--size", type=int, default=256, help="sample side in pixels (default 256)")
     c.add_argument("--lift", choices=("gripper", "weld"), default="gripper")
     c.add_argument(
@@ -69,22 +67,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     sh.set_defaults(func=run_show)
 
 
-def _progress_run(col: Any, workers: int, backend: str, address: str | None) -> int:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
-
-    from untwine.bench.runner import execute
-    from untwine.oracle.collect import collect_episode
+def _progress_run(col: Any, options: RunOptions) -> int:
+    from untwine.collect.episode import collect_episode
+    from untwine.console import progress_bar
+    from untwine.runs import execute
 
     console = Console(stderr=True)
     todo = col.missing
-    with Progress(
-        "[progress.description]{task.description}",
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        "{task.fields[samples]} samples",
-        console=console,
-    ) as progress:
+    with progress_bar("{task.fields[samples]} samples", console=console) as progress:
         bar = progress.add_task(
             "episodes",
             total=len(col.specs),
@@ -102,7 +92,7 @@ def _progress_run(col: Any, workers: int, backend: str, address: str | None) -> 
                 progress.console.print(f"[yellow]episode {result['key']} ended early: {first}")
 
         try:
-            execute(col, workers, backend, address, on_done=done, fn=collect_episode)  # type: ignore[arg-type]
+            execute(col, collect_episode, options, on_done=done)
         except KeyboardInterrupt:
             progress.stop()
             col.write_manifest()
@@ -115,16 +105,11 @@ def _progress_run(col: Any, workers: int, backend: str, address: str | None) -> 
 
 
 def run_collect(args: argparse.Namespace) -> int:
-    from untwine.bench.commands import resolve_shapes
-    from untwine.oracle.dataset import (
-        MANIFEST,
-        open_collection,
-        plan_collection,
-        remove_temporaries,
-    )
+    from untwine.collect.dataset import open_collection, plan_collection, remove_temporaries
+    from untwine.learn.samples import MANIFEST
+    from untwine.sim.parts import resolve_shapes
 
-    if args.workers < 1:
-        raise UntwineError(f"--workers must be at least 1, got {args.workers}")
+    options = RunOptions.from_args(args)
     out: Path = args.out
     if args.resume:
         col = open_collection(out)
@@ -147,11 +132,11 @@ def run_collect(args: argparse.Namespace) -> int:
             supervisor=args.supervisor,
         )
         out.mkdir(parents=True, exist_ok=True)
-    col.config["workers"] = args.workers
-    col.config["backend"] = args.backend
+    col.config["workers"] = options.workers
+    col.config["backend"] = options.backend
     col.write_manifest()
     t0 = time.perf_counter()
-    rc = _progress_run(col, args.workers, args.backend, args.ray_address)
+    rc = _progress_run(col, options)
     if rc:
         return rc
     wall = time.perf_counter() - t0
@@ -182,7 +167,7 @@ def _print_counts(per_shape: dict[str, dict[str, int]], title: str) -> None:
 
 
 def run_check(args: argparse.Namespace) -> int:
-    from untwine.oracle.dataset import check_dataset
+    from untwine.collect.dataset import check_dataset
 
     rep = check_dataset(args.dir)
     _print_counts(rep.per_shape, f"{args.dir}: {rep.shards} of {rep.planned} episodes")
@@ -198,7 +183,7 @@ def run_check(args: argparse.Namespace) -> int:
 
 
 def run_show(args: argparse.Namespace) -> int:
-    from untwine.oracle.dataset import draw_sample, load_sample, sample_index
+    from untwine.collect.dataset import draw_sample, load_sample, sample_index
 
     items = sample_index(args.dir)
     if args.kind != "any":

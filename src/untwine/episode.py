@@ -1,0 +1,222 @@
+"""The one episode loop: observe -> decide -> act -> record, for benchmarks and collection.
+
+An *episode* is one bin worked by one policy. Each *attempt* of it::
+
+    locations = cell.part_locations()
+    hooks.finished(...)                        # the task says when the episode is over
+    bin = policy.next_bin(locations)
+    obs = cell.observation(bin)                # what the policy sees of that bin
+    action = policy.act(obs, cell if policy.needs_state else None)
+    outcome = cell.execute(action)             # one primitive ...
+    while (more := policy.follow_up(outcome)) is not None:
+        outcome = cell.execute(more)           # ... or a sequence, decided between steps
+    record = AttemptRecord(...)                # what the attempt did, all steps together
+    policy.observe_outcome(record)
+    hooks.after_attempt(cell, step)            # replenish the bin, label samples, pictures
+
+Benchmark tasks (:mod:`untwine.bench.tasks`) and data collection
+(:mod:`untwine.collect`) differ only in their :class:`EpisodeHooks`. The loop
+works on whatever state the cell is in, so an episode can start from a
+freshly dropped bin or from a saved simulator state (:func:`open_cell`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import traceback
+import zlib
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from untwine.cell import Action, AttemptRecord, Cell, Observation, Outcome, failure_label
+from untwine.errors import PhysicsError, UntwineError
+from untwine.policies.base import Decision, Policy
+
+MAX_IDLE = 5
+"""An emptying episode ends after this many consecutive attempts that move nothing."""
+MAX_STEPS = 16
+"""Primitives in one attempt at most (a policy's follow-ups end there)."""
+
+
+def bin_seed(seed: int, shape: str, episode: int) -> int:
+    """The seed of episode ``episode``'s bin of ``shape``: the same for every policy."""
+    return (int(seed) * 1_000_003 + zlib.crc32(f"{shape}/{episode}".encode())) % (2**31)
+
+
+@dataclass
+class Step:
+    """One finished attempt, everything the hooks may need."""
+
+    record: AttemptRecord
+    observation: Observation
+    decision: Decision
+    actions: list[Action] = field(default_factory=list)
+    outcomes: list[Outcome] = field(default_factory=list)
+
+
+class EpisodeHooks:
+    """What makes one kind of episode: when it ends, what happens after each attempt.
+
+    The defaults run ``max_attempts`` attempts and do nothing in between.
+    """
+
+    stop_on_no_action = False
+    """End the episode when the policy finds nothing to do (otherwise: an attempt that
+    moved nothing, counted as such)."""
+
+    def finished(self, locations: list[str], policy: Policy, idle: int) -> bool:
+        """Before each attempt: is the episode over? ``idle``: attempts in a row that
+        moved nothing."""
+        return False
+
+    def after_attempt(self, cell: Any, step: Step) -> None:
+        """After each attempt (the policy has seen its record)."""
+
+
+class EmptyBin(EpisodeHooks):
+    """Until the bins the policy works are empty, or :data:`MAX_IDLE` idle attempts."""
+
+    def finished(self, locations: list[str], policy: Policy, idle: int) -> bool:
+        left = locations.count("main") + (locations.count("buffer") if policy.uses_buffer else 0)
+        return left == 0 or idle >= MAX_IDLE
+
+
+def run_attempts(
+    cell: Cell,
+    policy: Policy,
+    hooks: EpisodeHooks,
+    key: str,
+    max_attempts: int,
+    lift: str = "gripper",
+    timing: dict[str, float] | None = None,
+) -> list[AttemptRecord]:
+    """Run attempts on ``cell`` until ``hooks`` end the episode or the budget is spent.
+
+    ``lift="weld"`` turns every pick into a weld lift (the thesis's simulated
+    picking). ``timing`` accumulates seconds spent observing, deciding,
+    executing and in the hooks. A physics failure raises :class:`PhysicsError`.
+    """
+    timing = timing if timing is not None else {}
+    for k in ("observe", "decide", "execute", "hooks"):
+        timing.setdefault(k, 0.0)
+    records: list[AttemptRecord] = []
+    idle = 0
+    for index in range(max_attempts):
+        locations = cell.part_locations()
+        if hooks.finished(locations, policy, idle):
+            break
+        t0 = time.perf_counter()
+        bin_name = policy.next_bin(locations)
+        obs = cell.observation(bin_name)
+        t1 = time.perf_counter()
+        action = policy.act(obs, cell if policy.needs_state else None)
+        decision = policy.last
+        t2 = time.perf_counter()
+        step = Step(
+            AttemptRecord(key, index, None, 0, "A", 0.0, decision.compute_s, bin_name),
+            obs,
+            decision,
+        )
+        if action is not None:
+            if action.kind == "pick" and lift == "weld":
+                action = dataclasses.replace(action, lift="weld")
+            step.actions, step.outcomes = _execute(cell, policy, action)
+            step.record = _record(key, index, bin_name, decision, step.outcomes)
+        t3 = time.perf_counter()
+        policy.observe_outcome(step.record)
+        idle = idle + 1 if not step.record.moved else 0
+        records.append(step.record)
+        hooks.after_attempt(cell, step)
+        timing["observe"] += t1 - t0
+        timing["decide"] += t2 - t1
+        timing["execute"] += t3 - t2
+        timing["hooks"] += time.perf_counter() - t3
+        if action is None and hooks.stop_on_no_action:
+            break
+    return records
+
+
+def _execute(cell: Cell, policy: Policy, action: Action) -> tuple[list[Action], list[Outcome]]:
+    """One attempt: the action, then the policy's follow-ups, each on the last outcome."""
+    actions, outcomes = [action], []
+    while True:
+        outcome = cell.execute(actions[-1])
+        if not outcome.valid:
+            raise PhysicsError("physics became invalid during the attempt")
+        outcomes.append(outcome)
+        nxt = policy.follow_up(outcome) if len(actions) < MAX_STEPS else None
+        if nxt is None:
+            return actions, outcomes
+        actions.append(nxt)
+
+
+def _record(
+    key: str, index: int, bin_name: str, decision: Decision, outcomes: list[Outcome]
+) -> AttemptRecord:
+    first = outcomes[0].action
+    if len(outcomes) == 1:
+        out = outcomes[0]
+        moved, transported, failure = list(out.moved), out.transported, out.failure
+    else:  # a sequence: everything any step moved or transported
+        moved = list(dict.fromkeys(i for o in outcomes for i in o.moved))
+        transported = list(dict.fromkeys(i for o in outcomes for i in o.transported))
+        failure = failure_label(len(transported))
+    return AttemptRecord(
+        key,
+        index,
+        first.kind,
+        len(transported),
+        failure if first.kind != "drop" else None,
+        sum(o.duration_s for o in outcomes),
+        decision.compute_s,
+        bin_name,
+        grasp=decision.grasp.to_dict() if decision.grasp else None,
+        action=first.to_dict(),
+        moved=moved,
+        follow_ups=[o.action.to_dict() for o in outcomes[1:]],
+    )
+
+
+def open_cell(parts: list[str], seed: int, state: np.ndarray | None = None) -> Any:
+    """A simulated cell holding ``parts``: dropped and settled by ``seed``, or restored to
+    a saved simulator ``state`` (:meth:`untwine.sim.SimCell.get_state` of the same parts)."""
+    from untwine.sim import SimCell
+
+    cell = SimCell()
+    if state is None:
+        cell.reset(parts, seed=seed)
+    else:
+        cell.reset_empty(parts)
+        cell.set_state(state)
+    return cell
+
+
+@dataclass
+class Ending:
+    """How an episode ended: ``valid`` unless the physics failed or an error stopped it."""
+
+    valid: bool = True
+    error: str | None = None
+
+
+@contextmanager
+def contained(ending: Ending) -> Iterator[Ending]:
+    """Run an episode's body; a failure ends the episode instead of the whole run.
+
+    A physics failure or a user error marks the episode invalid with a one-line
+    reason; any other exception is a bug: the reason keeps its traceback.
+    """
+    try:
+        yield ending
+    except PhysicsError as exc:
+        ending.valid, ending.error = False, f"physics: {exc}"
+    except UntwineError as exc:
+        ending.valid, ending.error = False, str(exc)
+    except Exception as exc:  # a bug: keep the run going, keep the evidence
+        ending.valid = False
+        ending.error = f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"

@@ -1,0 +1,81 @@
+"""The registry of named policies: a plain table, loaded lazily by name.
+
+A leaf module: it imports no policy (and so neither torch nor MuJoCo) until
+one is asked for by name. Add a policy by adding a line here that names its
+class as ``"module:Class"`` with a one-line description.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+from untwine.errors import UntwineError
+
+if TYPE_CHECKING:
+    from untwine.policies.base import Policy
+
+POLICIES: dict[str, tuple[str, str]] = {
+    "random": (
+        "untwine.policies.analytic:RandomPolicy",
+        "a random FGE candidate, picked (the floor of every table)",
+    ),
+    "fge": (
+        "untwine.policies.analytic:FGEPolicy",
+        "the top-ranked FGE grasp, picked (the thesis's Graspability baseline)",
+    ),
+    "emap": (
+        "untwine.policies.analytic:EmapPolicy",
+        "the chapter-2 entanglement-avoiding grasp, picked",
+    ),
+    "oracle": (
+        "untwine.policies.oracle:OraclePolicy",
+        "the full-state algorithmic supervisor of 3.4.1 (upper bound, sim only)",
+    ),
+    "oracle_pull": (
+        "untwine.policies.oracle:OraclePullPolicy",
+        "the supervisor, pulling whenever every part is tangled and a direction frees one",
+    ),
+    "oracle_pdp": (
+        "untwine.policies.oracle:OraclePDPPolicy",
+        "the supervisor with the buffer bin: drop where rule (d) would lift a tangled part",
+    ),
+    "picknet": (
+        "untwine.policies.learned:PickNetPolicy",
+        "PickMap's best pixel, FGE's orientation there, picked (table 3.3)",
+    ),
+    "pd": (
+        "untwine.policies.learned:PDPolicy",
+        "PickNet with dropping into the buffer bin (table 3.4)",
+    ),
+    "pdp": (
+        "untwine.policies.learned:PDPPolicy",
+        "PickNet, dropping and PullNet's pulling in the buffer bin (fig. 3.2)",
+    ),
+}
+"""name -> ("module:Class", one-line description)."""
+
+
+def policy_names() -> list[str]:
+    return sorted(POLICIES)
+
+
+def policy_doc(name: str) -> str:
+    return POLICIES[name][1] if name in POLICIES else ""
+
+
+def policy_class(name: str) -> type[Policy]:
+    """The class behind ``name``; an unknown name lists the known ones."""
+    try:
+        target = POLICIES[name][0]
+    except KeyError:
+        raise UntwineError(
+            f"unknown policy {name!r}; known policies: {', '.join(policy_names())}"
+        ) from None
+    module, cls = target.split(":")
+    return getattr(importlib.import_module(module), cls)
+
+
+def make_policy(name: str, **kwargs: Any) -> Policy:
+    """A fresh policy by name; an unknown name lists the known ones."""
+    return policy_class(name)(**kwargs)

@@ -1,0 +1,187 @@
+"""Running many episodes: one typed run configuration, worker processes or Ray, progress.
+
+``untwine bench``, ``untwine demo`` and ``untwine collect`` share
+:class:`RunOptions` (seed, workers, backend, progress display), its command
+line options (:func:`add_run_arguments`) and :func:`execute`, which runs
+every missing item of a plan in worker processes or as Ray tasks and hands
+each result over as it arrives, so that the caller can write it to disk at
+once. Results never depend on the backend or the worker count: each item
+seeds its own cell and policy.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from untwine.errors import UntwineError
+
+BACKENDS = ("local", "ray")
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How a run is executed (never what it computes)."""
+
+    seed: int = 0
+    workers: int = 2
+    backend: str = "local"
+    ray_address: str | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.workers < 1:
+            raise UntwineError(f"--workers must be at least 1, got {self.workers}")
+        if self.backend not in BACKENDS:
+            raise UntwineError(f"unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}")
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> RunOptions:
+        return cls(
+            seed=args.seed,
+            workers=args.workers,
+            backend=args.backend,
+            ray_address=args.ray_address,
+        )
+
+
+def add_run_arguments(p: argparse.ArgumentParser, seed: bool = True) -> None:
+    """``--seed`` (unless ``seed=False``), ``--workers``, ``--backend``, ``--ray-address``."""
+    if seed:
+        p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--backend", choices=BACKENDS, default="local")
+    p.add_argument("--ray-address", default=None, help="a Ray cluster (default: start one)")
+
+
+class Plan(Protocol):
+    """What :func:`execute` runs: items with a ``key``, and the results kept so far."""
+
+    episodes: dict[str, dict[str, Any]]
+
+    @property
+    def missing(self) -> Sequence[Any]: ...
+
+
+def preload_torch() -> None:
+    """Import torch and torchvision before any OpenGL context exists in this process.
+
+    torchvision loads triton's LLVM, which segfaults once Mesa's software
+    renderer (llvmpipe, behind MuJoCo's EGL rendering here) is loaded. Worker
+    processes run many episodes, so the first one imports them up front
+    whatever its policy.
+    """
+    try:
+        import torchvision.models  # noqa: F401
+        import torchvision.transforms.v2  # noqa: F401
+    except ImportError:  # a vision-only install has no learned policies
+        pass
+
+
+def execute(
+    plan: Plan,
+    fn: Callable[[Any], dict[str, Any]],
+    options: RunOptions,
+    on_done: Callable[[dict[str, Any]], None] | None = None,
+) -> None:
+    """Run the plan's missing items with ``fn``; ``on_done`` sees each result as it arrives.
+
+    ``fn`` runs one item and returns its JSON-ready result with the item's
+    ``key``; it must be a module-level function so that worker processes can
+    import it. KeyboardInterrupt propagates after the finished results were
+    handed to ``on_done``; items in flight are abandoned.
+    """
+    todo = list(plan.missing)
+    if not todo:
+        return
+
+    def finish(result: dict[str, Any]) -> None:
+        plan.episodes[result["key"]] = result
+        if on_done is not None:
+            on_done(result)
+
+    if options.backend == "ray":
+        _execute_ray(todo, options.ray_address, finish, fn)
+    elif options.workers <= 1:
+        for item in todo:
+            finish(fn(item))
+    else:
+        _execute_pool(todo, options.workers, finish, fn)
+
+
+def _execute_pool(
+    todo: list[Any],
+    workers: int,
+    finish: Callable[[dict[str, Any]], None],
+    fn: Callable[[Any], dict[str, Any]],
+) -> None:
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")  # no inherited OpenGL or thread state
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pending: set[Future] = set()
+    try:
+        for item in todo:
+            pending.add(pool.submit(fn, item))
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                try:
+                    result = f.result()
+                except BrokenProcessPool:
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    raise UntwineError(
+                        "a worker process crashed (killed, or a fault in native code); the "
+                        "finished episodes are kept: run again with --resume"
+                    ) from None
+                finish(result)
+    except KeyboardInterrupt:
+        for f in pending:
+            f.cancel()
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in list(getattr(pool, "_processes", {}).values()):
+            p.terminate()
+        raise
+    pool.shutdown(wait=True)
+
+
+def _execute_ray(
+    todo: list[Any],
+    address: str | None,
+    finish: Callable[[dict[str, Any]], None],
+    fn: Callable[[Any], dict[str, Any]],
+) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise UntwineError("the ray backend needs Ray: pip install 'untwine[ray]'") from None
+    started = False
+    if not ray.is_initialized():
+        try:
+            ray.init(
+                address=address,
+                include_dashboard=False,
+                log_to_driver=False,
+                configure_logging=False,
+            )
+        except (ConnectionError, ValueError, RuntimeError) as exc:
+            raise UntwineError(f"cannot reach the Ray cluster at {address}: {exc}") from None
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1)(fn)
+        refs = [remote.remote(s) for s in todo]
+        while refs:
+            ready, refs = ray.wait(refs, num_returns=1)
+            for r in ready:
+                finish(ray.get(r))
+    except KeyboardInterrupt:
+        for r in refs:
+            ray.cancel(r, force=True)
+        raise
+    finally:
+        if started:
+            ray.shutdown()
