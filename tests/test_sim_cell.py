@@ -13,6 +13,7 @@ from untwine.errors import PhysicsError, UntwineError
 from untwine.sim import SimCell
 from untwine.sim.cell import skeleton_grasp
 from untwine.sim.parts import shape_names
+from untwine.sim.primitives import motion
 
 G = 9.81
 
@@ -44,6 +45,31 @@ def test_same_seed_same_bin(cell: SimCell) -> None:
     assert all(loc == "main" for loc in cell.part_locations())
     sk = cell.part_skeletons()
     assert len(sk) == 6 and sk[0].shape[1] == 3 and float(sk[0][:, 2].min()) > -0.001
+
+
+def test_saved_state_replays_exactly(cell: SimCell) -> None:
+    cell.reset(["u_bolt:4"], seed=3)
+    state = cell.get_state()
+    cell.step(100)
+    qpos = cell.data.qpos.copy()
+    cell.valid = False
+    cell.set_state(state)
+    assert cell.valid
+    cell.step(100)
+    assert np.array_equal(cell.data.qpos, qpos)
+    with pytest.raises(UntwineError, match="does not fit"):
+        cell.set_state(state[:-1])
+    with pytest.raises(UntwineError, match="empty"):
+        SimCell().set_state(state)
+
+
+def test_observation_is_cropped_to_the_bin(cell: SimCell) -> None:
+    cell.reset(["u_bolt:2"], seed=0)
+    obs = cell.observation("main")
+    full = cell.observe_full("main")
+    assert obs.bin == "main" and obs.roi is not None and obs.mask is not None
+    assert obs.roi.shape == obs.frame.shape == obs.mask.shape
+    assert obs.frame.width < full.frame.width and obs.floor_depth is not None
 
 
 def test_depth_frame_geometry_maps_back_to_the_part(cell: SimCell) -> None:
@@ -143,13 +169,13 @@ def _hold_in_air(cell: SimCell, part: int, z: float) -> None:
     a = skeleton_grasp(cell, part)
     gm = cell.cfg.gripper.model
     close = 0.5 * gm.max_opening - cell.shapes[part].radius + 0.0003
-    cell._set_arm((a.x, a.y, a.z, math.atan2(math.sin(a.yaw), math.cos(a.yaw))), close)
+    motion.set_arm(cell, (a.x, a.y, a.z, math.atan2(math.sin(a.yaw), math.cos(a.yaw))), close)
     squeeze = 0.5 * gm.max_opening + 0.02
     for k in range(2):
         cell.data.ctrl[cell.idx.finger_act[k]] = squeeze
     cell.step(50)
     if cell.cfg.gripper.hold_assist:
-        cell._engage_hold(part)
+        motion.engage_hold(cell, part)
 
 
 def test_wrist_force_equals_hanging_weight(cell: SimCell) -> None:
@@ -187,12 +213,10 @@ def test_interlocked_rings_come_up_together(cell: SimCell) -> None:
     assert z1 > 0.05  # ring 1 hangs from ring 0, off the floor
     assert float(cell.wrench()[2]) == pytest.approx((m0 + m1) * G, rel=0.05)
     # and a pick of ring 0 from there carries both to the goal bin
-    target = cell._targets()
-    cell._ft, cell._t_start, cell._modelled = [], float(cell.data.time), 0.0
-    from untwine.sim.cell import Waypoint
-
+    target = motion.targets(cell)
+    wp = motion.Waypoint(target[0], target[1], 0.3, target[3], target[4], 0.6)
     with cell.gripping():
-        cell._run_segment(Waypoint(target[0], target[1], 0.3, target[3], target[4], 0.6))
+        motion.run_segment(cell, motion.Trace.start(cell), wp)
     pos = cell.part_positions()
     assert pos[0][2] > 0.2 and pos[1][2] > 0.15
 

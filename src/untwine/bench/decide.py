@@ -43,7 +43,7 @@ def bench_decisions(
 
     preload_torch()
     from untwine.sim import SimCell
-    from untwine.sim.observe import observe_bin
+    from untwine.sim.bins import observe_bin
 
     if bins < 1 or repeats < 1:
         raise UntwineError("--episodes and --repeats must be at least 1")

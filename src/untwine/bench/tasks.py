@@ -128,7 +128,7 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
 
 
 def _loop(spec: EpisodeSpec, cell: Any, policy: Any) -> list[dict[str, Any]]:
-    from untwine.sim.observe import observe_bin
+    from untwine.sim.bins import observe_bin
 
     records: list[dict[str, Any]] = []
     budget = spec.attempts

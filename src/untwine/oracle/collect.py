@@ -317,7 +317,7 @@ def collect_episode(spec: CollectSpec) -> dict[str, Any]:
     """
     from untwine.policies import make_policy
     from untwine.sim import SimCell
-    from untwine.sim.observe import observe_bin
+    from untwine.sim.bins import observe_bin
 
     t_start = time.perf_counter()
     timing = dict.fromkeys(("reset", "observe", "decide", "execute", "label", "write"), 0.0)

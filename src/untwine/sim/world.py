@@ -167,6 +167,11 @@ class ModelIndex:
     hand_mass: float
     fingertip_offset: float  # carriage joint z minus fingertip z (0 by construction)
 
+    def part_linear_dofs(self) -> np.ndarray:
+        """Indices into ``qvel`` of the parts' linear velocities (x, y, z of each part)."""
+        dofs = np.array(self.part_dofs)
+        return (dofs[:, None] + np.arange(3)[None, :]).ravel()
+
 
 def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
     """Assemble the cell with ``shapes`` (one part each) into an MjSpec."""

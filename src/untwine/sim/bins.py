@@ -1,22 +1,49 @@
-"""What a policy sees of a simulated bin: the camera frame cropped to the bin.
+"""Bin geometry in camera frames, and what a policy sees of a simulated bin.
 
-The crop keeps a band of the walls around the floor so that grasp detection
-sees them as obstacles (fingers must not land on a wall), while the grasp
-region (``Observation.roi``) covers only the bin's inner floor.
+``bin_interior_mask`` finds the pixels over a bin's inner floor. ``observe_bin``
+crops a camera frame to the bin, keeping a band of the walls around the floor
+so that grasp detection sees them as obstacles (fingers must not land on a
+wall), while the grasp region (``Observation.roi``) covers only the bin's inner
+floor.
+
+This module needs only a cell's ``cfg`` and ``observe_full``; it does not
+import :mod:`untwine.sim.cell` (which imports it).
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from untwine.cell import Observation
 from untwine.errors import UntwineError
-from untwine.sim.cell import SimCell, bin_interior_mask
+from untwine.sim.world import CellConfig
+from untwine.vision.depth import DepthFrame
+
+if TYPE_CHECKING:
+    from untwine.sim.cell import SimCell
 
 WALL_BAND = 0.015
 """Metres of wall kept around the inner floor in the crop."""
 ROI_MARGIN = 0.004
 """Grasp centres stay at least this far inside the walls."""
+
+
+def bin_interior_mask(
+    cfg: CellConfig, frame: DepthFrame, bin: str, margin: float = 0.01
+) -> np.ndarray:
+    """Pixels of a top-down frame whose floor point lies inside ``bin`` (walls excluded)."""
+    b = cfg.bin(bin)
+    v, u = np.mgrid[0 : frame.height, 0 : frame.width]
+    floor_depth = (
+        float(frame.pose[2, 3]) if frame.pose is not None else float(np.nanmax(frame.data))
+    )
+    p = frame.to_world(u.ravel(), v.ravel(), np.full(u.size, floor_depth))
+    inside = (np.abs(p[:, 0] - b.center[0]) <= 0.5 * b.inner[0] - margin) & (
+        np.abs(p[:, 1] - b.center[1]) <= 0.5 * b.inner[1] - margin
+    )
+    return inside.reshape(frame.shape)
 
 
 def roi_margin(cell: SimCell) -> float:

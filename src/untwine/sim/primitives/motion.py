@@ -1,0 +1,255 @@
+"""Motion machinery the primitives share.
+
+A motion is a sequence of :class:`Waypoint` segments: joint targets (arm x, y,
+z, yaw and finger closure) interpolated over a duration and followed by the
+position servos, simulated step by step. While one action runs, a
+:class:`Trace` collects the wrist wrench and the modelled execution time
+(simulated segments plus the unsimulated approaches).
+
+Also here: teleporting and parking the gripper in free air, the physics
+settings for holding (``gripping``), pinched parts and the optional hold
+assist, waiting for released parts to land, and the geometric limits
+(workspace clipping, yaw wrapping, how far a pull may go before a wall).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import mujoco
+import numpy as np
+
+from untwine.sim.world import BinSpec, CellConfig
+
+if TYPE_CHECKING:
+    from untwine.sim.cell import SimCell
+
+FT_DECIMATION = 2  # record the wrist wrench every 2 steps (250 Hz at 2 ms)
+
+
+@dataclass
+class Waypoint:
+    """Targets at the end of a segment: arm (x, y, z, yaw), finger closure, and duration (s)."""
+
+    x: float
+    y: float
+    z: float
+    yaw: float
+    close: float  # finger joint target (0 open .. beyond half the max opening: squeezing)
+    duration: float
+
+
+@dataclass
+class Trace:
+    """What one action records while it runs.
+
+    ``force``: rows of ``t, Fx, Fy, Fz, Tx, Ty, Tz`` (``t`` from ``t_start``, the
+    simulated time the action began); ``modelled``: the execution time so far (s).
+    """
+
+    t_start: float
+    force: list[np.ndarray] = field(default_factory=list)
+    modelled: float = 0.0
+
+    @classmethod
+    def start(cls, cell: SimCell) -> Trace:
+        assert cell.data is not None
+        return cls(t_start=float(cell.data.time))
+
+    def force_array(self) -> np.ndarray:
+        """The recorded wrench rows as a (T, 7) float32 array."""
+        return np.array(self.force, dtype=np.float32).reshape(-1, 7)
+
+
+# ------------------------------------------------------------------ free-air moves
+def finger_max(cfg: CellConfig) -> float:
+    return 0.5 * cfg.gripper.model.max_opening - 0.0005
+
+
+def set_arm(cell: SimCell, q: Sequence[float], close: float) -> None:
+    """Teleport the gripper (free air only) to (x, y, z, yaw) ``q`` and hold it there."""
+    d, idx = cell.data, cell.idx
+    assert d is not None and idx is not None
+    for k in range(4):
+        d.qpos[idx.arm_qpos[k]] = q[k]
+        d.qvel[idx.arm_dofs[k]] = 0.0
+        d.ctrl[idx.arm_act[k]] = q[k]
+    for k in range(2):
+        d.qpos[idx.finger_qpos[k]] = min(close, finger_max(cell.cfg))
+        d.qvel[idx.finger_dofs[k]] = 0.0
+        d.ctrl[idx.finger_act[k]] = close
+
+
+def park_gripper(cell: SimCell) -> None:
+    """Teleport the open gripper to its home pose."""
+    hx, hy, hz = cell.cfg.gripper.home
+    set_arm(cell, (hx, hy, hz, 0.0), 0.0)
+
+
+def approach_time(cfg: CellConfig, x: float, y: float, z: float, yaw: float) -> float:
+    """Modelled time of the unsimulated move from home to (x, y, z, yaw)."""
+    gr = cfg.gripper
+    hx, hy, hz = gr.home
+    return max(
+        math.hypot(x - hx, y - hy) / gr.speed, abs(z - hz) / gr.vspeed, abs(yaw) / gr.yaw_speed
+    )
+
+
+# ---------------------------------------------------------------- simulated moves
+def targets(cell: SimCell) -> np.ndarray:
+    """The arm's current joint targets: x, y, z, yaw, finger closure."""
+    d, idx = cell.data, cell.idx
+    assert d is not None and idx is not None
+    return np.array([d.ctrl[a] for a in idx.arm_act] + [d.ctrl[idx.finger_act[0]]])
+
+
+def record(cell: SimCell, trace: Trace) -> None:
+    """Append the current wrist wrench to ``trace``."""
+    assert cell.data is not None
+    trace.force.append(np.concatenate([[cell.data.time - trace.t_start], cell.wrench()]))
+
+
+def run_segment(
+    cell: SimCell, trace: Trace, wp: Waypoint, wiggle: tuple[float, int] | None = None
+) -> None:
+    """Interpolate joint targets from the current ones to ``wp`` over its duration.
+
+    ``wiggle`` = (amplitude in rad, half-periods) adds a yaw oscillation on the way.
+    """
+    m, d, idx = cell.model, cell.data, cell.idx
+    assert m is not None and d is not None and idx is not None
+    start = targets(cell)
+    x, y, z = clip_to_workspace(cell.cfg, wp.x, wp.y, wp.z)
+    goal = np.array([x, y, z, wp.yaw, wp.close])
+    n = max(1, int(round(wp.duration / m.opt.timestep)))
+    trace.modelled += wp.duration
+    for k in range(1, n + 1):
+        s = k / n
+        # smooth start and stop (cosine profile): a velocity step shakes parts loose
+        q = start + (goal - start) * (0.5 - 0.5 * math.cos(math.pi * s))
+        if wiggle is not None:
+            amp, count = wiggle
+            q[3] += amp * math.sin(math.pi * count * s)
+        for j in range(4):
+            d.ctrl[idx.arm_act[j]] = q[j]
+        d.ctrl[idx.finger_act[0]] = q[4]
+        d.ctrl[idx.finger_act[1]] = q[4]
+        cell.step(1)
+        if k % FT_DECIMATION == 0:
+            record(cell, trace)
+
+
+def hold(cell: SimCell, trace: Trace, duration: float) -> None:
+    """Keep the current targets for ``duration`` seconds."""
+    t = targets(cell)
+    run_segment(cell, trace, Waypoint(t[0], t[1], t[2], t[3], t[4], duration))
+
+
+def wait_landed(cell: SimCell, trace: Trace, max_time: float) -> None:
+    """Let released parts fall and come to rest (up to ``max_time``)."""
+    d, idx = cell.data, cell.idx
+    assert d is not None and idx is not None
+    lin = idx.part_linear_dofs()
+    t0 = d.time
+    steps = 0
+    while d.time - t0 < max_time:
+        cell.step(1)
+        steps += 1
+        if steps % FT_DECIMATION == 0:
+            record(cell, trace)
+        if steps >= 100 and steps % 10 == 0 and np.abs(d.qvel[lin]).max() < 0.05:
+            break
+    trace.modelled += float(d.time - t0)
+
+
+# --------------------------------------------------------------------- holding
+@contextlib.contextmanager
+def gripping(cell: SimCell) -> Iterator[None]:
+    """Physics settings for while the jaws hold something (noslip sweeps), then restore."""
+    m = cell.model
+    assert m is not None
+    before = int(m.opt.noslip_iterations)
+    m.opt.noslip_iterations = max(before, cell.cfg.gripper.hold_noslip_iterations)
+    try:
+        yield
+    finally:
+        m.opt.noslip_iterations = before
+
+
+def pinched_parts(cell: SimCell) -> list[int]:
+    """Parts touched by both finger pads right now."""
+    d, idx = cell.data, cell.idx
+    assert d is not None and idx is not None
+    touch: list[set[int]] = [set(), set()]
+    for c in d.contact[: d.ncon] if d.ncon else []:
+        for k, pad in enumerate(idx.pads):
+            if c.geom1 == pad and idx.geom_part[c.geom2] >= 0:
+                touch[k].add(int(idx.geom_part[c.geom2]))
+            elif c.geom2 == pad and idx.geom_part[c.geom1] >= 0:
+                touch[k].add(int(idx.geom_part[c.geom1]))
+    return sorted(touch[0] & touch[1])
+
+
+def engage_hold(cell: SimCell, i: int) -> None:
+    """Weld part ``i`` to the hand in its current relative pose (the hold assist)."""
+    m, d, idx = cell.model, cell.data, cell.idx
+    assert m is not None and d is not None and idx is not None
+    h, b, eq = idx.hand_body, idx.part_bodies[i], idx.holds[i]
+    R1 = d.xmat[h].reshape(3, 3)
+    q1i = np.zeros(4)
+    mujoco.mju_negQuat(q1i, d.xquat[h])
+    rq = np.zeros(4)
+    mujoco.mju_mulQuat(rq, q1i, d.xquat[b])
+    m.eq_data[eq, :] = 0.0
+    m.eq_data[eq, 3:6] = R1.T @ (d.xpos[b] - d.xpos[h])
+    m.eq_data[eq, 6:10] = rq
+    m.eq_data[eq, 10] = 1.0
+    d.eq_active[eq] = 1
+
+
+def release_holds(cell: SimCell) -> None:
+    d, idx = cell.data, cell.idx
+    assert d is not None and idx is not None
+    for eq in idx.holds:
+        d.eq_active[eq] = 0
+
+
+# ------------------------------------------------------------------- geometry
+def wrap_yaw(yaw: float) -> float:
+    """Parallel jaws are symmetric under a half turn: bring yaw into (-pi/2, pi/2]."""
+    y = math.fmod(yaw, math.pi)
+    if y > math.pi / 2:
+        y -= math.pi
+    elif y <= -math.pi / 2:
+        y += math.pi
+    return y
+
+
+def clip_to_workspace(cfg: CellConfig, x: float, y: float, z: float) -> tuple[float, float, float]:
+    (x0, x1), (y0, y1), (z0, z1) = cfg.gripper.workspace
+    return (min(max(x, x0), x1), min(max(y, y0), y1), min(max(z, z0), z1))
+
+
+def pull_limit(
+    cfg: CellConfig, b: BinSpec, x: float, y: float, yaw: float, dx: float, dy: float, dist: float
+) -> float:
+    """Shorten a pull so the gripper stops before the bin wall."""
+    gm = cfg.gripper.model
+    # half extents of the gripper footprint in world x and y
+    hx = 0.5 * gm.footprint * abs(math.cos(yaw)) + 0.5 * gm.finger_width * abs(math.sin(yaw))
+    hy = 0.5 * gm.footprint * abs(math.sin(yaw)) + 0.5 * gm.finger_width * abs(math.cos(yaw))
+    margin = 0.005
+    lim = dist
+    for c, h, p, dd, ext in (
+        (b.center[0], 0.5 * b.inner[0], x, dx, hx),
+        (b.center[1], 0.5 * b.inner[1], y, dy, hy),
+    ):
+        if abs(dd) < 1e-9:
+            continue
+        wall = c + math.copysign(h - margin - ext, dd)
+        lim = min(lim, max((wall - p) / dd, 0.0))
+    return float(max(lim, 0.0))
