@@ -140,3 +140,39 @@ def test_scene_labels_name_the_liftable_or_the_least_buried_parts() -> None:
     plan = {"rule": "d", "candidates": [0, 1, 2], "vertical": tangled}
     assert scene_parts(plan, target=0, moved=[0, 2]) == ([], [0, 1])
     assert scene_parts(None, target=0, moved=[0]) == ([], [])
+
+
+class _ClosesOnAir:
+    """A simulated cell whose gripper never holds anything: every action moves nothing."""
+
+    def __init__(self, cell: object) -> None:
+        self._cell = cell
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._cell, name)
+
+    def execute(self, action: object) -> object:
+        from untwine.cell import Outcome
+
+        return Outcome(action, failure="A")  # type: ignore[arg-type]
+
+
+def test_collection_remembers_a_grasp_that_moved_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Regression: collection handed the policy the Outcome instead of the attempt's record,
+    so the supervisor never learnt that a grasp took nothing out and tried it again."""
+    import untwine.collect.episode as ep
+    from untwine.collect.dataset import plan_collection
+
+    opened = ep.open_cell
+    monkeypatch.setattr(ep, "open_cell", lambda *a, **k: _ClosesOnAir(opened(*a, **k)))
+    col = plan_collection(tmp_path, ["u_bolt"], 6, 1, seed=2, size=64)
+    summary = ep.collect_episode(col.specs[0])
+    log = summary["log"]
+    assert summary["valid"], summary["error"]
+    assert len(log) == 5  # MAX_IDLE attempts that moved nothing end the episode
+    tried = [(e["target"], tuple(e["grasp"])) for e in log]
+    assert all(e["moved"] == [] and e["kind"] == "pick" for e in log)
+    assert len(set(tried)) == len(tried), tried  # no grasp repeated in the same bin state
+    assert len({t for t, _ in tried}) > 1  # a target that failed yields to the others

@@ -95,6 +95,7 @@ class Labelling(EmptyBin):
                 "rule": decision.info.get("rule"),
                 "target": decision.info.get("target"),
                 "fallback": decision.info.get("fallback"),
+                "grasp": None if rec.grasp is None else [rec.grasp["u"], rec.grasp["v"]],
                 "moved": moved,
                 "transported": [int(i) for o in step.outcomes for i in o.transported],
                 "labels": labels,
