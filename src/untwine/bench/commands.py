@@ -246,7 +246,7 @@ def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
     console = Console(stderr=True)
     todo = run.missing
     t0 = time.perf_counter()
-    with progress_bar(console=console) as progress:
+    with progress_bar(console=console, disable=not options.progress) as progress:
         bar = progress.add_task(
             "episodes", total=len(run.specs), completed=len(run.specs) - len(todo)
         )

@@ -74,7 +74,9 @@ def _progress_run(col: Any, options: RunOptions) -> int:
 
     console = Console(stderr=True)
     todo = col.missing
-    with progress_bar("{task.fields[samples]} samples", console=console) as progress:
+    with progress_bar(
+        "{task.fields[samples]} samples", console=console, disable=not options.progress
+    ) as progress:
         bar = progress.add_task(
             "episodes",
             total=len(col.specs),
