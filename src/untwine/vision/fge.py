@@ -13,6 +13,14 @@ The method, on a height map above the bin floor:
   binary map smoothed with a Gaussian, kept where the map is true.
 * Peaks of graspability, after non-maximum suppression, are the ranked grasps.
 
+Only *valid* centres count (:meth:`_Sweep.valid`), whatever the templates say:
+the open fingers and the closing rectangle lie inside the image and on no
+missing pixel (nothing is known there, so nothing can be ruled out), and
+material at least ``object_height`` above the floor lies within
+``object_radius`` of the centre (an object under the closing line). Without
+these rules the empty border of a real image, where no finger ever collides,
+wins: the first-ranked grasp lay on the frame of real bin images.
+
 Two implementations share the sweep and the peak picking:
 
 * :func:`graspability_reference` applies the templates by explicit binary
@@ -76,6 +84,12 @@ class FGEConfig:
     """Rank weight of grasp height: score = graspability * (1 - w + w * h / top).
 
     FGE works top-down through the pile; 0 ranks by graspability alone."""
+    object_height: float = 0.004
+    """A grasp centre needs material this far above the floor within ``object_radius``.
+    4 mm, not 5: a 5 mm rod lying flat on the floor (the catalog's s_hook) tops out at
+    5.0 mm and must stay graspable."""
+    object_radius: float = 0.002
+    """How near the grasp centre that material must lie."""
 
     def __post_init__(self) -> None:
         if not 1 <= int(self.n_orientations) <= 180:
@@ -92,6 +106,10 @@ class FGEConfig:
             raise UntwineError(f"prefer_high must be in [0, 1], got {self.prefer_high}")
         if self.top_k < 1:
             raise UntwineError(f"top_k must be at least 1, got {self.top_k}")
+        for name in ("object_height", "object_radius"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise UntwineError(f"FGE {name} must be a length >= 0, got {v}")
 
 
 @dataclass
@@ -239,10 +257,62 @@ class _PixelGripper:
 
 
 # ------------------------------------------------------------- preparation
-def _prepare(
-    hmap: DepthFrame, config: FGEConfig, mask: np.ndarray | None
-) -> tuple[np.ndarray, float, float, np.ndarray | None]:
-    """Validate, fill missing pixels and down-sample: (height, pixel size, scale, mask)."""
+@dataclass
+class _Prepared:
+    """The height map at work resolution and what the validity rules need from the input."""
+
+    height: np.ndarray
+    pixel_size: float
+    scale: float
+    mask: np.ndarray | None
+    missing: np.ndarray | None
+    """Work pixels that touch a NaN input pixel (None: there is none)."""
+    near_object: np.ndarray
+    """Work pixels whose centre lies within ``object_radius`` of an input pixel at least
+    ``object_height`` above the floor (judged at the input resolution)."""
+    input_shape: tuple[int, int]
+    input_pixel_size: float
+
+
+def _near_object(height: np.ndarray, pixel_size: float, config: FGEConfig) -> np.ndarray:
+    """Pixels with material within ``object_radius``; the disc is shrunk by 0.75 px so that
+    the rule holds for any grasp centre inside the pixel (centres are not pixel-aligned)."""
+    solid = (np.nan_to_num(height, nan=0.0) >= np.float32(config.object_height)).astype(np.uint8)
+    reach = config.object_radius / pixel_size - 0.75
+    if reach < 1.0:
+        return solid > 0
+    r = int(np.floor(reach))
+    d = np.arange(-r, r + 1)
+    disc = (d[:, None] ** 2 + d[None, :] ** 2 <= reach**2).astype(np.uint8)
+    return cv2.dilate(solid, disc) > 0
+
+
+def _block_max_axis(a: np.ndarray, n: int, axis: int) -> np.ndarray:
+    """Along ``axis``, the maximum over each of ``n`` equal spans of ``a`` (every input
+    index that a span touches, so neighbouring spans may share one)."""
+    size = a.shape[axis]
+    step = size / n
+    starts = np.floor(np.arange(n) * step).astype(int)
+    ends = np.minimum(np.ceil((np.arange(n) + 1) * step - 1e-9).astype(int), size)
+    out = np.maximum.reduceat(a, starts, axis=axis)
+    # a span that ends inside the next one also touches the next span's first index
+    shared = np.flatnonzero(ends[:-1] > starts[1:])
+    if len(shared):
+        idx = [slice(None)] * a.ndim
+        idx[axis] = shared
+        nxt = [slice(None)] * a.ndim
+        nxt[axis] = starts[shared + 1]
+        out[tuple(idx)] = np.maximum(out[tuple(idx)], a[tuple(nxt)])
+    return out
+
+
+def _block_max(a: np.ndarray, h: int, w: int) -> np.ndarray:
+    """``a`` down-sampled to ``(h, w)``, each pixel the highest input pixel it touches."""
+    return _block_max_axis(_block_max_axis(a, h, 0), w, 1).astype(np.float32)
+
+
+def _prepare(hmap: DepthFrame, config: FGEConfig, mask: np.ndarray | None) -> _Prepared:
+    """Validate, fill missing pixels and down-sample to the work resolution."""
     if not isinstance(hmap, DepthFrame):
         raise UntwineError("FGE needs a DepthFrame (height map)")
     hmap = hmap.height_map()
@@ -253,22 +323,39 @@ def _prepare(
             raise UntwineError(f"grasp mask has shape {mask.shape}, the image {hmap.shape}")
     scale = 1.0
     frame = hmap
+    missing = ~np.isfinite(hmap.data)
+    near = _near_object(hmap.data, float(hmap.pixel_size), config)
     if config.work_pixel_size is not None and hmap.pixel_size < 0.75 * config.work_pixel_size:
         scale = hmap.pixel_size / config.work_pixel_size
         w = max(int(round(hmap.width * scale)), 1)
         h = max(int(round(hmap.height * scale)), 1)
-        # conservative for collisions: each coarse pixel takes (about) the highest fine one
-        f = int(np.ceil(1.0 / scale))
+        # conservative for collisions: each coarse pixel takes the highest fine pixel it
+        # touches (an average would let a finger land on the edge of a tall part)
         fine = np.nan_to_num(hmap.data, nan=0.0)
-        fine = cv2.dilate(fine, np.ones((f, f), np.uint8))
-        frame = hmap.replace(data=fine).resize(w, h)
+        frame = hmap.resize(w, h)
+        frame = frame.replace(data=_block_max(fine, h, w))
         scale = w / hmap.width
         if mask is not None:
             mask = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+        if missing.any():
+            missing = _block_max(missing.astype(np.float32), h, w) > 0
+        # each work pixel's centre, in input pixels
+        rows = np.clip(np.rint((np.arange(h) + 0.5) * hmap.height / h - 0.5), 0, hmap.height - 1)
+        cols = np.clip(np.rint((np.arange(w) + 0.5) * hmap.width / w - 0.5), 0, hmap.width - 1)
+        near = near[np.ix_(rows.astype(int), cols.astype(int))]
     height = np.nan_to_num(frame.data, nan=0.0).astype(np.float32)
     height = np.maximum(height, 0.0)
     assert frame.pixel_size is not None
-    return height, float(frame.pixel_size), scale, mask
+    return _Prepared(
+        height,
+        float(frame.pixel_size),
+        scale,
+        mask,
+        missing if missing.any() else None,
+        near,
+        hmap.shape,
+        float(hmap.pixel_size),
+    )
 
 
 def _levels(height: np.ndarray, config: FGEConfig, mask: np.ndarray | None = None) -> np.ndarray:
@@ -322,13 +409,59 @@ class _Sweep:
     ) -> None:
         self.gripper = gripper or GripperModel()
         self.config = config or FGEConfig()
-        self.height, self.ps, self.scale, self.mask = _prepare(hmap, self.config, mask)
+        prep = _prepare(hmap, self.config, mask)
+        self.height, self.ps, self.scale, self.mask = (
+            prep.height,
+            prep.pixel_size,
+            prep.scale,
+            prep.mask,
+        )
+        self.missing, self.near_object = prep.missing, prep.near_object
+        self.input_shape, self.input_ps = prep.input_shape, prep.input_pixel_size
         self.levels = _levels(self.height, self.config, self.mask)
         self.g = _PixelGripper.of(self.gripper, self.ps)
         self.yaws = _yaws(self.config.n_orientations)
         self.best = np.zeros(self.height.shape, np.float32)
         self.arg_o = np.zeros(self.height.shape, np.int32)
         self.arg_l = np.zeros(self.height.shape, np.float32)
+
+    def valid(self, oi: int) -> np.ndarray:
+        """Centres where a grasp at orientation ``oi`` may lie: its open fingers and closing
+        rectangle inside the image and on no missing pixel, an object under the centre."""
+        yaw = float(self.yaws[oi])
+        gm = self.gripper
+        # the open hand's footprint (fingers outside the opening, as wide as a finger) in
+        # metres along u and v, from the centre
+        along = 0.5 * gm.max_opening + gm.finger_thickness
+        c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
+        ext_u, ext_v = c * along + s * 0.5 * gm.finger_width, s * along + c * 0.5 * gm.finger_width
+        rows, cols = self.height.shape
+        in_rows, in_cols = self.input_shape
+        # work pixel centres in input pixel-edge coordinates: the image spans [0, size]
+        x = (np.arange(cols) + 0.5) / self.scale
+        y = (np.arange(rows) + 0.5) * in_rows / rows
+        inside_u = (x - ext_u / self.input_ps >= -1e-6) & (
+            x + ext_u / self.input_ps <= in_cols + 1e-6
+        )
+        inside_v = (y - ext_v / self.input_ps >= -1e-6) & (
+            y + ext_v / self.input_ps <= in_rows + 1e-6
+        )
+        ok = inside_v[:, None] & inside_u[None, :]
+        if self.missing is not None:
+            ok &= cv2.dilate(self.missing.astype(np.uint8), self._footprint(yaw)) == 0
+        return ok & self.near_object
+
+    def _footprint(self, yaw: float) -> np.ndarray:
+        """Kernel of the work pixels that the open fingers and the closing rectangle touch
+        (their rectangles grown by half a pixel diagonal, so every touched pixel is in)."""
+        g, grow = self.g, float(np.sqrt(2.0))
+        radius = int(np.ceil(g.finger_centre + g.thickness + g.width + 2))
+        hand = rect_mask(yaw, 0.0, g.opening + grow, g.width + grow, radius)
+        for side in (-1.0, 1.0):
+            hand |= rect_mask(
+                yaw, side * g.finger_centre, g.thickness + grow, g.width + grow, radius
+            )
+        return hand.astype(np.uint8)
 
     def keep(self, b: np.ndarray, deepest: np.ndarray, oi: int) -> None:
         """Smooth the graspable map of one orientation and keep it where it beats the others."""
@@ -337,6 +470,8 @@ class _Sweep:
         if not b.any():
             return
         g = _blur(b, self.config.blur_sigma / self.ps)
+        # invalid centres score nothing, but still count in the smoothing (Domae's measure)
+        b = b & self.valid(oi)
         g[~b] = 0.0
         better = g > self.best
         self.best[better] = g[better]
