@@ -177,3 +177,79 @@ def test_an_episode_can_start_from_a_saved_state() -> None:
         runs.append([dataclasses.replace(r, compute_s=0.0) for r in recs])
         cell.close()
     assert runs[0] == runs[1] and runs[0][0].kind == "pick"
+
+
+class FlakyCell(ScriptedCell):
+    """Blows up on the attempts listed in ``bad``; saves and restores its part places."""
+
+    def __init__(self, n: int, script: list[list[int]], bad: set[int]) -> None:
+        super().__init__(n, script)
+        self.bad = bad
+        self.restored = 0
+
+    def get_state(self) -> list[str]:
+        return list(self.where)
+
+    def set_state(self, state: list[str]) -> None:
+        self.where = list(state)
+        self.restored += 1
+
+    def execute(self, action: Action) -> Outcome:
+        if len(self.executed) in self.bad:
+            self.executed.append(action)
+            self.where = ["outside"] * len(self.where)  # the blow-up scatters everything
+            raise PhysicsError("physics exploded")
+        return super().execute(action)
+
+
+def test_a_physics_failure_costs_only_the_attempt_in_flight() -> None:
+    cell = FlakyCell(3, [[0], [1], [2]], bad={1})
+    policy = Scripted()
+    recs = run_attempts(cell, policy, EmptyBin(), "e", 10)
+    assert cell.restored == 1
+    assert [r.valid for r in recs] == [True, False, True, True]
+    assert recs[1].moved == [] and "exploded" in recs[1].info["error"]
+    assert [r.moved for r in recs if r.valid] == [[0], [1], [2]]
+    assert policy.records[1] is recs[1]  # the policy saw it as an attempt that moved nothing
+    assert cell.part_locations() == ["goal"] * 3
+
+
+def test_a_cell_that_cannot_restore_raises() -> None:
+    class NoState(ScriptedCell):
+        def execute(self, action: Action) -> Outcome:
+            raise PhysicsError("boom")
+
+    with pytest.raises(PhysicsError):
+        run_attempts(NoState(1, []), Scripted(), EpisodeHooks(), "e", 1)
+
+
+def test_a_simulated_blow_up_restores_the_bin_and_the_episode_goes_on() -> None:
+    from untwine.policies import make_policy
+    from untwine.sim import SimCell
+
+    class Kick(SimCell):
+        """The first action starts with a part flung at 1e6 m/s: the physics must fail."""
+
+        kicked = False
+
+        def execute(self, action: Action) -> Outcome:
+            if not self.kicked:
+                self.kicked = True
+                self.data.qvel[self.idx.part_dofs[0]] = 1e6
+            return super().execute(action)
+
+    cell = Kick()
+    cell.reset(["u_bolt:3"], seed=4)
+    before = cell.part_positions().copy()
+
+    class Watch(EpisodeHooks):
+        def after_attempt(self, cell: SimCell, step: Step) -> None:
+            if not step.record.valid:  # back where it was before the attempt
+                np.testing.assert_allclose(cell.part_positions(), before, atol=1e-9)
+
+    recs = run_attempts(cell, make_policy("fge"), Watch(), "kick", 2)
+    assert [r.valid for r in recs] == [False, True]
+    assert "physics" in recs[0].info["error"] and cell.valid
+    assert recs[1].grasp != recs[0].grasp  # the failed grasp counts as a miss
+    assert recs[1].moved, "the second attempt works on the restored bin"
+    cell.close()

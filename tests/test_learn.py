@@ -3,6 +3,8 @@ a tiny training run that lowers the loss, checkpoints that load, shipped weights
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -124,6 +126,8 @@ def test_tiny_training_lowers_the_loss_and_resumes(tmp_path) -> None:
     assert h[-1]["train_loss"] < h[0]["train_loss"]
     model, meta = load_network(tmp_path / "run" / "picknet.safetensors")
     assert not model.training and meta["kind"] == "picknet" and meta["size"] == 64
+    card = (tmp_path / "run" / "picknet.md").read_text()
+    assert "--data DATA/data" in card and str(tmp_path) not in card  # no path of one machine
     cfg.epochs = 4
     again = train(cfg, resume=True, show_progress=False)
     assert len(again["history"]) == 4 and again["history"][:3] == h
@@ -150,7 +154,9 @@ def test_shipped_weights_load_and_run(kind: str) -> None:
     with torch.no_grad():
         out = model(torch.zeros(1, 1, s, s))
     assert out.shape[-2:] == (s, s) and torch.isfinite(out).all()
-    assert (WEIGHTS / f"{kind}.md").is_file(), "a model card goes with the weights"
+    card = (WEIGHTS / f"{kind}.md").read_text()
+    assert f"untwine train {kind}" in card and "untwine collect" in card
+    assert not re.search(r"(^|[ `(])/(work|tmp|home|root)/", card), "a path of one machine"
 
 
 def test_scene_labels_are_required_unless_outcome_labels_are_asked_for(tmp_path) -> None:

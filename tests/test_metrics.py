@@ -39,13 +39,25 @@ def test_mixed_log() -> None:
 def test_zero_goal_attempts() -> None:
     m = compute_metrics([rec("drop", 2), rec("drop", 1)], parts_at_start=5)
     assert m.goal_attempts == 0
-    assert m.success_rate == 0.0 and m.completion == 0.0 and m.action_efficiency == 0.0
+    assert m.success_rate is None  # nothing to divide by: not measured, not 0
+    assert m.completion == 0.0 and m.action_efficiency == 0.0
     assert m.failures == {"A": 0, "B": 0}
 
 
-def test_empty_log() -> None:
+def test_empty_log_has_null_rates() -> None:
     m = compute_metrics([], parts_at_start=0)
-    assert (m.attempts, m.success_rate, m.completion, m.mpph) == (0, 0.0, 0.0, 0.0)
+    assert m.attempts == 0
+    assert (m.success_rate, m.completion, m.action_efficiency, m.mpph) == (None,) * 4
+    assert (m.drop_rate, m.pull_rate, m.successful_pull_rate) == (None,) * 3
+
+
+def test_invalid_attempts_are_counted_apart() -> None:
+    bad = AttemptRecord("ep", 2, "pick", 0, None, 0.0, 0.1, valid=False)
+    m = compute_metrics([rec("pick", 1), rec("pick", 0), bad], parts_at_start=4)
+    assert m.attempts == 2 and m.invalid_attempts == 1
+    assert m.success_rate == pytest.approx(0.5) and m.failures == {"A": 1, "B": 0}
+    only_bad = compute_metrics([bad], parts_at_start=4)
+    assert only_bad.success_rate is None and only_bad.invalid_attempts == 1
 
 
 def test_all_failures() -> None:

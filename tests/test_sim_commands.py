@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import cv2
+import numpy as np
 import pytest
 
 from untwine.cli import main
@@ -64,3 +65,19 @@ def test_video_is_a_real_mp4(tmp_path) -> None:  # noqa: ANN001
     reader = imageio.get_reader(str(out))
     assert reader.count_frames() == 5 and reader.get_data(0).shape == (36, 48, 3)
     assert not (tmp_path / "pick").exists()  # no PNG fallback
+
+
+def test_a_colour_picture_leaves_the_depth_camera_right() -> None:
+    """Regression: a second renderer (the colour picture) left its GL context current and
+    the depth camera's next frames were garbage (FGE then found nothing to grasp)."""
+    from untwine.scene.commands import _rgb
+    from untwine.sim import SimCell
+
+    cell = SimCell()
+    cell.reset(["u_bolt:3", "c_ring:2"], seed=2)
+    before = cell.observe_full("main")
+    assert _rgb(cell).shape[-1] == 3
+    after = cell.observe_full("main")
+    assert np.array_equal(before.frame.data, after.frame.data, equal_nan=True)
+    assert np.array_equal(before.mask, after.mask)
+    cell.close()

@@ -230,7 +230,9 @@ class AttemptRecord:
     ``kind`` is the first action's kind, or ``None`` when the policy found no
     action; ``n_transported`` and ``moved`` sum up the whole attempt; ``grasp``
     is the perceived grasp (pixel ``u``, ``v`` of the observed bin's height
-    map) the attempt started from.
+    map) the attempt started from. ``valid`` is ``False`` when the physics
+    failed during the attempt: the cell went back to the state before it, and
+    the metrics count it apart (``info["error"]`` says what happened).
     """
 
     episode: str
@@ -246,6 +248,7 @@ class AttemptRecord:
     moved: list[int] = field(default_factory=list)
     info: dict[str, Any] = field(default_factory=dict)
     follow_ups: list[dict] = field(default_factory=list)
+    valid: bool = True
 
     @property
     def is_goal(self) -> bool:
@@ -272,6 +275,7 @@ class AttemptRecord:
             "moved": self.moved,
             "info": self.info,
             "follow_ups": self.follow_ups,
+            "valid": self.valid,
         }
 
     @classmethod
@@ -290,6 +294,7 @@ class AttemptRecord:
             moved=list(d.get("moved", [])),
             info=dict(d.get("info", {})),
             follow_ups=list(d.get("follow_ups", [])),
+            valid=bool(d.get("valid", True)),
         )
 
 

@@ -99,7 +99,13 @@ def run_attempts(
 
     ``lift="weld"`` turns every pick into a weld lift (the thesis's simulated
     picking). ``timing`` accumulates seconds spent observing, deciding,
-    executing and in the hooks. A physics failure raises :class:`PhysicsError`.
+    executing and in the hooks.
+
+    A physics failure costs the attempt in flight only, on a cell that can save
+    and restore its state (``get_state`` / ``set_state``, as the simulated cell
+    does): the cell goes back to the state before the attempt, the attempt is
+    recorded with ``valid=False`` and, having moved nothing, is one the policy
+    will not repeat. Elsewhere it raises :class:`PhysicsError`.
     """
     timing = timing if timing is not None else {}
     for k in ("observe", "decide", "execute", "hooks"):
@@ -125,8 +131,29 @@ def run_attempts(
         if action is not None:
             if action.kind == "pick" and lift == "weld":
                 action = dataclasses.replace(action, lift="weld")
-            step.actions, step.outcomes = _execute(cell, policy, action)
-            step.record = _record(key, index, bin_name, decision, step.outcomes)
+            before = cell.get_state() if hasattr(cell, "get_state") else None
+            try:
+                step.actions, step.outcomes = _execute(cell, policy, action)
+                step.record = _record(key, index, bin_name, decision, step.outcomes)
+            except PhysicsError as exc:
+                if before is None:
+                    raise
+                cell.set_state(before)
+                step.actions, step.outcomes = [action], []
+                step.record = AttemptRecord(
+                    key,
+                    index,
+                    action.kind,
+                    0,
+                    None,
+                    0.0,
+                    decision.compute_s,
+                    bin_name,
+                    grasp=decision.grasp.to_dict() if decision.grasp else None,
+                    action=action.to_dict(),
+                    info={"error": f"physics: {exc}"},
+                    valid=False,
+                )
         t3 = time.perf_counter()
         policy.observe_outcome(step.record)
         idle = idle + 1 if not step.record.moved else 0

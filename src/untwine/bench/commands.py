@@ -81,7 +81,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--repeats", type=int, default=5)
     p.set_defaults(func=run_bench)
 
-    d = sub.add_parser("demo", help="the main job: fge against emap on the empty task")
+    d = sub.add_parser(
+        "demo", help="the main job: fge against pdp (pick, drop, pull) on the empty task"
+    )
     d.add_argument("--out", type=Path, default=Path("out/demo"))
     d.add_argument("--episodes", type=int, default=2)
     d.add_argument("--parts", type=int, default=20)
@@ -294,10 +296,10 @@ def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
 
 
 def run_demo(args: argparse.Namespace) -> int:
-    """fge against emap on the empty task, two shapes, a short run."""
+    """The thesis's headline comparison, short: fge against pdp emptying bins of two shapes."""
     cfg = BenchConfig(
         task="empty",
-        policies=("fge", "emap"),
+        policies=("fge", "pdp"),
         shapes="u_bolt,s_hook",
         episodes=args.episodes,
         parts=args.parts,
@@ -305,7 +307,7 @@ def run_demo(args: argparse.Namespace) -> int:
     )
     options = RunOptions(workers=args.workers)
     Console().print(
-        f"untwine demo: fge vs emap, empty task, {args.parts} parts of u_bolt and "
+        f"untwine demo: fge vs pdp, empty task, {args.parts} parts of u_bolt and "
         f"s_hook, {args.episodes} episode(s) each, physical gripper"
     )
     return run_tasks(plan(cfg, options), options, args.out / "bench.json")

@@ -13,6 +13,11 @@
 
 An attempt on which the policy found nothing to do counts as an attempt with
 failure A (the robot spent a cycle and nothing left the bin).
+
+Attempts during which the physics failed (``valid=False``) are left out of
+every figure and counted in ``invalid_attempts``. A rate whose denominator is
+zero (no goal attempts, no attempts, no parts, no time) is ``None`` (null in
+JSON), never 0.0: nothing was measured, which is not the same as failing.
 """
 
 from __future__ import annotations
@@ -30,33 +35,34 @@ class Metrics:
     goal_attempts: int
     successes: int
     parts_at_start: int
-    success_rate: float
-    completion: float
-    action_efficiency: float
-    mpph: float
+    success_rate: float | None
+    completion: float | None
+    action_efficiency: float | None
+    mpph: float | None
     failures: dict[str, int]
     actions: dict[str, int]
-    drop_rate: float
-    pull_rate: float
-    successful_pull_rate: float
+    drop_rate: float | None
+    pull_rate: float | None
+    successful_pull_rate: float | None
     motion_s: float
     compute_s: float
+    invalid_attempts: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
 
 
-def _ratio(a: float, b: float) -> float:
-    return float(a) / float(b) if b > 0 else 0.0
+def _ratio(a: float, b: float) -> float | None:
+    return float(a) / float(b) if b > 0 else None
 
 
 def compute_metrics(attempts: Iterable[AttemptRecord], parts_at_start: int) -> Metrics:
     """Metrics of a set of attempts; ``parts_at_start`` summed over their episodes.
 
-    Zero goal attempts give a success rate of 0 (nothing was achieved), never a
-    division by zero.
+    Invalid attempts are counted and left out; a rate with nothing to divide by is None.
     """
-    records = list(attempts)
+    everything = list(attempts)
+    records = [r for r in everything if r.valid]
     goal = [r for r in records if r.is_goal]
     successes = sum(1 for r in records if r.success)
     failures = {"A": 0, "B": 0}
@@ -79,7 +85,7 @@ def compute_metrics(attempts: Iterable[AttemptRecord], parts_at_start: int) -> M
         successes=successes,
         parts_at_start=parts_at_start,
         success_rate=_ratio(successes, len(goal)),
-        completion=min(_ratio(successes, parts_at_start), 1.0),
+        completion=None if parts_at_start <= 0 else min(successes / parts_at_start, 1.0),
         action_efficiency=_ratio(successes, n),
         mpph=_ratio(successes, hours),
         failures=failures,
@@ -89,4 +95,5 @@ def compute_metrics(attempts: Iterable[AttemptRecord], parts_at_start: int) -> M
         successful_pull_rate=_ratio(pulls_ok, n),
         motion_s=motion,
         compute_s=compute,
+        invalid_attempts=len(everything) - len(records),
     )

@@ -15,6 +15,19 @@ METRICS = {
     "replenish": ["success_rate"],
     "empty": ["success_rate", "completion", "action_efficiency", "mpph"],
 }
+FAILURE_COLUMNS = (
+    "policy",
+    "shape",
+    "attempts",
+    "A",
+    "B",
+    "picks",
+    "drops",
+    "pulls",
+    "invalid",
+    "decision (ms)",
+)
+"""Columns of the failure-mode table; ``invalid``: attempts lost to a physics failure."""
 TITLES = {
     "success_rate": "Success rate (%)",
     "completion": "Completion (%)",
@@ -54,7 +67,8 @@ def grid(rows: list[dict[str, Any]], task: str, metric: str) -> tuple[list[str],
     for p in policies:
         for s in ordered:
             r = next((x for x in rows if x["policy"] == p and x["shape"] == s), None)
-            ours = None if r is None or r["episodes"] == 0 else r[metric] * scale
+            value = None if r is None or r["episodes"] == 0 else r.get(metric)
+            ours = None if value is None else value * scale
             cells[(p, s)] = (ours, thesis_value(task, metric, p, Path(s).stem))
         for g in ("seen", "unseen"):
             vals = [cells[(p, s)][0] for s in ordered if groups[s] == g]
@@ -83,7 +97,7 @@ def rich_tables(rows: list[dict[str, Any]], task: str) -> list[Table]:
             t.add_row(p, *(_fmt(*cells.get((p, c), (None, None)), metric) for c in columns))
         out.append(t)
     failures = Table(title=f"{task}: failure modes and actions (counts)")
-    for c in ("policy", "shape", "attempts", "A", "B", "picks", "drops", "pulls", "decision (ms)"):
+    for c in FAILURE_COLUMNS:
         failures.add_column(c, justify="right")
     for r in rows:
         if r["task"] == task:
@@ -96,6 +110,7 @@ def rich_tables(rows: list[dict[str, Any]], task: str) -> list[Table]:
                 str(r["actions"]["pick"]),
                 str(r["actions"]["drop"]),
                 str(r["actions"]["pull"]),
+                str(r.get("invalid_attempts", 0)),
                 f"{r.get('decision_ms_median', 0):.0f}",
             )
     out.append(failures)
@@ -114,15 +129,15 @@ def markdown(rows: list[dict[str, Any]], task: str) -> str:
             lines.append(f"| {p} | " + " | ".join(vals) + " |")
         lines.append("")
     lines.append(f"### {task}: failure modes and actions\n")
-    lines.append("| policy | shape | attempts | A | B | picks | drops | pulls | decision (ms) |")
-    lines.append("|---|---|---|---|---|---|---|---|---|")
+    lines.append("| " + " | ".join(FAILURE_COLUMNS) + " |")
+    lines.append("|---" * len(FAILURE_COLUMNS) + "|")
     for r in rows:
         if r["task"] == task:
             lines.append(
                 f"| {r['policy']} | {r['shape']} | {r['attempts']} | "
                 f"{r['failures']['A']} | {r['failures']['B']} | {r['actions']['pick']} "
                 f"| {r['actions']['drop']} | {r['actions']['pull']} "
-                f"| {r.get('decision_ms_median', 0):.0f} |"
+                f"| {r.get('invalid_attempts', 0)} | {r.get('decision_ms_median', 0):.0f} |"
             )
     return "\n".join(lines) + "\n"
 

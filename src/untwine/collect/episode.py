@@ -99,6 +99,7 @@ class Labelling(EmptyBin):
                 "moved": moved,
                 "transported": [int(i) for o in step.outcomes for i in o.transported],
                 "labels": labels,
+                "valid": rec.valid,
             }
         )
 

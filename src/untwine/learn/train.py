@@ -260,7 +260,8 @@ def write_model_card(
     shapes = sorted(
         {p.stem.rsplit("-", 1)[0] for d in cfg.data.split(",") for p in shard_files(Path(d))}
     )
-    data_args = " ".join(f"--data {d}" for d in cfg.data.split(","))
+    folders = [_placeholder(d) for d in cfg.data.split(",")]
+    data_args = " ".join(f"--data {d}" for d in folders)
     cmd = (
         f"untwine train {cfg.kind} {data_args} --epochs {cfg.epochs} --batch "
         f"{cfg.batch} --lr {cfg.lr} --backbone {cfg.backbone} --stages {cfg.stages} "
@@ -282,7 +283,7 @@ def write_model_card(
             f"{cfg.kind}, {cfg.backbone} encoder, {cfg.stages} stages, input "
             f"{cfg.size} px, one height channel (metres / 0.1, clipped)",
         ),
-        ("data", f"`{cfg.data}`: shapes {', '.join(shapes)}"),
+        ("data", f"`{','.join(folders)}`: shapes {', '.join(shapes)}"),
         *([("labels", LABEL_TEXT[cfg.labels])] if cfg.kind == "picknet" else []),
         ("samples", ", ".join(f"{k} {v}" for k, v in counts.items())),
         (
@@ -310,7 +311,8 @@ def write_model_card(
         f"# {cfg.kind} model card\n\n"
         f"Weights: `{weights.name}` (safetensors; network kind, backbone, stages and input "
         "size in its metadata).\nTrained from scratch by this project; no pretrained weights "
-        f"were used.\n\n| | |\n|---|---|\n{table}\n\nCommand:\n\n```\n{cmd}\n```\n\n"
+        "were used. DATA stands for the folder the datasets were collected into.\n\n"
+        f"| | |\n|---|---|\n{table}\n\nCommand:\n\n```\n{cmd}\n```\n\n"
         + (
             "| epoch | train loss | val loss | val metric | pick-or-separate | seconds |\n"
             "|---|---|---|---|---|---|\n"
@@ -335,15 +337,20 @@ def _collect_commands(data: str) -> list[str]:
                 f"`untwine collect --shapes {','.join(c['shapes'])} --parts {c['parts']} "
                 f"--episodes {c['episodes_per_shape']} --seed {c['seed']} --size {c['size']} "
                 f"--lift {c['lift']} --supervisor {c.get('supervisor_policy', 'oracle')} "
-                f"--out {d}`"
+                f"--out {_placeholder(d)}`"
             )
             counts = doc.get("counts", {})
             out.append(
                 cmd + "; samples by outcome: " + ", ".join(f"{k} {v}" for k, v in counts.items())
             )
         except (UntwineError, OSError, KeyError, TypeError):
-            out.append(f"`{d}`: no readable manifest")
+            out.append(f"`{_placeholder(d)}`: no readable manifest")
     return out
+
+
+def _placeholder(folder: str) -> str:
+    """A dataset folder as a card names it: ``DATA/<name>`` (no path of one machine)."""
+    return f"DATA/{Path(folder).name}"
 
 
 LABEL_TEXT = {

@@ -85,8 +85,10 @@ def run_sim(args: argparse.Namespace) -> int:
         step = _one_attempt(cell, "weld" if args.weld else "gripper", timing)
         timing["pick_s"] = time.perf_counter() - t2
         cell.frame_callback = None
-        if not step.outcomes:
+        if not step.actions:
             raise UntwineError("FGE found no graspable point in the main bin")
+        if not step.outcomes:
+            raise UntwineError(f"the pick failed: {step.record.info['error']}")
         outcome = step.outcomes[0]
         action = outcome.action
         if args.video:

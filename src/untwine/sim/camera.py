@@ -81,6 +81,8 @@ class DepthCamera:
         """
         r = self.renderer
         scene, ctx, rect = r._scene, r._mjr_context, r._rect  # noqa: SLF001
+        if r._gl_context:  # noqa: SLF001 - another renderer (a colour picture) may be current
+            r._gl_context.make_current()  # noqa: SLF001
         flags = scene.flags.copy()
         try:
             scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
