@@ -287,30 +287,6 @@ def _near_object(height: np.ndarray, pixel_size: float, config: FGEConfig) -> np
     return cv2.dilate(solid, disc) > 0
 
 
-def _block_max_axis(a: np.ndarray, n: int, axis: int) -> np.ndarray:
-    """Along ``axis``, the maximum over each of ``n`` equal spans of ``a`` (every input
-    index that a span touches, so neighbouring spans may share one)."""
-    size = a.shape[axis]
-    step = size / n
-    starts = np.floor(np.arange(n) * step).astype(int)
-    ends = np.minimum(np.ceil((np.arange(n) + 1) * step - 1e-9).astype(int), size)
-    out = np.maximum.reduceat(a, starts, axis=axis)
-    # a span that ends inside the next one also touches the next span's first index
-    shared = np.flatnonzero(ends[:-1] > starts[1:])
-    if len(shared):
-        idx = [slice(None)] * a.ndim
-        idx[axis] = shared
-        nxt = [slice(None)] * a.ndim
-        nxt[axis] = starts[shared + 1]
-        out[tuple(idx)] = np.maximum(out[tuple(idx)], a[tuple(nxt)])
-    return out
-
-
-def _block_max(a: np.ndarray, h: int, w: int) -> np.ndarray:
-    """``a`` down-sampled to ``(h, w)``, each pixel the highest input pixel it touches."""
-    return _block_max_axis(_block_max_axis(a, h, 0), w, 1).astype(np.float32)
-
-
 def _prepare(hmap: DepthFrame, config: FGEConfig, mask: np.ndarray | None) -> _Prepared:
     """Validate, fill missing pixels and down-sample to the work resolution."""
     if not isinstance(hmap, DepthFrame):
@@ -329,16 +305,20 @@ def _prepare(hmap: DepthFrame, config: FGEConfig, mask: np.ndarray | None) -> _P
         scale = hmap.pixel_size / config.work_pixel_size
         w = max(int(round(hmap.width * scale)), 1)
         h = max(int(round(hmap.height * scale)), 1)
-        # conservative for collisions: each coarse pixel takes the highest fine pixel it
-        # touches (an average would let a finger land on the edge of a tall part)
+        # conservative for collisions: each coarse pixel takes (about) the highest fine one
+        f = int(np.ceil(1.0 / scale))
         fine = np.nan_to_num(hmap.data, nan=0.0)
-        frame = hmap.resize(w, h)
-        frame = frame.replace(data=_block_max(fine, h, w))
+        fine = cv2.dilate(fine, np.ones((f, f), np.uint8))
+        frame = hmap.replace(data=fine).resize(w, h)
         scale = w / hmap.width
         if mask is not None:
             mask = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
-        if missing.any():
-            missing = _block_max(missing.astype(np.float32), h, w) > 0
+        if missing.any():  # a work pixel that touches a NaN one is missing
+            missing = cv2.resize(
+                cv2.dilate(missing.astype(np.uint8), np.ones((f + 1, f + 1), np.uint8)),
+                (w, h),
+                interpolation=cv2.INTER_NEAREST,
+            ).astype(bool)
         # each work pixel's centre, in input pixels
         rows = np.clip(np.rint((np.arange(h) + 0.5) * hmap.height / h - 0.5), 0, hmap.height - 1)
         cols = np.clip(np.rint((np.arange(w) + 0.5) * hmap.width / w - 0.5), 0, hmap.width - 1)
