@@ -13,7 +13,10 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
+import threading
+from typing import Any
 
 from untwine.errors import UntwineError
 
@@ -57,6 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     command = next((a for a in argv if not a.startswith("-")), None)
     only = command if command in COMMANDS else None
+    previous = _terminate_like_ctrl_c()
     try:
         parser = build_parser(only)
         args = parser.parse_args(argv)
@@ -72,6 +76,21 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         return 0
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _terminate_like_ctrl_c() -> Any:
+    """SIGTERM is handled as Ctrl-C: finished work is kept and the resume command printed.
+    Returns the previous handler (None where none can be set: not the main thread)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _terminate)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -12,6 +12,12 @@ seeds its own cell and policy.
 from __future__ import annotations
 
 import argparse
+import os
+import signal
+import socket
+import sys
+import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -113,6 +119,33 @@ def execute(
         _execute_pool(todo, options.workers, finish, fn)
 
 
+def end_with_parent(parent: int) -> None:
+    """In a worker process: end it the moment the process ``parent`` dies.
+
+    A killed run (``kill -9``, a crash) must not leave workers behind that go
+    on computing for nobody. Linux sends the worker SIGKILL when its parent
+    ends (``PR_SET_PDEATHSIG``); elsewhere, and as a second line, a daemon
+    thread checks the parent's id twice a second.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="end-with-parent", daemon=True).start()
+
+
 def _execute_pool(
     todo: list[Any],
     workers: int,
@@ -122,7 +155,12 @@ def _execute_pool(
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")  # no inherited OpenGL or thread state
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=ctx,
+        initializer=end_with_parent,
+        initargs=(os.getpid(),),
+    )
     pending: set[Future] = set()
     try:
         for item in todo:
@@ -159,6 +197,8 @@ def _execute_ray(
         import ray
     except ImportError:
         raise UntwineError("the ray backend needs Ray: pip install 'untwine[ray]'") from None
+    if address and address != "auto" and not address.startswith("ray://"):
+        _probe(address)
     started = False
     if not ray.is_initialized():
         try:
@@ -185,3 +225,19 @@ def _execute_ray(
     finally:
         if started:
             ray.shutdown()
+
+
+def _probe(address: str, timeout_s: float = 5.0) -> None:
+    """A Ray head ``host:port`` answers within ``timeout_s`` (Ray itself retries for minutes)."""
+    host, _, port = address.rpartition(":")
+    try:
+        number = int(port)
+    except ValueError:
+        raise UntwineError(f"--ray-address wants HOST:PORT, got {address!r}") from None
+    try:
+        socket.create_connection((host or "127.0.0.1", number), timeout=timeout_s).close()
+    except OSError as exc:
+        raise UntwineError(
+            f"cannot reach the Ray cluster at {address} within {timeout_s:g} s "
+            f"({exc.strerror or exc})"
+        ) from None

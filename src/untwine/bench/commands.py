@@ -14,6 +14,7 @@ from rich.console import Console
 from rich.table import Table
 
 from untwine.errors import UntwineError
+from untwine.files import check_destination, check_folder
 from untwine.runs import RunOptions, add_run_arguments
 
 
@@ -71,6 +72,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="finish an interrupted run from its JSON log",
     )
     p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an existing --json file that is not a log of this run",
+    )
+    p.add_argument(
         "--images",
         type=Path,
         default=None,
@@ -100,8 +106,36 @@ def run_bench(args: argparse.Namespace) -> int:
     if args.resume is not None:
         from untwine.bench.runner import load_run
 
-        return run_tasks(load_run(args.resume), options, args.json_out or args.resume)
-    return run_tasks(plan(BenchConfig.from_args(args), options), options, args.json_out)
+        run = load_run(args.resume)
+        out = args.json_out or args.resume
+    else:
+        run = plan(BenchConfig.from_args(args), options)
+        out = args.json_out
+    if out is not None:
+        check_log_destination(out, run, args.force)
+    if run.config.get("report"):
+        report = Path(run.config["report"])
+        check_folder(report)
+        check_folder(report / "pictures")
+    return run_tasks(run, options, out)
+
+
+def check_log_destination(out: Path, run: Any, force: bool = False) -> None:
+    """The log ``out`` may be written: nothing there, a log of this same run, or ``force``."""
+    from untwine.bench.runner import load_run
+
+    check_destination(out)
+    if force or not Path(out).exists():
+        return
+    try:
+        same = load_run(Path(out)).config.get("episodes") == run.config.get("episodes")
+    except UntwineError:
+        same = False
+    if not same:
+        raise UntwineError(
+            f"{out} exists and is not a log of this run: choose another --json, "
+            "or add --force to replace it"
+        )
 
 
 def _bench_perception(args: argparse.Namespace) -> int:
@@ -237,7 +271,6 @@ def plan(cfg: BenchConfig, options: RunOptions) -> Any:
 
 def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
     """Run a benchmark's missing episodes, writing the log ``out`` after each one."""
-    from untwine.bench.report import rich_tables, write_report
     from untwine.bench.tasks import run_episode
     from untwine.console import progress_bar
     from untwine.files import write_json_atomic
@@ -245,6 +278,8 @@ def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
 
     console = Console(stderr=True)
     todo = run.missing
+    if not todo:  # a complete log: show it, never rewrite its figures
+        return _show(run.document(), run, out)
     t0 = time.perf_counter()
     with progress_bar(console=console, disable=not options.progress) as progress:
         bar = progress.add_task(
@@ -264,6 +299,8 @@ def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
         except KeyboardInterrupt:
             progress.stop()
             if out is not None:
+                run.config["wall_s"] = float(run.config.get("wall_s") or 0.0)
+                run.config["wall_s"] += time.perf_counter() - t0
                 write_json_atomic(out, run.document())
                 console.print(
                     f"interrupted: {len(run.episodes)} of {len(run.specs)} episodes "
@@ -272,16 +309,22 @@ def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
             else:
                 console.print("interrupted (no --json given, nothing kept)")
             return 130
-    wall = time.perf_counter() - t0
+    # a resumed run adds this run's time to the earlier runs' (kept in the log)
+    run.config["wall_s"] = float(run.config.get("wall_s") or 0.0) + time.perf_counter() - t0
     doc = run.document()
-    doc["config"]["wall_s"] = wall
     if out is not None:
         write_json_atomic(out, doc)
+    return _show(doc, run, out)
+
+
+def _show(doc: dict[str, Any], run: Any, out: Path | None) -> int:
+    """Print the tables of a finished run, write its report; warnings on stderr."""
+    from untwine.bench.report import rich_tables, write_report
+
     stdout = Console()
-    task = run.config["task"]
-    for t in rich_tables(doc["results"], task):
+    for t in rich_tables(doc["results"], run.config["task"]):
         stdout.print(t)
-    stdout.print(f"{len(run.specs)} episodes in {wall:.0f} s")
+    stdout.print(f"{len(run.specs)} episodes in {float(run.config.get('wall_s') or 0):.0f} s")
     if out is not None:
         stdout.print(f"every attempt: {out}")
     if run.config.get("report"):
@@ -290,6 +333,9 @@ def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
     invalid = sum(1 for e in run.episodes.values() if not e["valid"])
     if invalid:
         print(f"warning: {invalid} invalid episodes were not counted", file=sys.stderr)
+    pictures = sum(1 for e in run.episodes.values() if e.get("picture_error"))
+    if pictures:
+        print(f"warning: pictures of {pictures} episode(s) could not be written", file=sys.stderr)
     return 0
 
 

@@ -10,6 +10,7 @@ from typing import Any
 from rich.table import Table
 
 from untwine.bench.thesis import thesis_value
+from untwine.files import atomic_write, check_folder
 
 METRICS = {
     "replenish": ["success_rate"],
@@ -149,14 +150,17 @@ def bar_chart(rows: list[dict[str, Any]], task: str, path: Path) -> Path:
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].legend()
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        with atomic_write(path) as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
+    finally:
+        plt.close(fig)
     return path
 
 
 def write_report(doc: dict[str, Any], folder: Path) -> Path:
     """A folder with the tables as Markdown, a bar chart per task and the pictures."""
+    check_folder(folder)
     folder.mkdir(parents=True, exist_ok=True)
     rows = doc["results"]
     tasks = list(dict.fromkeys(r["task"] for r in rows))
@@ -176,5 +180,6 @@ def write_report(doc: dict[str, Any], folder: Path) -> Path:
     parts.append("## Configuration\n")
     cfg = {k: v for k, v in doc["config"].items() if k != "episodes"}
     parts.append("```\n" + "\n".join(f"{k}: {v}" for k, v in cfg.items()) + "\n```\n")
-    (folder / "README.md").write_text("\n".join(parts))
+    with atomic_write(folder / "README.md") as tmp:
+        tmp.write_text("\n".join(parts))
     return folder / "README.md"

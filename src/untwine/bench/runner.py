@@ -75,20 +75,36 @@ def summarise(episodes: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def load_run(path: Path) -> BenchRun:
-    """A run from its JSON log, to resume it."""
+    """A run from its JSON log, to resume it; a hand-edited or foreign file fails here,
+    with one line, before any episode runs."""
+    path = Path(path)
+    if path.is_dir():
+        raise UntwineError(f"{path}: is a directory, not a benchmark log")
     try:
-        doc = json.loads(Path(path).read_text())
-        config = doc["config"]
-        specs = [EpisodeSpec(**s) for s in config["episodes"]]
+        doc = json.loads(path.read_text())
     except FileNotFoundError:
         raise UntwineError(f"{path}: no such benchmark log to resume") from None
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise UntwineError(f"{path}: not a benchmark log of untwine ({exc})") from None
-    run = BenchRun(config, specs)
-    for e in doc.get("episodes", []):
-        key = e.get("key")
-        if key is None:
-            continue
-        attempts = [a for a in doc.get("attempts", []) if a.get("episode") == key]
-        run.episodes[key] = dict(e, attempts=attempts)
+    try:
+        config = doc["config"]
+        specs = [EpisodeSpec(**s) for s in config["episodes"]]
+        if config["task"] not in ("replenish", "empty"):
+            raise ValueError(f"unknown task {config['task']!r}")
+        run = BenchRun(config, specs)
+        keys = {s.key for s in specs}
+        attempts: dict[str, list[dict[str, Any]]] = {}
+        for a in doc.get("attempts", []):
+            attempts.setdefault(a["episode"], []).append(a)
+        for e in doc.get("episodes", []):
+            if e["key"] not in keys:
+                raise ValueError(f"episode {e['key']!r} is not in the plan")
+            run.episodes[e["key"]] = dict(e, attempts=attempts.get(e["key"], []))
+        summarise(run.episodes.values())  # every entry the tables need is there and sane
+    except (KeyError, TypeError, ValueError, AttributeError, UntwineError) as exc:
+        raise UntwineError(f"{path}: not a benchmark log of untwine ({_what(exc)})") from None
     return run
+
+
+def _what(exc: Exception) -> str:
+    return f"missing {exc}" if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}"

@@ -93,6 +93,9 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
             hooks = task_hooks(spec)
             records = run_attempts(cell, policy, hooks, spec.key, spec.attempts, spec.lift)
             result["attempts"] = [r.to_dict() for r in records]
+            pictures = getattr(hooks, "pictures", None)
+            if pictures is not None and pictures.error:
+                result["picture_error"] = pictures.error
         finally:
             if cell is not None:
                 cell.close()
@@ -107,10 +110,15 @@ class Pictures:
     def __init__(self, spec: EpisodeSpec) -> None:
         self.spec = spec
         self.shots: dict[str, bool] = {}
+        self.error: str | None = None
+        """Why pictures stopped (a picture failing never changes the episode's result)."""
 
     def __call__(self, step: Step) -> None:
-        if self.spec.pictures:
-            _picture(self.spec, step.record, step.decision, self.shots)
+        if self.spec.pictures and self.error is None:
+            try:
+                _picture(self.spec, step.record, step.decision, self.shots)
+            except (UntwineError, OSError) as exc:
+                self.error = str(exc)
 
 
 class Empty(EmptyBin):

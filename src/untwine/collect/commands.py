@@ -85,8 +85,7 @@ def _progress_run(col: Any, options: RunOptions) -> int:
         )
 
         def done(result: dict) -> None:
-            if result.get("shard") is None:  # the shard could not be written: not finished
-                col.episodes.pop(result["key"], None)
+            col.accept(result)  # no shard (it could not be written): not finished
             col.write_manifest()
             progress.update(bar, advance=1, samples=col.totals()["samples"])
             if result.get("error"):
@@ -108,23 +107,20 @@ def _progress_run(col: Any, options: RunOptions) -> int:
 
 def run_collect(args: argparse.Namespace) -> int:
     from untwine.collect.dataset import open_collection, plan_collection, remove_temporaries
-    from untwine.learn.samples import MANIFEST
+    from untwine.files import check_folder
+    from untwine.learn.samples import MANIFEST, shard_files
     from untwine.sim.parts import resolve_shapes
 
     options = RunOptions.from_args(args)
     out: Path = args.out
-    if args.resume:
-        col = open_collection(out)
-        removed = remove_temporaries(out)
-        if removed:
-            Console(stderr=True).print(f"removed {removed} temporary file(s) of interrupted writes")
-    else:
-        if (out / MANIFEST).exists():
-            raise UntwineError(f"{out} already holds a dataset: add --resume or choose a new --out")
-        shapes = resolve_shapes(args.shapes)
-        col = plan_collection(
+    check_folder(out)
+
+    def new_plan() -> Any:
+        if args.seed < 0:
+            raise UntwineError(f"--seed must be a non-negative integer, got {args.seed}")
+        return plan_collection(
             out,
-            shapes,
+            resolve_shapes(args.shapes),
             args.parts,
             args.episodes,
             args.seed,
@@ -133,6 +129,26 @@ def run_collect(args: argparse.Namespace) -> int:
             args.max_attempts,
             supervisor=args.supervisor,
         )
+
+    if args.resume:
+        if not out.is_dir():
+            raise UntwineError(f"{out}: no such dataset folder to resume")
+        col, notes = open_collection(out, replan=new_plan)
+        err = Console(stderr=True)
+        for note in notes:
+            err.print(f"note: {note}")
+        removed = remove_temporaries(out)
+        if removed:
+            err.print(f"removed {removed} temporary file(s) of interrupted writes")
+    else:
+        if (out / MANIFEST).exists():
+            raise UntwineError(f"{out} already holds a dataset: add --resume or choose a new --out")
+        if shard_files(out):
+            raise UntwineError(
+                f"{out} holds shards but no {MANIFEST}: --resume with the first run's "
+                "settings rebuilds it, or choose a new --out"
+            )
+        col = new_plan()
         out.mkdir(parents=True, exist_ok=True)
     col.config["workers"] = options.workers
     col.config["backend"] = options.backend

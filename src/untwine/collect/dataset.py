@@ -4,22 +4,29 @@ Layout of a dataset folder::
 
     manifest.json              config, code version, one entry per finished episode, totals
     <shape>-<episode>.npz      one shard per episode (arrays: untwine.learn.samples)
-    .<name>.tmp-<pid>          a shard being written (never read; removed on resume)
+    .<name>.tmp-<pid>...       a shard being written or staged (never read; removed on resume)
+    <name>.damaged-<time>      a damaged shard that resume moved aside (and redid)
 
-The shards are the truth: a shard exists under its final name only once it is
-complete, so a collector killed at any instant (even ``kill -9``) leaves at
-worst a hidden temporary file and a manifest one episode behind. ``resume``
-rebuilds the manifest from the shards, deletes temporary files and runs the
-episodes that have no shard, so no episode is done twice or skipped.
+The shards are the truth. A worker writes its episode's shard under a hidden
+staged name; the run's parent process renames it into place when it records
+the episode and then rewrites the manifest, so a shard exists under its final
+name only once it is complete, and a worker of a dead run (orphaned, killed)
+never adds one. ``resume`` verifies every shard, moves damaged ones aside,
+rebuilds the manifest's episodes from the shards (the whole manifest when it
+was lost, from the first run's settings), deletes temporary files and runs
+the episodes that have no valid shard, so no episode is done twice or skipped.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import subprocess
 import time
 import zipfile
+import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,6 +43,7 @@ from untwine.learn.samples import (
     MANIFEST,
     SCENE_KEY,
     VERSION,
+    ManifestUnreadable,
     check_arrays,
     read_manifest,
     shard_files,
@@ -124,6 +132,22 @@ class Collection:
     def write_manifest(self) -> None:
         write_json_atomic(self.out / MANIFEST, self.manifest())
 
+    def accept(self, result: dict[str, Any]) -> bool:
+        """Move a finished episode's staged shard under its final name (only this process,
+        the run's parent, does: a worker of a dead run never adds a shard). False when
+        the episode has no shard."""
+        staged = result.pop("staged", None)
+        if staged is None or result.get("shard") is None:
+            self.episodes.pop(result["key"], None)
+            return False
+        try:
+            os.replace(self.out / staged, self.out / result["shard"])
+        except OSError as exc:
+            self.episodes.pop(result["key"], None)
+            result["error"] = f"cannot store the shard: {exc}"
+            return False
+        return True
+
 
 def plan_collection(
     out: Path,
@@ -195,39 +219,67 @@ def _supervisor_config() -> dict[str, Any]:
 
 
 def read_meta(path: Path) -> dict[str, Any]:
-    with np.load(path, allow_pickle=False) as z:
-        return json.loads(str(z["meta"][()]))
-
-
-def open_collection(out: Path) -> Collection:
-    """A dataset to resume: its manifest's config, episodes rebuilt from the shards."""
-    out = Path(out)
-    path = out / MANIFEST
+    """The JSON metadata of a shard; a one-line error naming the shard when it is damaged."""
     try:
-        doc = json.loads(path.read_text())
-        if doc.get("format") != FORMAT:
-            raise KeyError("format")
+        with np.load(path, allow_pickle=False) as z:
+            return json.loads(str(z["meta"][()]))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        raise UntwineError(
+            f"{path}: damaged shard ({exc}); `untwine data check {path.parent}` lists them"
+        ) from None
+
+
+def open_collection(
+    out: Path, replan: Callable[[], Collection] | None = None
+) -> tuple[Collection, list[str]]:
+    """A dataset to resume, and notes on what was repaired.
+
+    The shards are the truth: every one is verified (:func:`check_shard`); a
+    damaged one is renamed ``<name>.damaged-<time>`` and its episode redone.
+    When the manifest is lost or damaged, ``replan`` (the plan of the first
+    run's settings) takes its place and the valid shards are taken into it,
+    provided each holds the episode that the plan puts under its name.
+    """
+    out = Path(out)
+    notes: list[str] = []
+    try:
+        doc = read_manifest(out)
         config = doc["config"]
         specs = [CollectSpec(**dict(s, out=str(out))) for s in config["specs"]]
-    except FileNotFoundError:
-        raise UntwineError(f"{out}: no {MANIFEST} to resume from") from None
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise UntwineError(f"{path}: not an untwine dataset manifest ({exc})") from None
-    col = Collection(out, config, specs)
-    listed = {e["key"]: e for e in doc.get("episodes", [])}
-    by_shard = {s.shard: s for s in specs}
+        listed = {e["key"]: e for e in doc.get("episodes", [])}
+        col = Collection(out, config, specs)
+    except ManifestUnreadable as exc:
+        if replan is None or not shard_files(out):
+            raise
+        col, listed = replan(), {}
+        notes.append(f"{exc}: rebuilt from the shards")
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise UntwineError(f"{out / MANIFEST}: not an untwine dataset manifest ({exc})") from None
+    by_shard = {s.shard: s for s in col.specs}
     for p in shard_files(out):
         spec = by_shard.get(p.name)
         if spec is None:
+            continue  # not of this plan: `untwine data check` reports it, nothing touches it
+        try:
+            meta, counts = check_shard(p, col.config.get("size"))
+        except UntwineError as exc:
+            aside = p.with_name(f"{p.name}.damaged-{time.strftime('%Y%m%d%H%M%S')}")
+            p.rename(aside)
+            notes.append(f"{exc}: moved to {aside.name}, the episode is redone")
             continue
+        planned = {k: v for k, v in spec.to_dict().items() if k != "out"}
+        held = {k: v for k, v in (meta.get("spec") or planned).items() if k != "out"}
+        if held != planned:
+            wrong = sorted(k for k in planned if held.get(k) != planned[k])
+            raise UntwineError(
+                f"{p}: an episode of other settings ({', '.join(wrong)}) than this plan's; "
+                "give the first run's settings, or move the shard away"
+            )
         e = listed.get(spec.key)
-        if e is None or e.get("shard") != p.name:
-            try:
-                e = read_meta(p)
-            except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
-                raise UntwineError(f"{p}: unreadable shard ({exc}); delete it to redo") from None
+        if e is None or e.get("shard") != p.name or e.get("counts") != counts:
+            e = meta
         col.episodes[spec.key] = e
-    return col
+    return col, notes
 
 
 def remove_temporaries(out: Path) -> int:
@@ -265,7 +317,7 @@ def check_shard(path: Path, size: int | None = None) -> tuple[dict[str, Any], di
             if "meta" not in z.files:
                 raise ValueError("missing arrays ['meta']")
             meta = json.loads(str(z["meta"][()]))
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise UntwineError(f"{path.name}: unreadable ({exc})") from None
     check_arrays(path.name, arrays, size)
     maps = arrays["pick_maps"]

@@ -8,7 +8,8 @@ or the supervisor finds nothing to do, or ``max_attempts`` attempts. Every
 attempt is labelled from what left the main bin (:mod:`untwine.collect.label`).
 
 On disk (see :mod:`untwine.collect.dataset`): one compressed npz shard per
-episode, written under a temporary name and renamed when complete, and a
+episode, written by the worker under a hidden staged name and renamed into
+place by the run's parent when it records the episode, and a
 ``manifest.json`` rewritten atomically after every finished episode.
 """
 
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import time
 import zlib
 from dataclasses import dataclass
@@ -26,6 +28,7 @@ import numpy as np
 
 from untwine.collect.label import Samples, label_attempt
 from untwine.episode import EmptyBin, Ending, Step, contained, open_cell, run_attempts
+from untwine.errors import UntwineError
 from untwine.files import atomic_write
 
 
@@ -143,9 +146,11 @@ def collect_episode(spec: CollectSpec) -> dict[str, Any]:
         "log": hooks.log,
     }
     t0 = time.perf_counter()
+    staged = f".{spec.shard}.tmp-{os.getpid()}.staged"  # the parent moves it into place
     try:
-        write_shard(Path(spec.out) / spec.shard, samples.arrays(), summary)
-    except OSError as exc:
+        write_shard(Path(spec.out) / staged, samples.arrays(), summary)
+        summary["staged"] = staged
+    except (OSError, UntwineError) as exc:
         summary["valid"] = False
         summary["error"] = f"cannot write shard: {exc}"
         summary["shard"] = None

@@ -156,15 +156,23 @@ def shard_files(folder: Path) -> list[Path]:
     return sorted(p for p in Path(folder).glob("*.npz") if not p.name.startswith("."))
 
 
+class ManifestUnreadable(UntwineError):
+    """The folder's manifest is missing or damaged (its shards may still be good)."""
+
+
 def read_manifest(folder: Path) -> dict[str, Any]:
     """The manifest of the dataset folder ``folder``; a clear error when it is not one."""
     folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise UntwineError(f"{folder}: is a file, not a dataset folder")
     try:
         doc = json.loads((folder / MANIFEST).read_text())
     except FileNotFoundError:
-        raise UntwineError(f"{folder}: no {MANIFEST} (not a dataset folder)") from None
-    except json.JSONDecodeError as exc:
-        raise UntwineError(f"{folder / MANIFEST}: broken JSON ({exc})") from None
+        raise ManifestUnreadable(f"{folder}: no {MANIFEST} (not a dataset folder)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        raise ManifestUnreadable(f"{folder / MANIFEST}: damaged ({exc})") from None
+    except OSError as exc:
+        raise UntwineError(f"{folder / MANIFEST}: cannot read ({exc.strerror or exc})") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise UntwineError(f"{folder / MANIFEST}: not an untwine dataset manifest")
     return doc

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 from pathlib import Path
@@ -13,6 +12,7 @@ import numpy as np
 
 from untwine.episode import EpisodeHooks, Step, run_attempts
 from untwine.errors import UntwineError
+from untwine.files import atomic_write, check_destination, write_json_atomic
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -54,6 +54,11 @@ def _make_cell(args: argparse.Namespace):  # noqa: ANN202
 def run_sim(args: argparse.Namespace) -> int:
     if args.video and not args.pick:
         raise UntwineError("--video records the pick: add --pick")
+    if args.seed < 0:
+        raise UntwineError(f"--seed must be a non-negative integer, got {args.seed}")
+    for out in (args.json, args.depth, args.rgb, args.video):
+        if out:
+            check_destination(out)
     t0 = time.perf_counter()
     cell = _make_cell(args)
     timing = {"reset_s": time.perf_counter() - t0, **cell.timing}
@@ -107,7 +112,7 @@ def run_sim(args: argparse.Namespace) -> int:
             "timing_s": timing,
             "seed": args.seed,
         }
-        Path(args.json).write_text(json.dumps(doc, indent=1))
+        write_json_atomic(args.json, doc)
     cell.close()
     return 0
 
@@ -154,18 +159,22 @@ def _rgb(cell) -> np.ndarray:  # noqa: ANN001
     return img
 
 
-def _save_png(img: np.ndarray, path: str) -> None:
+def _save_png(img: np.ndarray, path: str | Path) -> None:
     from PIL import Image
 
-    Image.fromarray(img).save(path)
+    with atomic_write(path) as tmp:
+        Image.fromarray(img).save(tmp, format="PNG")
 
 
 def _save_depth(depth: np.ndarray, path: str) -> None:
     import cv2
 
     mm = np.where(np.isfinite(depth), np.round(depth * 1000.0), 0).astype(np.uint16)
-    if not cv2.imwrite(path, mm):
-        raise UntwineError(f"could not write {path!r}")
+    ok, png = cv2.imencode(".png", mm)
+    if not ok:
+        raise UntwineError(f"could not encode the depth image for {path}")
+    with atomic_write(path) as tmp:
+        tmp.write_bytes(png.tobytes())
 
 
 def _save_video(frames: list[np.ndarray], path: str) -> None:
@@ -186,7 +195,10 @@ def _save_video(frames: list[np.ndarray], path: str) -> None:
         )
         return
     # macro_block_size 1: keep the frame size as rendered (the codec pads odd sizes itself)
-    with imageio.get_writer(path, fps=30, codec="libx264", macro_block_size=1) as w:
+    with (
+        atomic_write(path) as tmp,
+        imageio.get_writer(tmp, fps=30, codec="libx264", macro_block_size=1) as w,
+    ):
         for f in frames:
             w.append_data(np.ascontiguousarray(f))
 

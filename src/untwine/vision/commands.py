@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from untwine.errors import UntwineError
-from untwine.files import write_json_atomic
+from untwine.files import check_destination, write_json_atomic
 from untwine.vision.depth import CameraIntrinsics, DepthFrame
 from untwine.vision.draw import overlay, save_png
 from untwine.vision.fge import FGEConfig, detect_grasps
@@ -97,6 +97,9 @@ def detect(frame: DepthFrame, method: str, top: int) -> tuple[list[Grasp], dict,
 def run_detect(args: argparse.Namespace) -> int:
     if args.top < 1:
         raise UntwineError("--top must be at least 1")
+    for out in (args.json_out, args.overlay):
+        if out:
+            check_destination(out)
     intr = None
     if args.intrinsics:
         w, h = _image_size(args.image)
