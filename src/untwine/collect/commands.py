@@ -202,7 +202,14 @@ def run_check(args: argparse.Namespace) -> int:
 
 def run_show(args: argparse.Namespace) -> int:
     from untwine.collect.dataset import draw_sample, load_sample, sample_index
+    from untwine.files import check_destination
 
+    if not args.dir.is_dir():
+        raise UntwineError(f"{args.dir}: no such dataset folder")
+    out = args.out or (args.dir / f"sample-{args.index}.png")
+    if out.is_dir():
+        out = out / f"sample-{args.index}.png"
+    check_destination(out)
     items = sample_index(args.dir)
     if args.kind != "any":
         items = [it for it in items if it[1] == args.kind]
@@ -214,7 +221,6 @@ def run_show(args: argparse.Namespace) -> int:
         raise UntwineError(f"--index must be in 0..{len(items) - 1}, got {args.index}")
     path, kind, i = items[args.index]
     sample = load_sample(path, kind, i)
-    out = args.out or (args.dir / f"sample-{args.index}.png")
     draw_sample(sample, out)
     Console().print(
         f"{sample['label']} sample from {path.name} (attempt {sample['attempt']}): {out}"

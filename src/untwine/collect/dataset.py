@@ -36,7 +36,7 @@ import numpy as np
 from untwine.collect.episode import CollectSpec
 from untwine.episode import MAX_IDLE, bin_seed
 from untwine.errors import UntwineError
-from untwine.files import jsonable, write_json_atomic
+from untwine.files import atomic_write, jsonable, write_json_atomic
 from untwine.learn.samples import (
     FORMAT,
     LABELS,
@@ -342,11 +342,16 @@ def check_dataset(out: Path) -> CheckReport:
     out = Path(out)
     rep = CheckReport()
     doc = read_manifest(out)
-    config = doc.get("config", {})
-    size = config.get("size")
-    specs = {CollectSpec(**dict(s, out=str(out))).shard: s for s in config.get("specs", [])}
+    try:
+        config = doc.get("config", {})
+        size = config.get("size")
+        specs = {CollectSpec(**dict(s, out=str(out))).shard: s for s in config.get("specs", [])}
+        listed = {e["shard"]: e for e in doc.get("episodes", []) if e.get("shard")}
+        if size is not None and not isinstance(size, int):
+            raise TypeError(f"size {size!r}")
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise UntwineError(f"{out / MANIFEST}: not an untwine dataset manifest ({exc})") from None
     rep.planned = len(specs)
-    listed = {e["shard"]: e for e in doc.get("episodes", []) if e.get("shard")}
     seen_keys: set[str] = set()
     for p in shard_files(out):
         try:
@@ -399,13 +404,26 @@ def sample_index(out: Path) -> list[tuple[Path, str, int]]:
     items: list[tuple[Path, str, int]] = []
     for p in shard_files(out):
         meta = read_meta(p)
-        c = meta["counts"]
+        c = meta.get("counts") if isinstance(meta, dict) else None
+        if not isinstance(c, dict) or not all(isinstance(c.get(k), int) for k in LABELS):
+            raise UntwineError(
+                f"{p}: damaged shard metadata; `untwine data check {out}` lists them"
+            )
         items += [(p, "pick", i) for i in range(c["pick"] + c["sep"])]
         items += [(p, "pull", i) for i in range(c["pull"])]
     return items
 
 
 def load_sample(path: Path, kind: str, i: int) -> dict[str, Any]:
+    try:
+        return _load_sample(path, kind, i)
+    except (OSError, ValueError, KeyError, IndexError, EOFError, zipfile.BadZipFile, zlib.error):
+        raise UntwineError(
+            f"{path}: damaged shard; `untwine data check {path.parent}` lists them"
+        ) from None
+
+
+def _load_sample(path: Path, kind: str, i: int) -> dict[str, Any]:
     with np.load(path, allow_pickle=False) as z:
         if kind == "pick":
             scene = z[SCENE_KEY][i] if SCENE_KEY in z.files else None
@@ -485,7 +503,9 @@ def draw_sample(sample: dict[str, Any], path: Path) -> Path:
     )
     fig.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
+    try:
+        with atomic_write(path) as tmp:  # exactly this name: the format is PNG whatever it is
+            fig.savefig(tmp, dpi=80, format="png")
+    finally:
+        plt.close(fig)
     return path

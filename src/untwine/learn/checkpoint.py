@@ -80,11 +80,23 @@ def read_checkpoint(path: Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]
     return tensors, meta
 
 
-def load_network(path: Path, device: str = "cpu") -> tuple[torch.nn.Module, dict[str, Any]]:
-    """A network in eval mode from a checkpoint, and the checkpoint's metadata."""
+def load_network(
+    path: Path, device: str = "cpu", kind: str | None = None
+) -> tuple[torch.nn.Module, dict[str, Any]]:
+    """A network in eval mode from a checkpoint, and the checkpoint's metadata.
+
+    ``kind`` ("picknet" or "pullnet"): the network the caller needs; weights of
+    the other kind fail here, with one line, instead of inside a policy later.
+    """
     tensors, meta = read_checkpoint(path)
-    model = make_network(meta["kind"], meta["backbone"], int(meta["stages"]))
-    weights = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
-    model.load_state_dict(weights)
+    if kind is not None and meta["kind"] != kind:
+        raise UntwineError(f"{path}: holds {meta['kind']} weights, not {kind} weights")
+    try:
+        model = make_network(meta["kind"], meta["backbone"], int(meta["stages"]))
+        weights = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
+        model.load_state_dict(weights)
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise UntwineError(f"{path}: weights do not fit the network they name ({first})") from None
     model.to(pick_device(device)).eval()
     return model, meta

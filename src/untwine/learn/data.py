@@ -11,6 +11,8 @@ PullMap. The split into training and validation is by shard
 
 from __future__ import annotations
 
+import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -90,9 +92,10 @@ def load_arrays(
                 f"{path}: collected before scene labels existed; train on it with "
                 "--labels outcome, or collect again"
             ) from None
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
             raise UntwineError(
-                f"{path}: unreadable shard ({exc}); run `untwine data check`"
+                f"{path}: unreadable shard ({exc}); `untwine data check {path.parent}` lists "
+                "the damaged ones"
             ) from None
         if kind == "picknet" and len(depth):
             keep = lab.reshape(len(lab), -1).any(axis=1)

@@ -39,7 +39,7 @@ class PickNetModel:
     """A loaded PickNet: ``maps(hmap) -> (pick_map, sep_map)`` on the height map's pixels."""
 
     def __init__(self, path: str | Path, device: str = "cpu") -> None:
-        self.net, self.meta = load_network(Path(path), device)
+        self.net, self.meta = load_network(Path(path), device, kind="picknet")
         self.size = int(self.meta["size"])
         self.device = next(self.net.parameters()).device
 
@@ -75,7 +75,7 @@ class PullNetModel:
     """A loaded PullNet: the best (pixel, direction) over eight rotations of the input."""
 
     def __init__(self, path: str | Path, device: str = "cpu") -> None:
-        self.net, self.meta = load_network(Path(path), device)
+        self.net, self.meta = load_network(Path(path), device, kind="pullnet")
         self.size = int(self.meta["size"])
         self.device = next(self.net.parameters()).device
 

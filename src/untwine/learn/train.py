@@ -19,6 +19,7 @@ from torch.utils.data import DataLoader
 
 from untwine.console import progress_bar
 from untwine.errors import UntwineError
+from untwine.files import atomic_write, check_folder
 from untwine.learn.augment import Augment
 from untwine.learn.checkpoint import read_checkpoint, restore_optimizer, save_checkpoint
 from untwine.learn.data import SampleSet, limit_episodes, load_arrays, split
@@ -141,6 +142,13 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
         raise UntwineError(f"--size must be a multiple of 32, at least 32; got {cfg.size}")
     if cfg.schedule not in SCHEDULES:
         raise UntwineError(f"unknown --schedule {cfg.schedule!r}; known: {', '.join(SCHEDULES)}")
+    if not (math.isfinite(cfg.lr) and 0 < cfg.lr <= 1):
+        raise UntwineError(f"--lr must be a learning rate in (0, 1], got {cfg.lr}")
+    if cfg.seed < 0:
+        raise UntwineError(f"--seed must be a non-negative integer, got {cfg.seed}")
+    out = check_folder(cfg.out)
+    last_path, best_path = out / "last.safetensors", out / f"{cfg.kind}.safetensors"
+    resumed = _resumable(last_path, cfg) if resume else None
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     device = pick_device(cfg.device)
@@ -166,13 +174,11 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
     val_loader = DataLoader(val_set, batch_size=cfg.batch)
     model = make_network(cfg.kind, cfg.backbone, cfg.stages).to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    last_path, best_path = out / "last.safetensors", out / f"{cfg.kind}.safetensors"
     history: list[dict[str, float]] = []
     start = 0
-    if resume and last_path.exists():
-        tensors, meta = read_checkpoint(last_path)
+    if resumed is not None:
+        tensors, meta = resumed
         model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
         restore_optimizer(opt, tensors, meta["optimizer"])
         history = meta.get("history", [])
@@ -194,6 +200,11 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
                     group["lr"] = lr
                 x, y = x.to(device), y.to(device)
                 loss = loss_fn(cfg.kind, model(x), y)
+                if not torch.isfinite(loss):
+                    raise UntwineError(
+                        f"the training loss became {float(loss)} in epoch {epoch + 1} (step "
+                        f"{i + 1}): lower --lr ({cfg.lr:g}); this epoch's weights are not saved"
+                    )
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
@@ -242,6 +253,22 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
         "samples": counts,
         "wall_s": wall,
     }
+
+
+def _resumable(path: Path, cfg: TrainConfig) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """The checkpoint ``--resume`` continues: it exists and is of the same network."""
+    if not path.exists():
+        raise UntwineError(f"--resume: no checkpoint {path} to continue (drop --resume to start)")
+    tensors, meta = read_checkpoint(path)
+    for key in ("kind", "backbone", "stages", "size"):
+        if meta.get(key) != getattr(cfg, key):
+            raise UntwineError(
+                f"--resume: {path} is a {key} {meta.get(key)!r} network, this run asks for "
+                f"{getattr(cfg, key)!r}"
+            )
+    if "optimizer" not in meta:
+        raise UntwineError(f"--resume: {path} holds no optimizer state")
+    return tensors, meta
 
 
 def write_model_card(
@@ -320,7 +347,8 @@ def write_model_card(
         + f"{rows}\n"
     )
     path = weights.with_suffix(".md")
-    path.write_text(text)
+    with atomic_write(path) as tmp:
+        tmp.write_text(text)
     return path
 
 

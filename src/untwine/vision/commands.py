@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 
@@ -15,7 +16,7 @@ from untwine.vision.depth import CameraIntrinsics, DepthFrame
 from untwine.vision.draw import overlay, save_png
 from untwine.vision.fge import FGEConfig, detect_grasps
 from untwine.vision.grasp import Grasp
-from untwine.vision.io import load_depth
+from untwine.vision.io import image_size, load_depth
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -57,23 +58,9 @@ def parse_intrinsics(text: str, width: int, height: int) -> CameraIntrinsics:
         fx, fy, cx, cy = (float(x) for x in text.split(","))
     except ValueError:
         raise UntwineError(f"--intrinsics wants FX,FY,CX,CY in pixels, got {text!r}") from None
+    if not all(math.isfinite(v) for v in (fx, fy, cx, cy)) or fx <= 0 or fy <= 0:
+        raise UntwineError(f"--intrinsics wants finite FX,FY > 0 and CX,CY, got {text!r}")
     return CameraIntrinsics(fx, fy, cx, cy, width, height)
-
-
-def _image_size(path: str) -> tuple[int, int]:
-    from PIL import Image
-
-    try:
-        with Image.open(path) as im:
-            return im.size
-    except OSError:
-        import numpy as np
-
-        try:
-            a = np.load(path, allow_pickle=False, mmap_mode="r")
-        except (OSError, ValueError) as exc:
-            raise UntwineError(f"{path}: not a readable image ({exc})") from None
-        return int(a.shape[1]), int(a.shape[0])
 
 
 def detect(frame: DepthFrame, method: str, top: int) -> tuple[list[Grasp], dict, object]:
@@ -102,7 +89,7 @@ def run_detect(args: argparse.Namespace) -> int:
             check_destination(out)
     intr = None
     if args.intrinsics:
-        w, h = _image_size(args.image)
+        w, h = image_size(args.image)
         intr = parse_intrinsics(args.intrinsics, w, h)
     t0 = time.perf_counter()
     frame = load_depth(

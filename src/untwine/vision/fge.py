@@ -239,6 +239,32 @@ class _PixelGripper:
 
 
 # ------------------------------------------------------------- preparation
+MAX_RESAMPLE = 64
+"""At most this many image pixels per working-grid pixel along a side (the resampling
+kernel): a finer pixel size is no depth camera's, and would take minutes or all memory."""
+MIN_CELLS = 8
+"""The working grid must have at least this many cells along each side: fewer cannot hold
+a gripper's footprint (a pixel size that small is most likely a wrong unit)."""
+
+
+def _check_grid(hmap: DepthFrame, work: float | None) -> None:
+    if work is None:
+        return
+    ps = float(hmap.pixel_size or 0.0)
+    if ps * MAX_RESAMPLE < work:
+        raise UntwineError(
+            f"pixel size {ps:g} m is too fine: FGE works on a {work * 1e3:g} mm grid and "
+            f"resamples at most {MAX_RESAMPLE} pixels into one (at least {work / MAX_RESAMPLE:g} m)"
+        )
+    cells = min(hmap.width, hmap.height) * ps / work
+    if cells < MIN_CELLS:
+        raise UntwineError(
+            f"the image spans only {hmap.width * ps * 1e3:.3g} x {hmap.height * ps * 1e3:.3g} mm "
+            f"at {ps:g} m per pixel: fewer than {MIN_CELLS} cells of FGE's {work * 1e3:g} mm "
+            "grid (is the pixel size in metres?)"
+        )
+
+
 def _prepare(
     hmap: DepthFrame, config: FGEConfig, mask: np.ndarray | None
 ) -> tuple[np.ndarray, float, float, np.ndarray | None]:
@@ -253,6 +279,7 @@ def _prepare(
             raise UntwineError(f"grasp mask has shape {mask.shape}, the image {hmap.shape}")
     scale = 1.0
     frame = hmap
+    _check_grid(hmap, config.work_pixel_size)
     if config.work_pixel_size is not None and hmap.pixel_size < 0.75 * config.work_pixel_size:
         scale = hmap.pixel_size / config.work_pixel_size
         w = max(int(round(hmap.width * scale)), 1)

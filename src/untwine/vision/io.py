@@ -17,7 +17,10 @@ file                   becomes
 
 from __future__ import annotations
 
+import warnings
 import zipfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -49,12 +52,7 @@ def load_depth(
     path = Path(path)
     _check_scale("pixel size", pixel_size)
     _check_scale("height range", height_range)
-    if not path.exists():
-        raise UntwineError(f"{path}: no such file")
-    if path.is_dir():
-        raise UntwineError(f"{path}: is a directory, not an image")
-    if path.stat().st_size == 0:
-        raise UntwineError(f"{path}: file is empty")
+    _check_file(path)
     suffix = path.suffix.lower()
     if suffix == ".npz":
         frame = _load_npz(path, pixel_size, intrinsics)
@@ -93,12 +91,22 @@ def _load_npz(
     if "height" in arrays:
         ps = pixel_size
         if ps is None and "pixel_size" in arrays:
-            ps = float(np.asarray(arrays["pixel_size"]).reshape(-1)[0])
+            ps = _scalar(arrays["pixel_size"], path, "pixel_size")
+            _check_scale(f"{path}: pixel_size", ps)
         return _from_metres(_numeric(arrays["height"], path), path, ps, None, kind="height")
     raise UntwineError(
         f"{path}: .npz needs a 'depth' (with 'K') or a 'height' array, "
         f"found {sorted(arrays) or 'nothing'}"
     )
+
+
+def _scalar(a: np.ndarray, path: Path, key: str) -> float:
+    a = np.asarray(a)
+    if a.size != 1 or a.dtype.kind not in "fiu":
+        raise UntwineError(
+            f"{path}: '{key}' must be one number (metres), got {a.dtype} of shape {a.shape}"
+        )
+    return float(a.reshape(-1)[0])
 
 
 def _numeric(a: np.ndarray, path: Path) -> np.ndarray:
@@ -157,21 +165,75 @@ def _plausible(a: np.ndarray, path: Path, what: str) -> None:
         )
 
 
+@contextmanager
+def open_image(path: str | Path) -> Iterator[Image.Image]:
+    """PIL's lazy image, with its size checked against :data:`MAX_SIDE` before any pixel is
+    decoded; every failure (PIL's decompression-bomb warning included) is one line."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            im = Image.open(path)
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning):
+        raise UntwineError(f"{path}: image exceeds the {MAX_SIDE} px limit per side") from None
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
+        raise UntwineError(f"{path}: not a readable image ({exc})") from None
+    with im:
+        w, h = im.size
+        if w > MAX_SIDE or h > MAX_SIDE:
+            raise UntwineError(
+                f"{path}: image of {w}x{h} px exceeds the {MAX_SIDE} px limit per side"
+            )
+        yield im
+
+
+def image_size(path: str | Path) -> tuple[int, int]:
+    """(width, height) in pixels of a depth image file, read without loading its pixels
+    where the format allows (an ``.npz`` gives its ``depth`` array's)."""
+    path = Path(path)
+    _check_file(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".npz", ".npy"):
+        with open_image(path) as im:
+            return im.size
+    try:
+        if suffix == ".npz":
+            with np.load(path, allow_pickle=False) as z:
+                if "depth" not in z.files:
+                    raise UntwineError(f"{path}: --intrinsics needs a 'depth' array in the .npz")
+                shape = z["depth"].shape
+        else:
+            shape = np.load(path, allow_pickle=False, mmap_mode="r").shape
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        raise UntwineError(f"{path}: not a readable {suffix} array ({exc})") from None
+    if len(shape) not in (2, 3) or (len(shape) == 3 and shape[-1] != 1):
+        raise UntwineError(f"{path}: depth must be a 2-D array, got shape {shape}")
+    return int(shape[1]), int(shape[0])
+
+
+def _check_file(path: Path) -> None:
+    if not path.exists():
+        raise UntwineError(f"{path}: no such file")
+    if path.is_dir():
+        raise UntwineError(f"{path}: is a directory, not an image")
+    if not path.is_file():
+        raise UntwineError(f"{path}: not a regular file")
+    if path.stat().st_size == 0:
+        raise UntwineError(f"{path}: file is empty")
+
+
 def _load_image(
     path: Path,
     pixel_size: float | None,
     height_range: float | None,
     intrinsics: CameraIntrinsics | None,
 ) -> DepthFrame:
-    try:
-        with Image.open(path) as im:
+    with open_image(path) as im:
+        try:
             im.load()
             mode = im.mode
             arr = np.asarray(im)
-    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
-        raise UntwineError(f"{path}: not a readable image ({exc})") from None
-    except Image.DecompressionBombError:
-        raise UntwineError(f"{path}: image exceeds the {MAX_SIDE} px limit per side") from None
+        except (OSError, ValueError, SyntaxError) as exc:
+            raise UntwineError(f"{path}: not a readable image ({exc})") from None
     if arr.ndim == 3:
         if arr.shape[2] == 4:
             arr = arr[..., :3]
