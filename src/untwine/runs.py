@@ -40,6 +40,8 @@ class RunOptions:
     progress: bool = True
 
     def __post_init__(self) -> None:
+        if self.seed < 0:
+            raise UntwineError(f"--seed must be a non-negative integer, got {self.seed}")
         if self.workers < 1:
             raise UntwineError(f"--workers must be at least 1, got {self.workers}")
         if self.backend not in BACKENDS:
@@ -47,12 +49,17 @@ class RunOptions:
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> RunOptions:
-        return cls(
+        """The options of a command line; a Ray address that does not answer fails here,
+        before any work or progress display."""
+        options = cls(
             seed=args.seed,
             workers=args.workers,
             backend=args.backend,
             ray_address=args.ray_address,
         )
+        if options.backend == "ray":
+            _probe(options.ray_address)
+        return options
 
 
 def add_run_arguments(p: argparse.ArgumentParser, seed: bool = True) -> None:
@@ -197,8 +204,7 @@ def _execute_ray(
         import ray
     except ImportError:
         raise UntwineError("the ray backend needs Ray: pip install 'untwine[ray]'") from None
-    if address and address != "auto" and not address.startswith("ray://"):
-        _probe(address)
+    _probe(address)
     started = False
     if not ray.is_initialized():
         try:
@@ -227,8 +233,12 @@ def _execute_ray(
             ray.shutdown()
 
 
-def _probe(address: str, timeout_s: float = 5.0) -> None:
-    """A Ray head ``host:port`` answers within ``timeout_s`` (Ray itself retries for minutes)."""
+def _probe(address: str | None, timeout_s: float = 5.0) -> None:
+    """A Ray head ``host:port`` answers within ``timeout_s`` (Ray itself retries for minutes).
+    No address (start a local Ray), ``auto`` and ``ray://`` client addresses are Ray's to
+    check."""
+    if not address or address == "auto" or address.startswith("ray://"):
+        return
     host, _, port = address.rpartition(":")
     try:
         number = int(port)

@@ -138,9 +138,22 @@ def check_log_destination(out: Path, run: Any, force: bool = False) -> None:
         )
 
 
+def _check_counts(args: argparse.Namespace, parts: int | None = None) -> None:
+    """``--repeats``, ``--episodes``, ``--seed`` (and ``--parts``) of the speed benchmarks."""
+    if args.repeats < 1:
+        raise UntwineError(f"--repeats must be at least 1, got {args.repeats}")
+    if args.episodes < 1:
+        raise UntwineError(f"--episodes must be at least 1, got {args.episodes}")
+    if args.seed < 0:
+        raise UntwineError(f"--seed must be a non-negative integer, got {args.seed}")
+    if parts is not None and not 1 <= parts <= 200:
+        raise UntwineError(f"--parts must be in 1..200, got {parts}")
+
+
 def _bench_perception(args: argparse.Namespace) -> int:
     from untwine.bench.perception import bench_perception
 
+    _check_counts(args)
     rows = bench_perception(args.images, args.pixel_size, args.height_range, args.repeats)
     table = Table(title="perception, one core (median ms per image)")
     for col in ("image", "size", "FGE (ms)", "emap (ms)", "grasps"):
@@ -167,12 +180,12 @@ def _bench_decide(args: argparse.Namespace) -> int:
     policies = args.policy or ["fge", "emap", "picknet", "pd", "pdp"]
     from untwine.sim.parts import resolve_shapes
 
+    parts = 20 if args.parts is None else args.parts
+    _check_counts(args, parts)
     shapes = resolve_shapes(args.shapes or "u_bolt,s_hook,c_ring")
-    rows = bench_decisions(
-        policies, shapes, args.episodes, args.parts or 20, args.repeats, args.seed
-    )
+    rows = bench_decisions(policies, shapes, args.episodes, parts, args.repeats, args.seed)
     table = Table(
-        title=f"decision time per attempt, one core ({args.parts or 20} parts, "
+        title=f"decision time per attempt, one core ({parts} parts, "
         f"{args.episodes} bin(s) per shape: {', '.join(shapes)})"
     )
     for col in ("policy", "median (ms)", "slowest (ms)", "decisions"):

@@ -7,6 +7,8 @@ from pathlib import Path
 
 from rich.console import Console
 
+from untwine.errors import UntwineError
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -61,7 +63,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from untwine.learn.train import TrainConfig, epoch_rank, train
+    from untwine.files import check_folder
+    from untwine.learn.config import TrainConfig
 
     cfg = TrainConfig(
         kind=args.kind,
@@ -80,6 +83,20 @@ def run_train(args: argparse.Namespace) -> int:
         limit=args.limit,
         labels=args.labels,
     )
+    cfg.check()  # before torch loads (seconds): bad settings fail at once
+    check_folder(cfg.out)
+    if args.resume and not (Path(cfg.out) / "last.safetensors").exists():
+        raise UntwineError(
+            f"--resume: no checkpoint {Path(cfg.out) / 'last.safetensors'} to continue "
+            "(drop --resume to start)"
+        )
+    for folder in args.data:
+        if not Path(folder).is_dir():
+            raise UntwineError(
+                f"{folder}: no such dataset folder (make one with `untwine collect`)"
+            )
+    from untwine.learn.train import epoch_rank, train
+
     result = train(cfg, resume=args.resume)
     console = Console()
     h = result["history"]

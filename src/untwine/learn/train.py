@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -22,39 +22,10 @@ from untwine.errors import UntwineError
 from untwine.files import atomic_write, check_folder
 from untwine.learn.augment import Augment
 from untwine.learn.checkpoint import read_checkpoint, restore_optimizer, save_checkpoint
+from untwine.learn.config import TrainConfig
 from untwine.learn.data import SampleSet, limit_episodes, load_arrays, split
 from untwine.learn.nets import make_network, pick_device
 from untwine.learn.samples import read_manifest, shard_files
-
-
-@dataclass
-class TrainConfig:
-    kind: str = "picknet"
-    data: str = "data"
-    out: str = "runs/picknet"
-    epochs: int = 10
-    batch: int = 8
-    lr: float = 1e-3
-    weight_decay: float = 1e-4
-    backbone: str = "resnet18"
-    stages: int = 3
-    size: int = 128
-    device: str = "auto"
-    val_fraction: float = 0.15
-    seed: int = 0
-    augment: bool = True
-    limit: int | None = None
-    """Train on at most this many samples, whole episodes, validating on the same samples as
-    without a limit (for data-size studies)."""
-    labels: str = "scene"
-    """PickNet labels: ``scene`` (dense supervisor maps) or ``outcome`` (thesis)."""
-    threads: int | None = None
-    schedule: str = "cosine"
-    """Learning rate over the run: ``cosine`` (from ``lr`` down to 5% of it at the last step
-    of ``epochs``) or ``constant``."""
-
-
-SCHEDULES = ("cosine", "constant")
 
 
 def learning_rate(cfg: TrainConfig, step: int, total: int) -> float:
@@ -134,18 +105,7 @@ def evaluate(
 
 def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) -> dict[str, Any]:
     """Train one network; returns the history and the paths written."""
-    if cfg.kind not in ("picknet", "pullnet"):
-        raise UntwineError(f"unknown network {cfg.kind!r}; known: picknet, pullnet")
-    if cfg.epochs < 1 or cfg.batch < 1:
-        raise UntwineError("--epochs and --batch must be at least 1")
-    if cfg.size < 32 or cfg.size % 32:
-        raise UntwineError(f"--size must be a multiple of 32, at least 32; got {cfg.size}")
-    if cfg.schedule not in SCHEDULES:
-        raise UntwineError(f"unknown --schedule {cfg.schedule!r}; known: {', '.join(SCHEDULES)}")
-    if not (math.isfinite(cfg.lr) and 0 < cfg.lr <= 1):
-        raise UntwineError(f"--lr must be a learning rate in (0, 1], got {cfg.lr}")
-    if cfg.seed < 0:
-        raise UntwineError(f"--seed must be a non-negative integer, got {cfg.seed}")
+    cfg.check()
     out = check_folder(cfg.out)
     last_path, best_path = out / "last.safetensors", out / f"{cfg.kind}.safetensors"
     resumed = _resumable(last_path, cfg) if resume else None

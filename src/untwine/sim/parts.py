@@ -313,14 +313,22 @@ def get_shape(name: str) -> PartShape:
     return _CACHE[name]
 
 
+MAX_PART_FILE = 1 << 20
+"""Bytes of a part file at most (a skeleton of MAX_POINTS points takes a few kB)."""
+
+
 def load_part_json(path: str | Path) -> PartShape:
     p = Path(path)
     if not p.is_file():
         raise UntwineError(f"part file {str(p)!r} not found")
     try:
+        if p.stat().st_size > MAX_PART_FILE:
+            raise UntwineError(f"part file {str(p)!r} is larger than {MAX_PART_FILE >> 20} MiB")
         d = json.loads(p.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise UntwineError(f"part file {str(p)!r} is not valid JSON: {exc}") from None
+    except RecursionError:
+        raise UntwineError(f"part file {str(p)!r} is nested too deeply to be a part") from None
     return part_from_dict(d, source=str(p))
 
 

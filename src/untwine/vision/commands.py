@@ -13,8 +13,6 @@ from rich.table import Table
 from untwine.errors import UntwineError
 from untwine.files import check_destination, write_json_atomic
 from untwine.vision.depth import CameraIntrinsics, DepthFrame
-from untwine.vision.draw import overlay, save_png
-from untwine.vision.fge import FGEConfig, detect_grasps
 from untwine.vision.grasp import Grasp
 from untwine.vision.io import image_size, load_depth
 
@@ -65,6 +63,8 @@ def parse_intrinsics(text: str, width: int, height: int) -> CameraIntrinsics:
 
 def detect(frame: DepthFrame, method: str, top: int) -> tuple[list[Grasp], dict, object]:
     """Run one detector: (grasps, timings in ms, the map to show beside the picture)."""
+    from untwine.vision.fge import FGEConfig, detect_grasps  # scipy: after the input checks
+
     t0 = time.perf_counter()
     config = FGEConfig(top_k=max(top, 1))
     side = None
@@ -130,6 +130,8 @@ def run_detect(args: argparse.Namespace) -> int:
         write_json_atomic(args.json_out, doc, indent=2)
         console.print(f"grasps written to {args.json_out}")
     if args.overlay:
+        from untwine.vision.draw import overlay, save_png
+
         pic = overlay(hm, grasps, side_map=side, title=f"{args.method}: {len(grasps)} grasps")
         save_png(pic, args.overlay)
         console.print(f"overlay written to {args.overlay}")
