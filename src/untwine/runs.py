@@ -178,20 +178,26 @@ def _execute_pool(
                 try:
                     result = f.result()
                 except BrokenProcessPool:
-                    pool.shutdown(wait=False, cancel_futures=True)
+                    _stop(pool)
                     raise UntwineError(
                         "a worker process crashed (killed, or a fault in native code); the "
                         "finished episodes are kept: run again with --resume"
                     ) from None
                 finish(result)
     except KeyboardInterrupt:
-        for f in pending:
-            f.cancel()
-        pool.shutdown(wait=False, cancel_futures=True)
-        for p in list(getattr(pool, "_processes", {}).values()):
-            p.terminate()
+        _stop(pool)
         raise
     pool.shutdown(wait=True)
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Cancel what is queued and end the workers now (their episodes in flight are lost)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())  # gone after shutdown
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        p.join(timeout=5)
 
 
 def _execute_ray(

@@ -242,6 +242,7 @@ def open_collection(
     """
     out = Path(out)
     notes: list[str] = []
+    rebuilt = False
     try:
         doc = read_manifest(out)
         config = doc["config"]
@@ -253,19 +254,24 @@ def open_collection(
             raise
         col, listed = replan(), {}
         notes.append(f"{exc}: rebuilt from the shards")
+        rebuilt = True
     except (KeyError, TypeError, AttributeError) as exc:
         raise UntwineError(f"{out / MANIFEST}: not an untwine dataset manifest ({exc})") from None
     by_shard = {s.shard: s for s in col.specs}
+    damaged: list[tuple[Path, str]] = []
     for p in shard_files(out):
         spec = by_shard.get(p.name)
+        if spec is None and rebuilt:
+            raise UntwineError(
+                f"{p}: not an episode of the plan of these settings; to rebuild the manifest, "
+                "give the first run's settings"
+            )
         if spec is None:
             continue  # not of this plan: `untwine data check` reports it, nothing touches it
         try:
             meta, counts = check_shard(p, col.config.get("size"))
         except UntwineError as exc:
-            aside = p.with_name(f"{p.name}.damaged-{time.strftime('%Y%m%d%H%M%S')}")
-            p.rename(aside)
-            notes.append(f"{exc}: moved to {aside.name}, the episode is redone")
+            damaged.append((p, str(exc)))
             continue
         planned = {k: v for k, v in spec.to_dict().items() if k != "out"}
         held = {k: v for k, v in (meta.get("spec") or planned).items() if k != "out"}
@@ -279,6 +285,14 @@ def open_collection(
         if e is None or e.get("shard") != p.name or e.get("counts") != counts:
             e = meta
         col.episodes[spec.key] = e
+    if rebuilt and not col.episodes:
+        raise UntwineError(
+            f"{out}: no valid shard to rebuild the manifest from (nothing shows the settings)"
+        )
+    for p, why in damaged:  # only once the whole folder fits the plan
+        aside = p.with_name(f"{p.name}.damaged-{time.strftime('%Y%m%d%H%M%S')}")
+        p.rename(aside)
+        notes.append(f"{why}: moved to {aside.name}, the episode is redone")
     return col, notes
 
 
