@@ -82,13 +82,14 @@ def interrupt(proc: subprocess.Popen, ready: object, sig: signal.Signals) -> str
     workers = descendants(proc.pid)
     assert len(workers) >= 2, workers  # the two workers (and multiprocessing's helpers)
     proc.send_signal(sig)
-    _, err = proc.communicate(timeout=60)
+    proc.wait(timeout=60)
     deadline = time.time() + 5.0
     while any(alive(p) for p in workers) and time.time() < deadline:
         time.sleep(0.1)
     left = [p for p in workers if alive(p)]
-    for p in left:  # do not leave them to the next test
+    for p in left:  # do not leave them to the next test (they hold the stderr pipe too)
         os.kill(p, signal.SIGKILL)
+    _, err = proc.communicate(timeout=30)
     assert not left, f"processes of the killed run still alive after 5 s: {left}"
     if sig == signal.SIGTERM:  # like Ctrl-C: finished work kept, the way on printed
         assert proc.returncode == 130, err
