@@ -342,7 +342,7 @@ def part_from_dict(d: object, source: str = "part") -> PartShape:
         pts = np.asarray(d["skeleton"], dtype=np.float64)
         radius = float(d["radius"])
         density = float(d.get("density", STEEL_DENSITY))
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise UntwineError(f"{source}: skeleton and radius must be numbers (metres)") from None
     name = str(d.get("name") or Path(source).stem)
     closed = d.get("closed", False)

@@ -119,7 +119,8 @@ def _numeric(a: np.ndarray, path: Path) -> np.ndarray:
         raise UntwineError(f"{path}: depth must be a 2-D array, got shape {a.shape}")
     if a.size == 0:
         raise UntwineError(f"{path}: depth array is empty")
-    return a.astype(np.float32)
+    with np.errstate(over="ignore", invalid="ignore"):  # beyond float32: inf, then invalid
+        return a.astype(np.float32)
 
 
 def _from_metres(
