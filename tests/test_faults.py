@@ -165,6 +165,12 @@ def test_damaged_shards_are_redone_and_a_lost_manifest_rebuilt(
     assert len(list(out.glob("*.damaged-*"))) == 2  # kept aside, not deleted
     rep = check_dataset(out)
     assert rep.ok and rep.shards == 4, rep.problems
+    # the repaired dataset draws: into a folder, or under exactly the name given
+    (tmp_path / "pics").mkdir()
+    finish("data", "show", str(out), "--out", str(tmp_path / "pics"))
+    finish("data", "show", str(out), "--out", str(tmp_path / "noext"))
+    assert (tmp_path / "pics" / "sample-0.png").stat().st_size > 1000
+    assert (tmp_path / "noext").read_bytes()[:4] == b"\x89PNG"
 
 
 # ------------------------------------------------------------------ bench
@@ -208,3 +214,7 @@ def test_killed_benchmark_leaves_no_worker_and_resumes_to_the_same_results(
     assert not kept["complete"]
     finish("bench", "--resume", str(log), "--workers", "2")
     assert bench_episodes(log) == benched
+    if sig == signal.SIGKILL:  # once: resuming a complete log shows it, rewrites nothing
+        text, stamp = log.read_text(), log.stat().st_mtime_ns
+        finish("bench", "--resume", str(log))
+        assert log.read_text() == text and log.stat().st_mtime_ns == stamp
