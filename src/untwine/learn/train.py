@@ -162,8 +162,9 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
                 loss = loss_fn(cfg.kind, model(x), y)
                 if not torch.isfinite(loss):
                     raise UntwineError(
-                        f"the training loss became {float(loss.detach())} in epoch {epoch + 1} (step "
-                        f"{i + 1}): lower --lr ({cfg.lr:g}); this epoch's weights are not saved"
+                        f"the training loss became {float(loss.detach())} in epoch "
+                        f"{epoch + 1} (step {i + 1}): lower --lr ({cfg.lr:g}); this epoch's "
+                        "weights are not saved"
                     )
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
