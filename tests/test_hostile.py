@@ -257,6 +257,8 @@ CASES: tuple[Case, ...] = (
         ("bench", "--task", "empty", "--backend", "ray", "--ray-address", "127.0.0.1:1"),
         "cannot reach",
     ),
+    Case("demo-out-file", ("demo", "--out", "afile"), "not a directory"),
+    Case("demo-parts", ("demo", "--out", "adir", "--parts", "0"), "--parts"),
     Case("perception-repeats", ("bench", "perception", "--repeats", "0"), "--repeats"),
     Case("decide-parts", ("bench", "decide", "--parts", "0"), "--parts"),
     Case("decide-seed", ("bench", "decide", "--seed", "-1"), "--seed"),

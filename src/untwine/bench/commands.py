@@ -113,13 +113,18 @@ def run_bench(args: argparse.Namespace) -> int:
     else:
         run = plan(BenchConfig.from_args(args), options)
         out = args.json_out
+    check_outputs(run, out, args.force)
+    return run_tasks(run, options, out)
+
+
+def check_outputs(run: Any, out: Path | None, force: bool = False) -> None:
+    """The log and the report folder of ``run`` can be written: checked before any work."""
     if out is not None:
-        check_log_destination(out, run, args.force)
+        check_log_destination(out, run, force)
     if run.config.get("report"):
         report = Path(run.config["report"])
         check_folder(report)
         check_folder(report / "pictures")
-    return run_tasks(run, options, out)
 
 
 def check_log_destination(out: Path, run: Any, force: bool = False) -> None:
@@ -369,4 +374,6 @@ def run_demo(args: argparse.Namespace) -> int:
         f"untwine demo: fge vs pdp, empty task, {args.parts} parts of u_bolt and "
         f"s_hook, {args.episodes} episode(s) each, physical gripper"
     )
-    return run_tasks(plan(cfg, options), options, args.out / "bench.json")
+    run = plan(cfg, options)
+    check_outputs(run, args.out / "bench.json")
+    return run_tasks(run, options, args.out / "bench.json")
