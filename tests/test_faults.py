@@ -35,6 +35,7 @@ def untwine(*argv: str, **kw: object) -> subprocess.Popen:
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
+        start_new_session=True,  # its own process group, as in a terminal
         **kw,  # type: ignore[arg-type]
     )
 
@@ -81,7 +82,10 @@ def interrupt(proc: subprocess.Popen, ready: object, sig: signal.Signals) -> str
         time.sleep(0.05)
     workers = descendants(proc.pid)
     assert len(workers) >= 2, workers  # the two workers (and multiprocessing's helpers)
-    proc.send_signal(sig)
+    if sig == signal.SIGINT:  # Ctrl-C in a terminal: the whole process group
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
     proc.wait(timeout=60)
     deadline = time.time() + 5.0
     while any(alive(p) for p in workers) and time.time() < deadline:
@@ -91,9 +95,9 @@ def interrupt(proc: subprocess.Popen, ready: object, sig: signal.Signals) -> str
         os.kill(p, signal.SIGKILL)
     _, err = proc.communicate(timeout=30)
     assert not left, f"processes of the killed run still alive after 5 s: {left}"
-    if sig == signal.SIGTERM:  # like Ctrl-C: finished work kept, the way on printed
+    if sig != signal.SIGKILL:  # finished work kept, the way on printed, no traceback
         assert proc.returncode == 130, err
-        assert "--resume" in err, err
+        assert "--resume" in err and "Traceback" not in err, err
     return err
 
 
@@ -118,7 +122,9 @@ def collected(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple]:
     return rows
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["term", "kill"])
+@pytest.mark.parametrize(
+    "sig", [signal.SIGTERM, signal.SIGKILL, signal.SIGINT], ids=["term", "kill", "ctrl-c"]
+)
 def test_killed_collection_leaves_no_worker_and_resumes_to_the_same_data(
     tmp_path: Path, collected: dict, sig: signal.Signals
 ) -> None:

@@ -126,6 +126,14 @@ def execute(
         _execute_pool(todo, options.workers, finish, fn)
 
 
+def _worker_setup(parent: int) -> None:
+    """Every worker process: Ctrl-C is the parent's to handle (a terminal sends SIGINT to
+    the whole process group; the parent then ends the workers), and it dies with the
+    parent."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    end_with_parent(parent)
+
+
 def end_with_parent(parent: int) -> None:
     """In a worker process: end it the moment the process ``parent`` dies.
 
@@ -165,7 +173,7 @@ def _execute_pool(
     pool = ProcessPoolExecutor(
         max_workers=workers,
         mp_context=ctx,
-        initializer=end_with_parent,
+        initializer=_worker_setup,
         initargs=(os.getpid(),),
     )
     pending: set[Future] = set()
