@@ -12,6 +12,12 @@ seeds its own cell and policy.
 from __future__ import annotations
 
 import argparse
+import os
+import signal
+import socket
+import sys
+import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -34,6 +40,8 @@ class RunOptions:
     progress: bool = True
 
     def __post_init__(self) -> None:
+        if self.seed < 0:
+            raise UntwineError(f"--seed must be a non-negative integer, got {self.seed}")
         if self.workers < 1:
             raise UntwineError(f"--workers must be at least 1, got {self.workers}")
         if self.backend not in BACKENDS:
@@ -41,12 +49,17 @@ class RunOptions:
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> RunOptions:
-        return cls(
+        """The options of a command line; a Ray address that does not answer fails here,
+        before any work or progress display."""
+        options = cls(
             seed=args.seed,
             workers=args.workers,
             backend=args.backend,
             ray_address=args.ray_address,
         )
+        if options.backend == "ray":
+            _probe(options.ray_address)
+        return options
 
 
 def add_run_arguments(p: argparse.ArgumentParser, seed: bool = True) -> None:
@@ -113,6 +126,41 @@ def execute(
         _execute_pool(todo, options.workers, finish, fn)
 
 
+def _worker_setup(parent: int) -> None:
+    """Every worker process: Ctrl-C is the parent's to handle (a terminal sends SIGINT to
+    the whole process group; the parent then ends the workers), and it dies with the
+    parent."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    end_with_parent(parent)
+
+
+def end_with_parent(parent: int) -> None:
+    """In a worker process: end it the moment the process ``parent`` dies.
+
+    A killed run (``kill -9``, a crash) must not leave workers behind that go
+    on computing for nobody. Linux sends the worker SIGKILL when its parent
+    ends (``PR_SET_PDEATHSIG``); elsewhere, and as a second line, a daemon
+    thread checks the parent's id twice a second.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="end-with-parent", daemon=True).start()
+
+
 def _execute_pool(
     todo: list[Any],
     workers: int,
@@ -122,7 +170,12 @@ def _execute_pool(
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")  # no inherited OpenGL or thread state
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=ctx,
+        initializer=_worker_setup,
+        initargs=(os.getpid(),),
+    )
     pending: set[Future] = set()
     try:
         for item in todo:
@@ -133,20 +186,26 @@ def _execute_pool(
                 try:
                     result = f.result()
                 except BrokenProcessPool:
-                    pool.shutdown(wait=False, cancel_futures=True)
+                    _stop(pool)
                     raise UntwineError(
                         "a worker process crashed (killed, or a fault in native code); the "
                         "finished episodes are kept: run again with --resume"
                     ) from None
                 finish(result)
     except KeyboardInterrupt:
-        for f in pending:
-            f.cancel()
-        pool.shutdown(wait=False, cancel_futures=True)
-        for p in list(getattr(pool, "_processes", {}).values()):
-            p.terminate()
+        _stop(pool)
         raise
     pool.shutdown(wait=True)
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Cancel what is queued and end the workers now (their episodes in flight are lost)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())  # gone after shutdown
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        p.join(timeout=5)
 
 
 def _execute_ray(
@@ -159,6 +218,7 @@ def _execute_ray(
         import ray
     except ImportError:
         raise UntwineError("the ray backend needs Ray: pip install 'untwine[ray]'") from None
+    _probe(address)
     started = False
     if not ray.is_initialized():
         try:
@@ -185,3 +245,23 @@ def _execute_ray(
     finally:
         if started:
             ray.shutdown()
+
+
+def _probe(address: str | None, timeout_s: float = 5.0) -> None:
+    """A Ray head ``host:port`` answers within ``timeout_s`` (Ray itself retries for minutes).
+    No address (start a local Ray), ``auto`` and ``ray://`` client addresses are Ray's to
+    check."""
+    if not address or address == "auto" or address.startswith("ray://"):
+        return
+    host, _, port = address.rpartition(":")
+    try:
+        number = int(port)
+    except ValueError:
+        raise UntwineError(f"--ray-address wants HOST:PORT, got {address!r}") from None
+    try:
+        socket.create_connection((host or "127.0.0.1", number), timeout=timeout_s).close()
+    except OSError as exc:
+        raise UntwineError(
+            f"cannot reach the Ray cluster at {address} within {timeout_s:g} s "
+            f"({exc.strerror or exc})"
+        ) from None

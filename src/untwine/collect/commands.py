@@ -85,8 +85,7 @@ def _progress_run(col: Any, options: RunOptions) -> int:
         )
 
         def done(result: dict) -> None:
-            if result.get("shard") is None:  # the shard could not be written: not finished
-                col.episodes.pop(result["key"], None)
+            col.accept(result)  # no shard (it could not be written): not finished
             col.write_manifest()
             progress.update(bar, advance=1, samples=col.totals()["samples"])
             if result.get("error"):
@@ -108,23 +107,20 @@ def _progress_run(col: Any, options: RunOptions) -> int:
 
 def run_collect(args: argparse.Namespace) -> int:
     from untwine.collect.dataset import open_collection, plan_collection, remove_temporaries
-    from untwine.learn.samples import MANIFEST
+    from untwine.files import check_folder
+    from untwine.learn.samples import MANIFEST, shard_files
     from untwine.sim.parts import resolve_shapes
 
     options = RunOptions.from_args(args)
     out: Path = args.out
-    if args.resume:
-        col = open_collection(out)
-        removed = remove_temporaries(out)
-        if removed:
-            Console(stderr=True).print(f"removed {removed} temporary file(s) of interrupted writes")
-    else:
-        if (out / MANIFEST).exists():
-            raise UntwineError(f"{out} already holds a dataset: add --resume or choose a new --out")
-        shapes = resolve_shapes(args.shapes)
-        col = plan_collection(
+    check_folder(out)
+
+    def new_plan() -> Any:
+        if args.seed < 0:
+            raise UntwineError(f"--seed must be a non-negative integer, got {args.seed}")
+        return plan_collection(
             out,
-            shapes,
+            resolve_shapes(args.shapes),
             args.parts,
             args.episodes,
             args.seed,
@@ -133,6 +129,26 @@ def run_collect(args: argparse.Namespace) -> int:
             args.max_attempts,
             supervisor=args.supervisor,
         )
+
+    if args.resume:
+        if not out.is_dir():
+            raise UntwineError(f"{out}: no such dataset folder to resume")
+        col, notes = open_collection(out, replan=new_plan)
+        err = Console(stderr=True)
+        for note in notes:
+            err.print(f"note: {note}")
+        removed = remove_temporaries(out)
+        if removed:
+            err.print(f"removed {removed} temporary file(s) of interrupted writes")
+    else:
+        if (out / MANIFEST).exists():
+            raise UntwineError(f"{out} already holds a dataset: add --resume or choose a new --out")
+        if shard_files(out):
+            raise UntwineError(
+                f"{out} holds shards but no {MANIFEST}: --resume with the first run's "
+                "settings rebuilds it, or choose a new --out"
+            )
+        col = new_plan()
         out.mkdir(parents=True, exist_ok=True)
     col.config["workers"] = options.workers
     col.config["backend"] = options.backend
@@ -186,7 +202,14 @@ def run_check(args: argparse.Namespace) -> int:
 
 def run_show(args: argparse.Namespace) -> int:
     from untwine.collect.dataset import draw_sample, load_sample, sample_index
+    from untwine.files import check_destination
 
+    if not args.dir.is_dir():
+        raise UntwineError(f"{args.dir}: no such dataset folder")
+    out = args.out or (args.dir / f"sample-{args.index}.png")
+    if out.is_dir():
+        out = out / f"sample-{args.index}.png"
+    check_destination(out)
     items = sample_index(args.dir)
     if args.kind != "any":
         items = [it for it in items if it[1] == args.kind]
@@ -198,7 +221,6 @@ def run_show(args: argparse.Namespace) -> int:
         raise UntwineError(f"--index must be in 0..{len(items) - 1}, got {args.index}")
     path, kind, i = items[args.index]
     sample = load_sample(path, kind, i)
-    out = args.out or (args.dir / f"sample-{args.index}.png")
     draw_sample(sample, out)
     Console().print(
         f"{sample['label']} sample from {path.name} (attempt {sample['attempt']}): {out}"

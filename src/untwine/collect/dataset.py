@@ -4,22 +4,29 @@ Layout of a dataset folder::
 
     manifest.json              config, code version, one entry per finished episode, totals
     <shape>-<episode>.npz      one shard per episode (arrays: untwine.learn.samples)
-    .<name>.tmp-<pid>          a shard being written (never read; removed on resume)
+    .<name>.tmp-<pid>...       a shard being written or staged (never read; removed on resume)
+    <name>.damaged-<time>      a damaged shard that resume moved aside (and redid)
 
-The shards are the truth: a shard exists under its final name only once it is
-complete, so a collector killed at any instant (even ``kill -9``) leaves at
-worst a hidden temporary file and a manifest one episode behind. ``resume``
-rebuilds the manifest from the shards, deletes temporary files and runs the
-episodes that have no shard, so no episode is done twice or skipped.
+The shards are the truth. A worker writes its episode's shard under a hidden
+staged name; the run's parent process renames it into place when it records
+the episode and then rewrites the manifest, so a shard exists under its final
+name only once it is complete, and a worker of a dead run (orphaned, killed)
+never adds one. ``resume`` verifies every shard, moves damaged ones aside,
+rebuilds the manifest's episodes from the shards (the whole manifest when it
+was lost, from the first run's settings), deletes temporary files and runs
+the episodes that have no valid shard, so no episode is done twice or skipped.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import subprocess
 import time
 import zipfile
+import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,13 +36,14 @@ import numpy as np
 from untwine.collect.episode import CollectSpec
 from untwine.episode import MAX_IDLE, bin_seed
 from untwine.errors import UntwineError
-from untwine.files import jsonable, write_json_atomic
+from untwine.files import atomic_write, jsonable, write_json_atomic
 from untwine.learn.samples import (
     FORMAT,
     LABELS,
     MANIFEST,
     SCENE_KEY,
     VERSION,
+    ManifestUnreadable,
     check_arrays,
     read_manifest,
     shard_files,
@@ -124,6 +132,22 @@ class Collection:
     def write_manifest(self) -> None:
         write_json_atomic(self.out / MANIFEST, self.manifest())
 
+    def accept(self, result: dict[str, Any]) -> bool:
+        """Move a finished episode's staged shard under its final name (only this process,
+        the run's parent, does: a worker of a dead run never adds a shard). False when
+        the episode has no shard."""
+        staged = result.pop("staged", None)
+        if staged is None or result.get("shard") is None:
+            self.episodes.pop(result["key"], None)
+            return False
+        try:
+            os.replace(self.out / staged, self.out / result["shard"])
+        except OSError as exc:
+            self.episodes.pop(result["key"], None)
+            result["error"] = f"cannot store the shard: {exc}"
+            return False
+        return True
+
 
 def plan_collection(
     out: Path,
@@ -195,39 +219,81 @@ def _supervisor_config() -> dict[str, Any]:
 
 
 def read_meta(path: Path) -> dict[str, Any]:
-    with np.load(path, allow_pickle=False) as z:
-        return json.loads(str(z["meta"][()]))
-
-
-def open_collection(out: Path) -> Collection:
-    """A dataset to resume: its manifest's config, episodes rebuilt from the shards."""
-    out = Path(out)
-    path = out / MANIFEST
+    """The JSON metadata of a shard; a one-line error naming the shard when it is damaged."""
     try:
-        doc = json.loads(path.read_text())
-        if doc.get("format") != FORMAT:
-            raise KeyError("format")
+        with np.load(path, allow_pickle=False) as z:
+            return json.loads(str(z["meta"][()]))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        raise UntwineError(
+            f"{path}: damaged shard ({exc}); `untwine data check {path.parent}` lists them"
+        ) from None
+
+
+def open_collection(
+    out: Path, replan: Callable[[], Collection] | None = None
+) -> tuple[Collection, list[str]]:
+    """A dataset to resume, and notes on what was repaired.
+
+    The shards are the truth: every one is verified (:func:`check_shard`); a
+    damaged one is renamed ``<name>.damaged-<time>`` and its episode redone.
+    When the manifest is lost or damaged, ``replan`` (the plan of the first
+    run's settings) takes its place and the valid shards are taken into it,
+    provided each holds the episode that the plan puts under its name.
+    """
+    out = Path(out)
+    notes: list[str] = []
+    rebuilt = False
+    try:
+        doc = read_manifest(out)
         config = doc["config"]
         specs = [CollectSpec(**dict(s, out=str(out))) for s in config["specs"]]
-    except FileNotFoundError:
-        raise UntwineError(f"{out}: no {MANIFEST} to resume from") from None
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise UntwineError(f"{path}: not an untwine dataset manifest ({exc})") from None
-    col = Collection(out, config, specs)
-    listed = {e["key"]: e for e in doc.get("episodes", [])}
-    by_shard = {s.shard: s for s in specs}
+        listed = {e["key"]: e for e in doc.get("episodes", [])}
+        col = Collection(out, config, specs)
+    except ManifestUnreadable as exc:
+        if replan is None or not shard_files(out):
+            raise
+        col, listed = replan(), {}
+        notes.append(f"{exc}: rebuilt from the shards")
+        rebuilt = True
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise UntwineError(f"{out / MANIFEST}: not an untwine dataset manifest ({exc})") from None
+    by_shard = {s.shard: s for s in col.specs}
+    damaged: list[tuple[Path, str]] = []
     for p in shard_files(out):
         spec = by_shard.get(p.name)
+        if spec is None and rebuilt:
+            raise UntwineError(
+                f"{p}: not an episode of the plan of these settings; to rebuild the manifest, "
+                "give the first run's settings"
+            )
         if spec is None:
+            continue  # not of this plan: `untwine data check` reports it, nothing touches it
+        try:
+            meta, counts = check_shard(p, col.config.get("size"))
+        except UntwineError as exc:
+            damaged.append((p, str(exc)))
             continue
+        planned = {k: v for k, v in spec.to_dict().items() if k != "out"}
+        held = {k: v for k, v in (meta.get("spec") or planned).items() if k != "out"}
+        if held != planned:
+            wrong = sorted(k for k in planned if held.get(k) != planned[k])
+            raise UntwineError(
+                f"{p}: an episode of other settings ({', '.join(wrong)}) than this plan's; "
+                "give the first run's settings, or move the shard away"
+            )
         e = listed.get(spec.key)
-        if e is None or e.get("shard") != p.name:
-            try:
-                e = read_meta(p)
-            except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
-                raise UntwineError(f"{p}: unreadable shard ({exc}); delete it to redo") from None
+        if e is None or e.get("shard") != p.name or e.get("counts") != counts:
+            e = meta
         col.episodes[spec.key] = e
-    return col
+    if rebuilt and not col.episodes:
+        raise UntwineError(
+            f"{out}: no valid shard to rebuild the manifest from (nothing shows the settings)"
+        )
+    for p, why in damaged:  # only once the whole folder fits the plan
+        aside = p.with_name(f"{p.name}.damaged-{time.strftime('%Y%m%d%H%M%S')}")
+        p.rename(aside)
+        notes.append(f"{why}: moved to {aside.name}, the episode is redone")
+    return col, notes
 
 
 def remove_temporaries(out: Path) -> int:
@@ -265,7 +331,7 @@ def check_shard(path: Path, size: int | None = None) -> tuple[dict[str, Any], di
             if "meta" not in z.files:
                 raise ValueError("missing arrays ['meta']")
             meta = json.loads(str(z["meta"][()]))
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise UntwineError(f"{path.name}: unreadable ({exc})") from None
     check_arrays(path.name, arrays, size)
     maps = arrays["pick_maps"]
@@ -290,11 +356,16 @@ def check_dataset(out: Path) -> CheckReport:
     out = Path(out)
     rep = CheckReport()
     doc = read_manifest(out)
-    config = doc.get("config", {})
-    size = config.get("size")
-    specs = {CollectSpec(**dict(s, out=str(out))).shard: s for s in config.get("specs", [])}
+    try:
+        config = doc.get("config", {})
+        size = config.get("size")
+        specs = {CollectSpec(**dict(s, out=str(out))).shard: s for s in config.get("specs", [])}
+        listed = {e["shard"]: e for e in doc.get("episodes", []) if e.get("shard")}
+        if size is not None and not isinstance(size, int):
+            raise TypeError(f"size {size!r}")
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise UntwineError(f"{out / MANIFEST}: not an untwine dataset manifest ({exc})") from None
     rep.planned = len(specs)
-    listed = {e["shard"]: e for e in doc.get("episodes", []) if e.get("shard")}
     seen_keys: set[str] = set()
     for p in shard_files(out):
         try:
@@ -347,13 +418,26 @@ def sample_index(out: Path) -> list[tuple[Path, str, int]]:
     items: list[tuple[Path, str, int]] = []
     for p in shard_files(out):
         meta = read_meta(p)
-        c = meta["counts"]
+        c = meta.get("counts") if isinstance(meta, dict) else None
+        if not isinstance(c, dict) or not all(isinstance(c.get(k), int) for k in LABELS):
+            raise UntwineError(
+                f"{p}: damaged shard metadata; `untwine data check {out}` lists them"
+            )
         items += [(p, "pick", i) for i in range(c["pick"] + c["sep"])]
         items += [(p, "pull", i) for i in range(c["pull"])]
     return items
 
 
 def load_sample(path: Path, kind: str, i: int) -> dict[str, Any]:
+    try:
+        return _load_sample(path, kind, i)
+    except (OSError, ValueError, KeyError, IndexError, EOFError, zipfile.BadZipFile, zlib.error):
+        raise UntwineError(
+            f"{path}: damaged shard; `untwine data check {path.parent}` lists them"
+        ) from None
+
+
+def _load_sample(path: Path, kind: str, i: int) -> dict[str, Any]:
     with np.load(path, allow_pickle=False) as z:
         if kind == "pick":
             scene = z[SCENE_KEY][i] if SCENE_KEY in z.files else None
@@ -433,7 +517,9 @@ def draw_sample(sample: dict[str, Any], path: Path) -> Path:
     )
     fig.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
+    try:
+        with atomic_write(path) as tmp:  # exactly this name: the format is PNG whatever it is
+            fig.savefig(tmp, dpi=80, format="png")
+    finally:
+        plt.close(fig)
     return path

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -19,41 +19,13 @@ from torch.utils.data import DataLoader
 
 from untwine.console import progress_bar
 from untwine.errors import UntwineError
+from untwine.files import atomic_write, check_folder
 from untwine.learn.augment import Augment
 from untwine.learn.checkpoint import read_checkpoint, restore_optimizer, save_checkpoint
+from untwine.learn.config import TrainConfig
 from untwine.learn.data import SampleSet, limit_episodes, load_arrays, split
 from untwine.learn.nets import make_network, pick_device
 from untwine.learn.samples import read_manifest, shard_files
-
-
-@dataclass
-class TrainConfig:
-    kind: str = "picknet"
-    data: str = "data"
-    out: str = "runs/picknet"
-    epochs: int = 10
-    batch: int = 8
-    lr: float = 1e-3
-    weight_decay: float = 1e-4
-    backbone: str = "resnet18"
-    stages: int = 3
-    size: int = 128
-    device: str = "auto"
-    val_fraction: float = 0.15
-    seed: int = 0
-    augment: bool = True
-    limit: int | None = None
-    """Train on at most this many samples, whole episodes, validating on the same samples as
-    without a limit (for data-size studies)."""
-    labels: str = "scene"
-    """PickNet labels: ``scene`` (dense supervisor maps) or ``outcome`` (thesis)."""
-    threads: int | None = None
-    schedule: str = "cosine"
-    """Learning rate over the run: ``cosine`` (from ``lr`` down to 5% of it at the last step
-    of ``epochs``) or ``constant``."""
-
-
-SCHEDULES = ("cosine", "constant")
 
 
 def learning_rate(cfg: TrainConfig, step: int, total: int) -> float:
@@ -133,14 +105,10 @@ def evaluate(
 
 def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) -> dict[str, Any]:
     """Train one network; returns the history and the paths written."""
-    if cfg.kind not in ("picknet", "pullnet"):
-        raise UntwineError(f"unknown network {cfg.kind!r}; known: picknet, pullnet")
-    if cfg.epochs < 1 or cfg.batch < 1:
-        raise UntwineError("--epochs and --batch must be at least 1")
-    if cfg.size < 32 or cfg.size % 32:
-        raise UntwineError(f"--size must be a multiple of 32, at least 32; got {cfg.size}")
-    if cfg.schedule not in SCHEDULES:
-        raise UntwineError(f"unknown --schedule {cfg.schedule!r}; known: {', '.join(SCHEDULES)}")
+    cfg.check()
+    out = check_folder(cfg.out)
+    last_path, best_path = out / "last.safetensors", out / f"{cfg.kind}.safetensors"
+    resumed = _resumable(last_path, cfg) if resume else None
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     device = pick_device(cfg.device)
@@ -166,13 +134,11 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
     val_loader = DataLoader(val_set, batch_size=cfg.batch)
     model = make_network(cfg.kind, cfg.backbone, cfg.stages).to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    last_path, best_path = out / "last.safetensors", out / f"{cfg.kind}.safetensors"
     history: list[dict[str, float]] = []
     start = 0
-    if resume and last_path.exists():
-        tensors, meta = read_checkpoint(last_path)
+    if resumed is not None:
+        tensors, meta = resumed
         model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
         restore_optimizer(opt, tensors, meta["optimizer"])
         history = meta.get("history", [])
@@ -194,6 +160,12 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
                     group["lr"] = lr
                 x, y = x.to(device), y.to(device)
                 loss = loss_fn(cfg.kind, model(x), y)
+                if not torch.isfinite(loss):
+                    raise UntwineError(
+                        f"the training loss became {float(loss.detach())} in epoch "
+                        f"{epoch + 1} (step {i + 1}): lower --lr ({cfg.lr:g}); this epoch's "
+                        "weights are not saved"
+                    )
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
@@ -242,6 +214,22 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
         "samples": counts,
         "wall_s": wall,
     }
+
+
+def _resumable(path: Path, cfg: TrainConfig) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """The checkpoint ``--resume`` continues: it exists and is of the same network."""
+    if not path.exists():
+        raise UntwineError(f"--resume: no checkpoint {path} to continue (drop --resume to start)")
+    tensors, meta = read_checkpoint(path)
+    for key in ("kind", "backbone", "stages", "size"):
+        if meta.get(key) != getattr(cfg, key):
+            raise UntwineError(
+                f"--resume: {path} is a {key} {meta.get(key)!r} network, this run asks for "
+                f"{getattr(cfg, key)!r}"
+            )
+    if "optimizer" not in meta:
+        raise UntwineError(f"--resume: {path} holds no optimizer state")
+    return tensors, meta
 
 
 def write_model_card(
@@ -322,7 +310,8 @@ def write_model_card(
         + f"{rows}\n"
     )
     path = weights.with_suffix(".md")
-    path.write_text(text)
+    with atomic_write(path) as tmp:
+        tmp.write_text(text)
     return path
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 
@@ -10,12 +11,10 @@ from rich.console import Console
 from rich.table import Table
 
 from untwine.errors import UntwineError
-from untwine.files import write_json_atomic
+from untwine.files import check_destination, write_json_atomic
 from untwine.vision.depth import CameraIntrinsics, DepthFrame
-from untwine.vision.draw import overlay, save_png
-from untwine.vision.fge import FGEConfig, detect_grasps
 from untwine.vision.grasp import Grasp
-from untwine.vision.io import load_depth
+from untwine.vision.io import image_size, load_depth
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -57,27 +56,15 @@ def parse_intrinsics(text: str, width: int, height: int) -> CameraIntrinsics:
         fx, fy, cx, cy = (float(x) for x in text.split(","))
     except ValueError:
         raise UntwineError(f"--intrinsics wants FX,FY,CX,CY in pixels, got {text!r}") from None
+    if not all(math.isfinite(v) for v in (fx, fy, cx, cy)) or fx <= 0 or fy <= 0:
+        raise UntwineError(f"--intrinsics wants finite FX,FY > 0 and CX,CY, got {text!r}")
     return CameraIntrinsics(fx, fy, cx, cy, width, height)
-
-
-def _image_size(path: str) -> tuple[int, int]:
-    from PIL import Image
-
-    try:
-        with Image.open(path) as im:
-            return im.size
-    except OSError:
-        import numpy as np
-
-        try:
-            a = np.load(path, allow_pickle=False, mmap_mode="r")
-        except (OSError, ValueError) as exc:
-            raise UntwineError(f"{path}: not a readable image ({exc})") from None
-        return int(a.shape[1]), int(a.shape[0])
 
 
 def detect(frame: DepthFrame, method: str, top: int) -> tuple[list[Grasp], dict, object]:
     """Run one detector: (grasps, timings in ms, the map to show beside the picture)."""
+    from untwine.vision.fge import FGEConfig, detect_grasps  # scipy: after the input checks
+
     t0 = time.perf_counter()
     config = FGEConfig(top_k=max(top, 1))
     side = None
@@ -97,9 +84,12 @@ def detect(frame: DepthFrame, method: str, top: int) -> tuple[list[Grasp], dict,
 def run_detect(args: argparse.Namespace) -> int:
     if args.top < 1:
         raise UntwineError("--top must be at least 1")
+    for out in (args.json_out, args.overlay):
+        if out:
+            check_destination(out)
     intr = None
     if args.intrinsics:
-        w, h = _image_size(args.image)
+        w, h = image_size(args.image)
         intr = parse_intrinsics(args.intrinsics, w, h)
     t0 = time.perf_counter()
     frame = load_depth(
@@ -140,6 +130,8 @@ def run_detect(args: argparse.Namespace) -> int:
         write_json_atomic(args.json_out, doc, indent=2)
         console.print(f"grasps written to {args.json_out}")
     if args.overlay:
+        from untwine.vision.draw import overlay, save_png
+
         pic = overlay(hm, grasps, side_map=side, title=f"{args.method}: {len(grasps)} grasps")
         save_png(pic, args.overlay)
         console.print(f"overlay written to {args.overlay}")
