@@ -126,10 +126,28 @@ def execute(
         _execute_pool(todo, options.workers, finish, fn)
 
 
+WORKER_THREADS = {"LP_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+"""One thread each for Mesa's software rasteriser (llvmpipe, behind the depth camera),
+OpenMP and OpenBLAS in every worker process: each worker is given one core, and two
+workers that each start a thread per core fight over the cores. A value already in the
+environment wins."""
+
+
+def limit_threads() -> None:
+    """This process computes on one core (worker processes; see :data:`WORKER_THREADS`).
+    Must run before the first render and before OpenMP starts its threads."""
+    for name, value in WORKER_THREADS.items():
+        os.environ.setdefault(name, value)
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
 def _worker_setup(parent: int) -> None:
-    """Every worker process: Ctrl-C is the parent's to handle (a terminal sends SIGINT to
-    the whole process group; the parent then ends the workers), and it dies with the
-    parent."""
+    """Every worker process: one thread of computing (:func:`limit_threads`); Ctrl-C is the
+    parent's to handle (a terminal sends SIGINT to the whole process group; the parent
+    then ends the workers), and it dies with the parent."""
+    limit_threads()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     end_with_parent(parent)
 
@@ -232,7 +250,7 @@ def _execute_ray(
             raise UntwineError(f"cannot reach the Ray cluster at {address}: {exc}") from None
         started = True
     try:
-        remote = ray.remote(num_cpus=1)(fn)
+        remote = ray.remote(num_cpus=1, runtime_env={"env_vars": dict(WORKER_THREADS)})(fn)
         refs = [remote.remote(s) for s in todo]
         while refs:
             ready, refs = ray.wait(refs, num_returns=1)
