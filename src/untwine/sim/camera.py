@@ -31,7 +31,13 @@ def intrinsics(model: mujoco.MjModel, cam_id: int, width: int, height: int) -> C
 class DepthCamera:
     """Renders depth and part ids with one offscreen MuJoCo renderer (EGL/OSMesa, no display)."""
 
-    def __init__(self, model: mujoco.MjModel, spec: CameraSpec, geom_part: np.ndarray) -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        spec: CameraSpec,
+        geom_part: np.ndarray,
+        flex_part: np.ndarray | None = None,
+    ) -> None:
         self.model = model
         self.spec = spec
         self.renderer = mujoco.Renderer(model, spec.height, spec.width)
@@ -40,6 +46,8 @@ class DepthCamera:
         self.option.sitegroup[:] = 0
         # geom id -> part id lookup, one extra slot for "no geom"
         self._lut = np.concatenate([geom_part.astype(np.int32), np.array([-1], np.int32)])
+        # flex id -> part id (harness cables)
+        self._flex_lut = np.zeros(0, np.int32) if flex_part is None else flex_part.astype(np.int32)
 
     def close(self) -> None:
         self.renderer.close()
@@ -110,10 +118,14 @@ class DepthCamera:
             # segmentation colour k + 1 is scene geom k; 0 is the background
             lut = np.full(scene.ngeom + 1, -1, np.int32)
             geom_type = int(mujoco.mjtObj.mjOBJ_GEOM)
+            flex_type = int(mujoco.mjtObj.mjOBJ_FLEX)
+            nflex = len(self._flex_lut)
             for k in range(scene.ngeom):
                 g = scene.geoms[k]
                 if g.segid >= 0 and g.objtype == geom_type and 0 <= g.objid < len(self._lut) - 1:
                     lut[g.segid + 1] = self._lut[g.objid]
+                elif g.segid >= 0 and g.objtype == flex_type and 0 <= g.objid < nflex:
+                    lut[g.segid + 1] = self._flex_lut[g.objid]
             mask = lut[np.clip(seg, 0, scene.ngeom)][::-1].copy()
         return depth, mask
 

@@ -25,7 +25,9 @@ from untwine.errors import PhysicsError, UntwineError
 from untwine.sim import scene
 from untwine.sim.bins import observe_bin
 from untwine.sim.camera import DepthCamera
-from untwine.sim.parts import PartShape, expand_parts
+from untwine.sim.harness import HarnessSpec
+from untwine.sim.harness_model import tune_twist, vertex_positions
+from untwine.sim.parts import PartModel, expand_parts
 from untwine.sim.primitives import Primitive, grasp, motion, weld
 from untwine.sim.world import CellConfig, ModelIndex, build_spec, index_model
 from untwine.vision.depth import DepthFrame
@@ -36,14 +38,20 @@ _EMPTY = "the cell is empty: call reset(parts, seed) first"
 
 
 class SimCell:
-    """The simulated cell. ``reset`` it with parts, then ``observe`` and ``execute``."""
+    """The simulated cell. ``reset`` it with parts, then ``observe`` and ``execute``.
+
+    Without a ``config`` the cell takes the rigid-part layout (``CellConfig()``) for rigid
+    parts and the harness layout (``CellConfig.for_harnesses()``: larger bins) as soon as
+    its parts include a wire harness.
+    """
 
     def __init__(self, config: CellConfig | None = None) -> None:
+        self._auto_config = config is None
         self.cfg = config or CellConfig()
         self.model: mujoco.MjModel | None = None
         self.data: mujoco.MjData | None = None
         self.idx: ModelIndex | None = None
-        self.shapes: list[PartShape] = []
+        self.shapes: list[PartModel] = []
         self._camera: DepthCamera | None = None
         self._rng = np.random.default_rng(0)
         self.valid = True
@@ -53,15 +61,20 @@ class SimCell:
         self.frame_every = 17  # steps between frame_callback calls (about 30 fps)
 
     # ------------------------------------------------------------- building
-    def _build(self, shapes: list[PartShape]) -> None:
+    def _build(self, shapes: list[PartModel]) -> None:
         self.close()
+        if self._auto_config:
+            harness = any(isinstance(s, HarnessSpec) for s in shapes)
+            self.cfg = CellConfig.for_harnesses() if harness else CellConfig()
         spec = build_spec(self.cfg, shapes)
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
-        self.idx = index_model(self.model, self.cfg, len(shapes))
+        self.idx = index_model(self.model, self.cfg, shapes)
+        for h in self.idx.harnesses.values():
+            tune_twist(self.model, h)
         self.shapes = list(shapes)
 
-    def _ensure_model(self, shapes: list[PartShape]) -> None:
+    def _ensure_model(self, shapes: list[PartModel]) -> None:
         """Build the model unless the current one holds exactly ``shapes``."""
         if [id(s) for s in shapes] != [id(s) for s in self.shapes] or self.model is None:
             self._build(shapes)
@@ -107,7 +120,7 @@ class SimCell:
             "settle_sim_s": settle,
         }
 
-    def reset_empty(self, shapes: Sequence[PartShape | str]) -> None:
+    def reset_empty(self, shapes: Sequence[PartModel | str]) -> None:
         """Build a scene with ``shapes`` parked far outside the cell (for hand-made tests)."""
         self._ensure_model(expand_parts(list(shapes)))
         self._reset_data()
@@ -192,8 +205,9 @@ class SimCell:
         if vmax > self.cfg.physics.max_speed * 10:
             self.valid = False
             raise PhysicsError(f"physics exploded (velocity {vmax:.3g}): episode marked invalid")
-        if self.idx is not None and self.idx.part_dofs:
-            v = np.abs(d.qvel[self.idx.part_linear_dofs()]).max()
+        lin = self.idx.part_linear_dofs() if self.idx is not None else []
+        if len(lin):
+            v = np.abs(d.qvel[lin]).max()
             if v > self.cfg.physics.max_speed:
                 self.valid = False
                 raise PhysicsError(f"a part moves at {v:.3g} m/s: episode marked invalid")
@@ -217,19 +231,51 @@ class SimCell:
         return out
 
     def part_skeletons(self) -> list[np.ndarray]:
-        """Each part's skeleton polyline in world coordinates, (P_i, 3) float32."""
+        """Each part's skeleton polyline in world coordinates, (P_i, 3) float32.
+
+        A harness's skeleton is its trunk (one polyline per part, so that the
+        supervisor's crossing analysis applies); ``cable_skeletons`` gives every cable.
+        """
         assert self.data is not None and self.idx is not None
         out = []
         for i, b in enumerate(self.idx.part_bodies):
+            if i in self.idx.harnesses:
+                trunk = self.data.xpos[self.idx.harnesses[i].cable_bodies[0]]
+                out.append(trunk.astype(np.float32))
+                continue
             R = self.data.xmat[b].reshape(3, 3)
             p = self.data.xpos[b]
             out.append((self.shapes[i].skeleton.astype(np.float64) @ R.T + p).astype(np.float32))
         return out
 
+    def cable_skeletons(self) -> list[tuple[int, np.ndarray]]:
+        """(part, polyline) for every cable of every harness, world coordinates, float32:
+        the trunk, then the branches, each from its junction (rigid parts: their skeleton)."""
+        assert self.data is not None and self.idx is not None
+        rigid = self.part_skeletons()
+        out: list[tuple[int, np.ndarray]] = []
+        for i in range(self.n_parts):
+            if i not in self.idx.harnesses:
+                out.append((i, rigid[i]))
+                continue
+            h = self.idx.harnesses[i]
+            cables = vertex_positions(self.data, h)
+            joints = h.spec.junctions()
+            for k, c in enumerate(cables):
+                if k > 0:  # start the branch at its junction on the trunk
+                    c = np.vstack([cables[0][joints[k - 1]], c])
+                out.append((i, c.astype(np.float32)))
+        return out
+
     def part_locations(self) -> list[str]:
-        """Where each part is: goal, buffer, main or outside (by its lowest skeleton point)."""
+        """Where each part is: goal, buffer, main or outside (by its lowest skeleton point;
+        a harness by all its vertices: in a bin only when every vertex is)."""
+        assert self.idx is not None
         locs = []
-        for sk in self.part_skeletons():
+        for i, sk in enumerate(self.part_skeletons()):
+            if i in self.idx.harnesses:
+                locs.append(self._harness_location(i))
+                continue
             c = sk.mean(axis=0)
             lo = float(sk[:, 2].min())
             where = "outside"
@@ -239,6 +285,14 @@ class SimCell:
                     break
             locs.append(where)
         return locs
+
+    def _harness_location(self, i: int) -> str:
+        assert self.data is not None and self.idx is not None
+        pts = np.vstack(vertex_positions(self.data, self.idx.harnesses[i]))
+        for b in self.cfg.bins:
+            if bool(np.all(b.contains(pts, margin=0.005))):
+                return b.name
+        return "outside"
 
     # functions of the cell that are also its methods: cell.part_under(x, y), ...
     part_under = weld.part_under
@@ -263,7 +317,9 @@ class SimCell:
     def _cam(self) -> DepthCamera:
         if self._camera is None:
             assert self.model is not None and self.idx is not None
-            self._camera = DepthCamera(self.model, self.cfg.camera, self.idx.geom_part)
+            self._camera = DepthCamera(
+                self.model, self.cfg.camera, self.idx.geom_part, self.idx.flex_part
+            )
         return self._camera
 
     def observe(self, bin: str = "main") -> DepthFrame:

@@ -11,6 +11,11 @@ Shapes live in one registry with tags: ``seen`` shapes are for training,
 ``nonplanar`` say whether the skeleton lies in a plane. Users add parts with a
 JSON file ``{"name", "skeleton": [[x, y, z], ...], "radius", "closed",
 "density"?}``, accepted wherever a shape name is (``my_part.json:10``).
+
+Wire harnesses (:mod:`untwine.sim.harness`) are the other part type: their
+catalog names (``harness_74``...) and harness JSON files (a ``"trunk"``
+field) are accepted here too, so every function below returns a
+``PartModel``: a ``PartShape`` or a ``HarnessSpec``.
 """
 
 from __future__ import annotations
@@ -24,6 +29,13 @@ from pathlib import Path
 import numpy as np
 
 from untwine.errors import UntwineError
+from untwine.sim.harness import (
+    HarnessSpec,
+    get_harness,
+    harness_from_dict,
+    is_harness_dict,
+    is_harness_name,
+)
 
 STEEL_DENSITY = 7850.0
 """kg/m^3, the default part density."""
@@ -111,6 +123,10 @@ class PartShape:
             "closed": self.closed,
             "density": self.density,
         }
+
+
+PartModel = PartShape | HarnessSpec
+"""What a part of the cell is: a rigid shape or a wire harness."""
 
 
 # ----------------------------------------------------------------- validation
@@ -298,13 +314,16 @@ def shape_names(tag: str | None = None) -> list[str]:
     return [n for n, (_, tags) in _BUILDERS.items() if tag is None or tag in tags]
 
 
-def get_shape(name: str) -> PartShape:
-    """A catalog shape by name, or a user part from a ``.json`` file path."""
+def get_shape(name: str) -> PartModel:
+    """A catalog shape or harness by name, or a user part or harness from a ``.json`` file."""
     if name.endswith(".json"):
         return load_part_json(name)
+    if is_harness_name(name):
+        return get_harness(name)
     if name not in _BUILDERS:
         raise UntwineError(
-            f"unknown part shape {name!r}; known: {', '.join(_BUILDERS)} (or a .json file)"
+            f"unknown part shape {name!r}; known: {', '.join(_BUILDERS)}, "
+            "harness_74, harness_120, harness_45, harness_115 (or a .json file)"
         )
     if name not in _CACHE:
         build, tags = _BUILDERS[name]
@@ -313,7 +332,7 @@ def get_shape(name: str) -> PartShape:
     return _CACHE[name]
 
 
-def load_part_json(path: str | Path) -> PartShape:
+def load_part_json(path: str | Path) -> PartModel:
     p = Path(path)
     if not p.is_file():
         raise UntwineError(f"part file {str(p)!r} not found")
@@ -321,6 +340,8 @@ def load_part_json(path: str | Path) -> PartShape:
         d = json.loads(p.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise UntwineError(f"part file {str(p)!r} is not valid JSON: {exc}") from None
+    if is_harness_dict(d):
+        return harness_from_dict(d, source=str(p))
     return part_from_dict(d, source=str(p))
 
 
@@ -343,7 +364,7 @@ def part_from_dict(d: object, source: str = "part") -> PartShape:
     return PartShape(name, pts, radius, closed, density, tags=frozenset({"user"}))
 
 
-def parse_part_spec(spec: str) -> tuple[PartShape, int]:
+def parse_part_spec(spec: str) -> tuple[PartModel, int]:
     """``"u_bolt:20"`` -> (shape, 20); ``"u_bolt"`` -> (shape, 1); ``"x.json:5"`` works too."""
     name, _, count_s = spec.rpartition(":") if ":" in spec else (spec, "", "1")
     if not name:
@@ -357,19 +378,21 @@ def parse_part_spec(spec: str) -> tuple[PartShape, int]:
     return get_shape(name), count
 
 
-def expand_parts(parts: Iterable[object] | str) -> list[PartShape]:
+def expand_parts(parts: Iterable[object] | str) -> list[PartModel]:
     """Turn specs (``"u_bolt:20"``), shapes, or (shape, count) pairs into one shape per part."""
-    if isinstance(parts, str | PartShape):
+    if isinstance(parts, str | PartShape | HarnessSpec):
         parts = [parts]
-    out: list[PartShape] = []
+    out: list[PartModel] = []
     for item in parts:
-        if isinstance(item, PartShape):
+        if isinstance(item, PartShape | HarnessSpec):
             out.append(item)
         elif isinstance(item, str):
             shape, n = parse_part_spec(item)
             out.extend([shape] * n)
         elif isinstance(item, tuple) and len(item) == 2:
-            shape = item[0] if isinstance(item[0], PartShape) else get_shape(str(item[0]))
+            shape = (
+                item[0] if isinstance(item[0], PartShape | HarnessSpec) else get_shape(str(item[0]))
+            )
             out.extend([shape] * int(item[1]))
         else:
             raise UntwineError(f"cannot read part {item!r}: use 'name:count' or a PartShape")

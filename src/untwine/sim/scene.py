@@ -15,9 +15,14 @@ import mujoco
 import numpy as np
 
 from untwine.errors import UntwineError
+from untwine.sim.harness_model import pose_harness
 
 if TYPE_CHECKING:
     from untwine.sim.cell import SimCell
+
+TUMBLE_TIME = 3.0
+"""s of tumbling after the drop (1 rev/s, Raymer & Smith's rate)."""
+TUMBLE_RATE = 1.0  # rev/s
 
 
 def uniform_quat(rng: np.random.Generator) -> np.ndarray:
@@ -37,8 +42,16 @@ def uniform_quat(rng: np.random.Generator) -> np.ndarray:
 def set_part_pose(
     cell: SimCell, i: int, pos: Sequence[float], quat: Sequence[float] = (1, 0, 0, 0)
 ) -> None:
-    """Pose part ``i`` at ``pos`` with orientation ``quat`` (normalised), at rest."""
+    """Pose part ``i`` at ``pos`` with orientation ``quat`` (normalised), at rest.
+
+    A harness takes its rest shape, rotated by ``quat`` about its vertex centroid."""
     assert cell.data is not None and cell.idx is not None
+    if i in cell.idx.harnesses:
+        R = np.zeros(9)
+        q = np.asarray(quat, dtype=np.float64)
+        mujoco.mju_quat2Mat(R, q / np.linalg.norm(q))
+        pose_harness(cell.model, cell.data, cell.idx.harnesses[i], np.asarray(pos), R.reshape(3, 3))
+        return
     a = cell.idx.part_qpos[i]
     cell.data.qpos[a : a + 3] = pos
     q = np.asarray(quat, dtype=np.float64)
@@ -49,6 +62,10 @@ def set_part_pose(
 
 def park_far(cell: SimCell, i: int) -> None:
     """Put part ``i`` far outside the cell, out of the way of the others."""
+    assert cell.idx is not None
+    if i in cell.idx.harnesses:  # where it was built, a harness's own spot
+        set_part_pose(cell, i, cell.idx.harnesses[i].centre)
+        return
     set_part_pose(cell, i, (5.0 + 0.3 * i, 5.0, 1.0))
 
 
@@ -56,14 +73,16 @@ def part_collides(cell: SimCell, i: int) -> bool:
     """Whether part ``i`` touches (or is within 1 mm of) anything in its current pose."""
     m, d, idx = cell.model, cell.data, cell.idx
     assert m is not None and d is not None and idx is not None
-    mujoco.mj_kinematics(m, d)
-    mujoco.mj_collision(m, d)
+    if idx.harnesses:  # flex vertices and their bounding boxes come from the position stage
+        mujoco.mj_fwdPosition(m, d)
+    else:
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
     if d.ncon == 0:
         return False
-    g1 = d.contact.geom1[: d.ncon]
-    g2 = d.contact.geom2[: d.ncon]
+    parts = idx.contact_parts(d.contact.geom[: d.ncon], d.contact.flex[: d.ncon])
     dist = d.contact.dist[: d.ncon]
-    mine = (idx.geom_part[g1] == i) | (idx.geom_part[g2] == i)
+    mine = (parts[:, 0] == i) | (parts[:, 1] == i)
     return bool(np.any(mine & (dist < 0.001)))
 
 
@@ -91,13 +110,48 @@ def place_part(
 
 
 def drop_parts(cell: SimCell, rng: np.random.Generator) -> None:
-    """Random collision-free poses above the main bin, lowest free layer first."""
+    """Random collision-free poses above the main bin, lowest free layer first (harnesses:
+    ``drop_harnesses``)."""
+    assert cell.idx is not None
+    if cell.idx.harnesses:
+        drop_harnesses(cell, rng)
+        return
     for i in range(cell.n_parts):  # park everything far away first
         park_far(cell, i)
     level = 0.0
     for i in range(cell.n_parts):
         z = place_part(cell, rng, i, level)
         level = max(level, z - 0.03)
+
+
+def tumble(cell: SimCell, duration: float, rate: float = TUMBLE_RATE) -> None:
+    """Tumble the main bin with a lid on: gravity turns about the bin's x axis at ``rate``
+    rev/s for ``duration`` s (the bin's own frame, without the fictitious forces), then
+    points down again and the pile settles. Sleeping is off meanwhile."""
+    m, d, idx = cell.model, cell.data, cell.idx
+    assert m is not None and d is not None and idx is not None
+    lid_body = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "bin_main_lid"))
+    if lid_body < 0:
+        raise UntwineError("this cell's main bin has no lid to tumble with")
+    lid = int(m.body_mocapid[lid_body])
+    g = float(np.linalg.norm(m.opt.gravity))
+    flags = int(m.opt.enableflags)
+    parked = d.mocap_pos[lid].copy()
+    b = cell.cfg.bin("main")
+    m.opt.enableflags = flags & ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    d.mocap_pos[lid] = (b.center[0], b.center[1], b.inner[2] + b.wall / 2)
+    try:
+        n = int(round(duration / m.opt.timestep))
+        t0 = d.time
+        for _ in range(n):
+            a = 2 * math.pi * rate * (d.time - t0)
+            m.opt.gravity[:] = (0.0, g * math.sin(a), -g * math.cos(a))
+            cell.step(1)
+    finally:
+        m.opt.gravity[:] = (0.0, 0.0, -g)
+        m.opt.enableflags = flags
+        d.mocap_pos[lid] = parked
+    cell.settle(cell.cfg.settle_time)
 
 
 def return_parts(
@@ -118,3 +172,75 @@ def return_parts(
     for i in indices:
         place_part(cell, rng, i, 0.12)
     return cell.settle(settle_time)
+
+
+# ------------------------------------------------------------------ harness piles
+
+
+def _tilted_rotation(rng: np.random.Generator, tilt: float) -> np.ndarray:
+    """A random yaw, then a tilt of up to ``tilt`` rad about a random horizontal axis."""
+    yaw = rng.uniform(-math.pi, math.pi)
+    a = rng.uniform(-math.pi, math.pi)
+    t = rng.uniform(-tilt, tilt)
+    q_yaw = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+    q_tilt = np.array(
+        [math.cos(t / 2), math.cos(a) * math.sin(t / 2), math.sin(a) * math.sin(t / 2), 0.0]
+    )
+    q = np.zeros(4)
+    mujoco.mju_mulQuat(q, q_tilt, q_yaw)
+    return q
+
+
+def _harness_spot(
+    cell: SimCell, i: int, quat: np.ndarray, z: float, rng: np.random.Generator
+) -> tuple[float, float, float] | None:
+    """A centroid position at height ``z`` where harness ``i`` turned by ``quat`` lies
+    within the main bin's walls (3 cm kept around the connectors' centres), or None where it cannot.
+    Above the rim any spot over the bin will do (the harness drapes when it falls)."""
+    assert cell.idx is not None
+    b = cell.cfg.bin("main")
+    h = cell.idx.harnesses[i]
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, quat)
+    pts = np.vstack([h.rest_vert, h.rest_rigid_pos]) - h.centre
+    rot = pts @ R.reshape(3, 3).T
+    xy = rot[:, :2]
+    z = max(z, 0.03 - float(rot[:, 2].min()))
+    lo = np.array(b.center) - 0.5 * np.array(b.inner[:2]) + 0.03 - xy.min(axis=0)
+    hi = np.array(b.center) + 0.5 * np.array(b.inner[:2]) - 0.03 - xy.max(axis=0)
+    if z > b.inner[2]:
+        lo, hi = np.minimum(lo, b.center), np.maximum(hi, b.center)
+    if np.any(lo > hi):
+        return None
+    x, y = rng.uniform(lo, hi)
+    return float(x), float(y), z
+
+
+def drop_harnesses(
+    cell: SimCell, rng: np.random.Generator, tumble_time: float = TUMBLE_TIME
+) -> None:
+    """A harness pile: every harness posed at random (yaw, tilt up to 0.3 rad, position in
+    the middle of the main bin) in a collision-free stack above it, dropped, settled, then
+    tumbled in the closed bin (``tumble``) and settled again."""
+    assert cell.idx is not None
+    for i in range(cell.n_parts):
+        park_far(cell, i)
+    level = 0.03
+    for i in range(cell.n_parts):
+        z = level
+        for attempt in range(400):
+            q = _tilted_rotation(rng, 0.3)
+            pos = _harness_spot(cell, i, q, z, rng)
+            if pos is None:
+                continue
+            set_part_pose(cell, i, pos, q)
+            if not part_collides(cell, i):
+                break
+            if attempt % 40 == 39:
+                z += 0.02
+        else:
+            raise UntwineError(f"could not place harness {i} without collisions")
+        level = z + 0.02
+    cell.settle(1.5)
+    if tumble_time > 0:
+        tumble(cell, tumble_time)

@@ -17,12 +17,15 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from untwine.sim.parts import PartShape
+from untwine.sim.harness import HarnessSpec
+from untwine.sim.harness_model import HarnessIndex, add_harness, index_harness
+from untwine.sim.parts import PartModel
 from untwine.vision.grasp import GripperModel
 
 # collision bits
 _PART, _BIN, _GRIPPER = 1, 2, 4
 GRIPPER_GROUP = 3  # geom group hidden from the depth camera
+LID_PARKED_Z = -0.6  # m, where the harness bin's lid waits (below the ground)
 PART_GROUP = 1
 
 
@@ -124,6 +127,22 @@ class PhysicsSpec:
     max_speed: float = 20.0  # m/s; faster means the physics blew up
 
 
+HARNESS_BIN = (0.40, 0.56, 0.20)
+"""Inner size (x, y, z) of the harness bins (m). The thesis gives none; the helix of
+sec. 4.4.2 (r_x = 0.10 m, r_y = 0.225 m about the bin centre) fits inside with a
+finger's clearance, and a 74 cm harness lies in it with one bend."""
+
+
+def harness_bins() -> tuple[BinSpec, ...]:
+    sx, sy, _ = HARNESS_BIN
+    gap = sy + 0.06
+    return (
+        BinSpec("main", (0.0, 0.0), HARNESS_BIN),
+        BinSpec("buffer", (0.0, gap), HARNESS_BIN),
+        BinSpec("goal", (0.0, -gap), HARNESS_BIN),
+    )
+
+
 @dataclass(frozen=True)
 class CellConfig:
     bins: tuple[BinSpec, ...] = field(default_factory=default_bins)
@@ -132,6 +151,25 @@ class CellConfig:
     physics: PhysicsSpec = field(default_factory=PhysicsSpec)
     settle_time: float = 4.0  # s, longest simulated settling
     settle_speed: float = 0.02  # m/s, a pile is settled when every part is slower
+
+    @classmethod
+    def for_harnesses(cls) -> CellConfig:
+        """The harness cell: larger bins (``HARNESS_BIN``), a wider camera view, a longer
+        reach, longer settling."""
+        reach = HARNESS_BIN[1] + 0.06 + 0.5 * HARNESS_BIN[1]
+        return cls(
+            bins=harness_bins(),
+            camera=CameraSpec(distance=0.90, fovy_deg=40.0),
+            gripper=GripperSpec(
+                workspace=(
+                    (-0.5 * HARNESS_BIN[0], 0.5 * HARNESS_BIN[0]),
+                    (-reach, reach),
+                    (0.0, 0.60),
+                ),
+                home=(0.0, 0.0, 0.55),
+            ),
+            settle_time=6.0,
+        )
 
     def bin(self, name: str) -> BinSpec:
         for b in self.bins:
@@ -166,22 +204,50 @@ class ModelIndex:
     cameras: dict[str, int]
     hand_mass: float
     fingertip_offset: float  # carriage joint z minus fingertip z (0 by construction)
+    harnesses: dict[int, HarnessIndex] = field(default_factory=dict)
+    """Part index -> the harness's ids. A harness has no free joint of its own: its
+    ``part_qpos``, ``part_dofs``, ``welds`` and ``holds`` entries are -1 and its
+    ``part_bodies`` entry is the trunk's middle vertex."""
+    flex_part: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    """Flex id -> part index."""
 
     def part_linear_dofs(self) -> np.ndarray:
-        """Indices into ``qvel`` of the parts' linear velocities (x, y, z of each part)."""
-        dofs = np.array(self.part_dofs)
-        return (dofs[:, None] + np.arange(3)[None, :]).ravel()
+        """Indices into ``qvel`` of the parts' linear velocities (x, y, z of each rigid
+        part, then of every vertex and rigid body of each harness)."""
+        dofs = np.array([d for d in self.part_dofs if d >= 0], dtype=np.int64)
+        rigid = (dofs[:, None] + np.arange(3)[None, :]).ravel()
+        if not self.harnesses:
+            return rigid
+        return np.concatenate([rigid, *(h.linear_dofs() for h in self.harnesses.values())])
+
+    def contact_parts(self, geom: np.ndarray, flex: np.ndarray) -> np.ndarray:
+        """Part index (or -1) of each side of contacts with ``geom`` / ``flex`` ids (N, 2)."""
+        g = np.asarray(geom)
+        f = np.asarray(flex)
+        out = np.where(g >= 0, self.geom_part[np.clip(g, 0, None)], -1)
+        if len(self.flex_part):
+            out = np.where(f >= 0, self.flex_part[np.clip(f, 0, None)], out)
+        return out
 
 
-def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
-    """Assemble the cell with ``shapes`` (one part each) into an MjSpec."""
+def build_spec(cfg: CellConfig, shapes: list[PartModel]) -> mujoco.MjSpec:
+    """Assemble the cell with ``shapes`` (one part each: rigid or harness) into an MjSpec.
+
+    With a harness among them the integrator is ``discrete`` (MuJoCo's elastic rods
+    reject the implicit ones); rigid-only cells keep ``implicitfast``.
+    """
     ph, _gr = cfg.physics, cfg.gripper
     spec = mujoco.MjSpec()
     spec.modelname = "untwine_cell"
     spec.compiler.degree = False
     opt = spec.option
     opt.timestep = ph.timestep
-    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    any_harness = any(isinstance(s, HarnessSpec) for s in shapes)
+    opt.integrator = (
+        mujoco.mjtIntegrator.mjINT_DISCRETE
+        if any_harness
+        else mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    )
     opt.solver = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}[
         ph.solver
     ]
@@ -218,7 +284,7 @@ def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
     light.diffuse = [0.8, 0.8, 0.8]
 
     for b in cfg.bins:
-        _add_bin(wb, b)
+        _add_bin(wb, b, lid=any_harness and b.name == "main")
         cam = wb.add_camera(
             name=f"cam_{b.name}", pos=[b.center[0], b.center[1], cfg.camera.distance]
         )
@@ -226,6 +292,9 @@ def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
         cam.quat = [1, 0, 0, 0]  # looks along world -z, image x = world +x, image up = world +y
 
     for i, shape in enumerate(shapes):
+        if isinstance(shape, HarnessSpec):
+            add_harness(spec, i, shape, _part_color(i), PART_GROUP)
+            continue
         body = wb.add_body(name=f"part{i}", pos=[0, 0, 1.0 + 0.2 * i])
         body.add_freejoint(name=f"part{i}_free")
         rgba = _part_color(i)
@@ -249,7 +318,9 @@ def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
 
     lifter = wb.add_body(name="lifter", mocap=True, pos=[0.0, 0.0, 1.5])
     lifter.add_site(name="lifter_site", size=[0.002, 0, 0], group=GRIPPER_GROUP)
-    for i in range(len(shapes)):
+    for i, shape in enumerate(shapes):
+        if isinstance(shape, HarnessSpec):
+            continue  # no weld lift or hold assist for harnesses
         eq = spec.add_equality(
             name=f"weld{i}",
             type=mujoco.mjtEq.mjEQ_WELD,
@@ -282,10 +353,24 @@ def _part_color(i: int) -> list[float]:
     return [r, g, b, 1.0]
 
 
-def _add_bin(wb: mujoco.MjsBody, b: BinSpec) -> None:
+def _add_bin(wb: mujoco.MjsBody, b: BinSpec, lid: bool = False) -> None:
+    """The bin's floor and walls; with ``lid``, a lid (a mocap body) that waits below the
+    ground, out of everything's way, and is moved onto the rim while a pile is tumbled
+    (``scene.tumble``); it is never drawn (gripper group)."""
     sx, sy, sz = b.inner
     w = b.wall
     cx, cy = b.center
+    if lid:
+        body = wb.add_body(name=f"bin_{b.name}_lid", mocap=True, pos=[cx, cy, LID_PARKED_Z])
+        g = body.add_geom(
+            name=f"bin_{b.name}_lid",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[sx / 2 + w, sy / 2 + w, w / 2],
+            group=GRIPPER_GROUP,
+            rgba=[0.55, 0.6, 0.65, 0.2],
+        )
+        g.contype, g.conaffinity = _BIN, _PART
+        g.friction = [b.friction, 0.005, 0.0001]
     boxes = [
         ([cx, cy, -b.floor / 2], [sx / 2 + w, sy / 2 + w, b.floor / 2]),  # top face at z = 0
         ([cx + sx / 2 + w / 2, cy, sz / 2], [w / 2, sy / 2 + w, sz / 2]),
@@ -411,7 +496,7 @@ def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
     )
 
 
-def index_model(model: mujoco.MjModel, cfg: CellConfig, n_parts: int) -> ModelIndex:
+def index_model(model: mujoco.MjModel, cfg: CellConfig, shapes: list[PartModel]) -> ModelIndex:
     def jid(name: str) -> int:
         return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name))
 
@@ -421,21 +506,35 @@ def index_model(model: mujoco.MjModel, cfg: CellConfig, n_parts: int) -> ModelIn
     def bid(name: str) -> int:
         return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name))
 
-    part_bodies = [bid(f"part{i}") for i in range(n_parts)]
-    part_j = [jid(f"part{i}_free") for i in range(n_parts)]
+    def eqid(name: str) -> int:
+        return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, name))
+
+    n_parts = len(shapes)
+    harnesses = {
+        i: index_harness(model, i, s) for i, s in enumerate(shapes) if isinstance(s, HarnessSpec)
+    }
+    part_bodies = [
+        harnesses[i].frame_body if i in harnesses else bid(f"part{i}") for i in range(n_parts)
+    ]
+    part_j = [-1 if i in harnesses else jid(f"part{i}_free") for i in range(n_parts)]
     arm_j = [jid(n) for n in ("arm_x", "arm_y", "arm_z", "arm_yaw")]
     fin_j = [jid("finger_a"), jid("finger_b")]
     geom_part = np.full(model.ngeom, -1, dtype=np.int32)
-    body_to_part = {b: i for i, b in enumerate(part_bodies)}
+    body_to_part = {b: i for i, b in enumerate(part_bodies) if i not in harnesses}
+    for i, h in harnesses.items():
+        body_to_part.update({int(b): i for b in h.rigid_bodies})
     for g in range(model.ngeom):
         geom_part[g] = body_to_part.get(int(model.geom_bodyid[g]), -1)
+    flex_part = np.full(model.nflex, -1, dtype=np.int32)
+    for i, h in harnesses.items():
+        flex_part[h.flexes] = i
     fs = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "ft_force"))
     ts = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "ft_torque"))
     hand = bid("hand")
     return ModelIndex(
         part_bodies=part_bodies,
-        part_qpos=[int(model.jnt_qposadr[j]) for j in part_j],
-        part_dofs=[int(model.jnt_dofadr[j]) for j in part_j],
+        part_qpos=[int(model.jnt_qposadr[j]) if j >= 0 else -1 for j in part_j],
+        part_dofs=[int(model.jnt_dofadr[j]) if j >= 0 else -1 for j in part_j],
         arm_qpos=[int(model.jnt_qposadr[j]) for j in arm_j],
         arm_dofs=[int(model.jnt_dofadr[j]) for j in arm_j],
         finger_qpos=[int(model.jnt_qposadr[j]) for j in fin_j],
@@ -444,14 +543,8 @@ def index_model(model: mujoco.MjModel, cfg: CellConfig, n_parts: int) -> ModelIn
         finger_act=[aid("act_finger_a"), aid("act_finger_b")],
         hand_body=hand,
         lifter_mocap=int(model.body_mocapid[bid("lifter")]),
-        welds=[
-            int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"weld{i}"))
-            for i in range(n_parts)
-        ],
-        holds=[
-            int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"hold{i}"))
-            for i in range(n_parts)
-        ],
+        welds=[-1 if i in harnesses else eqid(f"weld{i}") for i in range(n_parts)],
+        holds=[-1 if i in harnesses else eqid(f"hold{i}") for i in range(n_parts)],
         pads=(
             int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "pad_a")),
             int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "pad_b")),
@@ -465,4 +558,6 @@ def index_model(model: mujoco.MjModel, cfg: CellConfig, n_parts: int) -> ModelIn
         },
         hand_mass=float(model.body_subtreemass[hand]),
         fingertip_offset=0.0,
+        harnesses=harnesses,
+        flex_part=flex_part,
     )

@@ -185,12 +185,13 @@ def pinched_parts(cell: SimCell) -> list[int]:
     d, idx = cell.data, cell.idx
     assert d is not None and idx is not None
     touch: list[set[int]] = [set(), set()]
-    for c in d.contact[: d.ncon] if d.ncon else []:
+    if d.ncon:
+        geom = d.contact.geom[: d.ncon]
+        parts = idx.contact_parts(geom, d.contact.flex[: d.ncon])
         for k, pad in enumerate(idx.pads):
-            if c.geom1 == pad and idx.geom_part[c.geom2] >= 0:
-                touch[k].add(int(idx.geom_part[c.geom2]))
-            elif c.geom2 == pad and idx.geom_part[c.geom1] >= 0:
-                touch[k].add(int(idx.geom_part[c.geom1]))
+            for side in (0, 1):
+                hit = (geom[:, side] == pad) & (parts[:, 1 - side] >= 0)
+                touch[k].update(int(p) for p in parts[hit, 1 - side])
     return sorted(touch[0] & touch[1])
 
 
@@ -215,7 +216,8 @@ def release_holds(cell: SimCell) -> None:
     d, idx = cell.data, cell.idx
     assert d is not None and idx is not None
     for eq in idx.holds:
-        d.eq_active[eq] = 0
+        if eq >= 0:
+            d.eq_active[eq] = 0
 
 
 # ------------------------------------------------------------------- geometry

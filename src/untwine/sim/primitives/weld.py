@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from untwine.cell import Action
+from untwine.errors import UntwineError
 from untwine.sim.primitives.motion import FT_DECIMATION, Trace, approach_time, record, wait_landed
 from untwine.sim.world import PART_GROUP
 
@@ -96,6 +97,8 @@ def weld_lift(cell: SimCell, a: Action, trace: Trace) -> dict:
         trace.modelled += 0.5
         return {"weld_part": None}
     part, p = hit
+    if idx.welds[part] < 0:
+        raise UntwineError("the weld lift takes rigid parts only; lift a harness with the jaws")
     body = idx.part_bodies[part]
     eq = idx.welds[part]
     # the lifter takes the part's pose: weld with zero anchor and identity relative pose

@@ -1,0 +1,419 @@
+"""Wire harnesses: a trunk cable with branches, connectors at the free ends, junctions.
+
+A harness is the second part type of the simulated cell, beside the rigid
+parts of :mod:`untwine.sim.parts`. Each cable (the trunk and every branch) is
+a MuJoCo 4 one-dimensional ``flexcomp``: a discrete elastic rod with bending
+(``young``) and torsion (``shear``) stiffness, edge-length equality
+constraints, one point-mass body per vertex and one twist hinge per edge. A
+branch leaves the trunk at a small free *junction* body tied by ``connect``
+constraints to the trunk vertices on either side and the branch's first two
+vertices (a rigid Y). Every free cable end carries a rigid *connector* box
+tied to the cable's last two vertices.
+
+The rest shape is planar: the trunk bends with curvature ``curl`` (1/m), and
+branches leave at ``BRANCH_ANGLE`` to the trunk, alternating sides, curling
+the other way. MuJoCo 4 keeps that curvature stress-free.
+
+Users describe harnesses in JSON, accepted wherever a shape name is
+(``my_harness.json:10``); a file is a harness when it has a ``"trunk"`` field::
+
+    {"name": "h", "trunk": 0.74, "branches": [{"at": 0.25, "length": 0.18}],
+     "radius": 0.005, "linear_density": 0.08, "young": 1.6e7, "shear": 1e7,
+     "connectors": [[0.02, 0.012, 0.009]], "connector_mass": 0.006, "curl": 2.0}
+
+``connectors`` lists half-sizes (metres) for the free ends in order (trunk
+start, trunk end, then each branch's end); a shorter list repeats its last
+entry.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from untwine.errors import UntwineError
+
+BRANCH_ANGLE = math.radians(60.0)
+"""Angle between a branch's first edge and the trunk's tangent at the junction."""
+
+MIN_RADIUS, MAX_RADIUS = 0.001, 0.015
+MIN_SPACING_FACTOR = 2.4  # vertex spacing must exceed a diameter plus margin
+MAX_TOTAL_LENGTH = 4.0
+MAX_BRANCHES = 6
+JUNCTION_MASS = 0.001  # kg, the rigid body at each branch's root (plus its cable stub)
+
+
+@dataclass(frozen=True)
+class Branch:
+    """A branch leaving the trunk ``at`` metres from the trunk's start, ``length`` metres long."""
+
+    at: float
+    length: float
+
+
+@dataclass(frozen=True)
+class HarnessSpec:
+    """A wire harness (SI units). See the module docstring for the geometry."""
+
+    name: str
+    trunk: float
+    branches: tuple[Branch, ...] = ()
+    radius: float = 0.005
+    linear_density: float = 0.08  # kg/m of cable
+    young: float = 1.6e7  # Pa, bending
+    shear: float = 1.0e7  # Pa, torsion
+    damping: float = 0.005  # s, Rayleigh damping of the rod elasticity
+    spacing: float = 0.02  # m between rod vertices
+    connectors: tuple[tuple[float, float, float], ...] = ((0.02, 0.012, 0.009),)
+    connector_mass: float = 0.006  # kg each
+    curl: float = 2.0  # 1/m, rest curvature of the trunk
+    cable_friction: float = 1.0
+    connector_friction: float = 0.9
+    twist_damping: float = 1e-3  # N m s/rad on every twist DOF
+    twist_frictionloss: float = 1e-3  # N m on every twist DOF
+    tags: frozenset[str] = field(default_factory=frozenset)
+
+    def __post_init__(self) -> None:
+        what = f"harness {self.name!r}"
+        object.__setattr__(self, "branches", tuple(self.branches))
+        object.__setattr__(
+            self, "connectors", tuple(tuple(float(v) for v in c) for c in self.connectors)
+        )
+        object.__setattr__(self, "tags", frozenset(self.tags))
+        nums = {
+            "trunk": self.trunk,
+            "radius": self.radius,
+            "linear_density": self.linear_density,
+            "young": self.young,
+            "shear": self.shear,
+            "damping": self.damping,
+            "spacing": self.spacing,
+            "connector_mass": self.connector_mass,
+            "curl": self.curl,
+            "cable_friction": self.cable_friction,
+            "connector_friction": self.connector_friction,
+            "twist_damping": self.twist_damping,
+            "twist_frictionloss": self.twist_frictionloss,
+        }
+        for key, v in nums.items():
+            if not isinstance(v, int | float) or not math.isfinite(float(v)):
+                raise UntwineError(f"{what}: {key} must be a finite number")
+        if not MIN_RADIUS <= self.radius <= MAX_RADIUS:
+            raise UntwineError(
+                f"{what}: radius {self.radius} m is absurd (expected {MIN_RADIUS}..{MAX_RADIUS} m;"
+                " the file is in metres)"
+            )
+        if not MIN_SPACING_FACTOR * self.radius <= self.spacing <= 0.1:
+            raise UntwineError(
+                f"{what}: vertex spacing {self.spacing} m must lie in "
+                f"{MIN_SPACING_FACTOR * self.radius:.4f}..0.1 m (more than a diameter)"
+            )
+        if not 3 * self.spacing <= self.trunk <= MAX_TOTAL_LENGTH:
+            raise UntwineError(
+                f"{what}: trunk {self.trunk} m must lie in {3 * self.spacing:.2f}.."
+                f"{MAX_TOTAL_LENGTH} m (the file is in metres)"
+            )
+        if len(self.branches) > MAX_BRANCHES:
+            raise UntwineError(f"{what}: {len(self.branches)} branches (at most {MAX_BRANCHES})")
+        for k, b in enumerate(self.branches):
+            if not isinstance(b, Branch):
+                raise UntwineError(f"{what}: branch {k} is not a Branch")
+            if not 2 * self.spacing <= b.at <= self.trunk - 2 * self.spacing:
+                raise UntwineError(
+                    f"{what}: branch {k} at {b.at} m must leave the trunk at least "
+                    f"{2 * self.spacing:g} m from its ends (trunk {self.trunk} m)"
+                )
+            if not 3 * self.spacing <= b.length <= MAX_TOTAL_LENGTH:
+                raise UntwineError(
+                    f"{what}: branch {k} length {b.length} m must be at least "
+                    f"{3 * self.spacing:g} m"
+                )
+        joints = sorted(self._junction_vertex(b.at) for b in self.branches)
+        if any(j2 - j1 < 3 for j1, j2 in zip(joints, joints[1:], strict=False)):
+            raise UntwineError(
+                f"{what}: branches leave the trunk closer than {3 * self.spacing:g} m apart"
+            )
+        if self.total_length > MAX_TOTAL_LENGTH:
+            raise UntwineError(f"{what}: {self.total_length:.2f} m of cable (at most 4 m)")
+        if not 0.001 <= self.linear_density <= 1.0:
+            raise UntwineError(f"{what}: linear_density {self.linear_density} kg/m is absurd")
+        if not 1e5 <= self.young <= 1e11 or not 1e5 <= self.shear <= 1e11:
+            raise UntwineError(f"{what}: young and shear must lie in 1e5..1e11 Pa")
+        if not 0.0 <= self.damping <= 1.0:
+            raise UntwineError(f"{what}: damping {self.damping} s must lie in 0..1")
+        if not 0.0005 <= self.connector_mass <= 0.5:
+            raise UntwineError(f"{what}: connector_mass {self.connector_mass} kg is absurd")
+        if not self.connectors:
+            raise UntwineError(f"{what}: give at least one connector size")
+        for c in self.connectors:
+            if len(c) != 3 or not all(0.002 <= v <= 0.05 for v in c):
+                raise UntwineError(
+                    f"{what}: connector half-sizes {list(c)} must be three numbers in 0.002..0.05 m"
+                )
+        if not abs(self.curl) * self.spacing < 0.5:
+            raise UntwineError(f"{what}: curl {self.curl} 1/m is too tight for the spacing")
+        for key in ("cable_friction", "connector_friction"):
+            if not 0.0 < float(nums[key]) <= 3.0:
+                raise UntwineError(f"{what}: {key} must lie in 0..3")
+        if not 0.0 <= self.twist_damping <= 1.0 or not 0.0 <= self.twist_frictionloss <= 1.0:
+            raise UntwineError(f"{what}: twist damping and frictionloss must lie in 0..1")
+        for c in self.cables():
+            seg = np.linalg.norm(np.diff(c, axis=0), axis=1)
+            if np.any(seg < 1e-4):
+                raise UntwineError(f"{what}: rest shape has coinciding vertices")
+        self._check_clearance()
+
+    # ------------------------------------------------------------- geometry
+    def _junction_vertex(self, at: float) -> int:
+        return int(round(at / self.trunk * self._n_edges(self.trunk)))
+
+    def _n_edges(self, length: float) -> int:
+        return max(2, int(round(length / self.spacing)))
+
+    @property
+    def total_length(self) -> float:
+        return float(self.trunk + sum(b.length for b in self.branches))
+
+    @property
+    def mass(self) -> float:
+        """Cables, connectors and junction bodies (kg): the weight the wrist should read."""
+        return (
+            self.total_length * self.linear_density
+            + self.n_connectors * self.connector_mass
+            + len(self.branches) * JUNCTION_MASS
+        )
+
+    # what the cell asks of every part model (rigid parts answer the same)
+    closed = False
+
+    @property
+    def seen(self) -> bool:
+        return "unseen" not in self.tags
+
+    @property
+    def bounding_radius(self) -> float:
+        """Largest distance of a rest vertex from the rest centroid, plus the radius (m)."""
+        pts = np.vstack(self.cables())
+        return float(np.linalg.norm(pts - pts.mean(axis=0), axis=1).max() + self.radius)
+
+    @property
+    def n_connectors(self) -> int:
+        return 2 + len(self.branches)
+
+    def connector_size(self, k: int) -> tuple[float, float, float]:
+        return self.connectors[min(k, len(self.connectors) - 1)]  # type: ignore[return-value]
+
+    def junctions(self) -> list[int]:
+        """Trunk vertex index where each branch leaves."""
+        return [self._junction_vertex(b.at) for b in self.branches]
+
+    def cables(self) -> list[np.ndarray]:
+        """Rest polylines (float64, harness frame, un-centred): the trunk, then each branch."""
+        n = self._n_edges(self.trunk)
+        ds = self.trunk / n
+        trunk, heading = _curve(np.zeros(2), 0.0, self.curl, ds, n)
+        out = [trunk]
+        for k, b in enumerate(self.branches):
+            j = self._junction_vertex(b.at)
+            side = 1.0 if k % 2 == 0 else -1.0  # alternate sides of the trunk
+            t = trunk[min(j + 1, n)] - trunk[max(j - 1, 0)]
+            h0 = math.atan2(t[1], t[0]) + side * BRANCH_ANGLE
+            nb = self._n_edges(b.length)
+            dsb = b.length / nb
+            start = trunk[j, :2] + dsb * np.array([math.cos(h0), math.sin(h0)])
+            pts, _ = _curve(start, h0, self.curl, dsb, nb - 1)  # curling like the trunk
+            out.append(pts)
+        del heading
+        return out
+
+    def _check_clearance(self) -> None:
+        """Cables at rest must not touch each other (or themselves) except at junctions."""
+        what = f"harness {self.name!r}"
+        cables = self.cables()
+        pts = [(c, k) for k, c in enumerate(cables)]
+        for a, ka in pts:
+            for b, kb in pts:
+                if kb < ka:
+                    continue
+                d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
+                if ka == kb:
+                    i, j = np.triu_indices(len(a), k=3)
+                    close = d[i, j] < 2.2 * self.radius
+                else:
+                    close_m = d < 2.2 * self.radius
+                    if ka == 0 and kb > 0:  # the branch's root is near its junction
+                        jv = self.junctions()[kb - 1]
+                        close_m[max(jv - 2, 0) : jv + 3, :2] = False
+                    close = close_m.ravel()
+                if np.any(close):
+                    raise UntwineError(
+                        f"{what}: at rest the cables touch (cable {ka} and {kb}); "
+                        "move the branches or reduce curl"
+                    )
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "trunk": self.trunk,
+            "branches": [{"at": b.at, "length": b.length} for b in self.branches],
+            "radius": self.radius,
+            "linear_density": self.linear_density,
+            "young": self.young,
+            "shear": self.shear,
+            "damping": self.damping,
+            "spacing": self.spacing,
+            "connectors": [list(c) for c in self.connectors],
+            "connector_mass": self.connector_mass,
+            "curl": self.curl,
+            "cable_friction": self.cable_friction,
+            "connector_friction": self.connector_friction,
+            "twist_damping": self.twist_damping,
+            "twist_frictionloss": self.twist_frictionloss,
+        }
+
+
+def _curve(
+    start: np.ndarray, heading: float, curl: float, ds: float, n: int
+) -> tuple[np.ndarray, float]:
+    """n + 1 points from ``start`` with edges of ``ds`` turning by ``curl * ds`` each."""
+    pts = [np.asarray(start, dtype=np.float64)]
+    h = heading
+    for _ in range(n):
+        p = pts[-1] + ds * np.array([math.cos(h), math.sin(h)])
+        pts.append(p)
+        h += curl * ds
+    xy = np.array(pts)
+    return np.column_stack([xy, np.zeros(len(xy))]), h
+
+
+# ------------------------------------------------------------------ catalog
+_BIG = (0.022, 0.013, 0.010)  # trunk-end connectors, half-sizes (m)
+_SMALL = (0.014, 0.009, 0.007)  # branch-end connectors
+
+_CATALOG: dict[str, dict] = {
+    # chapter 4's 74 cm harness (seen): two branches
+    "harness_74": dict(
+        trunk=0.74,
+        branches=(Branch(0.24, 0.18), Branch(0.50, 0.14)),
+        connectors=(_BIG, (0.018, 0.011, 0.008), _SMALL),
+        curl=7.0,
+        tags=("seen",),
+    ),
+    # chapter 5's long harness: three branches
+    "harness_120": dict(
+        trunk=1.20,
+        branches=(Branch(0.30, 0.25), Branch(0.62, 0.20), Branch(0.92, 0.30)),
+        connectors=(_BIG, _BIG, _SMALL, (0.012, 0.008, 0.006), _SMALL),
+        curl=4.5,
+        tags=("seen",),
+    ),
+    # table 4.5's unseen short (45 cm) and long (115 cm) harnesses
+    "harness_45": dict(
+        trunk=0.45,
+        branches=(Branch(0.20, 0.12),),
+        connectors=((0.016, 0.010, 0.008), (0.016, 0.010, 0.008), _SMALL),
+        curl=6.0,
+        tags=("unseen",),
+    ),
+    "harness_115": dict(
+        trunk=1.15,
+        branches=(Branch(0.34, 0.28), Branch(0.80, 0.22)),
+        connectors=(_BIG, (0.025, 0.015, 0.012), _SMALL, _SMALL),
+        curl=4.5,
+        tags=("unseen",),
+    ),
+}
+_CACHE: dict[str, HarnessSpec] = {}
+
+
+def harness_names(tag: str | None = None) -> list[str]:
+    return [n for n, d in _CATALOG.items() if tag is None or tag in d["tags"]]
+
+
+def is_harness_name(name: str) -> bool:
+    return name in _CATALOG
+
+
+def get_harness(name: str) -> HarnessSpec:
+    if name not in _CATALOG:
+        raise UntwineError(f"unknown harness {name!r}; known: {', '.join(_CATALOG)}")
+    if name not in _CACHE:
+        kw = dict(_CATALOG[name])
+        kw["tags"] = frozenset(kw["tags"])
+        _CACHE[name] = HarnessSpec(name=name, **kw)
+    return _CACHE[name]
+
+
+def is_harness_dict(d: object) -> bool:
+    return isinstance(d, dict) and "trunk" in d
+
+
+def load_harness_json(path: str | Path) -> HarnessSpec:
+    p = Path(path)
+    if not p.is_file():
+        raise UntwineError(f"harness file {str(p)!r} not found")
+    try:
+        d = json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise UntwineError(f"harness file {str(p)!r} is not valid JSON: {exc}") from None
+    return harness_from_dict(d, source=str(p))
+
+
+_FLOAT_FIELDS = (
+    "radius",
+    "linear_density",
+    "young",
+    "shear",
+    "damping",
+    "spacing",
+    "connector_mass",
+    "curl",
+    "cable_friction",
+    "connector_friction",
+    "twist_damping",
+    "twist_frictionloss",
+)
+
+
+def harness_from_dict(d: object, source: str = "harness") -> HarnessSpec:
+    """A :class:`HarnessSpec` from a JSON object; bad input raises a one-line UntwineError."""
+    if not isinstance(d, dict):
+        raise UntwineError(f"{source}: expected a JSON object with at least 'trunk'")
+    known = {"name", "trunk", "branches", "connectors", *_FLOAT_FIELDS}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise UntwineError(f"{source}: unknown field {unknown[0]!r}; known: {', '.join(known)}")
+    kw: dict = {}
+    try:
+        kw["trunk"] = float(d["trunk"])
+        for key in _FLOAT_FIELDS:
+            if key in d:
+                kw[key] = float(d[key])
+    except (TypeError, ValueError):
+        raise UntwineError(f"{source}: trunk and the other sizes must be numbers (SI)") from None
+    branches = d.get("branches", [])
+    if not isinstance(branches, list):
+        raise UntwineError(f"{source}: 'branches' must be a list of {{'at', 'length'}}")
+    out = []
+    for k, b in enumerate(branches):
+        if not isinstance(b, dict) or set(b) != {"at", "length"}:
+            raise UntwineError(f"{source}: branch {k} must be {{'at': m, 'length': m}}")
+        try:
+            out.append(Branch(float(b["at"]), float(b["length"])))
+        except (TypeError, ValueError):
+            raise UntwineError(f"{source}: branch {k}: 'at' and 'length' must be numbers") from None
+    kw["branches"] = tuple(out)
+    if "connectors" in d:
+        conns = d["connectors"]
+        try:
+            kw["connectors"] = tuple(tuple(float(v) for v in c) for c in conns)
+        except (TypeError, ValueError):
+            raise UntwineError(
+                f"{source}: 'connectors' must be a list of [hx, hy, hz] half-sizes (m)"
+            ) from None
+    name = str(d.get("name") or Path(source).stem)
+    return HarnessSpec(name=name, tags=frozenset({"user"}), **kw)
