@@ -109,6 +109,10 @@ class GripperSpec:
         (0.0, 0.45),
     )
     home: tuple[float, float, float] = (0.0, 0.0, 0.40)
+    lift_clearance: float = 0.08  # m above the rim that a pick lifts to
+    lift_hold: float = 0.0
+    """s to hold still at the top of a pick's lift before carrying (0: carry at once); the
+    mean wrist F_z over its second half is reported as ``Outcome.info["fz_lifted"]``."""
 
 
 @dataclass(frozen=True)
@@ -135,11 +139,12 @@ finger's clearance, and a 74 cm harness lies in it with one bend."""
 
 def harness_bins() -> tuple[BinSpec, ...]:
     sx, sy, _ = HARNESS_BIN
-    gap = sy + 0.06
+    gap = sy + 0.10
+    # 3 cm walls: a rod tumbled against a 1 cm wall can pass through it
     return (
-        BinSpec("main", (0.0, 0.0), HARNESS_BIN),
-        BinSpec("buffer", (0.0, gap), HARNESS_BIN),
-        BinSpec("goal", (0.0, -gap), HARNESS_BIN),
+        BinSpec("main", (0.0, 0.0), HARNESS_BIN, wall=0.03),
+        BinSpec("buffer", (0.0, gap), HARNESS_BIN, wall=0.03),
+        BinSpec("goal", (0.0, -gap), HARNESS_BIN, wall=0.03),
     )
 
 
@@ -156,7 +161,7 @@ class CellConfig:
     def for_harnesses(cls) -> CellConfig:
         """The harness cell: larger bins (``HARNESS_BIN``), a wider camera view, a longer
         reach, longer settling."""
-        reach = HARNESS_BIN[1] + 0.06 + 0.5 * HARNESS_BIN[1]
+        reach = HARNESS_BIN[1] + 0.10 + 0.5 * HARNESS_BIN[1]
         return cls(
             bins=harness_bins(),
             camera=CameraSpec(distance=0.90, fovy_deg=40.0),
@@ -167,6 +172,9 @@ class CellConfig:
                     (0.0, 0.60),
                 ),
                 home=(0.0, 0.0, 0.55),
+                lift_clearance=0.40,
+                lift_hold=0.6,
+                hold_noslip_iterations=0,  # MuJoCo 4.0.1: no noslip with flexes
             ),
             settle_time=6.0,
         )

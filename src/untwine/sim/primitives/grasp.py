@@ -100,8 +100,13 @@ def _grip_and_carry(
         )
         x, y = x + dx * dist, y + dy * dist
         z_grasp += 0.002
-    z_lift = rim + 0.08
+    z_lift = rim + gr.lift_clearance
     run_segment(cell, trace, Waypoint(x, y, z_lift, yaw, squeeze, (z_lift - z_grasp) / gr.vspeed))
+    if gr.lift_hold > 0:
+        n0 = len(trace.force)
+        hold(cell, trace, gr.lift_hold)
+        rows = trace.force_array()[n0 + (len(trace.force) - n0) // 2 :]
+        info["fz_lifted"] = float(rows[:, 3].mean()) if len(rows) else float("nan")
     dest = cell.cfg.bin("buffer" if a.kind == "drop" else "goal")
     carry = math.hypot(dest.center[0] - x, dest.center[1] - y)
     info["closure_lifted"] = float(d.qpos[idx.finger_qpos[0]])

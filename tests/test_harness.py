@@ -1,0 +1,185 @@
+"""Wire harnesses in the simulated cell: spec and JSON validation, the model, piles,
+determinism, exact save/restore, physics failures."""
+
+from __future__ import annotations
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+
+from untwine.errors import PhysicsError, UntwineError
+from untwine.sim import scene
+from untwine.sim.cell import SimCell
+from untwine.sim.harness import Branch, HarnessSpec, get_harness, harness_names
+from untwine.sim.parts import expand_parts, parse_part_spec
+
+
+# ------------------------------------------------------------------ spec and files
+def test_catalog_builds_and_weighs_what_it_says() -> None:
+    assert harness_names() == ["harness_74", "harness_120", "harness_45", "harness_115"]
+    for name in harness_names():
+        h = get_harness(name)
+        assert h.trunk == pytest.approx(int(name.split("_")[1]) / 100)
+        cables = h.cables()
+        assert len(cables) == 1 + len(h.branches)
+        # edges at (about) the vertex spacing
+        for c in cables:
+            e = np.linalg.norm(np.diff(c, axis=0), axis=1)
+            assert np.all(np.abs(e - h.spacing) < 0.25 * h.spacing)
+    assert get_harness("harness_74").seen and not get_harness("harness_45").seen
+
+
+def test_harness_names_and_files_work_where_shape_names_do(tmp_path) -> None:
+    shape, n = parse_part_spec("harness_74:12")
+    assert isinstance(shape, HarnessSpec) and n == 12
+    f = tmp_path / "mine.json"
+    f.write_text(json.dumps({"trunk": 0.5, "branches": [{"at": 0.2, "length": 0.12}]}))
+    parts = expand_parts([f"{f}:2", "u_bolt:1"])
+    assert [p.name for p in parts] == ["mine", "mine", "u_bolt"]
+    assert parts[0].branches == (Branch(0.2, 0.12),)
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        ("{not json", "not valid JSON"),
+        ("[1, 2]", "expected a JSON object"),
+        ('{"trunk": "long"}', "must be numbers"),
+        ('{"trunk": 74}', "trunk 74.0 m"),
+        ('{"trunk": 0.5, "radius": 0.05}', "radius"),
+        ('{"trunk": 0.5, "colour": 1}', "unknown field 'colour'"),
+        ('{"trunk": 0.5, "branches": [{"at": 0.49, "length": 0.1}]}', "branch 0 at"),
+        ('{"trunk": 0.5, "branches": [{"at": 0.2}]}', "branch 0 must be"),
+        ('{"trunk": 0.5, "connectors": [[0.1, 0.01, 0.01]]}', "connector half-sizes"),
+        ('{"trunk": 0.5, "connectors": 3}', "'connectors' must be"),
+        ('{"trunk": 0.5, "young": 10}', "young and shear"),
+        ('{"trunk": 0.5, "curl": 40}', "curl"),
+        ('{"trunk": 1.2, "curl": 6.5}', "cables touch"),
+        (
+            '{"trunk": 0.6, "branches": [{"at": 0.2, "length": 0.1}, {"at": 0.22, "length": 0.1}]}',
+            "closer than",
+        ),
+    ],
+)
+def test_bad_harness_files_give_one_line_errors(tmp_path, content: str, message: str) -> None:
+    f = tmp_path / "h.json"
+    f.write_text(content)
+    # a file is read as a harness when it has a "trunk" (the list and bad JSON fail first)
+    with pytest.raises(UntwineError) as exc:
+        expand_parts([f"{f}:1"])
+    text = str(exc.value)
+    assert message in text and "\n" not in text
+
+
+def test_missing_harness_file_and_unknown_name() -> None:
+    with pytest.raises(UntwineError, match="not found"):
+        expand_parts(["nowhere/h.json:1"])
+    with pytest.raises(UntwineError, match="harness_74"):
+        expand_parts(["harness_99:1"])
+
+
+# ---------------------------------------------------------------------- the model
+@pytest.fixture(scope="module")
+def pile() -> SimCell:
+    """Two short harnesses dropped and tumbled (seed 3)."""
+    cell = SimCell()
+    cell.reset("harness_45:2", seed=3)
+    return cell
+
+
+def test_model_mass_cables_and_layout() -> None:
+    cell = SimCell()
+    cell.reset_empty(["harness_74:1"])
+    h = get_harness("harness_74")
+    hi = cell.idx.harnesses[0]
+    m = cell.model
+    bodies = np.concatenate([*hi.cable_bodies, hi.rigid_bodies])
+    assert float(m.body_mass[bodies].sum()) == pytest.approx(h.mass, rel=1e-6)
+    assert len(hi.flexes) == 1 + len(h.branches)
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_DISCRETE
+    assert np.allclose(m.dof_damping[hi.twist_dofs], h.twist_damping)
+    # the harness layout: bigger bins than the rigid-part cell
+    assert cell.cfg.bin("main").inner[1] > 0.5
+    rigid = SimCell()
+    rigid.reset_empty(["u_bolt:1"])
+    assert rigid.cfg.bin("main").inner[1] == pytest.approx(0.225)
+    assert rigid.model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+
+
+def test_rest_shape_is_stress_free_and_posing_is_rigid() -> None:
+    cell = SimCell()
+    cell.reset_empty(["harness_45:1"])
+    q = np.array([np.cos(0.4), 0.0, 0.0, np.sin(0.4)])
+    scene.set_part_pose(cell, 0, (0.0, 0.0, 0.3), q)
+    mujoco.mj_forward(cell.model, cell.data)
+    before = np.vstack([c for _, c in cell.cable_skeletons()])
+    gravity = cell.model.opt.gravity.copy()
+    cell.model.opt.gravity[:] = 0.0
+    cell.step(250)  # 0.5 s without gravity: a stress-free rest shape keeps still
+    cell.model.opt.gravity[:] = gravity
+    after = np.vstack([c for _, c in cell.cable_skeletons()])
+    assert np.abs(after - before).max() < 1e-3
+    # the pose is a rotation of the rest shape: pairwise distances are kept
+    hi = cell.idx.harnesses[0]
+    rest = hi.rest_vert
+    now = np.vstack([cell.data.xpos[b] for b in hi.cable_bodies])
+    d0 = np.linalg.norm(rest[:, None] - rest[None], axis=2)
+    d1 = np.linalg.norm(now[:, None] - now[None], axis=2)
+    assert np.abs(d0 - d1).max() < 1e-3
+
+
+def test_pile_lies_in_the_bin_and_is_seen(pile: SimCell) -> None:
+    assert pile.part_locations() == ["main", "main"]
+    sk = pile.part_skeletons()
+    assert len(sk) == 2 and all(s.dtype == np.float32 and s.shape[1] == 3 for s in sk)
+    cables = pile.cable_skeletons()
+    assert [i for i, _ in cables] == [0, 0, 1, 1]  # trunk + one branch each
+    obs = pile.observation("main")
+    ids = set(np.unique(obs.mask).tolist())
+    assert {0, 1} <= ids  # both harnesses visible in the part-id mask
+    assert np.isfinite(obs.frame.data).mean() > 0.9
+
+
+def test_same_seed_same_pile() -> None:
+    a, b = SimCell(), SimCell()
+    a.reset("harness_45:2", seed=5)
+    b.reset("harness_45:2", seed=5)
+    assert np.array_equal(a.data.qpos, b.data.qpos)
+    assert np.array_equal(a.data.plastic, b.data.plastic)
+
+
+def test_save_restore_gives_identical_next_100_steps(pile: SimCell) -> None:
+    state = pile.get_state()
+    runs = []
+    for _ in range(2):
+        pile.set_state(state)
+        pile.step(100)
+        runs.append((pile.data.qpos.copy(), pile.data.qvel.copy(), pile.data.plastic.copy()))
+    assert np.any(runs[0][2])  # the rods' torsion frames are in the state
+    for x, y in zip(runs[0], runs[1], strict=True):
+        assert np.array_equal(x, y)
+    pile.set_state(state)
+    assert np.array_equal(pile.get_state(), state)
+
+
+def test_a_blow_up_raises_physics_error() -> None:
+    cell = SimCell()
+    cell.reset_empty(["harness_45:1"])
+    scene.set_part_pose(cell, 0, (0.0, 0.0, 0.05))
+    hi = cell.idx.harnesses[0]
+    cell.data.qvel[hi.vert_dofs[3]] = 1e4  # one vertex flung at 10 km/s
+    with pytest.raises(PhysicsError):
+        cell.step(20)
+    assert not cell.valid
+
+
+def test_weld_lift_refuses_harnesses(pile: SimCell) -> None:
+    from untwine.cell import Action
+
+    p = pile.part_skeletons()[0][10]
+    pile.set_state(pile.get_state())
+    a = Action(kind="pick", x=float(p[0]), y=float(p[1]), z=0.0, yaw=0.0, lift="weld")
+    with pytest.raises(UntwineError, match="rigid parts only"):
+        pile.execute(a)
