@@ -311,7 +311,35 @@ class SimCell:
         g = -m.opt.gravity  # upward vector, magnitude g
         tare = R.T @ (idx.hand_mass * g)
         # hand centre of mass torque about the site is ~0 (symmetric hand), no torque tare
+        if m.nflex:
+            df, dt = self._flex_load(R)
+            f, t = f + df, t + dt
         return np.concatenate([f - tare, t]).astype(np.float32)
+
+    def _flex_load(self, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """What the wrist sensor misses: MuJoCo 4.0.1 leaves contacts with flexes (harness
+        cables) out of the body forces the sensor reads, so their force on the hand and
+        fingers is added here (site frame; force and torque about the site, sensor signs)."""
+        m, d, idx = self.model, self.data, self.idx
+        assert m is not None and d is not None and idx is not None
+        site = d.site_xpos[int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ft_site"))]
+        force, torque = np.zeros(3), np.zeros(3)
+        if d.ncon == 0:
+            return force, torque
+        geom, flex = d.contact.geom[: d.ncon], d.contact.flex[: d.ncon]
+        on_hand = np.isin(geom, idx.hand_geoms)
+        f6 = np.zeros(6)
+        for k in np.flatnonzero(
+            (on_hand[:, 0] & (flex[:, 1] >= 0)) | (on_hand[:, 1] & (flex[:, 0] >= 0))
+        ):
+            mujoco.mj_contactForce(m, d, int(k), f6)
+            c = d.contact[int(k)]
+            fw = c.frame.reshape(3, 3).T @ f6[:3]  # on geom2, from geom1
+            if on_hand[k, 0]:
+                fw = -fw  # the hand is geom1: it receives the opposite
+            force -= fw  # the carriage holds the load up: the sensor reads its reaction
+            torque -= np.cross(c.pos - site, fw)
+        return R.T @ force, R.T @ torque
 
     # ------------------------------------------------------------ observing
     def _cam(self) -> DepthCamera:

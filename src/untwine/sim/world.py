@@ -97,6 +97,12 @@ class GripperSpec:
     # noslip iterations while the jaws are closed (grasp to release): soft friction alone
     # lets a 3-D hook turn out of the jaws; 3 sweeps stop that, settling runs without
     hold_noslip_iterations: int = 3
+    # impratio while the jaws are closed (None: the physics' own). Soft friction creeps on
+    # light rod vertices: with impratio 1 a pinched cable slid down out of the pads once the
+    # harness hung free (tangential force a tenth of the normal); 10 holds it (0.2 mm of
+    # creep over a 0.35 m lift). Not always on: tumbling a pile with it spun twist DOFs to
+    # 200 rad/s.
+    hold_impratio: float | None = None
     # hold_assist welds a part pinched by both pads to the hand until the jaws open; with the
     # pads above, friction alone holds every catalog shape, so it is off by default
     hold_assist: bool = False
@@ -175,6 +181,9 @@ class CellConfig:
                 lift_clearance=0.40,
                 lift_hold=0.6,
                 hold_noslip_iterations=0,  # MuJoCo 4.0.1: no noslip with flexes
+                # 20 N pressed the 1.6 g rod vertices 3 mm into the pads; 10 N: 1.7 mm
+                grip_force=10.0,
+                hold_impratio=10.0,
             ),
             settle_time=6.0,
         )
@@ -218,6 +227,8 @@ class ModelIndex:
     ``part_bodies`` entry is the trunk's middle vertex."""
     flex_part: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
     """Flex id -> part index."""
+    hand_geoms: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    """Geoms of the hand and fingers (below the wrist sensor)."""
 
     def part_linear_dofs(self) -> np.ndarray:
         """Indices into ``qvel`` of the parts' linear velocities (x, y, z of each rigid
@@ -568,4 +579,17 @@ def index_model(model: mujoco.MjModel, cfg: CellConfig, shapes: list[PartModel])
         fingertip_offset=0.0,
         harnesses=harnesses,
         flex_part=flex_part,
+        hand_geoms=np.array(
+            [g for g in range(model.ngeom) if _below(model, int(model.geom_bodyid[g]), hand)],
+            dtype=np.int32,
+        ),
     )
+
+
+def _below(model: mujoco.MjModel, body: int, root: int) -> bool:
+    """Whether ``body`` is ``root`` or one of its descendants."""
+    while body > 0:
+        if body == root:
+            return True
+        body = int(model.body_parentid[body])
+    return root == 0

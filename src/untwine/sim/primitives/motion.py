@@ -169,15 +169,21 @@ def wait_landed(cell: SimCell, trace: Trace, max_time: float) -> None:
 # --------------------------------------------------------------------- holding
 @contextlib.contextmanager
 def gripping(cell: SimCell) -> Iterator[None]:
-    """Physics settings for while the jaws hold something (noslip sweeps), then restore."""
+    """Physics settings for while the jaws hold something (noslip sweeps, impratio), then
+    restore."""
     m = cell.model
     assert m is not None
+    gr = cell.cfg.gripper
     before = int(m.opt.noslip_iterations)
-    m.opt.noslip_iterations = max(before, cell.cfg.gripper.hold_noslip_iterations)
+    impratio = float(m.opt.impratio)
+    m.opt.noslip_iterations = max(before, gr.hold_noslip_iterations)
+    if gr.hold_impratio is not None:
+        m.opt.impratio = gr.hold_impratio
     try:
         yield
     finally:
         m.opt.noslip_iterations = before
+        m.opt.impratio = impratio
 
 
 def pinched_parts(cell: SimCell) -> list[int]:
