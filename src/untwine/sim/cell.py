@@ -34,6 +34,8 @@ from untwine.vision.depth import DepthFrame
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 """What ``get_state`` saves: everything ``mj_step`` reads from ``mjData``."""
+HARNESS_IN_BIN = 0.8
+"""Fraction of a harness's vertices that must lie in a bin for it to be in that bin."""
 _EMPTY = "the cell is empty: call reset(parts, seed) first"
 
 
@@ -269,7 +271,8 @@ class SimCell:
 
     def part_locations(self) -> list[str]:
         """Where each part is: goal, buffer, main or outside (by its lowest skeleton point;
-        a harness by all its vertices: in a bin only when every vertex is)."""
+        a harness by its vertices: in a bin when ``HARNESS_IN_BIN`` of them are, as a
+        harness whose connector hangs over the rim is still in that bin)."""
         assert self.idx is not None
         locs = []
         for i, sk in enumerate(self.part_skeletons()):
@@ -290,7 +293,7 @@ class SimCell:
         assert self.data is not None and self.idx is not None
         pts = np.vstack(vertex_positions(self.data, self.idx.harnesses[i]))
         for b in self.cfg.bins:
-            if bool(np.all(b.contains(pts, margin=0.005))):
+            if float(np.mean(b.contains(pts, margin=0.005))) >= HARNESS_IN_BIN:
                 return b.name
         return "outside"
 

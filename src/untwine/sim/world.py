@@ -116,6 +116,13 @@ class GripperSpec:
     )
     home: tuple[float, float, float] = (0.0, 0.0, 0.40)
     lift_clearance: float = 0.08  # m above the rim that a pick lifts to
+    release_clearance: float | None = None
+    """m above the destination bin's rim where a pick lowers its load before opening
+    (None: it opens at the lift height)."""
+    extra_depth: float = 0.0
+    """m the fingertips go below a pick's ``z`` (never below the floor). The harness cell
+    goes one cable radius deeper: with the tips at the height FGE gives (about a cable's
+    centre) the pads held the rod by its lower edge and squeezed it out downwards."""
     lift_hold: float = 0.0
     """s to hold still at the top of a pick's lift before carrying (0: carry at once); the
     mean wrist F_z over its second half is reported as ``Outcome.info["fz_lifted"]``."""
@@ -175,15 +182,18 @@ class CellConfig:
                 workspace=(
                     (-0.5 * HARNESS_BIN[0], 0.5 * HARNESS_BIN[0]),
                     (-reach, reach),
-                    (0.0, 0.60),
+                    (0.0, 0.85),
                 ),
                 home=(0.0, 0.0, 0.55),
-                lift_clearance=0.40,
+                # 0.8 m: a 74 cm harness held near its middle hangs clear of the bins
+                lift_clearance=0.60,
                 lift_hold=0.6,
                 hold_noslip_iterations=0,  # MuJoCo 4.0.1: no noslip with flexes
                 # 20 N pressed the 1.6 g rod vertices 3 mm into the pads; 10 N: 1.7 mm
                 grip_force=10.0,
                 hold_impratio=10.0,
+                extra_depth=0.008,
+                release_clearance=0.0,
             ),
             settle_time=6.0,
         )

@@ -41,7 +41,7 @@ def jaw_grasp(cell: SimCell, a: Action, trace: Trace) -> dict:
     half_open = 0.5 * gm.max_opening
     width = gm.max_opening if a.width is None else min(max(a.width, 0.0), gm.max_opening)
     open_q = half_open - 0.5 * width
-    z_grasp = max(a.z, 0.001)
+    z_grasp = max(a.z - cfg.gripper.extra_depth, 0.001)
     yaw = wrap_yaw(a.yaw)
     x, y, _ = clip_to_workspace(cfg, a.x, a.y, z_grasp)
     rim = b.inner[2]
@@ -115,6 +115,16 @@ def _grip_and_carry(
         trace,
         Waypoint(dest.center[0], dest.center[1], z_lift, yaw, squeeze, carry / gr.speed + 0.05),
     )
+    z_open = z_lift
+    if gr.release_clearance is not None:
+        z_open = min(z_lift, dest.inner[2] + gr.release_clearance)
+        run_segment(
+            cell,
+            trace,
+            Waypoint(
+                dest.center[0], dest.center[1], z_open, yaw, squeeze, (z_lift - z_open) / gr.vspeed
+            ),
+        )
     release_holds(cell)
-    run_segment(cell, trace, Waypoint(dest.center[0], dest.center[1], z_lift, yaw, 0.0, 0.12))
+    run_segment(cell, trace, Waypoint(dest.center[0], dest.center[1], z_open, yaw, 0.0, 0.12))
     return info
