@@ -164,7 +164,8 @@ def test_save_restore_gives_identical_next_100_steps(pile: SimCell) -> None:
     assert np.array_equal(pile.get_state(), state)
 
 
-def test_a_blow_up_raises_physics_error() -> None:
+def test_a_blow_up_raises_physics_error(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning log to MUJOCO_LOG.TXT here
     cell = SimCell()
     cell.reset_empty(["harness_45:1"])
     scene.set_part_pose(cell, 0, (0.0, 0.0, 0.05))
@@ -183,3 +184,26 @@ def test_weld_lift_refuses_harnesses(pile: SimCell) -> None:
     a = Action(kind="pick", x=float(p[0]), y=float(p[1]), z=0.0, yaw=0.0, lift="weld")
     with pytest.raises(UntwineError, match="rigid parts only"):
         pile.execute(a)
+
+
+def test_isolated_harness_is_picked_and_weighs_its_weight() -> None:
+    """A jaw pick across the trunk's middle lifts the harness alone to the goal bin; held
+    still at the top, the wrist reads its weight within 3 %."""
+    from untwine.cell import Action
+
+    cell = SimCell()
+    cell.reset_empty(["harness_45:1"])
+    scene.set_part_pose(cell, 0, (0.0, 0.0, 0.03))
+    cell.settle(1.0)
+    trunk = cell.part_skeletons()[0].astype(np.float64)
+    k = len(trunk) // 2
+    t = trunk[k + 1] - trunk[k - 1]
+    p = trunk[k]
+    yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)  # close across the cable
+    out = cell.execute(
+        Action(kind="pick", x=float(p[0]), y=float(p[1]), z=float(p[2]), yaw=yaw, width=0.03)
+    )
+    assert out.transported == [0] and out.destinations[0] == "goal"
+    weight = get_harness("harness_45").mass * 9.81
+    assert out.info["fz_lifted"] == pytest.approx(weight, rel=0.03)
+    assert out.force.shape[1] == 7 and out.force[:, 3].max() > 0.9 * weight

@@ -24,7 +24,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--depth", metavar="OUT.png", help="save the depth image (16-bit mm PNG)")
     p.add_argument("--rgb", metavar="OUT.png", help="save a colour picture of the bin")
     p.add_argument("--video", metavar="OUT.mp4", help="record the pick (needs --pick)")
-    p.add_argument("--json", metavar="OUT.json", help="write parts, outcome and timings")
+    p.add_argument(
+        "--json",
+        metavar="OUT.json",
+        help="write parts, outcome and timings (harness piles: pairwise crossing figures too)",
+    )
+    p.add_argument("--save-pile", metavar="P.npz", help="save the settled bin (simulator state)")
+    p.add_argument(
+        "--load-pile",
+        metavar="P.npz",
+        help="start from a saved bin instead of dropping one (its parts unless --parts)",
+    )
     p.set_defaults(func=run_sim)
     v = subparsers.add_parser("view", help="open MuJoCo's viewer on a simulated bin")
     _scene_args(v)
@@ -41,22 +51,82 @@ def _scene_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
 
 
-def _make_cell(args: argparse.Namespace):  # noqa: ANN202
-    from untwine.sim.cell import SimCell
-    from untwine.sim.world import CameraSpec, CellConfig
+def _make_cell(args: argparse.Namespace) -> tuple[Any, list[str]]:
+    """The cell of ``args`` (dropped, or a loaded pile) and its part specs."""
+    import dataclasses
 
+    from untwine.sim.cell import SimCell
+    from untwine.sim.harness import HarnessSpec
+    from untwine.sim.parts import expand_parts
+    from untwine.sim.world import CellConfig
+
+    pile = _read_pile(args.load_pile) if getattr(args, "load_pile", None) else None
+    parts = args.parts or (pile["parts"] if pile is not None else ["u_bolt:20"])
+    shapes = expand_parts(parts)
+    harness = any(isinstance(s, HarnessSpec) for s in shapes)
+    base = CellConfig.for_harnesses() if harness else CellConfig()
     noise = bool(getattr(args, "noise", False))
-    cell = SimCell(CellConfig(camera=CameraSpec(noise=noise)))
-    cell.reset(args.parts or ["u_bolt:20"], seed=args.seed)
-    return cell
+    cell = SimCell(dataclasses.replace(base, camera=dataclasses.replace(base.camera, noise=noise)))
+    if pile is None:
+        cell.reset(shapes, seed=args.seed)
+    else:
+        cell.reset_empty(shapes)
+        cell.set_state(pile["state"])
+        cell.timing = {"settle_s": 0.0, "settle_sim_s": 0.0}
+    return cell, [str(x) for x in parts]
+
+
+PILE_FORMAT = "untwine-pile-1"
+
+
+def _write_pile(cell: Any, path: str, parts: list[str], seed: int) -> None:
+    """The simulator state with the part specs that built it (``.npz``)."""
+    from untwine.files import atomic_write
+
+    with atomic_write(path) as tmp, open(tmp, "wb") as f:
+        np.savez(
+            f,
+            format=np.array(PILE_FORMAT),
+            parts=np.array(json.dumps(parts)),
+            seed=np.array(seed),
+            state=cell.get_state(),
+        )
+
+
+def _read_pile(path: str) -> dict:
+    p = Path(path)
+    if not p.is_file():
+        raise UntwineError(f"pile file {str(p)!r} not found")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            if str(z["format"]) != PILE_FORMAT:
+                raise UntwineError(f"{str(p)!r} is not an untwine pile ({PILE_FORMAT})")
+            return {
+                "parts": json.loads(str(z["parts"])),
+                "seed": int(z["seed"]),
+                "state": np.asarray(z["state"], dtype=np.float64),
+            }
+    except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
+        raise UntwineError(f"cannot read pile file {str(p)!r}: {exc}") from None
 
 
 def run_sim(args: argparse.Namespace) -> int:
     if args.video and not args.pick:
         raise UntwineError("--video records the pick: add --pick")
     t0 = time.perf_counter()
-    cell = _make_cell(args)
+    cell, parts = _make_cell(args)
     timing = {"reset_s": time.perf_counter() - t0, **cell.timing}
+    if args.save_pile:
+        _write_pile(cell, args.save_pile, parts, args.seed)
+    tangle = None
+    if cell.idx.harnesses:
+        from untwine.oracle.tangle import pile_summary
+
+        tangle = pile_summary(cell.cable_skeletons())
+        print(
+            f"pile: {tangle['crossing_pairs']} pairs of harnesses cross, "
+            f"{tangle['interlocked_pairs']} interlocked ({tangle['crossings']} crossings)"
+        )
     t1 = time.perf_counter()
     frame = cell.observe("main")
     timing["observe_s"] = time.perf_counter() - t1
@@ -107,6 +177,8 @@ def run_sim(args: argparse.Namespace) -> int:
             "timing_s": timing,
             "seed": args.seed,
         }
+        if tangle is not None:
+            doc["tangle"] = tangle
         Path(args.json).write_text(json.dumps(doc, indent=1))
     cell.close()
     return 0
@@ -194,7 +266,7 @@ def _save_video(frames: list[np.ndarray], path: str) -> None:
 def run_view(args: argparse.Namespace) -> int:
     if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         raise UntwineError("no display found: `untwine view` needs a screen (try `untwine sim`)")
-    cell = _make_cell(args)
+    cell, _ = _make_cell(args)
     try:
         import mujoco.viewer
     except ImportError as exc:

@@ -53,6 +53,7 @@ class SimCell:
         self.model: mujoco.MjModel | None = None
         self.data: mujoco.MjData | None = None
         self.idx: ModelIndex | None = None
+        self._twist: np.ndarray | None = None
         self.shapes: list[PartModel] = []
         self._camera: DepthCamera | None = None
         self._rng = np.random.default_rng(0)
@@ -72,6 +73,7 @@ class SimCell:
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         self.idx = index_model(self.model, self.cfg, shapes)
+        self._twist = None
         for h in self.idx.harnesses.values():
             tune_twist(self.model, h)
         self.shapes = list(shapes)
@@ -203,7 +205,16 @@ class SimCell:
         if not (np.all(np.isfinite(d.qvel)) and np.all(np.isfinite(d.qpos))):
             self.valid = False
             raise PhysicsError("physics produced NaN: episode marked invalid")
-        vmax = float(np.abs(d.qvel).max()) if d.qvel.size else 0.0
+        qvel = d.qvel
+        if self.idx is not None and self.idx.harnesses:
+            # a rod's twist DOF spins its light cross-section: 200 rad/s is 1 m/s at the
+            # surface of a 5 mm cable, and tumbled piles reach it; give it 10 times the room
+            twist = self._twist_dofs()
+            if np.abs(qvel[twist]).max() > self.cfg.physics.max_speed * 100:
+                self.valid = False
+                raise PhysicsError("physics exploded (a cable spins): episode marked invalid")
+            qvel = np.delete(qvel, twist)
+        vmax = float(np.abs(qvel).max()) if qvel.size else 0.0
         if vmax > self.cfg.physics.max_speed * 10:
             self.valid = False
             raise PhysicsError(f"physics exploded (velocity {vmax:.3g}): episode marked invalid")
@@ -213,6 +224,12 @@ class SimCell:
             if v > self.cfg.physics.max_speed:
                 self.valid = False
                 raise PhysicsError(f"a part moves at {v:.3g} m/s: episode marked invalid")
+
+    def _twist_dofs(self) -> np.ndarray:
+        assert self.idx is not None
+        if self._twist is None:
+            self._twist = np.concatenate([h.twist_dofs for h in self.idx.harnesses.values()])
+        return self._twist
 
     # ---------------------------------------------------------------- state
     def part_positions(self) -> np.ndarray:

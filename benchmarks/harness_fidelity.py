@@ -1,0 +1,160 @@
+"""Fidelity of the simulated wire harnesses (issue 12), measured.
+
+    python benchmarks/harness_fidelity.py isolated [--harnesses harness_74,...] [--seeds 20]
+    python benchmarks/harness_fidelity.py piles [--piles 10] [--save-dir DIR]
+
+``isolated``: one harness alone in the bin, grasped by FGE on the depth image
+(the top grasp) and picked (lift, carry, lower into the goal bin, open). Per
+catalog harness: picks that ended in the goal bin out of the seeds, and the
+wrist F_z held still at the top of the lift against the harness's weight
+(for the lifts that held it: F_z above half the weight).
+
+``piles``: piles of 10-15 ``harness_74`` (the count drawn from the seed),
+dropped and tumbled; the pile's top-view crossing figures; then a vertical
+lift (``a_dl``: the same pick) at the top FGE grasp: how often another harness
+comes along (leaves the bin with the grasped one, or the wrist reads more than
+1.5 weights at the top). ``--save-dir`` keeps each pile's state (``.npy``) so
+that later actions can start from the same piles.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+G = 9.81
+
+
+def isolated(names: list[str], seeds: int) -> list[dict]:
+    from untwine.policies.registry import make_policy
+    from untwine.sim.cell import SimCell
+
+    cell = SimCell()
+    policy = make_policy("fge")
+    rows = []
+    for name in names:
+        ok, ratios, walls = 0, [], []
+        for seed in range(seeds):
+            t0 = time.perf_counter()
+            cell.reset(f"{name}:1", seed=seed)
+            action = policy.act(cell.observation("main"))
+            weight = cell.shapes[0].mass * G
+            if action is None:
+                continue
+            out = cell.execute(action)
+            ok += out.transported == [0]
+            fz = float(out.info.get("fz_lifted", float("nan")))
+            if fz > 0.5 * weight:
+                ratios.append(fz / weight)
+            walls.append(time.perf_counter() - t0)
+        err = np.abs(np.array(ratios) - 1.0) if ratios else np.array([np.nan])
+        rows.append(
+            {
+                "harness": name,
+                "picked": ok,
+                "seeds": seeds,
+                "lifted": len(ratios),
+                "fz_err_median": float(np.median(err)),
+                "fz_err_max": float(err.max()),
+                "within_3pct": int((err <= 0.03).sum()) if ratios else 0,
+                "wall_s_per_seed": float(np.mean(walls)) if walls else float("nan"),
+            }
+        )
+        r = rows[-1]
+        print(
+            f"{name:12s} picked {r['picked']:2d}/{seeds}  lifted {r['lifted']:2d}  "
+            f"F_z/weight-1: median {r['fz_err_median'] * 100:.2f}% max "
+            f"{r['fz_err_max'] * 100:.2f}% ({r['within_3pct']} within 3%)  "
+            f"{r['wall_s_per_seed']:.1f} s/seed",
+            flush=True,
+        )
+    return rows
+
+
+def piles(n: int, save_dir: Path | None) -> list[dict]:
+    from untwine.oracle.tangle import pile_summary
+    from untwine.policies.registry import make_policy
+    from untwine.sim.cell import SimCell
+
+    cell = SimCell()
+    policy = make_policy("fge")
+    rows = []
+    for seed in range(n):
+        count = int(np.random.default_rng(1000 + seed).integers(10, 16))
+        t0 = time.perf_counter()
+        cell.reset(f"harness_74:{count}", seed=seed)
+        gen_s = time.perf_counter() - t0
+        if save_dir is not None:
+            save_dir.mkdir(parents=True, exist_ok=True)
+            np.save(save_dir / f"pile_{seed:03d}_harness_74x{count}.npy", cell.get_state())
+        tangle = pile_summary(cell.cable_skeletons())
+        in_main = sum(loc == "main" for loc in cell.part_locations())
+        action = policy.act(cell.observation("main"))
+        t1 = time.perf_counter()
+        out = cell.execute(action) if action is not None else None
+        lift_s = time.perf_counter() - t1
+        weight = cell.shapes[0].mass * G
+        moved = out.moved if out is not None else []
+        fz = float(out.info.get("fz_lifted", float("nan"))) if out is not None else float("nan")
+        carried = len(moved) > 1 or fz > 1.5 * weight
+        row = {
+            "seed": seed,
+            "harnesses": count,
+            "in_main": in_main,
+            "gen_s": gen_s,
+            "lift_s": lift_s,
+            "moved": moved,
+            "transported": out.transported if out is not None else [],
+            "fz_weights": fz / weight,
+            "another_came_along": carried,
+            "crossing_pairs": tangle["crossing_pairs"],
+            "interlocked_pairs": tangle["interlocked_pairs"],
+        }
+        rows.append(row)
+        print(
+            f"pile {seed:3d}: {count} harnesses ({in_main} in the bin), generated in "
+            f"{gen_s:.0f} s; {tangle['crossing_pairs']} crossing pairs, "
+            f"{tangle['interlocked_pairs']} interlocked; a_dl moved {len(moved)}, "
+            f"transported {len(row['transported'])}, F_z {row['fz_weights']:.2f} weights "
+            f"-> {'another came along' if carried else 'alone'} ({lift_s:.0f} s)",
+            flush=True,
+        )
+    k = sum(r["another_came_along"] for r in rows)
+    clean = sum(len(r["transported"]) == 1 and not r["another_came_along"] for r in rows)
+    print(
+        f"a_dl on {n} piles: another harness came along in {k}/{n}; exactly one harness "
+        f"in the goal bin in {clean}/{n} (thesis, real bins: direct lift fails 36-77%)"
+    )
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="what", required=True)
+    a = sub.add_parser("isolated")
+    a.add_argument("--harnesses", default="harness_74,harness_120,harness_45,harness_115")
+    a.add_argument("--seeds", type=int, default=20)
+    b = sub.add_parser("piles")
+    b.add_argument("--piles", type=int, default=10)
+    b.add_argument("--save-dir", type=Path, default=None)
+    ap.add_argument("--json", type=Path, default=None, help="write the rows here")
+    args = ap.parse_args(argv)
+    if args.what == "isolated":
+        rows = isolated([s for s in args.harnesses.split(",") if s], args.seeds)
+    else:
+        rows = piles(args.piles, args.save_dir)
+    if args.json is not None:
+        args.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
