@@ -228,16 +228,15 @@ def drop_harnesses(
     level = 0.03
     for i in range(cell.n_parts):
         z = level
-        for attempt in range(400):
+        for attempt in range(800):
             q = _tilted_rotation(rng, 0.3)
             pos = _harness_spot(cell, i, q, z, rng)
-            if pos is None:
-                continue
-            set_part_pose(cell, i, pos, q)
-            if not part_collides(cell, i):
-                break
-            if attempt % 40 == 39:
-                z += 0.02
+            if pos is not None:
+                set_part_pose(cell, i, pos, q)
+                if not part_collides(cell, i):
+                    break
+            if attempt % 20 == 19:
+                z += 0.02  # higher up (above the rim a long harness drapes when it falls)
         else:
             raise UntwineError(f"could not place harness {i} without collisions")
         level = z + 0.02
