@@ -29,8 +29,33 @@ if TYPE_CHECKING:
     from untwine.vision.depth import DepthFrame
     from untwine.vision.grasp import Grasp
 
-ActionKind = Literal["pick", "drop", "pull"]
-ACTION_KINDS: tuple[str, ...] = ("pick", "drop", "pull")
+ActionKind = Literal["pick", "drop", "pull", "a_dl", "a_h", "a_hs", "a_f", "a_fs", "a_tf", "a_tfs"]
+
+
+@dataclass(frozen=True)
+class HarnessAction:
+    """One of the seven post-grasp actions of thesis table 4.1: a helix of ``theta_h`` rad
+    (0: a direct lift), then a two-way spin of ``theta_s`` rad, then transport to the goal
+    bin. ``complexity`` 0..6; ``thesis_time`` s and ``thesis_success`` of 80 on the real
+    robot (table 4.1)."""
+
+    theta_h: float
+    theta_s: float
+    complexity: int
+    thesis_time: float
+    thesis_success: int
+
+
+HARNESS_ACTIONS: dict[str, HarnessAction] = {
+    "a_dl": HarnessAction(0.0, 0.0, 0, 1.2, 31),
+    "a_h": HarnessAction(math.pi, 0.0, 1, 2.3, 47),
+    "a_hs": HarnessAction(math.pi, math.pi / 2, 2, 2.8, 60),
+    "a_f": HarnessAction(2 * math.pi, 0.0, 3, 5.0, 65),
+    "a_fs": HarnessAction(2 * math.pi, math.pi / 2, 4, 5.5, 66),
+    "a_tf": HarnessAction(4 * math.pi, 0.0, 5, 8.2, 70),
+    "a_tfs": HarnessAction(4 * math.pi, math.pi / 2, 6, 8.7, 72),
+}
+ACTION_KINDS: tuple[str, ...] = ("pick", "drop", "pull", *HARNESS_ACTIONS)
 BINS: tuple[str, ...] = ("main", "buffer", "goal")
 LIFT_MODES: tuple[str, ...] = ("gripper", "weld")
 DESTINATIONS: tuple[str, ...] = ("goal", "buffer", "main", "outside")
@@ -215,7 +240,7 @@ def failure_label(n_transported: int) -> str | None:
     return None
 
 
-GOAL_KINDS: tuple[str, ...] = ("pick", "pull")
+GOAL_KINDS: tuple[str, ...] = ("pick", "pull", *HARNESS_ACTIONS)
 """The actions that carry parts to the goal bin (a drop goes to the buffer bin)."""
 
 

@@ -20,7 +20,7 @@ from collections.abc import Callable, Sequence
 import mujoco
 import numpy as np
 
-from untwine.cell import Action, Observation, Outcome, failure_label
+from untwine.cell import HARNESS_ACTIONS, Action, Observation, Outcome, failure_label
 from untwine.errors import PhysicsError, UntwineError
 from untwine.sim import scene
 from untwine.sim.bins import observe_bin
@@ -28,7 +28,7 @@ from untwine.sim.camera import DepthCamera
 from untwine.sim.harness import HarnessSpec
 from untwine.sim.harness_model import tune_twist, vertex_positions
 from untwine.sim.parts import PartModel, expand_parts
-from untwine.sim.primitives import Primitive, grasp, motion, weld
+from untwine.sim.primitives import Primitive, grasp, helix, motion, weld
 from untwine.sim.world import CellConfig, ModelIndex, build_spec, index_model
 from untwine.vision.depth import DepthFrame
 
@@ -398,7 +398,13 @@ class SimCell:
         t_wall = time.perf_counter()
         before = self.part_locations()
         trace = motion.Trace.start(self)
-        primitive: Primitive = weld.weld_lift if action.lift == "weld" else grasp.jaw_grasp
+        primitive: Primitive = (
+            weld.weld_lift
+            if action.lift == "weld"
+            else helix.harness_action
+            if action.kind in HARNESS_ACTIONS
+            else grasp.jaw_grasp
+        )
         info = primitive(self, action, trace)
         after = self.part_locations()
         target = "buffer" if action.kind == "drop" else "goal"

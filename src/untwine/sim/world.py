@@ -129,6 +129,24 @@ class GripperSpec:
 
 
 @dataclass(frozen=True)
+class HelixSpec:
+    """Helix parameters relative to the bin centre (m); speeds of the simulated motion."""
+
+    c: tuple[float, float] = (0.0, 0.0)
+    r_x: float = 0.10
+    r_y: float = 0.225
+    h0: float = 0.32
+    h: float = 0.14
+    full_angle: float = 4 * math.pi
+    speed: float = 0.3  # m/s along the helix
+    spin_speed: float = 3.0  # rad/s
+
+    def height(self, phi: float | np.ndarray) -> float | np.ndarray:
+        """Height after ``phi`` rad of helix."""
+        return self.h0 + self.h * np.asarray(phi) / self.full_angle
+
+
+@dataclass(frozen=True)
 class PhysicsSpec:
     timestep: float = 0.002
     part_friction: float = 0.30  # table 3.2: static 0.30 (dynamic 0.25)
@@ -167,6 +185,7 @@ class CellConfig:
     camera: CameraSpec = field(default_factory=CameraSpec)
     gripper: GripperSpec = field(default_factory=GripperSpec)
     physics: PhysicsSpec = field(default_factory=PhysicsSpec)
+    helix: HelixSpec = field(default_factory=HelixSpec)
     settle_time: float = 4.0  # s, longest simulated settling
     settle_speed: float = 0.02  # m/s, a pile is settled when every part is slower
 

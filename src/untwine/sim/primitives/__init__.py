@@ -10,6 +10,9 @@ picks the primitive, creates the trace and assembles the ``Outcome``.
   segments, hold, gripping, wrench recording, waiting for parts to land).
 - :mod:`~untwine.sim.primitives.grasp`: the parallel-jaw pick / drop / pull.
 - :mod:`~untwine.sim.primitives.weld`: the weld lift (no gripper).
+- :mod:`~untwine.sim.primitives.helix`: the helix and spin of thesis ch. 4 and the
+  seven harness actions of table 4.1 (``a_dl`` ... ``a_tfs``), jaw grasps with a
+  motion between the grasp and the lift.
 """
 
 from __future__ import annotations

@@ -8,6 +8,7 @@ along the floor before lifting (stopped short of the wall).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from untwine.cell import Action
@@ -25,6 +26,7 @@ from untwine.sim.primitives.motion import (
     release_holds,
     run_segment,
     set_arm,
+    targets,
     wait_landed,
     wrap_yaw,
 )
@@ -33,7 +35,14 @@ if TYPE_CHECKING:
     from untwine.sim.cell import SimCell
 
 
-def jaw_grasp(cell: SimCell, a: Action, trace: Trace) -> dict:
+AfterGrasp = Callable[["SimCell", Trace], dict]
+"""A motion run with the jaws closed before the lift (the helix and spin of the harness
+actions); what it returns joins ``Outcome.info``."""
+
+
+def jaw_grasp(
+    cell: SimCell, a: Action, trace: Trace, after_grasp: AfterGrasp | None = None
+) -> dict:
     """Grasp at ``a`` with the jaws and carry what they hold to the goal (or buffer) bin."""
     cfg = cell.cfg
     gm = cfg.gripper.model
@@ -53,7 +62,7 @@ def jaw_grasp(cell: SimCell, a: Action, trace: Trace) -> dict:
     run_segment(cell, trace, Waypoint(x, y, z_grasp, yaw, open_q, descend_t))
     squeeze = half_open + 0.02  # beyond closed: the force limit sets the grip
     with gripping(cell):
-        info = _grip_and_carry(cell, trace, a, x, y, z_grasp, yaw, width, squeeze)
+        info = _grip_and_carry(cell, trace, a, x, y, z_grasp, yaw, width, squeeze, after_grasp)
     wait_landed(cell, trace, 1.0)
     park_gripper(cell)
     dest = cfg.bin("buffer" if a.kind == "drop" else "goal")
@@ -71,8 +80,9 @@ def _grip_and_carry(
     yaw: float,
     width: float,
     squeeze: float,
+    after_grasp: AfterGrasp | None = None,
 ) -> dict:
-    """Close, (pull,) lift, carry to the goal or buffer bin and open the jaws."""
+    """Close, (pull,) (``after_grasp``,) lift, carry to the goal or buffer bin and open."""
     d, idx = cell.data, cell.idx
     assert d is not None and idx is not None
     gr = cell.cfg.gripper
@@ -100,8 +110,13 @@ def _grip_and_carry(
         )
         x, y = x + dx * dist, y + dy * dist
         z_grasp += 0.002
+    if after_grasp is not None:
+        info.update(after_grasp(cell, trace))
+        x, y, z_grasp, yaw = (float(v) for v in targets(cell)[:4])
     z_lift = rim + gr.lift_clearance
-    run_segment(cell, trace, Waypoint(x, y, z_lift, yaw, squeeze, (z_lift - z_grasp) / gr.vspeed))
+    run_segment(
+        cell, trace, Waypoint(x, y, z_lift, yaw, squeeze, abs(z_lift - z_grasp) / gr.vspeed)
+    )
     if gr.lift_hold > 0:
         n0 = len(trace.force)
         hold(cell, trace, gr.lift_hold)

@@ -114,11 +114,17 @@ def record(cell: SimCell, trace: Trace) -> None:
 
 
 def run_segment(
-    cell: SimCell, trace: Trace, wp: Waypoint, wiggle: tuple[float, int] | None = None
+    cell: SimCell,
+    trace: Trace,
+    wp: Waypoint,
+    wiggle: tuple[float, int] | None = None,
+    smooth: bool = True,
 ) -> None:
     """Interpolate joint targets from the current ones to ``wp`` over its duration.
 
     ``wiggle`` = (amplitude in rad, half-periods) adds a yaw oscillation on the way.
+    ``smooth``: a cosine profile (start and stop at rest); otherwise linear, for a chain
+    of segments along a path (the helix).
     """
     m, d, idx = cell.model, cell.data, cell.idx
     assert m is not None and d is not None and idx is not None
@@ -130,7 +136,8 @@ def run_segment(
     for k in range(1, n + 1):
         s = k / n
         # smooth start and stop (cosine profile): a velocity step shakes parts loose
-        q = start + (goal - start) * (0.5 - 0.5 * math.cos(math.pi * s))
+        f = (0.5 - 0.5 * math.cos(math.pi * s)) if smooth else s
+        q = start + (goal - start) * f
         if wiggle is not None:
             amp, count = wiggle
             q[3] += amp * math.sin(math.pi * count * s)

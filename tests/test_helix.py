@@ -1,0 +1,93 @@
+"""Helix and spin primitives (thesis sec. 4.2, 4.4.2) against their closed forms, and the
+seven harness actions of table 4.1."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from untwine.cell import ACTION_KINDS, GOAL_KINDS, HARNESS_ACTIONS, Action
+from untwine.sim.cell import SimCell
+from untwine.sim.primitives.helix import helix_and_spin, helix_path, spin_yaws, start_angle
+from untwine.sim.primitives.motion import Trace, set_arm, targets
+from untwine.sim.world import HelixSpec
+
+
+def test_the_seven_actions_of_table_4_1() -> None:
+    assert list(HARNESS_ACTIONS) == ["a_dl", "a_h", "a_hs", "a_f", "a_fs", "a_tf", "a_tfs"]
+    theta_h = [a.theta_h / math.pi for a in HARNESS_ACTIONS.values()]
+    theta_s = [a.theta_s / (math.pi / 2) for a in HARNESS_ACTIONS.values()]
+    assert theta_h == [0, 1, 1, 2, 2, 4, 4] and theta_s == [0, 0, 1, 0, 1, 0, 1]
+    assert [a.complexity for a in HARNESS_ACTIONS.values()] == list(range(7))
+    assert [a.thesis_success for a in HARNESS_ACTIONS.values()] == [31, 47, 60, 65, 66, 70, 72]
+    assert all(k in ACTION_KINDS for k in HARNESS_ACTIONS)
+    assert Action(kind="a_tfs", x=0, y=0, z=0, yaw=0).kind in GOAL_KINDS
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    phi0=st.floats(-math.pi, math.pi),
+    theta=st.sampled_from([math.pi, 2 * math.pi, 4 * math.pi]),
+    cx=st.floats(-0.1, 0.1),
+    cy=st.floats(-0.1, 0.1),
+)
+def test_helix_path_is_the_rising_ellipse(phi0: float, theta: float, cx: float, cy: float) -> None:
+    spec = HelixSpec()
+    p = helix_path(spec, (cx, cy), phi0, theta, 200)
+    # start, radii, end angle and height in closed form
+    assert p[0] == pytest.approx([cx + 0.1 * math.cos(phi0), cy + 0.225 * math.sin(phi0), 0.32])
+    u, v = (p[:, 0] - cx) / spec.r_x, (p[:, 1] - cy) / spec.r_y
+    assert np.allclose(u**2 + v**2, 1.0)
+    swept = np.unwrap(np.arctan2(v, u))
+    assert swept[-1] - swept[0] == pytest.approx(theta)
+    assert np.all(np.diff(swept) > 0)  # one way round
+    assert p[-1, 2] == pytest.approx(0.32 + 0.14 * theta / (4 * math.pi))
+    assert np.all(np.diff(p[:, 2]) > 0)
+
+
+def test_start_angle_points_at_the_grasp() -> None:
+    spec = HelixSpec()
+    phi = start_angle(spec, (0.0, 0.0), 0.05, -0.2)
+    p = helix_path(spec, (0.0, 0.0), phi, 0.0, 1)[0]
+    assert math.atan2(p[1], p[0]) == pytest.approx(math.atan2(-0.2, 0.05), abs=0.35)
+    assert np.sign(p[:2]).tolist() == [1.0, -1.0]
+
+
+def test_spin_turns_and_comes_back() -> None:
+    y = spin_yaws(0.3, math.pi / 2, 8)
+    assert y[0] == pytest.approx(0.3) and y[-1] == pytest.approx(0.3)
+    assert y.max() == pytest.approx(0.3 + math.pi / 2)
+    assert int(np.argmax(y)) == 8
+
+
+def test_the_gripper_follows_the_helix_and_spins() -> None:
+    """Simulated, with nothing held: the carriage tracks the closed form within 1 cm."""
+    cell = SimCell()
+    cell.reset_empty(["harness_45:1"])
+    spec = cell.cfg.helix
+    set_arm(cell, (0.05, -0.1, 0.05, 0.0), 0.0)
+    trace = Trace.start(cell)
+    seen: list[np.ndarray] = []
+
+    def grab(c: SimCell) -> None:
+        seen.append(c.data.qpos[c.idx.arm_qpos].copy())
+
+    cell.frame_callback, cell.frame_every = grab, 5
+    info = helix_and_spin(cell, trace, spec, 2 * math.pi, math.pi / 2)
+    cell.frame_callback = None
+    q = np.array(seen)
+    on = q[q[:, 2] > spec.h0 + 0.003]  # on the helix (above the first rise)
+    u, v = on[:, 0] / spec.r_x, on[:, 1] / spec.r_y
+    assert np.abs(np.hypot(u, v) - 1).max() < 0.1  # within 1 cm of r_x = 0.1 m
+    assert q[-1, 2] == pytest.approx(spec.h0 + spec.h / 2, abs=0.005)
+    assert info["helix_end"][2] == pytest.approx(spec.h0 + spec.h / 2)
+    # the spin out (the yaw servo lags its 3 rad/s target by about 0.13 rad)...
+    assert q[:, 3].max() == pytest.approx(math.pi / 2, abs=0.2)
+    assert targets(cell)[3] == pytest.approx(0.0)  # ...and back
+    cell.step(100)
+    assert abs(cell.data.qpos[cell.idx.arm_qpos[3]]) < 0.05
+    assert trace.modelled > 2 * math.pi * 0.16 / spec.speed  # at least the ellipse's length
