@@ -2,6 +2,7 @@
 
     python benchmarks/harness_fidelity.py isolated [--harnesses harness_74,...] [--seeds 20]
     python benchmarks/harness_fidelity.py piles [--piles 10] [--save-dir DIR]
+    python benchmarks/harness_fidelity.py actions --piles-dir DIR [--limit N]
 
 ``isolated``: one harness alone in the bin, grasped by FGE on the depth image
 (the top grasp) and picked (lift, carry, lower into the goal bin, open). Per
@@ -15,6 +16,12 @@ lift (``a_dl``: the same pick) at the top FGE grasp: how often another harness
 comes along (leaves the bin with the grasped one, or the wrist reads more than
 1.5 weights at the top). ``--save-dir`` keeps each pile's state (``.npy``) so
 that later actions can start from the same piles.
+
+``actions``: table 4.1 in simulation: each of the seven actions on the same
+saved piles (restored before every action), at the pile's top FGE grasp;
+success = exactly one harness in the goal bin. Printed beside the thesis's
+successes of 80, with the mean modelled time and the Spearman rank
+correlation of success with complexity.
 """
 
 from __future__ import annotations
@@ -136,6 +143,85 @@ def piles(n: int, save_dir: Path | None) -> list[dict]:
     return rows
 
 
+def _ranks(x: np.ndarray) -> np.ndarray:
+    order = np.argsort(x, kind="stable")
+    r = np.empty(len(x))
+    r[order] = np.arange(len(x), dtype=float)
+    for v in np.unique(x):  # ties share their mean rank
+        r[x == v] = r[x == v].mean()
+    return r
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    ra, rb = _ranks(np.asarray(a, float)), _ranks(np.asarray(b, float))
+    if ra.std() == 0 or rb.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
+def actions(piles_dir: Path, limit: int | None) -> list[dict]:
+    import dataclasses
+
+    from untwine.cell import HARNESS_ACTIONS
+    from untwine.policies.registry import make_policy
+    from untwine.sim.cell import SimCell
+
+    files = sorted(piles_dir.glob("pile_*_harness_74x*.npy"))[:limit]
+    if not files:
+        raise SystemExit(f"no saved piles in {piles_dir} (run the piles task with --save-dir)")
+    cell = SimCell()
+    policy = make_policy("fge")
+    wins = {k: 0 for k in HARNESS_ACTIONS}
+    times: dict[str, list[float]] = {k: [] for k in HARNESS_ACTIONS}
+    rows = []
+    for f in files:
+        count = int(f.stem.rsplit("x", 1)[1])
+        cell.reset_empty([f"harness_74:{count}"])
+        state = np.load(f)
+        cell.set_state(state)
+        grasp = policy.act(cell.observation("main"))
+        if grasp is None:
+            continue
+        for kind in HARNESS_ACTIONS:
+            cell.set_state(state)
+            t0 = time.perf_counter()
+            out = cell.execute(dataclasses.replace(grasp, kind=kind))
+            in_goal = sum(v == "goal" for v in out.destinations.values())
+            ok = in_goal == 1
+            wins[kind] += ok
+            times[kind].append(out.duration_s)
+            rows.append(
+                {
+                    "pile": f.name,
+                    "action": kind,
+                    "success": ok,
+                    "in_goal": in_goal,
+                    "moved": out.moved,
+                    "modelled_s": out.duration_s,
+                    "wall_s": time.perf_counter() - t0,
+                }
+            )
+            print(
+                f"{f.name} {kind:6s} goal {in_goal} moved {len(out.moved)} "
+                f"({out.duration_s:.1f} s modelled, {rows[-1]['wall_s']:.0f} s wall)",
+                flush=True,
+            )
+    n = len(files)
+    print(f"\n{'action':7s} {'success':>14s} {'(thesis)':>9s} {'modelled s':>11s} (thesis s)")
+    for kind, spec in HARNESS_ACTIONS.items():
+        t = float(np.mean(times[kind])) if times[kind] else float("nan")
+        print(
+            f"{kind:7s} {wins[kind]:5d}/{n:<3d} {100 * wins[kind] / n:4.0f}% "
+            f"({spec.thesis_success}/80) {t:11.1f} ({spec.thesis_time})"
+        )
+    rho = spearman(
+        np.array([s.complexity for s in HARNESS_ACTIONS.values()]),
+        np.array([wins[k] for k in HARNESS_ACTIONS]),
+    )
+    print(f"Spearman rank correlation of success with complexity: {rho:.2f} (target >= 0.8)")
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="what", required=True)
@@ -145,12 +231,17 @@ def main(argv: list[str] | None = None) -> int:
     b = sub.add_parser("piles")
     b.add_argument("--piles", type=int, default=10)
     b.add_argument("--save-dir", type=Path, default=None)
+    c = sub.add_parser("actions")
+    c.add_argument("--piles-dir", type=Path, required=True)
+    c.add_argument("--limit", type=int, default=None)
     ap.add_argument("--json", type=Path, default=None, help="write the rows here")
     args = ap.parse_args(argv)
     if args.what == "isolated":
         rows = isolated([s for s in args.harnesses.split(",") if s], args.seeds)
-    else:
+    elif args.what == "piles":
         rows = piles(args.piles, args.save_dir)
+    else:
+        rows = actions(args.piles_dir, args.limit)
     if args.json is not None:
         args.json.write_text(json.dumps(rows, indent=1))
     return 0
