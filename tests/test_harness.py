@@ -207,3 +207,46 @@ def test_isolated_harness_is_picked_and_weighs_its_weight() -> None:
     weight = get_harness("harness_45").mass * 9.81
     assert out.info["fz_lifted"] == pytest.approx(weight, rel=0.03)
     assert out.force.shape[1] == 7 and out.force[:, 3].max() > 0.9 * weight
+
+
+def test_cli_bad_harness_file_exits_2_with_one_line(tmp_path, capsys) -> None:
+    from untwine.cli import main
+
+    f = tmp_path / "bad.json"
+    f.write_text('{"trunk": 0.5, "branches": [{"at": 0.6, "length": 0.1}]}')
+    assert main(["sim", "--parts", f"{f}:2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "branch 0 at 0.6 m" in err and "\n" not in err and "Traceback" not in err
+    assert main(["sim", "--load-pile", str(tmp_path / "none.npz")]) == 2
+
+
+def test_cli_saves_and_loads_a_pile(tmp_path, capsys) -> None:
+    from untwine.cli import main
+
+    pile, doc = tmp_path / "p.npz", tmp_path / "p.json"
+    assert main(["sim", "--parts", "harness_45:2", "--seed", "2", "--save-pile", str(pile)]) == 0
+    assert main(["sim", "--load-pile", str(pile), "--json", str(doc)]) == 0
+    d = json.loads(doc.read_text())
+    assert [p["shape"] for p in d["parts"]] == ["harness_45", "harness_45"]
+    assert set(d["tangle"]) == {"crossing_pairs", "interlocked_pairs", "crossings", "pairs"}
+    assert "pairs of harnesses cross" in capsys.readouterr().out
+
+
+def test_pair_tangles_tell_stacked_from_interlocked() -> None:
+    from untwine.oracle.tangle import pair_tangles, pile_summary
+
+    x = np.linspace(-0.1, 0.1, 21)
+    a = np.stack([x, np.zeros_like(x), np.full_like(x, 0.01)], axis=1)  # along x, low
+    # b weaves across a twice: over it at x = -0.05, under it at x = +0.05
+    t = np.linspace(-0.1, 0.1, 41)
+    b = np.stack([t, 0.03 * np.sin(np.pi * t / 0.05), 0.01 + 0.005 * np.sign(-t)], axis=1)
+    c = a + np.array([0.0, 0.0, 0.02])  # a copy lying on top of nothing it crosses
+    d = np.stack([np.zeros(5), np.linspace(-0.1, 0.1, 5), np.full(5, 0.05)], axis=1)
+    woven = pair_tangles([(0, a), (1, b)])
+    assert len(woven) == 1 and woven[0].interlocked and woven[0].crossings >= 2
+    stacked = pair_tangles([(0, a), (1, d)])
+    assert stacked[0].crossings == 1 and not stacked[0].interlocked and stacked[0].a_over == 0
+    # cables of one part do not count against each other
+    assert pair_tangles([(0, a), (0, d)]) == []
+    s = pile_summary([(0, a), (1, b), (2, d), (2, c)])
+    assert s["interlocked_pairs"] == 1 and s["crossing_pairs"] >= 2
