@@ -215,7 +215,7 @@ class HarnessSpec:
         """Rest polylines (float64, harness frame, un-centred): the trunk, then each branch."""
         n = self._n_edges(self.trunk)
         ds = self.trunk / n
-        trunk, heading = _curve(np.zeros(2), 0.0, self.curl, ds, n)
+        trunk = _curve(np.zeros(2), 0.0, self.curl, ds, n)
         out = [trunk]
         for k, b in enumerate(self.branches):
             j = self._junction_vertex(b.at)
@@ -225,18 +225,17 @@ class HarnessSpec:
             nb = self._n_edges(b.length)
             dsb = b.length / nb
             start = trunk[j, :2] + dsb * np.array([math.cos(h0), math.sin(h0)])
-            pts, _ = _curve(start, h0, self.curl, dsb, nb - 1)  # curling like the trunk
+            pts = _curve(start, h0, self.curl, dsb, nb - 1)  # curling like the trunk
             out.append(pts)
-        del heading
         return out
 
     def _check_clearance(self) -> None:
         """Cables at rest must not touch each other (or themselves) except at junctions."""
         what = f"harness {self.name!r}"
         cables = self.cables()
-        pts = [(c, k) for k, c in enumerate(cables)]
-        for a, ka in pts:
-            for b, kb in pts:
+        indexed = list(enumerate(cables))
+        for ka, a in indexed:
+            for kb, b in indexed:
                 if kb < ka:
                     continue
                 d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
@@ -276,10 +275,8 @@ class HarnessSpec:
         }
 
 
-def _curve(
-    start: np.ndarray, heading: float, curl: float, ds: float, n: int
-) -> tuple[np.ndarray, float]:
-    """n + 1 points from ``start`` with edges of ``ds`` turning by ``curl * ds`` each."""
+def _curve(start: np.ndarray, heading: float, curl: float, ds: float, n: int) -> np.ndarray:
+    """n + 1 points (z = 0) from ``start`` with edges of ``ds`` turning by ``curl * ds``."""
     pts = [np.asarray(start, dtype=np.float64)]
     h = heading
     for _ in range(n):
@@ -287,7 +284,7 @@ def _curve(
         pts.append(p)
         h += curl * ds
     xy = np.array(pts)
-    return np.column_stack([xy, np.zeros(len(xy))]), h
+    return np.column_stack([xy, np.zeros(len(xy))])
 
 
 # ------------------------------------------------------------------ catalog
