@@ -41,6 +41,7 @@ G = 9.81
 
 
 def isolated(names: list[str], seeds: int) -> list[dict]:
+    from untwine.errors import PhysicsError
     from untwine.policies.registry import make_policy
     from untwine.sim.cell import SimCell
 
@@ -48,15 +49,20 @@ def isolated(names: list[str], seeds: int) -> list[dict]:
     policy = make_policy("fge")
     rows = []
     for name in names:
-        ok, ratios, walls = 0, [], []
+        ok, ratios, walls, invalid = 0, [], [], 0
         for seed in range(seeds):
             t0 = time.perf_counter()
-            cell.reset(f"{name}:1", seed=seed)
-            action = policy.act(cell.observation("main"))
-            weight = cell.shapes[0].mass * G
-            if action is None:
+            try:
+                cell.reset(f"{name}:1", seed=seed)
+                action = policy.act(cell.observation("main"))
+                weight = cell.shapes[0].mass * G
+                if action is None:
+                    continue
+                out = cell.execute(action)
+            except PhysicsError as exc:
+                invalid += 1
+                print(f"{name} seed {seed}: {exc}", flush=True)
                 continue
-            out = cell.execute(action)
             ok += out.transported == [0]
             fz = float(out.info.get("fz_lifted", float("nan")))
             if fz > 0.5 * weight:
@@ -68,6 +74,7 @@ def isolated(names: list[str], seeds: int) -> list[dict]:
                 "harness": name,
                 "picked": ok,
                 "seeds": seeds,
+                "invalid": invalid,
                 "lifted": len(ratios),
                 "fz_err_median": float(np.median(err)),
                 "fz_err_max": float(err.max()),
@@ -80,7 +87,7 @@ def isolated(names: list[str], seeds: int) -> list[dict]:
             f"{name:12s} picked {r['picked']:2d}/{seeds}  lifted {r['lifted']:2d}  "
             f"F_z/weight-1: median {r['fz_err_median'] * 100:.2f}% max "
             f"{r['fz_err_max'] * 100:.2f}% ({r['within_3pct']} within 3%)  "
-            f"{r['wall_s_per_seed']:.1f} s/seed",
+            f"{r['wall_s_per_seed']:.1f} s/seed, {invalid} physics failures",
             flush=True,
         )
     return rows

@@ -21,7 +21,8 @@ import numpy as np
 
 from untwine.sim.harness import JUNCTION_MASS, HarnessSpec
 
-CONNECTOR_ROLL_DAMPING = 2e-5  # N m s/rad (and N s/m) on each connector's free joint
+CONNECTOR_ROLL_DAMPING = 1e-4  # N m s/rad (and N s/m) on each connector's free joint
+CONNECTOR_ARMATURE = 2e-6  # kg m^2 (and kg) added to each of its DOFs
 
 
 def park_position(i: int) -> np.ndarray:
@@ -113,9 +114,11 @@ def harness_xml(h: HarnessSpec, origin: np.ndarray, rgba: list[float], group: in
     for e, (c, v, w, centre, R, size, off) in enumerate(_connector_frames(h, cables)):
         lines.append(
             f'<body name="k{e}" pos="{_fmt(centre)}" quat="{_fmt(_quat(R))}">'
-            # two connects on its axis leave the box free to roll about the cable;
-            # damping keeps that light roll (3e-7 kg m^2) from spinning up (206 rad/s seen)
-            f'<joint name="k{e}_free" type="free" damping="{CONNECTOR_ROLL_DAMPING}"/>'
+            # two connects on its axis leave the box free to roll about the cable (a real
+            # connector cannot); armature and damping keep that light roll (3e-7 kg m^2)
+            # from spinning up (206 rad/s seen with neither, 205 with damping 2e-5 alone)
+            f'<joint name="k{e}_free" type="free" damping="{CONNECTOR_ROLL_DAMPING}" '
+            f'armature="{CONNECTOR_ARMATURE}"/>'
             f'<geom type="box" size="{_fmt(np.asarray(size))}" mass="{h.connector_mass}" '
             f'rgba="{col}" group="{group}" friction="{h.connector_friction} 0.005 0.0001" '
             'condim="3" solref="0.005 1" contype="1" conaffinity="7"/></body>'
