@@ -17,12 +17,15 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from untwine.sim.parts import PartShape
+from untwine.sim.harness import HarnessSpec
+from untwine.sim.harness_model import HarnessIndex, add_harness, index_harness
+from untwine.sim.parts import PartModel
 from untwine.vision.grasp import GripperModel
 
 # collision bits
 _PART, _BIN, _GRIPPER = 1, 2, 4
 GRIPPER_GROUP = 3  # geom group hidden from the depth camera
+LID_PARKED_Z = -0.6  # m, where the harness bin's lid waits (below the ground)
 PART_GROUP = 1
 
 
@@ -94,6 +97,12 @@ class GripperSpec:
     # noslip iterations while the jaws are closed (grasp to release): soft friction alone
     # lets a 3-D hook turn out of the jaws; 3 sweeps stop that, settling runs without
     hold_noslip_iterations: int = 3
+    # impratio while the jaws are closed (None: the physics' own). Soft friction creeps on
+    # light rod vertices: with impratio 1 a pinched cable slid down out of the pads once the
+    # harness hung free (tangential force a tenth of the normal); 10 holds it (0.2 mm of
+    # creep over a 0.35 m lift). Not always on: tumbling a pile with it spun twist DOFs to
+    # 200 rad/s.
+    hold_impratio: float | None = None
     # hold_assist welds a part pinched by both pads to the hand until the jaws open; with the
     # pads above, friction alone holds every catalog shape, so it is off by default
     hold_assist: bool = False
@@ -106,6 +115,35 @@ class GripperSpec:
         (0.0, 0.45),
     )
     home: tuple[float, float, float] = (0.0, 0.0, 0.40)
+    lift_clearance: float = 0.08  # m above the rim that a pick lifts to
+    release_clearance: float | None = None
+    """m above the destination bin's rim where a pick lowers its load before opening
+    (None: it opens at the lift height)."""
+    extra_depth: float = 0.0
+    """m the fingertips go below a pick's ``z`` (never below the floor). The harness cell
+    goes one cable radius deeper: with the tips at the height FGE gives (about a cable's
+    centre) the pads held the rod by its lower edge and squeezed it out downwards."""
+    lift_hold: float = 0.0
+    """s to hold still at the top of a pick's lift before carrying (0: carry at once); the
+    mean wrist F_z over its second half is reported as ``Outcome.info["fz_lifted"]``."""
+
+
+@dataclass(frozen=True)
+class HelixSpec:
+    """Helix parameters relative to the bin centre (m); speeds of the simulated motion."""
+
+    c: tuple[float, float] = (0.0, 0.0)
+    r_x: float = 0.10
+    r_y: float = 0.225
+    h0: float = 0.32
+    h: float = 0.14
+    full_angle: float = 4 * math.pi
+    speed: float = 0.3  # m/s along the helix
+    spin_speed: float = 3.0  # rad/s
+
+    def height(self, phi: float | np.ndarray) -> float | np.ndarray:
+        """Height after ``phi`` rad of helix."""
+        return self.h0 + self.h * np.asarray(phi) / self.full_angle
 
 
 @dataclass(frozen=True)
@@ -124,14 +162,60 @@ class PhysicsSpec:
     max_speed: float = 20.0  # m/s; faster means the physics blew up
 
 
+HARNESS_BIN = (0.40, 0.56, 0.20)
+"""Inner size (x, y, z) of the harness bins (m). The thesis gives none; the helix of
+sec. 4.4.2 (r_x = 0.10 m, r_y = 0.225 m about the bin centre) fits inside with a
+finger's clearance, and a 74 cm harness lies in it with one bend."""
+
+
+def harness_bins() -> tuple[BinSpec, ...]:
+    sx, sy, _ = HARNESS_BIN
+    gap = sy + 0.10
+    # 3 cm walls: a rod tumbled against a 1 cm wall can pass through it
+    return (
+        BinSpec("main", (0.0, 0.0), HARNESS_BIN, wall=0.03),
+        BinSpec("buffer", (0.0, gap), HARNESS_BIN, wall=0.03),
+        BinSpec("goal", (0.0, -gap), HARNESS_BIN, wall=0.03),
+    )
+
+
 @dataclass(frozen=True)
 class CellConfig:
     bins: tuple[BinSpec, ...] = field(default_factory=default_bins)
     camera: CameraSpec = field(default_factory=CameraSpec)
     gripper: GripperSpec = field(default_factory=GripperSpec)
     physics: PhysicsSpec = field(default_factory=PhysicsSpec)
+    helix: HelixSpec = field(default_factory=HelixSpec)
     settle_time: float = 4.0  # s, longest simulated settling
     settle_speed: float = 0.02  # m/s, a pile is settled when every part is slower
+
+    @classmethod
+    def for_harnesses(cls) -> CellConfig:
+        """The harness cell: larger bins (``HARNESS_BIN``), a wider camera view, a longer
+        reach, longer settling."""
+        reach = HARNESS_BIN[1] + 0.10 + 0.5 * HARNESS_BIN[1]
+        return cls(
+            bins=harness_bins(),
+            camera=CameraSpec(distance=0.90, fovy_deg=40.0),
+            gripper=GripperSpec(
+                workspace=(
+                    (-0.5 * HARNESS_BIN[0], 0.5 * HARNESS_BIN[0]),
+                    (-reach, reach),
+                    (0.0, 0.85),
+                ),
+                home=(0.0, 0.0, 0.55),
+                # 0.8 m: a 74 cm harness held near its middle hangs clear of the bins
+                lift_clearance=0.60,
+                lift_hold=0.6,
+                hold_noslip_iterations=0,  # MuJoCo 4.0.1: no noslip with flexes
+                # 20 N pressed the 1.6 g rod vertices 3 mm into the pads; 10 N: 1.7 mm
+                grip_force=10.0,
+                hold_impratio=10.0,
+                extra_depth=0.008,
+                release_clearance=0.0,
+            ),
+            settle_time=6.0,
+        )
 
     def bin(self, name: str) -> BinSpec:
         for b in self.bins:
@@ -166,22 +250,52 @@ class ModelIndex:
     cameras: dict[str, int]
     hand_mass: float
     fingertip_offset: float  # carriage joint z minus fingertip z (0 by construction)
+    harnesses: dict[int, HarnessIndex] = field(default_factory=dict)
+    """Part index -> the harness's ids. A harness has no free joint of its own: its
+    ``part_qpos``, ``part_dofs``, ``welds`` and ``holds`` entries are -1 and its
+    ``part_bodies`` entry is the trunk's middle vertex."""
+    flex_part: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    """Flex id -> part index."""
+    hand_geoms: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    """Geoms of the hand and fingers (below the wrist sensor)."""
 
     def part_linear_dofs(self) -> np.ndarray:
-        """Indices into ``qvel`` of the parts' linear velocities (x, y, z of each part)."""
-        dofs = np.array(self.part_dofs)
-        return (dofs[:, None] + np.arange(3)[None, :]).ravel()
+        """Indices into ``qvel`` of the parts' linear velocities (x, y, z of each rigid
+        part, then of every vertex and rigid body of each harness)."""
+        dofs = np.array([d for d in self.part_dofs if d >= 0], dtype=np.int64)
+        rigid = (dofs[:, None] + np.arange(3)[None, :]).ravel()
+        if not self.harnesses:
+            return rigid
+        return np.concatenate([rigid, *(h.linear_dofs() for h in self.harnesses.values())])
+
+    def contact_parts(self, geom: np.ndarray, flex: np.ndarray) -> np.ndarray:
+        """Part index (or -1) of each side of contacts with ``geom`` / ``flex`` ids (N, 2)."""
+        g = np.asarray(geom)
+        f = np.asarray(flex)
+        out = np.where(g >= 0, self.geom_part[np.clip(g, 0, None)], -1)
+        if len(self.flex_part):
+            out = np.where(f >= 0, self.flex_part[np.clip(f, 0, None)], out)
+        return out
 
 
-def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
-    """Assemble the cell with ``shapes`` (one part each) into an MjSpec."""
+def build_spec(cfg: CellConfig, shapes: list[PartModel]) -> mujoco.MjSpec:
+    """Assemble the cell with ``shapes`` (one part each: rigid or harness) into an MjSpec.
+
+    With a harness among them the integrator is ``discrete`` (MuJoCo's elastic rods
+    reject the implicit ones); rigid-only cells keep ``implicitfast``.
+    """
     ph, _gr = cfg.physics, cfg.gripper
     spec = mujoco.MjSpec()
     spec.modelname = "untwine_cell"
     spec.compiler.degree = False
     opt = spec.option
     opt.timestep = ph.timestep
-    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    any_harness = any(isinstance(s, HarnessSpec) for s in shapes)
+    opt.integrator = (
+        mujoco.mjtIntegrator.mjINT_DISCRETE
+        if any_harness
+        else mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    )
     opt.solver = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}[
         ph.solver
     ]
@@ -218,7 +332,7 @@ def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
     light.diffuse = [0.8, 0.8, 0.8]
 
     for b in cfg.bins:
-        _add_bin(wb, b)
+        _add_bin(wb, b, lid=any_harness and b.name == "main")
         cam = wb.add_camera(
             name=f"cam_{b.name}", pos=[b.center[0], b.center[1], cfg.camera.distance]
         )
@@ -226,6 +340,9 @@ def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
         cam.quat = [1, 0, 0, 0]  # looks along world -z, image x = world +x, image up = world +y
 
     for i, shape in enumerate(shapes):
+        if isinstance(shape, HarnessSpec):
+            add_harness(spec, i, shape, _part_color(i), PART_GROUP)
+            continue
         body = wb.add_body(name=f"part{i}", pos=[0, 0, 1.0 + 0.2 * i])
         body.add_freejoint(name=f"part{i}_free")
         rgba = _part_color(i)
@@ -249,7 +366,9 @@ def build_spec(cfg: CellConfig, shapes: list[PartShape]) -> mujoco.MjSpec:
 
     lifter = wb.add_body(name="lifter", mocap=True, pos=[0.0, 0.0, 1.5])
     lifter.add_site(name="lifter_site", size=[0.002, 0, 0], group=GRIPPER_GROUP)
-    for i in range(len(shapes)):
+    for i, shape in enumerate(shapes):
+        if isinstance(shape, HarnessSpec):
+            continue  # no weld lift or hold assist for harnesses
         eq = spec.add_equality(
             name=f"weld{i}",
             type=mujoco.mjtEq.mjEQ_WELD,
@@ -282,10 +401,24 @@ def _part_color(i: int) -> list[float]:
     return [r, g, b, 1.0]
 
 
-def _add_bin(wb: mujoco.MjsBody, b: BinSpec) -> None:
+def _add_bin(wb: mujoco.MjsBody, b: BinSpec, lid: bool = False) -> None:
+    """The bin's floor and walls; with ``lid``, a lid (a mocap body) that waits below the
+    ground, out of everything's way, and is moved onto the rim while a pile is tumbled
+    (``scene.tumble``); it is never drawn (gripper group)."""
     sx, sy, sz = b.inner
     w = b.wall
     cx, cy = b.center
+    if lid:
+        body = wb.add_body(name=f"bin_{b.name}_lid", mocap=True, pos=[cx, cy, LID_PARKED_Z])
+        g = body.add_geom(
+            name=f"bin_{b.name}_lid",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[sx / 2 + w, sy / 2 + w, w / 2],
+            group=GRIPPER_GROUP,
+            rgba=[0.55, 0.6, 0.65, 0.2],
+        )
+        g.contype, g.conaffinity = _BIN, _PART
+        g.friction = [b.friction, 0.005, 0.0001]
     boxes = [
         ([cx, cy, -b.floor / 2], [sx / 2 + w, sy / 2 + w, b.floor / 2]),  # top face at z = 0
         ([cx + sx / 2 + w / 2, cy, sz / 2], [w / 2, sy / 2 + w, sz / 2]),
@@ -411,7 +544,7 @@ def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
     )
 
 
-def index_model(model: mujoco.MjModel, cfg: CellConfig, n_parts: int) -> ModelIndex:
+def index_model(model: mujoco.MjModel, cfg: CellConfig, shapes: list[PartModel]) -> ModelIndex:
     def jid(name: str) -> int:
         return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name))
 
@@ -421,21 +554,35 @@ def index_model(model: mujoco.MjModel, cfg: CellConfig, n_parts: int) -> ModelIn
     def bid(name: str) -> int:
         return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name))
 
-    part_bodies = [bid(f"part{i}") for i in range(n_parts)]
-    part_j = [jid(f"part{i}_free") for i in range(n_parts)]
+    def eqid(name: str) -> int:
+        return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, name))
+
+    n_parts = len(shapes)
+    harnesses = {
+        i: index_harness(model, i, s) for i, s in enumerate(shapes) if isinstance(s, HarnessSpec)
+    }
+    part_bodies = [
+        harnesses[i].frame_body if i in harnesses else bid(f"part{i}") for i in range(n_parts)
+    ]
+    part_j = [-1 if i in harnesses else jid(f"part{i}_free") for i in range(n_parts)]
     arm_j = [jid(n) for n in ("arm_x", "arm_y", "arm_z", "arm_yaw")]
     fin_j = [jid("finger_a"), jid("finger_b")]
     geom_part = np.full(model.ngeom, -1, dtype=np.int32)
-    body_to_part = {b: i for i, b in enumerate(part_bodies)}
+    body_to_part = {b: i for i, b in enumerate(part_bodies) if i not in harnesses}
+    for i, h in harnesses.items():
+        body_to_part.update({int(b): i for b in h.rigid_bodies})
     for g in range(model.ngeom):
         geom_part[g] = body_to_part.get(int(model.geom_bodyid[g]), -1)
+    flex_part = np.full(model.nflex, -1, dtype=np.int32)
+    for i, h in harnesses.items():
+        flex_part[h.flexes] = i
     fs = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "ft_force"))
     ts = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "ft_torque"))
     hand = bid("hand")
     return ModelIndex(
         part_bodies=part_bodies,
-        part_qpos=[int(model.jnt_qposadr[j]) for j in part_j],
-        part_dofs=[int(model.jnt_dofadr[j]) for j in part_j],
+        part_qpos=[int(model.jnt_qposadr[j]) if j >= 0 else -1 for j in part_j],
+        part_dofs=[int(model.jnt_dofadr[j]) if j >= 0 else -1 for j in part_j],
         arm_qpos=[int(model.jnt_qposadr[j]) for j in arm_j],
         arm_dofs=[int(model.jnt_dofadr[j]) for j in arm_j],
         finger_qpos=[int(model.jnt_qposadr[j]) for j in fin_j],
@@ -444,14 +591,8 @@ def index_model(model: mujoco.MjModel, cfg: CellConfig, n_parts: int) -> ModelIn
         finger_act=[aid("act_finger_a"), aid("act_finger_b")],
         hand_body=hand,
         lifter_mocap=int(model.body_mocapid[bid("lifter")]),
-        welds=[
-            int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"weld{i}"))
-            for i in range(n_parts)
-        ],
-        holds=[
-            int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"hold{i}"))
-            for i in range(n_parts)
-        ],
+        welds=[-1 if i in harnesses else eqid(f"weld{i}") for i in range(n_parts)],
+        holds=[-1 if i in harnesses else eqid(f"hold{i}") for i in range(n_parts)],
         pads=(
             int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "pad_a")),
             int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "pad_b")),
@@ -465,4 +606,19 @@ def index_model(model: mujoco.MjModel, cfg: CellConfig, n_parts: int) -> ModelIn
         },
         hand_mass=float(model.body_subtreemass[hand]),
         fingertip_offset=0.0,
+        harnesses=harnesses,
+        flex_part=flex_part,
+        hand_geoms=np.array(
+            [g for g in range(model.ngeom) if _below(model, int(model.geom_bodyid[g]), hand)],
+            dtype=np.int32,
+        ),
     )
+
+
+def _below(model: mujoco.MjModel, body: int, root: int) -> bool:
+    """Whether ``body`` is ``root`` or one of its descendants."""
+    while body > 0:
+        if body == root:
+            return True
+        body = int(model.body_parentid[body])
+    return root == 0

@@ -114,11 +114,17 @@ def record(cell: SimCell, trace: Trace) -> None:
 
 
 def run_segment(
-    cell: SimCell, trace: Trace, wp: Waypoint, wiggle: tuple[float, int] | None = None
+    cell: SimCell,
+    trace: Trace,
+    wp: Waypoint,
+    wiggle: tuple[float, int] | None = None,
+    smooth: bool = True,
 ) -> None:
     """Interpolate joint targets from the current ones to ``wp`` over its duration.
 
     ``wiggle`` = (amplitude in rad, half-periods) adds a yaw oscillation on the way.
+    ``smooth``: a cosine profile (start and stop at rest); otherwise linear, for a chain
+    of segments along a path (the helix).
     """
     m, d, idx = cell.model, cell.data, cell.idx
     assert m is not None and d is not None and idx is not None
@@ -130,7 +136,8 @@ def run_segment(
     for k in range(1, n + 1):
         s = k / n
         # smooth start and stop (cosine profile): a velocity step shakes parts loose
-        q = start + (goal - start) * (0.5 - 0.5 * math.cos(math.pi * s))
+        f = (0.5 - 0.5 * math.cos(math.pi * s)) if smooth else s
+        q = start + (goal - start) * f
         if wiggle is not None:
             amp, count = wiggle
             q[3] += amp * math.sin(math.pi * count * s)
@@ -169,15 +176,21 @@ def wait_landed(cell: SimCell, trace: Trace, max_time: float) -> None:
 # --------------------------------------------------------------------- holding
 @contextlib.contextmanager
 def gripping(cell: SimCell) -> Iterator[None]:
-    """Physics settings for while the jaws hold something (noslip sweeps), then restore."""
+    """Physics settings for while the jaws hold something (noslip sweeps, impratio), then
+    restore."""
     m = cell.model
     assert m is not None
+    gr = cell.cfg.gripper
     before = int(m.opt.noslip_iterations)
-    m.opt.noslip_iterations = max(before, cell.cfg.gripper.hold_noslip_iterations)
+    impratio = float(m.opt.impratio)
+    m.opt.noslip_iterations = max(before, gr.hold_noslip_iterations)
+    if gr.hold_impratio is not None:
+        m.opt.impratio = gr.hold_impratio
     try:
         yield
     finally:
         m.opt.noslip_iterations = before
+        m.opt.impratio = impratio
 
 
 def pinched_parts(cell: SimCell) -> list[int]:
@@ -185,12 +198,13 @@ def pinched_parts(cell: SimCell) -> list[int]:
     d, idx = cell.data, cell.idx
     assert d is not None and idx is not None
     touch: list[set[int]] = [set(), set()]
-    for c in d.contact[: d.ncon] if d.ncon else []:
+    if d.ncon:
+        geom = d.contact.geom[: d.ncon]
+        parts = idx.contact_parts(geom, d.contact.flex[: d.ncon])
         for k, pad in enumerate(idx.pads):
-            if c.geom1 == pad and idx.geom_part[c.geom2] >= 0:
-                touch[k].add(int(idx.geom_part[c.geom2]))
-            elif c.geom2 == pad and idx.geom_part[c.geom1] >= 0:
-                touch[k].add(int(idx.geom_part[c.geom1]))
+            for side in (0, 1):
+                hit = (geom[:, side] == pad) & (parts[:, 1 - side] >= 0)
+                touch[k].update(int(p) for p in parts[hit, 1 - side])
     return sorted(touch[0] & touch[1])
 
 
@@ -215,7 +229,8 @@ def release_holds(cell: SimCell) -> None:
     d, idx = cell.data, cell.idx
     assert d is not None and idx is not None
     for eq in idx.holds:
-        d.eq_active[eq] = 0
+        if eq >= 0:
+            d.eq_active[eq] = 0
 
 
 # ------------------------------------------------------------------- geometry
