@@ -152,3 +152,102 @@ def test_random_arrays_give_list_or_own_error(data: np.ndarray, pixel_size: floa
     assert isinstance(grasps, list)
     for g in grasps:
         assert np.isfinite([g.u, g.v, g.yaw, g.width, g.height, g.score]).all()
+
+
+# ------------------------------------------- the gripper and sweep settings matter
+def _post(height: float, size: int = 120, side: int = 10) -> DepthFrame:
+    """A square post ``side`` mm wide and ``height`` tall in the middle of a flat floor."""
+    h = np.zeros((size, size), np.float32)
+    lo = size // 2 - side // 2
+    h[lo : lo + side, lo : lo + side] = height
+    return DepthFrame(h, pixel_size=0.001)
+
+
+def test_the_palm_keeps_the_fingertips_within_insertion_depth_of_the_top() -> None:
+    """A 40 mm post: the fingers could close at the floor around it, but the palm would
+    hit its top; the fingertips stay within ``insertion_depth`` of it."""
+    frame = _post(0.040)
+    for depth in (0.010, 0.020, 0.030):
+        grasps = fge.detect_grasps(frame, GripperModel(insertion_depth=depth), CFG)
+        assert grasps, depth
+        for g in grasps:
+            assert 0.040 - depth - 1e-6 <= g.height <= 0.040 - CFG.min_contact, (depth, g.height)
+    # a long finger (deeper than the post is tall) reaches the floor
+    deep = fge.detect_grasps(frame, GripperModel(insertion_depth=0.050), CFG)[0]
+    assert deep.height < 0.005
+
+
+@pytest.mark.parametrize("impl", [fge.graspability, fge.graspability_reference])
+def test_contact_needs_min_contact_of_material_between_the_jaws(impl) -> None:
+    """A 6 mm rod: the jaws close at least ``min_contact`` below its top, and a
+    ``min_contact`` taller than the rod leaves nothing to grasp."""
+    frame = _rod(0.0, size=100)
+    top = float(frame.data.max())
+    for min_contact in (0.001, 0.003, 0.004):
+        cfg = fge.FGEConfig(work_pixel_size=None, min_contact=min_contact)
+        maps, _, _ = impl(frame, config=cfg)
+        graspable = maps.score > 0
+        assert graspable.any(), min_contact
+        assert maps.level[graspable].max() <= top - min_contact + 1e-7
+    cfg = fge.FGEConfig(work_pixel_size=None, min_contact=top + 0.001)
+    assert not (impl(frame, config=cfg)[0].score > 0).any()
+
+
+def test_the_sweep_starts_min_contact_under_the_top_and_stops_at_the_floor_margin() -> None:
+    """Fingertip heights by hand: a 10 mm post, a 1.5 mm step: 6.25, 4.75, 3.25, 1.75 mm."""
+    frame = _post(0.010)
+    cfg = fge.FGEConfig(work_pixel_size=None, floor_margin=0.0005)
+    maps, _, _ = fge.graspability(frame, config=cfg)
+    np.testing.assert_allclose(maps.levels, [0.00625, 0.00475, 0.00325, 0.00175], atol=1e-7)
+    cfg = fge.FGEConfig(work_pixel_size=None, floor_margin=0.002)
+    np.testing.assert_allclose(
+        fge.graspability(frame, config=cfg)[0].levels, [0.00625, 0.00475, 0.00325], atol=1e-7
+    )
+    cfg = fge.FGEConfig(work_pixel_size=None, min_contact=0.005)
+    np.testing.assert_allclose(
+        fge.graspability(frame, config=cfg)[0].levels, [0.00425, 0.00275, 0.00125], atol=1e-7
+    )
+    # a tall pile: the step widens so that max_thresholds levels reach (within a step) the floor
+    tall = fge.graspability(_post(0.200), config=CFG)[0].levels
+    assert len(tall) == CFG.max_thresholds
+    assert tall[0] == pytest.approx(0.200 - CFG.min_contact - CFG.threshold_step / 2, abs=1e-6)
+    step = (tall[0] - CFG.floor_margin) / CFG.max_thresholds
+    np.testing.assert_allclose(np.diff(tall), -step, atol=1e-6)
+    assert CFG.floor_margin <= tall[-1] <= CFG.floor_margin + step + 1e-6
+
+
+def test_the_floor_margin_keeps_the_fingertips_off_the_floor() -> None:
+    frame = _rod(0.5, size=100)
+    for margin in (0.0005, 0.001, 0.002):
+        cfg = fge.FGEConfig(work_pixel_size=None, floor_margin=margin)
+        grasps = fge.detect_grasps(frame, config=cfg)
+        assert grasps and min(g.height for g in grasps) >= margin - 1e-7
+    too_high = fge.FGEConfig(work_pixel_size=None, floor_margin=0.004)
+    assert fge.detect_grasps(frame, config=too_high) == []
+
+
+def test_ranking_discounts_deep_grasps_by_prefer_high() -> None:
+    score = np.array([[1.0, 1.0, 0.5]], np.float32)
+    level = np.array([[0.02, 0.01, 0.02]], np.float32)
+    height = np.array([[0.02, 0.0, 0.0]], np.float32)
+    maps = fge.GraspabilityMaps(score, np.zeros((1, 3), int), level, fge._yaws(1), level, height, 1)
+    np.testing.assert_allclose(maps.ranking(0.5), [[1.0, 0.75, 0.5]])
+    np.testing.assert_allclose(maps.ranking(1.0), [[1.0, 0.5, 0.5]])
+    np.testing.assert_allclose(maps.ranking(0.0), score)
+
+
+def test_prefer_high_ranks_a_part_on_a_plinth_before_the_same_part_on_the_floor() -> None:
+    """Two equal rods, one on a 20 mm plinth lower in the image (rows rank later on a tie)."""
+    h = np.zeros((200, 160), np.float32)
+    h[110:190, 40:120] = 0.020
+    line = np.array([[-0.02, 0.0], [0.02, 0.0]])
+    rods, _ = render_tubes(
+        [line + (0.0, 0.07), line + (0.0, -0.05)], 0.003, 0.001, h.shape, base=[0.0, 0.020]
+    )
+    frame = DepthFrame(np.maximum(h, rods), pixel_size=0.001)
+    first = fge.detect_grasps(frame, config=CFG)[0]
+    assert first.height > 0.020 and first.v > 110
+    flat = fge.detect_grasps(frame, config=fge.FGEConfig(work_pixel_size=None, prefer_high=0.0))
+    low = [g for g in flat if g.height < 0.010]
+    high = [g for g in flat if g.height > 0.020]
+    assert low and high and low[0].score == pytest.approx(high[0].score, abs=1e-6)
