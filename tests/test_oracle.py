@@ -224,3 +224,62 @@ def test_oracle_pdp_drops_where_rule_d_would_lift_and_picks_after_three_drops(
     assert p.next_bin(["buffer", "main"]) == "buffer"
     p.observe_outcome(SimpleNamespace(kind=None, bin="buffer", moved=[], grasp=None))
     assert p.next_bin(["buffer", "main"]) == "main"  # nothing to grasp in the buffer bin
+
+
+def test_rule_c_pulls_below_pull_below_parts_only() -> None:
+    """Three tangled parts (hook A over rod B and over rod C): at the default
+    ``pull_below=3`` that is not fewer than three, so rule (d) lifts; pulls are
+    planned for two tangled parts, or for three once ``pull_below`` is 4."""
+    (a, b), _ = hook_over_hook()
+    c = rod((-0.04, -0.05, 0.004), (-0.04, 0.05, 0.004))
+    sk, closed = [a, b, c], [False] * 3
+    vert = annotate(sk, closed)
+    assert all(vert.minus[p] >= 1 for p in range(3))  # every part has something on it
+    assert recog_tangle(sk, closed).rule == "d"
+    assert recog_tangle(sk, closed, config=SupervisorConfig(pull_below=4)).rule == "c"
+    assert recog_tangle(sk, closed, active=[0, 1]).rule == "c"
+    two = SupervisorConfig(pull_below=2)
+    assert recog_tangle(sk, closed, active=[0, 1], config=two).rule == "d"
+
+
+def test_the_pull_takes_the_middle_of_the_free_cone() -> None:
+    """The planned direction has the most feasible directions within ``robust_radius``
+    (counted here from the feasible set, independently of the planner)."""
+    sk, closed = hook_over_hook()
+    plan = plan_pull(sk, closed, [0, 1])
+    assert plan is not None and plan.candidates == [0]
+    dirs = view_directions()
+    free = dirs[plan.feasible[0]]
+    radius = SupervisorConfig().robust_radius
+
+    def support(d) -> int:
+        return sum(math.acos(min(1.0, float(np.dot(d, e)))) <= radius + 1e-9 for e in free)
+
+    counts = [support(d) for d in free]
+    chosen = np.array(plan.directions[0])
+    assert support(chosen) == max(counts) > min(counts)
+    best = [d for d, n in zip(free, counts, strict=True) if n == max(counts)]
+    assert min(float(d[2]) for d in best) == pytest.approx(chosen[2])  # ties: lowest elevation
+    assert plan.pull_angles[0] == pytest.approx(math.atan2(chosen[1], chosen[0]))
+    # and it is one of the feasible directions
+    assert any(np.allclose(d, chosen) for d in free)
+    # no neighbourhood (every direction supports only itself): all tie, the lowest wins
+    flat = plan_pull(sk, closed, [0, 1], config=SupervisorConfig(robust_radius=0.0))
+    assert flat is not None
+    assert flat.directions[0][2] == pytest.approx(float(free[:, 2].min()))
+
+
+def test_rule_b_lifts_the_part_on_the_most_others_first() -> None:
+    """Free parts first (rule a), then the parts lying on others, most crossed first."""
+    below_a = rod((-0.06, 0.02, 0.003), (0.06, 0.02, 0.003))
+    below_b = rod((-0.06, -0.02, 0.003), (0.06, -0.02, 0.003))
+    on_one = rod((0.03, 0.0, 0.009), (0.03, 0.05, 0.009))  # crosses below_a only
+    on_two = rod((-0.03, -0.05, 0.009), (-0.03, 0.05, 0.009))  # crosses both
+    free = rod((0.1, 0.1, 0.003), (0.14, 0.1, 0.003))
+    sk = [below_a, on_one, below_b, on_two, free]
+    vert = annotate(sk)
+    assert [vert.plus[p] for p in range(5)] == [0, 1, 0, 2, 0]
+    plan = recog_tangle(sk)
+    assert plan.rule == "a" and plan.candidates == [4, 3, 1]
+    plan = recog_tangle(sk, active=[0, 1, 2, 3])
+    assert plan.rule == "b" and plan.candidates == [3, 1]
