@@ -116,3 +116,60 @@ def test_a_buffer_without_a_grasp_sends_the_policy_back_to_the_main_bin() -> Non
     assert p.next_bin(["buffer", "goal"]) == "buffer"  # nowhere else to go
     p.observe_outcome(AttemptRecord("e", 1, "pick", 1, None, 1.0, 0.0, "main", moved=[2]))
     assert p.next_bin(both) == "buffer"
+
+
+@pytest.mark.parametrize("goal", ["pick", "pull"])
+def test_a_pick_or_pull_starts_the_drop_count_again(obs: Observation, goal: str) -> None:
+    """Two drops, then a goal attempt: the next three decisions are drops again."""
+    p = _make(PDPolicy, 0.2, 0.9)
+    for _ in range(2):
+        assert p.act(obs).kind == "drop"  # type: ignore[union-attr]
+        p.observe_outcome(AttemptRecord("e", 0, "drop", 2, None, 1.0, 0.0, moved=[1, 2]))
+    p.observe_outcome(AttemptRecord("e", 2, goal, 1, None, 1.0, 0.0, moved=[1]))
+    kinds = []
+    for _ in range(4):
+        kinds.append(p.act(obs).kind)  # type: ignore[union-attr]
+        p.observe_outcome(AttemptRecord("e", 0, kinds[-1], 2, None, 1.0, 0.0, moved=[1, 2]))
+    assert kinds == ["drop", "drop", "drop", "pick"]
+
+
+def test_pdp_drops_in_the_buffer_when_fge_finds_no_grasp_at_the_pull_point(
+    obs: Observation,
+) -> None:
+    p = _make(PDPPolicy, 0.2, 0.9)
+    floor = np.argwhere(np.nan_to_num(obs.frame.data) == 0)[0]  # a bare floor pixel
+    p.pullnet = _PullAt(float(floor[1]), float(floor[0]), (1.0, 0.0))
+    a = p.act(Observation(frame=obs.frame, bin="buffer"))
+    assert a is not None and a.kind == "drop" and a.bin == "buffer"
+    assert "pull" in p.last.maps  # PullNet was asked, and its point had no grasp
+
+
+class _PullAt:
+    """A stand-in PullNet: a fixed point and pixel direction."""
+
+    def __init__(self, u: float, v: float, direction: tuple[float, float]) -> None:
+        self.u, self.v, self.direction = u, v, direction
+
+    def choose(self, hmap, mask=None):
+        return PullChoice(self.u, self.v, self.direction, 0, 0.9, np.zeros((8, 4, 4)))
+
+
+@pytest.mark.parametrize(
+    ("direction", "angle"),
+    [
+        ((1.0, 0.0), 0.0),
+        ((0.0, 1.0), -np.pi / 2),
+        ((-1.0, 1.0), -3 * np.pi / 4),
+        ((0.0, -1.0), np.pi / 2),
+    ],
+)
+def test_pdp_pull_angle_follows_the_pixel_direction(
+    obs: Observation, direction: tuple[float, float], angle: float
+) -> None:
+    """Height-map pixels: +u is world +x, +v is world -y (rows run down the image)."""
+    p = _make(PDPPolicy, 0.2, 0.9)
+    v, u = np.argwhere(np.nan_to_num(obs.frame.data) > 0.003)[0]
+    p.pullnet = _PullAt(float(u), float(v), direction)
+    a = p.act(Observation(frame=obs.frame, bin="buffer"))
+    assert a is not None and a.kind == "pull"
+    assert np.cos(a.pull_angle - angle) == pytest.approx(1.0, abs=1e-9)
