@@ -19,21 +19,40 @@ def test_mixed_log() -> None:
         rec("pick", 2),
         rec("drop", 3),
         rec("pull", 1),
-        rec(None, 0, duration=0.0),
+        rec(None, 0, duration=0.0, compute=5.0),
     ]
     m = compute_metrics(log, parts_at_start=10)
     assert m.attempts == 6
-    assert m.goal_attempts == 5  # picks, pulls and the attempt with no action; not the drop
+    assert m.goal_attempts == 4  # picks and pulls (thesis 3.5.1): not the drop, not "no action"
     assert m.successes == 2
-    assert m.success_rate == pytest.approx(2 / 5)
+    assert m.success_rate == pytest.approx(2 / 4)
     assert m.completion == pytest.approx(2 / 10)
-    assert m.action_efficiency == pytest.approx(2 / 6)
-    assert m.failures == {"A": 2, "B": 1}
+    assert m.action_efficiency == pytest.approx(2 / 5)  # over picks + drops + pulls
+    assert m.failures == {"A": 1, "B": 1}
     assert m.actions == {"pick": 3, "drop": 1, "pull": 1, "none": 1}
-    assert m.drop_rate == pytest.approx(1 / 6)
-    assert m.pull_rate == pytest.approx(1 / 6)
-    assert m.successful_pull_rate == pytest.approx(1 / 6)
-    assert m.mpph == pytest.approx(2 / (50.0 / 3600))
+    assert m.drop_rate == pytest.approx(1 / 5)
+    assert m.pull_rate == pytest.approx(1 / 5)
+    assert m.successful_pull_rate == pytest.approx(1 / 5)
+    assert m.motion_s == pytest.approx(50.0) and m.compute_s == pytest.approx(5.0)
+    assert m.mpph == pytest.approx(2 / (55.0 / 3600))  # the idle decision's time counts
+
+
+def test_no_action_attempts_change_no_rate() -> None:
+    """A policy that found nothing to do executed nothing: only completion and MPPH see it."""
+    log = [rec("pick", 1), rec("pick", 0)]
+    idle = [rec(None, 0, duration=0.0, compute=1.0)] * 3
+    a, b = compute_metrics(log, 4), compute_metrics(log + idle, 4)
+    assert (b.goal_attempts, b.success_rate, b.action_efficiency) == (2, 0.5, 0.5)
+    assert (a.success_rate, a.action_efficiency, a.failures) == (0.5, 0.5, b.failures)
+    assert b.attempts == 5 and b.actions["none"] == 3 and b.mpph < a.mpph
+
+
+def test_completion_is_capped_at_one() -> None:
+    """More successes than parts at the start (the replenish task drops parts back into
+    the bin) never give a completion above 100 %."""
+    m = compute_metrics([rec("pick", 1)] * 5, parts_at_start=3)
+    assert m.completion == 1.0 and m.success_rate == 1.0
+    assert compute_metrics([rec("pick", 1)] * 3, parts_at_start=4).completion == pytest.approx(0.75)
 
 
 def test_zero_goal_attempts() -> None:

@@ -249,9 +249,9 @@ class AttemptRecord:
 
     @property
     def is_goal(self) -> bool:
-        """Counted as a goal attempt: a pick or pull, or an attempt with no action at all
-        (the robot spent a cycle on the bin; see :mod:`untwine.bench.metrics`)."""
-        return self.kind in GOAL_KINDS or self.kind is None
+        """A goal attempt (thesis 3.5.1): a pick or a pull; not a drop, and not an attempt
+        on which the policy found no action (see :mod:`untwine.bench.metrics`)."""
+        return self.kind in GOAL_KINDS
 
     @property
     def success(self) -> bool:

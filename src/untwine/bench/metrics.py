@@ -11,8 +11,12 @@
 * failure modes: A = a goal attempt that transported nothing, B = one that
   transported several parts.
 
-An attempt on which the policy found nothing to do counts as an attempt with
-failure A (the robot spent a cycle and nothing left the bin).
+An attempt on which the policy found nothing to do executed no action, so it
+counts in none of these (thesis 3.5.1 counts executed picks, drops and pulls):
+not as a goal attempt, not in the total of action efficiency or the drop and
+pull rates, not as failure A. It shows as ``actions["none"]`` and its compute
+time counts in MPPH; a policy that gives up on a bin loses completion, the
+metric that measures emptying it.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from untwine.cell import AttemptRecord
 @dataclass
 class Metrics:
     attempts: int
+    """Every attempt of the log, with those on which the policy found no action."""
     goal_attempts: int
     successes: int
     parts_at_start: int
@@ -61,7 +66,7 @@ def compute_metrics(attempts: Iterable[AttemptRecord], parts_at_start: int) -> M
     successes = sum(1 for r in records if r.success)
     failures = {"A": 0, "B": 0}
     for r in goal:
-        if r.kind is None or r.n_transported == 0:
+        if r.n_transported == 0:
             failures["A"] += 1
         elif r.n_transported > 1:
             failures["B"] += 1
@@ -72,9 +77,9 @@ def compute_metrics(attempts: Iterable[AttemptRecord], parts_at_start: int) -> M
     motion = sum(r.duration_s for r in records)
     compute = sum(r.compute_s for r in records)
     hours = (motion + compute) / 3600.0
-    n = len(records)
+    n = len(records) - actions["none"]  # executed actions: picks, drops and pulls
     return Metrics(
-        attempts=n,
+        attempts=len(records),
         goal_attempts=len(goal),
         successes=successes,
         parts_at_start=parts_at_start,
