@@ -129,3 +129,37 @@ def test_real_image_detect(tmp_path: Path) -> None:
         ]
     )
     assert rc == 0 and (tmp_path / "o.png").exists()
+
+
+def _bar_png(path: Path) -> Path:
+    """A 200x200 image with one bar, rows 95-104 by columns 40-159, at half the grey range."""
+    grey = np.zeros((200, 200), np.uint8)
+    grey[95:105, 40:160] = 128
+    Image.fromarray(grey).save(path)
+    return path
+
+
+@pytest.mark.parametrize(("pixel_size", "height_range"), [(0.0005, 0.05), (0.001, 0.1)])
+def test_detect_scales_by_pixel_size_and_height_range(
+    tmp_path: Path, pixel_size: float, height_range: float
+) -> None:
+    """The grasp lies on the bar and closes across it; its opening follows the bar's width
+    in metres (``--pixel-size``) and its fingertip height the bar's height
+    (``--height-range``): no deeper than the gripper's insertion depth under its top."""
+    from untwine.vision.fge import FGEConfig
+    from untwine.vision.grasp import GripperModel
+
+    out = tmp_path / "g.json"
+    args = ["detect", str(_bar_png(tmp_path / "bar.png")), "--json", str(out)]
+    args += ["--pixel-size", str(pixel_size), "--height-range", str(height_range)]
+    assert main(args) == 0
+    g = json.loads(out.read_text())["grasps"][0]
+    assert 95 <= g["v"] <= 104 and 40 <= g["u"] <= 159
+    assert abs(np.cos(g["yaw"])) <= np.sin(np.pi / 8) + 1e-9  # closing across the bar (world y)
+    top = height_range * 128 / 255
+    gripper, cfg = GripperModel(), FGEConfig()
+    assert top - gripper.insertion_depth - 1e-6 <= g["height"] <= top - cfg.min_contact + 1e-6
+    work = max(pixel_size, cfg.work_pixel_size or 0.0)  # FGE works at 1 mm or coarser
+    material = 10 * pixel_size
+    expected = material + 2 * cfg.width_margin + work
+    assert abs(g["width"] - expected) <= 2 * work, (g["width"], expected)
