@@ -153,6 +153,27 @@ def test_shipped_weights_load_and_run(kind: str) -> None:
     assert (WEIGHTS / f"{kind}.md").is_file(), "a model card goes with the weights"
 
 
+@pytest.mark.parametrize(("parts", "seed"), [("s_hook:6", 3), ("c_ring:6", 5)])
+def test_shipped_picknet_peaks_on_a_part_the_supervisor_would_lift(parts: str, seed: int) -> None:
+    """On a fixed settled bin the shipped PickMap's maximum (inside the grasp region)
+    lies on a part with no crossings. Networks of the same architecture with random
+    weights (seeds 0-2) put it on the floor or on a tangled part in one of these bins."""
+    from untwine.learn.infer import PickNetModel
+    from untwine.oracle.supervisor import recog_tangle
+    from untwine.sim import SimCell
+
+    cell = SimCell()
+    cell.reset([parts], seed=seed)
+    obs = cell.observation("main")
+    active = [i for i, where in enumerate(cell.part_locations()) if where == "main"]
+    plan = recog_tangle(cell.part_skeletons(), None, active)
+    assert plan.rule == "a"  # the bin holds parts that lie apart from the others
+    pick, _ = PickNetModel(WEIGHTS / "picknet.safetensors").maps(obs.height_map())
+    assert obs.roi is not None and obs.mask is not None
+    v, u = np.unravel_index(np.argmax(np.where(obs.roi, pick, 0.0)), pick.shape)
+    assert int(obs.mask[v, u]) in plan.candidates, (int(obs.mask[v, u]), plan.candidates)
+
+
 def test_scene_labels_are_required_unless_outcome_labels_are_asked_for(tmp_path) -> None:
     depth = np.zeros((2, 32, 32), np.float32)
     maps = np.zeros((2, 2, 32, 32), np.uint8)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 from untwine.bench.metrics import AttemptRecord, compute_metrics
@@ -82,3 +84,18 @@ def test_all_successes_and_compute_time_in_mpph() -> None:
 def test_round_trip() -> None:
     r = rec("pull", 1)
     assert AttemptRecord.from_dict(r.to_dict()) == r
+
+
+def test_counts_by_kind_and_the_dict_form() -> None:
+    """Each failure and each pull counted once; a kind the metrics do not know (a new
+    primitive) is counted under its own name; ``to_dict`` holds every field."""
+    log = [rec("pull", 1), rec("pull", 0), rec("pick", 1), rec("pick", 1)]
+    log += [rec("pick", 2), rec("pull", 3), rec("swing", 0)]
+    m = compute_metrics(log, parts_at_start=9)
+    assert m.failures == {"A": 1, "B": 2}
+    assert m.actions == {"pick": 3, "drop": 0, "pull": 3, "none": 0, "swing": 1}
+    assert m.successful_pull_rate == pytest.approx(1 / 7)
+    assert m.parts_at_start == 9
+    d = m.to_dict()
+    assert d["parts_at_start"] == 9 and d["failures"] == m.failures
+    assert set(d) == {f.name for f in dataclasses.fields(m)}
