@@ -102,12 +102,14 @@ def test_json_shape_and_report(tmp_path: Path) -> None:
             "replenish",
             "--policy",
             "fge",
+            "--policy",
+            "random",
             "--shapes",
             "u_bolt",
             "--parts",
             "4",
             "--attempts",
-            "2",
+            "3",
             "--lift",
             "weld",
             "--workers",
@@ -120,20 +122,10 @@ def test_json_shape_and_report(tmp_path: Path) -> None:
     )
     assert rc == 0
     doc = json.loads(out.read_text())
-    (row,) = doc["results"]
-    for key in (
-        "policy",
-        "task",
-        "shape",
-        "success_rate",
-        "completion",
-        "action_efficiency",
-        "mpph",
-    ):
-        assert key in row
-    assert set(row["failures"]) == {"A", "B"}
-    assert 0.0 <= row["success_rate"] <= 1.0
-    assert len(doc["attempts"]) == 2 and doc["config"]["lift"] == "weld"
+    assert [r["policy"] for r in doc["results"]] == ["fge", "random"]
+    for row in doc["results"]:
+        _assert_row_matches_its_attempts(row, doc)
+    assert len(doc["attempts"]) == 6 and doc["config"]["lift"] == "weld"
     assert (tmp_path / "rep" / "README.md").exists() and (
         tmp_path / "rep" / "replenish.png"
     ).exists()
@@ -217,3 +209,30 @@ def test_decision_time_benchmark_times_every_policy(capsys: pytest.CaptureFixtur
         == 0
     )
     assert "decision time per attempt" in capsys.readouterr().out
+
+
+def _assert_row_matches_its_attempts(row: dict, doc: dict) -> None:
+    """A results row, recomputed by hand from the attempts and episodes it summarises."""
+    mine = [
+        a for a in doc["attempts"] if (a["policy"], a["shape"]) == (row["policy"], row["shape"])
+    ]
+    episodes = [e for e in doc["episodes"] if e["spec"]["policy"] == row["policy"]]
+    assert len(mine) == 3 and row["episodes"] == len(episodes) == 1
+    parts = sum(e["parts_at_start"] for e in episodes)
+    kinds = [a["kind"] for a in mine]
+    goal = [a for a in mine if a["kind"] in ("pick", "pull")]
+    ok = sum(a["n_transported"] == 1 for a in goal)
+    executed = sum(k is not None for k in kinds)
+    seconds = sum(a["duration_s"] + a["compute_s"] for a in mine)
+    assert row["parts_at_start"] == parts == 4
+    assert row["attempts"] == 3 and row["goal_attempts"] == len(goal) and row["successes"] == ok
+    assert row["success_rate"] == pytest.approx(ok / len(goal) if goal else 0.0)
+    assert row["completion"] == pytest.approx(min(ok / parts, 1.0))
+    assert row["action_efficiency"] == pytest.approx(ok / executed if executed else 0.0)
+    assert row["mpph"] == pytest.approx(ok / (seconds / 3600) if seconds else 0.0)
+    assert row["failures"] == {
+        "A": sum(a["n_transported"] == 0 for a in goal),
+        "B": sum(a["n_transported"] > 1 for a in goal),
+    }
+    assert row["actions"]["pick"] == kinds.count("pick")
+    assert row["actions"]["none"] == kinds.count(None)
