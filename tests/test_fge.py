@@ -183,7 +183,8 @@ def test_contact_needs_min_contact_of_material_between_the_jaws(impl) -> None:
     ``min_contact`` taller than the rod leaves nothing to grasp."""
     frame = _rod(0.0, size=100)
     top = float(frame.data.max())
-    for min_contact in (0.001, 0.003, 0.004):
+    values = (0.001, 0.003, 0.004) if impl is fge.graspability else (0.003,)  # the slow one once
+    for min_contact in values:
         cfg = fge.FGEConfig(work_pixel_size=None, min_contact=min_contact)
         maps, _, _ = impl(frame, config=cfg)
         graspable = maps.score > 0

@@ -7,6 +7,7 @@ import dataclasses
 import pytest
 
 from untwine.bench.metrics import AttemptRecord, compute_metrics
+from untwine.cell import failure_label
 
 
 def rec(kind: str | None, n: int, duration: float = 10.0, compute: float = 0.0) -> AttemptRecord:
@@ -99,3 +100,7 @@ def test_counts_by_kind_and_the_dict_form() -> None:
     d = m.to_dict()
     assert d["parts_at_start"] == 9 and d["failures"] == m.failures
     assert set(d) == {f.name for f in dataclasses.fields(m)}
+
+
+def test_failure_labels() -> None:
+    assert [failure_label(n) for n in range(4)] == ["A", None, "B", "B"]

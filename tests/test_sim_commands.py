@@ -35,7 +35,13 @@ def test_sim_command_writes_pictures_and_json(tmp_path) -> None:
     assert rc == 0
     doc = json.loads(out.read_text())
     assert len(doc["parts"]) == 5 and {"shape", "pose"} <= set(doc["parts"][0])
-    assert doc["outcome"]["failure"] in (None, "A", "B")
+    outcome = doc["outcome"]
+    assert outcome["valid"] and outcome["action"]["kind"] == "pick"
+    # the failure mode is the one its transported parts give (thesis: A none, B several)
+    n = len(outcome["transported"])
+    assert outcome["failure"] == ("A" if n == 0 else None if n == 1 else "B")
+    assert set(outcome["transported"]) <= set(outcome["moved"]) <= set(range(5))
+    assert all(outcome["destinations"][str(i)] == "goal" for i in outcome["transported"])
     assert "settle_s" in doc["timing_s"]
     img = cv2.imread(str(depth), cv2.IMREAD_UNCHANGED)
     assert img.dtype.name == "uint16" and img.shape == (512, 512) and img.max() > 500
@@ -64,3 +70,17 @@ def test_video_is_a_real_mp4(tmp_path) -> None:  # noqa: ANN001
     reader = imageio.get_reader(str(out))
     assert reader.count_frames() == 5 and reader.get_data(0).shape == (36, 48, 3)
     assert not (tmp_path / "pick").exists()  # no PNG fallback
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="sim/camera.py DepthCamera._one_pass renders without making its GL context "
+    "current: after the --rgb renderer is closed, the depth camera draws nothing and FGE "
+    "picks at the camera (z 0.696 m, -2.0 s modelled)",
+)
+def test_rgb_picture_does_not_blind_the_pick(tmp_path) -> None:
+    out = tmp_path / "o.json"
+    args = ["sim", "--parts", "u_bolt:3", "--parts", "c_ring:2", "--seed", "2", "--pick"]
+    assert main([*args, "--rgb", str(tmp_path / "rgb.png"), "--json", str(out)]) == 0
+    outcome = json.loads(out.read_text())["outcome"]
+    assert outcome["action"]["z"] < 0.1 and outcome["duration_s"] > 0
