@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -283,3 +284,62 @@ def test_rule_b_lifts_the_part_on_the_most_others_first() -> None:
     assert plan.rule == "a" and plan.candidates == [4, 3, 1]
     plan = recog_tangle(sk, active=[0, 1, 2, 3])
     assert plan.rule == "b" and plan.candidates == [3, 1]
+
+
+def test_pull_order_active_parts_and_view_settings() -> None:
+    """Two hook-over-rod pairs: the freer hook is pulled first; parts that left the bin do
+    not block a pull; the view directions follow ``n_directions`` and ``min_elevation``."""
+    (a, b), closed = hook_over_hook()
+    turn = np.diag([-1.0, -1.0, 1.0])  # the same pair turned half round, 0.2 m away
+    sk = [a @ turn.T + (0, 0.2, 0), b @ turn.T + (0, 0.2, 0), a, b]
+    plan = plan_pull(sk, [False] * 4, [0, 1, 2, 3])
+    assert plan is not None
+    n_free = {p: len(plan.feasible[p]) for p in (0, 2)}
+    assert n_free[2] > n_free[0] > 0 and plan.candidates == [2, 0]
+    lid = rod((-0.04, -0.05, 0.02), (-0.04, 0.05, 0.02))  # lies across the hook's shank
+    alone = plan_pull([a, b], closed, [0, 1])
+    covered = plan_pull([a, b, lid], [False] * 3, [0, 1, 2])
+    assert alone is not None and covered is not None and covered.feasible[0] == []
+    gone = plan_pull([a, b, lid], [False] * 3, [0, 1])  # the lid already left the bin
+    assert gone is not None and gone.feasible == alone.feasible
+    cfg = SupervisorConfig(n_directions=12, min_elevation=1.0)
+    few = plan_pull([a, b], closed, [0, 1], config=cfg)
+    dirs = view_directions(12, 1.0)
+    expected = [k for k, d in enumerate(dirs) if annotate([a, b], closed, d).minus[0] == 0]
+    assert few is not None and few.feasible[0] == expected and 0 < len(expected) < 12
+    assert few.directions[0][2] >= math.sin(1.0) - 1e-9
+
+
+def test_plans_carry_the_vertical_annotation_and_serialise() -> None:
+    sk, closed = hook_over_hook()
+    for plan, active in (
+        (recog_tangle(sk, closed), [0, 1]),  # c
+        (recog_tangle(sk, closed, config=SupervisorConfig(pull_below=0)), [0, 1]),  # d
+        (recog_tangle(sk, closed, active=[1]), [1]),  # a
+    ):
+        assert plan.vertical is not None
+        assert plan.vertical.to_dict() == annotate(sk, closed, parts=active).to_dict()
+    pull = recog_tangle(sk, closed)
+    d = json.loads(json.dumps(pull.to_dict()))
+    assert d["kind"] == "pull" and d["rule"] == "c" and d["candidates"] == pull.candidates
+    assert d["directions"] == [list(x) for x in pull.directions]
+    assert d["pull_angles"] == pull.pull_angles
+    assert d["feasible"] == {str(k): v for k, v in pull.feasible.items()}
+    assert d["vertical"] == pull.vertical.to_dict()
+    none = recog_tangle(sk, closed, active=[])
+    assert none.part is None and none.candidates == [] and none.to_dict()["vertical"] is None
+
+
+def test_closed_loops_and_self_crossings_reach_the_vertical_annotation() -> None:
+    """A rod crosses a ring only on its closing segment (last point back to the first):
+    the ring is under the rod when it is closed, free when it is an open arc."""
+    loop = ring((0, 0, 0.003), "z")  # 24 points; the closing segment spans -15..0 degrees
+    over = rod((0.02, -0.004, 0.010), (0.05, -0.004, 0.010))
+    assert recog_tangle([loop, over], [True, False]).candidates == [1]  # rule b: the rod
+    assert recog_tangle([loop, over], [False, False]).rule == "a"
+    # a part whose low first leg passes under its high last leg (top view: an X)
+    twist = np.array(
+        [[-0.03, -0.03, 0.003], [0.03, 0.03, 0.003], [0.03, -0.03, 0.008], [-0.03, 0.03, 0.008]]
+    )
+    assert recog_tangle([twist]).rule == "a"
+    assert recog_tangle([twist], config=SupervisorConfig(include_self=True)).rule != "a"
