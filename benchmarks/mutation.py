@@ -32,6 +32,7 @@ MODULES: dict[str, list[str]] = {
     "bench/metrics.py": ["tests/test_metrics.py"],
     "oracle/supervisor.py": ["tests/test_oracle.py"],
     "policies/base.py": [
+        "tests/test_policy_base.py",
         "tests/test_learned_policies.py",
         "tests/test_policies.py",
         "tests/test_oracle.py::test_oracle_pdp_drops_where_rule_d_would_lift_and_picks_after_three_drops",
