@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test lint setup clean
+.PHONY: demo test lint mutation setup clean
 
 setup: $(STAMP)
 
@@ -27,6 +27,10 @@ test: $(STAMP)
 	$(BIN)/ruff format --check src tests benchmarks
 	$(BIN)/lint-imports
 	$(BIN)/python -m pytest
+
+# mutation testing of the core modules (mutmut; about an hour on two cores; not part of `make test`)
+mutation: $(STAMP)
+	$(BIN)/python benchmarks/mutation.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
