@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
+import cv2
 import mujoco
 import numpy as np
 import pytest
@@ -105,11 +107,33 @@ def test_noise_model_drops_edges(cell: SimCell) -> None:
 
     cell.reset(["u_bolt:3"], seed=1)
     clean = cell.observe().data
-    noisy = add_structured_light_noise(clean, cell.cfg.camera, np.random.default_rng(0))
+    spec = cell.cfg.camera
+    noisy = add_structured_light_noise(clean, spec, np.random.default_rng(0))
     lost = np.isnan(noisy) & np.isfinite(clean)
-    assert 0.001 < lost.mean() < 0.2
-    diff = (noisy - clean)[np.isfinite(noisy) & np.isfinite(clean)]
-    assert 0.0002 < float(np.std(diff)) < 0.002
+    # edges by hand: a 4-neighbour differs by more than edge_jump; flat: none within 2 px
+    c = np.where(np.isfinite(clean), clean, np.nanmax(clean))
+    jump = np.zeros(c.shape, bool)
+    dx, dy = (
+        np.abs(np.diff(c, axis=1)) > spec.edge_jump,
+        np.abs(np.diff(c, axis=0)) > spec.edge_jump,
+    )
+    jump[:, 1:] |= dx
+    jump[:, :-1] |= dx
+    jump[1:, :] |= dy
+    jump[:-1, :] |= dy
+    near = cv2.dilate(jump.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    finite = np.isfinite(clean)
+    edge, flat = jump & finite, ~near & finite
+    assert edge.sum() > 1000 and flat.sum() > 100_000
+    p_edge = spec.edge_dropout + (1 - spec.edge_dropout) * spec.random_dropout
+    assert abs(lost[edge].mean() - p_edge) < 0.03, lost[edge].mean()
+    assert abs(lost[flat].mean() - spec.random_dropout) < 0.0005, lost[flat].mean()
+    diff = (noisy - clean)[np.isfinite(noisy) & finite]
+    assert abs(float(np.std(diff)) - spec.noise_sigma) < 0.03 * spec.noise_sigma
+    assert abs(float(np.mean(diff))) < 0.05 * spec.noise_sigma
+    double = dataclasses.replace(spec, noise_sigma=2 * spec.noise_sigma)
+    diff2 = add_structured_light_noise(clean, double, np.random.default_rng(0)) - clean
+    assert float(np.nanstd(diff2)) == pytest.approx(2 * float(np.std(diff)), rel=0.03)
 
 
 def _spread(cell: SimCell, shapes: list[str]) -> None:
