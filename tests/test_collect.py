@@ -103,6 +103,28 @@ def test_kill_and_resume_loses_nothing_and_duplicates_nothing(tmp_path: Path) ->
     assert rep.counts["pick"] + rep.counts["sep"] > 0  # 3 loose parts: something came out
     # the resumed dataset cannot be collected over
     assert main(["collect", *ARGS, "--episodes", "1", "--out", str(out)]) == 2
+    # and it is the dataset an uninterrupted run of the same seed collects, array for array
+    whole = tmp_path / "whole"
+    assert main(["collect", *ARGS, "--episodes", "4", "--out", str(whole), "--workers", "1"]) == 0
+    assert [p.name for p in shard_files(whole)] == [p.name for p in shards]
+    for p in shards:
+        with np.load(p) as a, np.load(whole / p.name) as b:
+            assert sorted(a.files) == sorted(b.files), p.name
+            for k in a.files:
+                if k == "meta":
+                    ma, mb = json.loads(str(a[k])), json.loads(str(b[k]))
+                    assert _no_timing(ma) == _no_timing(mb), p.name
+                else:
+                    np.testing.assert_array_equal(a[k], b[k], err_msg=f"{p.name}: {k}")
+    assert json.loads((whole / MANIFEST).read_text())["counts"] == doc["counts"]
+
+
+def _no_timing(meta: dict) -> dict:
+    """Shard metadata without what differs between two runs of the same seed: wall times
+    and the output folder."""
+    out = {k: v for k, v in meta.items() if "time" not in k and not k.endswith("_s")}
+    out["spec"] = {k: v for k, v in meta["spec"].items() if k != "out"}
+    return out
 
 
 def test_samples_check_and_show(tmp_path: Path) -> None:
