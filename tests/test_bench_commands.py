@@ -32,6 +32,7 @@ def test_demo_runs_fge_against_emap_on_the_empty_task(tmp_path: Path) -> None:
         assert r["successes"] == sum(a["kind"] == "pick" and a["n_transported"] == 1 for a in mine)
     readme = (out / "report" / "README.md").read_text()
     assert "### empty: Success rate (%) - ours (thesis)" in readme
+    assert "goal attempts are picks and pulls" in readme
     assert "| fge |" in readme and "| emap |" in readme and (out / "report" / "empty.png").exists()
 
 

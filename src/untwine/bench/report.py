@@ -164,6 +164,9 @@ def write_report(doc: dict[str, Any], folder: Path) -> Path:
         "# untwine benchmark\n",
         "Figures in parentheses are the thesis's own (table 3.3 for replenish, "
         "table 3.4 for empty; the latter are real-robot results).\n",
+        "Metrics as thesis 3.5.1 defines them: goal attempts are picks and pulls, action "
+        "efficiency divides by all executed picks, drops and pulls; an attempt on which the "
+        "policy found no action counts in neither (only completion and MPPH see it).\n",
     ]
     for task in tasks:
         parts.append(markdown(rows, task))
