@@ -308,6 +308,16 @@ def test_pull_order_active_parts_and_view_settings() -> None:
     expected = [k for k, d in enumerate(dirs) if annotate([a, b], closed, d).minus[0] == 0]
     assert few is not None and few.feasible[0] == expected and 0 < len(expected) < 12
     assert few.directions[0][2] >= math.sin(1.0) - 1e-9
+    assert recog_tangle([a, b], closed, config=cfg).feasible == few.feasible  # rule c
+    # a part that left the bin does not count against a hook in the pull order either
+    order = plan_pull([*sk, lid], [False] * 5, [0, 1, 2, 3])  # the lid was over hook 2
+    assert order is not None and order.candidates == [2, 0]
+    # a part crossing itself is not freed by any translation when self crossings count
+    twist = np.array(
+        [[-0.03, -0.03, 0.003], [0.03, 0.03, 0.003], [0.03, -0.03, 0.008], [-0.03, 0.03, 0.008]]
+    )
+    assert plan_pull([twist], None, [0]) is not None
+    assert plan_pull([twist], None, [0], config=SupervisorConfig(include_self=True)) is None
 
 
 def test_plans_carry_the_vertical_annotation_and_serialise() -> None:
@@ -343,3 +353,25 @@ def test_closed_loops_and_self_crossings_reach_the_vertical_annotation() -> None
     )
     assert recog_tangle([twist]).rule == "a"
     assert recog_tangle([twist], config=SupervisorConfig(include_self=True)).rule != "a"
+
+
+def test_supervisor_config_bounds() -> None:
+    for ok in (
+        dict(n_directions=1),
+        dict(min_elevation=0.0),
+        dict(min_elevation=1.5),
+        dict(pull_distance=0.0),
+        dict(pull_distance=1.0),
+        dict(pull_below=0),
+    ):
+        SupervisorConfig(**ok)  # type: ignore[arg-type]
+    for bad, message in (
+        (dict(n_directions=0), "n_directions must be at least 1, got 0"),
+        (dict(min_elevation=-0.1), "min_elevation must be in"),
+        (dict(min_elevation=math.pi / 2), "min_elevation must be in"),
+        (dict(pull_distance=-0.01), "pull_distance must be in"),
+        (dict(pull_distance=1.5), r"pull_distance must be in \[0, 1\] m, got 1.5"),
+        (dict(pull_below=-1), "pull_below must be >= 0, got -1"),
+    ):
+        with pytest.raises(UntwineError, match=message):
+            SupervisorConfig(**bad)  # type: ignore[arg-type]
