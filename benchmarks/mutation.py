@@ -40,7 +40,7 @@ MODULES: dict[str, list[str]] = {
     "vision/fge.py": ["tests/test_fge.py"],
     "vision/topology.py": ["tests/test_topology.py"],
     "vision/emap.py": ["tests/test_emap.py"],
-    "oracle/crossings.py": ["tests/test_oracle.py"],
+    "oracle/crossings.py": ["tests/test_crossings.py", "tests/test_oracle.py"],
 }
 """Module (under src/untwine) -> the tests that run against its mutants."""
 
