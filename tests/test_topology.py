@@ -362,3 +362,30 @@ def test_topology_of_crossing_bars() -> None:
 
     t = writhe_matrix(detect_edge_segments(_frame(h)).points)
     assert abs(np.triu(t, 1).sum()) < 0.5 * np.triu(np.abs(t), 1).sum()
+
+
+def test_segment_config_bounds_and_the_empty_segment_set() -> None:
+    from untwine.vision.topology import EdgeSegments, SegmentConfig
+
+    for ok in (
+        dict(min_length=0.0),
+        dict(sample_reach=0.0),
+        dict(fill_holes=0.0),
+        dict(lsd_scale=1.0),
+        dict(max_segments=0),
+        dict(detector="hough"),
+    ):
+        SegmentConfig(**ok)  # type: ignore[arg-type]
+    for bad, message in (
+        (dict(detector="canny"), r"unknown detector 'canny' \(known: lsd, hough\)"),
+        (dict(min_length=-0.001), "min_length must be >= 0 metres, got -0.001"),
+        (dict(fill_holes=float("nan")), "fill_holes must be >= 0 metres"),
+        (dict(lsd_scale=0.0), r"lsd_scale must be in \(0, 1\], got 0.0"),
+        (dict(lsd_scale=1.5), "lsd_scale must be in"),
+        (dict(max_segments=-1), "^segment config: max_segments must be >= 0$"),
+    ):
+        with pytest.raises(UntwineError, match=message):
+            SegmentConfig(**bad)  # type: ignore[arg-type]
+    e = EdgeSegments.empty()
+    assert e.pixels.shape == (0, 2, 2) and e.pixels.dtype == np.float32
+    assert e.points.shape == (0, 2, 3) and e.points.dtype == np.float64
