@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -224,3 +225,153 @@ def test_oracle_pdp_drops_where_rule_d_would_lift_and_picks_after_three_drops(
     assert p.next_bin(["buffer", "main"]) == "buffer"
     p.observe_outcome(SimpleNamespace(kind=None, bin="buffer", moved=[], grasp=None))
     assert p.next_bin(["buffer", "main"]) == "main"  # nothing to grasp in the buffer bin
+
+
+def test_rule_c_pulls_below_pull_below_parts_only() -> None:
+    """Three tangled parts (hook A over rod B and over rod C): at the default
+    ``pull_below=3`` that is not fewer than three, so rule (d) lifts; pulls are
+    planned for two tangled parts, or for three once ``pull_below`` is 4."""
+    (a, b), _ = hook_over_hook()
+    c = rod((-0.04, -0.05, 0.004), (-0.04, 0.05, 0.004))
+    sk, closed = [a, b, c], [False] * 3
+    vert = annotate(sk, closed)
+    assert all(vert.minus[p] >= 1 for p in range(3))  # every part has something on it
+    assert recog_tangle(sk, closed).rule == "d"
+    assert recog_tangle(sk, closed, config=SupervisorConfig(pull_below=4)).rule == "c"
+    assert recog_tangle(sk, closed, active=[0, 1]).rule == "c"
+    two = SupervisorConfig(pull_below=2)
+    assert recog_tangle(sk, closed, active=[0, 1], config=two).rule == "d"
+
+
+def test_the_pull_takes_the_middle_of_the_free_cone() -> None:
+    """The planned direction has the most feasible directions within ``robust_radius``
+    (counted here from the feasible set, independently of the planner)."""
+    sk, closed = hook_over_hook()
+    plan = plan_pull(sk, closed, [0, 1])
+    assert plan is not None and plan.candidates == [0]
+    dirs = view_directions()
+    free = dirs[plan.feasible[0]]
+    radius = SupervisorConfig().robust_radius
+
+    def support(d) -> int:
+        return sum(math.acos(min(1.0, float(np.dot(d, e)))) <= radius + 1e-9 for e in free)
+
+    counts = [support(d) for d in free]
+    chosen = np.array(plan.directions[0])
+    assert support(chosen) == max(counts) > min(counts)
+    best = [d for d, n in zip(free, counts, strict=True) if n == max(counts)]
+    assert min(float(d[2]) for d in best) == pytest.approx(chosen[2])  # ties: lowest elevation
+    assert plan.pull_angles[0] == pytest.approx(math.atan2(chosen[1], chosen[0]))
+    # and it is one of the feasible directions
+    assert any(np.allclose(d, chosen) for d in free)
+    # no neighbourhood (every direction supports only itself): all tie, the lowest wins
+    flat = plan_pull(sk, closed, [0, 1], config=SupervisorConfig(robust_radius=0.0))
+    assert flat is not None
+    assert flat.directions[0][2] == pytest.approx(float(free[:, 2].min()))
+
+
+def test_rule_b_lifts_the_part_on_the_most_others_first() -> None:
+    """Free parts first (rule a), then the parts lying on others, most crossed first."""
+    below_a = rod((-0.06, 0.02, 0.003), (0.06, 0.02, 0.003))
+    below_b = rod((-0.06, -0.02, 0.003), (0.06, -0.02, 0.003))
+    on_one = rod((0.03, 0.0, 0.009), (0.03, 0.05, 0.009))  # crosses below_a only
+    on_two = rod((-0.03, -0.05, 0.009), (-0.03, 0.05, 0.009))  # crosses both
+    free = rod((0.1, 0.1, 0.003), (0.14, 0.1, 0.003))
+    sk = [below_a, on_one, below_b, on_two, free]
+    vert = annotate(sk)
+    assert [vert.plus[p] for p in range(5)] == [0, 1, 0, 2, 0]
+    plan = recog_tangle(sk)
+    assert plan.rule == "a" and plan.candidates == [4, 3, 1]
+    plan = recog_tangle(sk, active=[0, 1, 2, 3])
+    assert plan.rule == "b" and plan.candidates == [3, 1]
+
+
+def test_pull_order_active_parts_and_view_settings() -> None:
+    """Two hook-over-rod pairs: the freer hook is pulled first; parts that left the bin do
+    not block a pull; the view directions follow ``n_directions`` and ``min_elevation``."""
+    (a, b), closed = hook_over_hook()
+    turn = np.diag([-1.0, -1.0, 1.0])  # the same pair turned half round, 0.2 m away
+    sk = [a @ turn.T + (0, 0.2, 0), b @ turn.T + (0, 0.2, 0), a, b]
+    plan = plan_pull(sk, [False] * 4, [0, 1, 2, 3])
+    assert plan is not None
+    n_free = {p: len(plan.feasible[p]) for p in (0, 2)}
+    assert n_free[2] > n_free[0] > 0 and plan.candidates == [2, 0]
+    lid = rod((-0.04, -0.05, 0.02), (-0.04, 0.05, 0.02))  # lies across the hook's shank
+    alone = plan_pull([a, b], closed, [0, 1])
+    covered = plan_pull([a, b, lid], [False] * 3, [0, 1, 2])
+    assert alone is not None and covered is not None and covered.feasible[0] == []
+    gone = plan_pull([a, b, lid], [False] * 3, [0, 1])  # the lid already left the bin
+    assert gone is not None and gone.feasible == alone.feasible
+    cfg = SupervisorConfig(n_directions=12, min_elevation=1.0)
+    few = plan_pull([a, b], closed, [0, 1], config=cfg)
+    dirs = view_directions(12, 1.0)
+    expected = [k for k, d in enumerate(dirs) if annotate([a, b], closed, d).minus[0] == 0]
+    assert few is not None and few.feasible[0] == expected and 0 < len(expected) < 12
+    assert few.directions[0][2] >= math.sin(1.0) - 1e-9
+    assert recog_tangle([a, b], closed, config=cfg).feasible == few.feasible  # rule c
+    # a part that left the bin does not count against a hook in the pull order either
+    order = plan_pull([*sk, lid], [False] * 5, [0, 1, 2, 3])  # the lid was over hook 2
+    assert order is not None and order.candidates == [2, 0]
+    # a part crossing itself is not freed by any translation when self crossings count
+    twist = np.array(
+        [[-0.03, -0.03, 0.003], [0.03, 0.03, 0.003], [0.03, -0.03, 0.008], [-0.03, 0.03, 0.008]]
+    )
+    assert plan_pull([twist], None, [0]) is not None
+    assert plan_pull([twist], None, [0], config=SupervisorConfig(include_self=True)) is None
+
+
+def test_plans_carry_the_vertical_annotation_and_serialise() -> None:
+    sk, closed = hook_over_hook()
+    for plan, active in (
+        (recog_tangle(sk, closed), [0, 1]),  # c
+        (recog_tangle(sk, closed, config=SupervisorConfig(pull_below=0)), [0, 1]),  # d
+        (recog_tangle(sk, closed, active=[1]), [1]),  # a
+    ):
+        assert plan.vertical is not None
+        assert plan.vertical.to_dict() == annotate(sk, closed, parts=active).to_dict()
+    pull = recog_tangle(sk, closed)
+    d = json.loads(json.dumps(pull.to_dict()))
+    assert d["kind"] == "pull" and d["rule"] == "c" and d["candidates"] == pull.candidates
+    assert d["directions"] == [list(x) for x in pull.directions]
+    assert d["pull_angles"] == pull.pull_angles
+    assert d["feasible"] == {str(k): v for k, v in pull.feasible.items()}
+    assert d["vertical"] == pull.vertical.to_dict()
+    none = recog_tangle(sk, closed, active=[])
+    assert none.part is None and none.candidates == [] and none.to_dict()["vertical"] is None
+
+
+def test_closed_loops_and_self_crossings_reach_the_vertical_annotation() -> None:
+    """A rod crosses a ring only on its closing segment (last point back to the first):
+    the ring is under the rod when it is closed, free when it is an open arc."""
+    loop = ring((0, 0, 0.003), "z")  # 24 points; the closing segment spans -15..0 degrees
+    over = rod((0.02, -0.004, 0.010), (0.05, -0.004, 0.010))
+    assert recog_tangle([loop, over], [True, False]).candidates == [1]  # rule b: the rod
+    assert recog_tangle([loop, over], [False, False]).rule == "a"
+    # a part whose low first leg passes under its high last leg (top view: an X)
+    twist = np.array(
+        [[-0.03, -0.03, 0.003], [0.03, 0.03, 0.003], [0.03, -0.03, 0.008], [-0.03, 0.03, 0.008]]
+    )
+    assert recog_tangle([twist]).rule == "a"
+    assert recog_tangle([twist], config=SupervisorConfig(include_self=True)).rule != "a"
+
+
+def test_supervisor_config_bounds() -> None:
+    for ok in (
+        dict(n_directions=1),
+        dict(min_elevation=0.0),
+        dict(min_elevation=1.5),
+        dict(pull_distance=0.0),
+        dict(pull_distance=1.0),
+        dict(pull_below=0),
+    ):
+        SupervisorConfig(**ok)  # type: ignore[arg-type]
+    for bad, message in (
+        (dict(n_directions=0), "n_directions must be at least 1, got 0"),
+        (dict(min_elevation=-0.1), "min_elevation must be in"),
+        (dict(min_elevation=math.pi / 2), "min_elevation must be in"),
+        (dict(pull_distance=-0.01), "pull_distance must be in"),
+        (dict(pull_distance=1.5), r"pull_distance must be in \[0, 1\] m, got 1.5"),
+        (dict(pull_below=-1), "pull_below must be >= 0, got -1"),
+    ):
+        with pytest.raises(UntwineError, match=message):
+            SupervisorConfig(**bad)  # type: ignore[arg-type]
