@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import tempfile
 from pathlib import Path
 
@@ -22,7 +23,10 @@ from untwine.vision.depth import DepthFrame
 from untwine.vision.io import image_size, load_depth
 
 SETTINGS = settings(
-    max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+    max_examples=int(os.environ.get("UNTWINE_FUZZ_EXAMPLES", "60")),
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
 )
 
 json_values = st.recursive(
@@ -93,6 +97,83 @@ def test_a_good_part_file_loads(tmp_path: Path) -> None:
     pts = np.stack([0.02 * np.cos(t), 0.02 * np.sin(t), 0 * t], axis=1)
     (tmp_path / "arc.json").write_text(json.dumps({"skeleton": pts.tolist(), "radius": 0.003}))
     _valid_part(load_part_json(tmp_path / "arc.json"))
+
+
+sizes = st.one_of(st.floats(min_value=0.0, max_value=2.0), coords, json_values)
+harnesses = st.fixed_dictionaries(
+    {"trunk": st.one_of(st.floats(min_value=0.05, max_value=1.5), json_values)},
+    optional={
+        "name": json_values,
+        "branches": st.one_of(
+            st.lists(
+                st.fixed_dictionaries({"at": sizes, "length": sizes}),
+                max_size=4,
+            ),
+            json_values,
+        ),
+        "connectors": st.one_of(st.lists(st.lists(sizes, max_size=4), max_size=4), json_values),
+        "radius": sizes,
+        "spacing": sizes,
+        "curl": st.one_of(st.floats(-50, 50), json_values),
+        "young": st.one_of(st.floats(0, 1e9), json_values),
+        "linear_density": sizes,
+    },
+)
+
+
+def _valid_harness(h: object) -> None:
+    from untwine.sim.harness import HarnessSpec
+
+    assert isinstance(h, HarnessSpec)
+    assert math.isfinite(h.trunk) and h.trunk > 0 and math.isfinite(h.total_length)
+    assert h.radius > 0 and h.spacing > 0 and all(0 <= b.at <= h.trunk for b in h.branches)
+    assert all(len(c) == 3 and min(c) > 0 for c in h.connectors)
+    cables = h.cables()
+    assert cables and all(np.all(np.isfinite(c)) for c in cables)
+
+
+@SETTINGS
+@given(st.one_of(harnesses, json_values))
+def test_any_harness_document_gives_a_harness_or_one_clear_error(doc: object) -> None:
+    from untwine.sim.harness import harness_from_dict
+
+    try:
+        harness = harness_from_dict(doc, source="fuzz.json")
+    except UntwineError as exc:
+        assert "\n" not in str(exc)
+        return
+    _valid_harness(harness)
+
+
+@SETTINGS
+@given(st.binary(max_size=300) | harnesses.map(lambda d: json.dumps(d).encode()))
+def test_any_harness_file_gives_a_harness_or_one_clear_error(data: bytes) -> None:
+    from untwine.sim.harness import load_harness_json
+
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "harness.json"
+        path.write_bytes(data)
+        for load in (load_harness_json, load_part_json):  # both readers take harness files
+            try:
+                harness = load(path)
+            except UntwineError as exc:
+                assert "\n" not in str(exc)
+                continue
+            _valid_harness(harness) if load is load_harness_json else None
+
+
+def test_a_good_harness_file_loads(tmp_path: Path) -> None:
+    """The properties above are not vacuous: a sane harness passes the same validator."""
+    from untwine.sim.harness import load_harness_json
+
+    doc = {
+        "trunk": 0.6,
+        "branches": [{"at": 0.3, "length": 0.2}],
+        "connectors": [[0.02, 0.01, 0.008]],
+    }
+    (tmp_path / "h.json").write_text(json.dumps(doc))
+    _valid_harness(load_harness_json(tmp_path / "h.json"))
+    _valid_harness(load_part_json(tmp_path / "h.json"))
 
 
 def _valid_frame(f: DepthFrame) -> None:

@@ -149,3 +149,19 @@ def jsonable(x: Any) -> Any:
     if isinstance(x, np.generic):
         return x.item()
     return x
+
+
+def read_json_file(path: str | Path, what: str, max_bytes: int = 1 << 20) -> Any:
+    """The JSON document in ``path`` (a ``what``: "part file", ...), with one clear
+    :class:`UntwineError` for a missing, oversized, unreadable or absurdly nested file."""
+    p = Path(path)
+    if not p.is_file():
+        raise UntwineError(f"{what} {str(p)!r} not found")
+    try:
+        if p.stat().st_size > max_bytes:
+            raise UntwineError(f"{what} {str(p)!r} is larger than {max_bytes >> 10} KiB")
+        return json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise UntwineError(f"{what} {str(p)!r} is not valid JSON: {exc}") from None
+    except RecursionError:
+        raise UntwineError(f"{what} {str(p)!r} is nested too deeply") from None

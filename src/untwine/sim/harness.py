@@ -28,7 +28,6 @@ entry.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from untwine.errors import UntwineError
+from untwine.files import read_json_file
 
 BRANCH_ANGLE = math.radians(60.0)
 """Angle between a branch's first edge and the trunk's tangent at the junction."""
@@ -350,14 +350,7 @@ def is_harness_dict(d: object) -> bool:
 
 
 def load_harness_json(path: str | Path) -> HarnessSpec:
-    p = Path(path)
-    if not p.is_file():
-        raise UntwineError(f"harness file {str(p)!r} not found")
-    try:
-        d = json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UntwineError(f"harness file {str(p)!r} is not valid JSON: {exc}") from None
-    return harness_from_dict(d, source=str(p))
+    return harness_from_dict(read_json_file(path, "harness file"), source=str(path))
 
 
 _FLOAT_FIELDS = (
@@ -378,7 +371,7 @@ _FLOAT_FIELDS = (
 
 def harness_from_dict(d: object, source: str = "harness") -> HarnessSpec:
     """A :class:`HarnessSpec` from a JSON object; bad input raises a one-line UntwineError."""
-    if not isinstance(d, dict):
+    if not isinstance(d, dict) or "trunk" not in d:
         raise UntwineError(f"{source}: expected a JSON object with at least 'trunk'")
     known = {"name", "trunk", "branches", "connectors", *_FLOAT_FIELDS}
     unknown = sorted(set(d) - known)
@@ -390,7 +383,7 @@ def harness_from_dict(d: object, source: str = "harness") -> HarnessSpec:
         for key in _FLOAT_FIELDS:
             if key in d:
                 kw[key] = float(d[key])
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise UntwineError(f"{source}: trunk and the other sizes must be numbers (SI)") from None
     branches = d.get("branches", [])
     if not isinstance(branches, list):
@@ -401,14 +394,14 @@ def harness_from_dict(d: object, source: str = "harness") -> HarnessSpec:
             raise UntwineError(f"{source}: branch {k} must be {{'at': m, 'length': m}}")
         try:
             out.append(Branch(float(b["at"]), float(b["length"])))
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise UntwineError(f"{source}: branch {k}: 'at' and 'length' must be numbers") from None
     kw["branches"] = tuple(out)
     if "connectors" in d:
         conns = d["connectors"]
         try:
             kw["connectors"] = tuple(tuple(float(v) for v in c) for c in conns)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise UntwineError(
                 f"{source}: 'connectors' must be a list of [hx, hy, hz] half-sizes (m)"
             ) from None

@@ -20,7 +20,6 @@ field) are accepted here too, so every function below returns a
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -29,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from untwine.errors import UntwineError
+from untwine.files import read_json_file
 from untwine.sim.harness import (
     HarnessSpec,
     get_harness,
@@ -337,17 +337,9 @@ MAX_PART_FILE = 1 << 20
 
 
 def load_part_json(path: str | Path) -> PartModel:
+    """A rigid part or a wire harness from its JSON file (a harness has a ``trunk``)."""
     p = Path(path)
-    if not p.is_file():
-        raise UntwineError(f"part file {str(p)!r} not found")
-    try:
-        if p.stat().st_size > MAX_PART_FILE:
-            raise UntwineError(f"part file {str(p)!r} is larger than {MAX_PART_FILE >> 20} MiB")
-        d = json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UntwineError(f"part file {str(p)!r} is not valid JSON: {exc}") from None
-    except RecursionError:
-        raise UntwineError(f"part file {str(p)!r} is nested too deeply to be a part") from None
+    d = read_json_file(p, "part file", MAX_PART_FILE)
     if is_harness_dict(d):
         return harness_from_dict(d, source=str(p))
     return part_from_dict(d, source=str(p))
