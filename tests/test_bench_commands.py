@@ -67,3 +67,18 @@ def test_bench_perception_times_fge_and_emap_on_each_image(
     (tmp_path / "empty").mkdir()
     assert main(["bench", "perception", "--images", str(tmp_path / "empty")]) == 2
     assert "no .png or .npz" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_default_demo_shows_a_drop_and_a_pull(tmp_path: Path) -> None:
+    """`make demo` as a newcomer runs it: fge against pdp, and the report pictures a drop
+    and a pull (the chapter-3 actions the comparison is about). About 40 s on 2 cores."""
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out)]) == 0
+    readme = (out / "report" / "README.md").read_text()
+    for kind in ("drop", "pull"):
+        shown = [
+            s for s in ("u_bolt", "s_hook") if f"(pictures/pdp-empty-{s}-0-{kind}.png)" in readme
+        ]
+        assert shown, f"the report shows no {kind}"
+        assert (out / "report" / "pictures" / f"pdp-empty-{shown[0]}-0-{kind}.png").is_file()
