@@ -109,7 +109,7 @@ def test_empty_bin_ends_after_max_idle_attempts_that_move_nothing() -> None:
 
 def test_no_action_is_an_attempt_or_ends_the_episode() -> None:
     recs = run_attempts(ScriptedCell(2, []), Scripted(give_up=True), EpisodeHooks(), "e", 4)
-    assert [(r.kind, r.failure, r.n_transported) for r in recs] == [(None, "A", 0)] * 4
+    assert [(r.kind, r.failure, r.n_transported) for r in recs] == [(None, None, 0)] * 4
 
     class StopHooks(EpisodeHooks):
         stop_on_no_action = True

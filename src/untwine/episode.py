@@ -124,7 +124,7 @@ def run_attempts(
         decision = policy.last
         t2 = time.perf_counter()
         step = Step(
-            AttemptRecord(key, index, None, 0, "A", 0.0, decision.compute_s, bin_name),
+            AttemptRecord(key, index, None, 0, None, 0.0, decision.compute_s, bin_name),
             obs,
             decision,
         )
