@@ -21,10 +21,13 @@ from untwine.collect.dataset import check_dataset, read_meta
 from untwine.learn.samples import MANIFEST, shard_files
 
 SRC = Path(__file__).resolve().parents[1] / "src"
+# Enough episodes that a run is still working when the first one is written and the
+# signal goes out (with 4 tiny episodes, two free cores finished them all first).
+N_COLLECT, N_BENCH = 10, 6
 COLLECT = ["collect", "--shapes", "u_bolt", "--parts", "3", "--max-attempts", "2"]
-COLLECT += ["--size", "64", "--episodes", "4", "--workers", "2"]
+COLLECT += ["--size", "64", "--episodes", str(N_COLLECT), "--workers", "2"]
 BENCH = ["bench", "--task", "empty", "--policy", "fge", "--shapes", "u_bolt", "--parts", "3"]
-BENCH += ["--attempts", "2", "--episodes", "3", "--workers", "2"]
+BENCH += ["--attempts", "2", "--episodes", str(N_BENCH), "--workers", "2"]
 
 
 def untwine(*argv: str, **kw: object) -> subprocess.Popen:
@@ -118,7 +121,7 @@ def collected(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple]:
     out = tmp_path_factory.mktemp("reference") / "ds"
     finish(*COLLECT, "--out", str(out))
     rows = episodes_of(out)
-    assert len(rows) == 4
+    assert len(rows) == N_COLLECT
     return rows
 
 
@@ -132,7 +135,7 @@ def test_killed_collection_leaves_no_worker_and_resumes_to_the_same_data(
     proc = untwine(*COLLECT, "--out", str(out))
     interrupt(proc, lambda: bool(shard_files(out)), sig)
     kept = {p.name: p.stat().st_mtime_ns for p in shard_files(out)}
-    assert 0 < len(kept) < 4, kept
+    assert 0 < len(kept) < N_COLLECT, kept
     time.sleep(0.5)  # a worker that outlived its parent would write now: none may
     assert {p.name for p in shard_files(out)} == set(kept)
     finish("collect", "--out", str(out), "--resume", "--workers", "2")
@@ -141,7 +144,7 @@ def test_killed_collection_leaves_no_worker_and_resumes_to_the_same_data(
         assert (out / name).stat().st_mtime_ns == stamp
     assert not list(out.glob(".*.tmp-*"))
     rep = check_dataset(out)
-    assert rep.ok and rep.shards == 4, rep.problems
+    assert rep.ok and rep.shards == N_COLLECT, rep.problems
 
 
 def test_damaged_shards_are_redone_and_a_lost_manifest_rebuilt(
@@ -149,7 +152,7 @@ def test_damaged_shards_are_redone_and_a_lost_manifest_rebuilt(
 ) -> None:
     out = tmp_path / "ds"
     finish(*COLLECT, "--out", str(out))
-    a, b, c, _ = shard_files(out)
+    a, b, c = shard_files(out)[:3]
     data = a.read_bytes()
     a.write_bytes(data[: len(data) // 2])  # truncated
     data = bytearray(b.read_bytes())
@@ -164,13 +167,13 @@ def test_damaged_shards_are_redone_and_a_lost_manifest_rebuilt(
     proc = untwine("collect", "--out", str(out), "--resume", "--workers", "1")
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 2 and "first run's settings" in err, err
-    assert len(shard_files(out)) == 4 and not list(out.glob("*.damaged-*"))  # untouched
+    assert len(shard_files(out)) == N_COLLECT and not list(out.glob("*.damaged-*"))  # untouched
     finish(*COLLECT, "--out", str(out), "--resume")
     assert episodes_of(out) == collected
     assert c.stat().st_mtime_ns == stamp  # a valid shard is never rewritten
     assert len(list(out.glob("*.damaged-*"))) == 2  # kept aside, not deleted
     rep = check_dataset(out)
-    assert rep.ok and rep.shards == 4, rep.problems
+    assert rep.ok and rep.shards == N_COLLECT, rep.problems
     # the repaired dataset draws: into a folder, or under exactly the name given
     (tmp_path / "pics").mkdir()
     finish("data", "show", str(out), "--out", str(tmp_path / "pics"))
@@ -198,7 +201,7 @@ def benched(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple]:
     log = tmp_path_factory.mktemp("bench") / "log.json"
     finish(*BENCH, "--json", str(log))
     rows = bench_episodes(log)
-    assert len(rows) == 3
+    assert len(rows) == N_BENCH
     return rows
 
 
