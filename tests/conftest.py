@@ -30,3 +30,27 @@ def real_depth_dir() -> Path:
     if not REAL_DEPTH.is_dir():
         pytest.skip("../shared/real-depth is not present")
     return REAL_DEPTH
+
+
+def bar_dataset(
+    folder: Path, n: int = 12, size: int = 64, seed: int = 0, stem: str = "fake"
+) -> None:
+    """Three shards in the collector's format, ``n`` samples each: a bar per height map,
+    the bar in PickMap or SepMap (alternating), scene labels the same."""
+    import numpy as np
+
+    from untwine.collect.episode import write_shard
+
+    rng = np.random.default_rng(seed)
+    for shard in range(3):
+        depth = np.zeros((n, size, size), np.float32)
+        maps = np.zeros((n, 2, size, size), np.uint8)
+        for i in range(n):
+            u, v = rng.integers(8, size - 24, 2)
+            depth[i, v : v + 5, u : u + 16] = 0.006
+            maps[i, i % 2, v : v + 5, u : u + 16] = 1
+        write_shard(
+            folder / f"{stem}-{shard}.npz",
+            {"pick_depth": depth, "pick_maps": maps, "pick_scene": maps},
+            {"episode": shard},
+        )

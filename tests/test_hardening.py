@@ -7,9 +7,9 @@ import os
 from pathlib import Path
 from types import SimpleNamespace
 
-import numpy as np
 import pytest
 
+from conftest import bar_dataset
 from untwine.errors import UntwineError
 from untwine.files import atomic_write, check_destination, check_folder, write_json_atomic
 
@@ -102,24 +102,6 @@ def test_a_picture_that_cannot_be_written_changes_no_result(
 
 
 # ------------------------------------------------------------------ training
-def _dataset(folder: Path, size: int = 64) -> None:
-    from untwine.collect.episode import write_shard
-
-    rng = np.random.default_rng(1)
-    for shard in range(3):
-        depth = np.zeros((8, size, size), np.float32)
-        maps = np.zeros((8, 2, size, size), np.uint8)
-        for i in range(8):
-            u, v = rng.integers(8, size - 24, 2)
-            depth[i, v : v + 5, u : u + 16] = 0.006
-            maps[i, i % 2, v : v + 5, u : u + 16] = 1
-        write_shard(
-            folder / f"bar-{shard}.npz",
-            {"pick_depth": depth, "pick_maps": maps, "pick_scene": maps},
-            {"episode": shard},
-        )
-
-
 def _config(tmp_path: Path, **kw: object) -> object:
     from untwine.learn.config import TrainConfig
 
@@ -144,7 +126,7 @@ def test_a_non_finite_loss_stops_training_and_saves_nothing(
 
     import untwine.learn.train as train_mod
 
-    _dataset(tmp_path / "data")
+    bar_dataset(tmp_path / "data", n=8, seed=1, stem="bar")
     monkeypatch.setattr(train_mod, "loss_fn", lambda kind, out, y: out.mean() * torch.nan)
     with pytest.raises(UntwineError, match="loss became nan"):
         train_mod.train(_config(tmp_path), show_progress=False)
@@ -154,7 +136,7 @@ def test_a_non_finite_loss_stops_training_and_saves_nothing(
 def test_resume_needs_a_checkpoint_of_the_same_network(tmp_path: Path) -> None:
     from untwine.learn.train import train
 
-    _dataset(tmp_path / "data")
+    bar_dataset(tmp_path / "data", n=8, seed=1, stem="bar")
     with pytest.raises(UntwineError, match="no checkpoint"):
         train(_config(tmp_path), resume=True, show_progress=False)
     train(_config(tmp_path), show_progress=False)

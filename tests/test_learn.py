@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import bar_dataset
 from untwine.collect.episode import write_shard
 from untwine.collect.label import rotation_to_right
 from untwine.errors import UntwineError
@@ -90,25 +91,8 @@ def test_pullnet_rotation_bookkeeping(k: int) -> None:
     assert np.hypot(choice.u - tail[0], choice.v - tail[1]) <= 2.5  # within the 3x3 marker
 
 
-def _fake_dataset(folder, n: int = 12, size: int = 64) -> None:
-    """Shards in the collector's format: a bar per image, PickMap = the bar."""
-    rng = np.random.default_rng(0)
-    for shard in range(3):
-        depth = np.zeros((n, size, size), np.float32)
-        maps = np.zeros((n, 2, size, size), np.uint8)
-        for i in range(n):
-            u, v = rng.integers(8, size - 24, 2)
-            depth[i, v : v + 5, u : u + 16] = 0.006
-            maps[i, i % 2, v : v + 5, u : u + 16] = 1
-        write_shard(
-            folder / f"fake-{shard}.npz",
-            {"pick_depth": depth, "pick_maps": maps, "pick_scene": maps},
-            {"episode": shard},
-        )
-
-
 def test_tiny_training_lowers_the_loss_and_resumes(tmp_path) -> None:
-    _fake_dataset(tmp_path / "data")
+    bar_dataset(tmp_path / "data")
     cfg = TrainConfig(
         kind="picknet",
         data=str(tmp_path / "data"),
@@ -214,7 +198,7 @@ def test_decision_counts_compare_the_two_maxima() -> None:
 def test_limit_takes_whole_episodes_and_keeps_validation(tmp_path) -> None:
     from untwine.learn.data import limit_episodes, split
 
-    _fake_dataset(tmp_path, n=6)
+    bar_dataset(tmp_path, n=6)
     a = load_arrays(tmp_path, "picknet")
     train_a, val_a = split(a, 0.34, 0)
     small = limit_episodes(train_a, 7, 0)
