@@ -12,6 +12,9 @@ seeds its own cell and policy.
 from __future__ import annotations
 
 import argparse
+import functools
+import hashlib
+import logging
 import os
 import signal
 import socket
@@ -22,6 +25,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 from untwine.errors import UntwineError
@@ -226,6 +230,83 @@ def _stop(pool: ProcessPoolExecutor) -> None:
         p.join(timeout=5)
 
 
+PACKAGE = Path(__file__).resolve().parent
+"""The ``untwine`` package this process runs: Ray ships it to every worker (``py_modules``)."""
+
+
+@functools.cache
+def code_fingerprint() -> str:
+    """A hash of every file of the running ``untwine`` package (code, part catalog, shipped
+    weights; not ``__pycache__``): two processes with the same fingerprint compute the same
+    results from the same items."""
+    h = hashlib.sha256()
+    for f in sorted(PACKAGE.rglob("*")):
+        rel = f.relative_to(PACKAGE)
+        if "__pycache__" in rel.parts or f.suffix == ".pyc" or not f.is_file():
+            continue
+        h.update(rel.as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def ray_runtime_env() -> dict[str, Any]:
+    """The runtime environment of untwine's Ray jobs (``ray.init``).
+
+    The driver's own ``untwine`` package travels to every node (``py_modules``), so the
+    workers run the driver's code whatever is installed there (a node started without the
+    driver's ``PYTHONPATH`` imports whatever ``untwine`` its Python finds: an editable
+    install of another checkout gave different samples for the same episodes). Workers
+    compute on one thread (:data:`WORKER_THREADS`) and render like the driver
+    (``MUJOCO_GL``, EGL by default).
+    """
+    env = dict(WORKER_THREADS)
+    env["MUJOCO_GL"] = os.environ.get("MUJOCO_GL") or "egl"
+    return {"py_modules": [str(PACKAGE)], "env_vars": env}
+
+
+_ray_worker_ready = False
+
+
+def ray_task(fn: Callable[[Any], dict[str, Any]], item: Any, code: str, cwd: str) -> dict[str, Any]:
+    """One item in a Ray worker: refuses to compute with other code than the driver's
+    (``code``, :func:`code_fingerprint`), works in the driver's folder ``cwd`` where this
+    node has it (relative ``--out``, ``--report`` and part files), one thread."""
+    global _ray_worker_ready
+    found = code_fingerprint()
+    if found != code:
+        return {
+            CODE_MISMATCH: f"a Ray worker on {socket.gethostname()} runs untwine {found} "
+            f"from {PACKAGE}, this run untwine {code}"
+        }
+    if not _ray_worker_ready:
+        limit_threads()
+        _ray_worker_ready = True
+    if os.path.isdir(cwd):
+        os.chdir(cwd)
+    return fn(item)
+
+
+CODE_MISMATCH = "code_mismatch"
+
+
+def worker_info(key: str) -> dict[str, Any]:
+    """Where an item runs: host, process, the ``untwine`` it imports and its fingerprint, the
+    renderer and thread settings (an item function for :func:`execute`, for checks)."""
+    names = ("MUJOCO_GL", *WORKER_THREADS)
+    ray = sys.modules.get("ray")
+    node = None
+    if ray is not None and ray.is_initialized():
+        node = ray.get_runtime_context().get_node_id()
+    return {
+        "node": node,
+        "key": key,
+        "host": socket.gethostname(),
+        "pid": os.getpid(),
+        "package": str(PACKAGE),
+        "code": code_fingerprint(),
+        "env": {n: os.environ.get(n) for n in names},
+    }
+
+
 def _execute_ray(
     todo: list[Any],
     address: str | None,
@@ -239,24 +320,51 @@ def _execute_ray(
     _probe(address)
     started = False
     if not ray.is_initialized():
+        # the shipped package holds the network weights (>10 MiB): Ray warns of every
+        # such file, and there is nothing the user should change
+        packaging = logging.getLogger("ray._private.runtime_env.packaging")
+        level = packaging.level
+        packaging.setLevel(logging.ERROR)
         try:
             ray.init(
                 address=address,
                 include_dashboard=False,
                 log_to_driver=False,
                 configure_logging=False,
+                runtime_env=ray_runtime_env(),
             )
         except (ConnectionError, ValueError, RuntimeError) as exc:
             raise UntwineError(f"cannot reach the Ray cluster at {address}: {exc}") from None
+        finally:
+            packaging.setLevel(level)
         started = True
+    refs: list[Any] = []
     try:
-        remote = ray.remote(num_cpus=1, runtime_env={"env_vars": dict(WORKER_THREADS)})(fn)
-        refs = [remote.remote(s) for s in todo]
+        # a Ray this process did not start has its own job environment: the thread limits
+        # go with the tasks, and the code check below catches a worker with other code
+        task_env = None if started else {"env_vars": ray_runtime_env()["env_vars"]}
+        remote = ray.remote(num_cpus=1, runtime_env=task_env)(ray_task)
+        code, cwd = code_fingerprint(), os.getcwd()
+        refs = [remote.remote(fn, item, code, cwd) for item in todo]
         while refs:
             ready, refs = ray.wait(refs, num_returns=1)
             for r in ready:
-                finish(ray.get(r))
-    except KeyboardInterrupt:
+                try:
+                    result = ray.get(r)
+                except ray.exceptions.RayError as exc:
+                    text = str(exc).strip()
+                    first = text.splitlines()[0] if text else type(exc).__name__
+                    raise UntwineError(
+                        f"a Ray task failed ({first}); the finished episodes are kept: "
+                        "run again with --resume"
+                    ) from None
+                if CODE_MISMATCH in result:
+                    raise UntwineError(
+                        f"{result[CODE_MISMATCH]}: its results would differ from a local "
+                        "run's (untwine ships its own code when it connects to Ray itself)"
+                    )
+                finish(result)
+    except (KeyboardInterrupt, UntwineError):
         for r in refs:
             ray.cancel(r, force=True)
         raise

@@ -72,7 +72,7 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
     from untwine.runs import preload_torch
 
     preload_torch()
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     result: dict[str, Any] = {
         "key": spec.key,
         "spec": spec.to_dict(),
@@ -101,6 +101,7 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
                 cell.close()
     result["valid"], result["error"] = ending.valid, ending.error
     result["wall_s"] = time.perf_counter() - t0
+    result["cpu_s"] = time.process_time() - cpu0  # this process, all its threads
     return result
 
 

@@ -111,6 +111,7 @@ class Collection:
                         "valid",
                         "error",
                         "wall_s",
+                        "cpu_s",
                         "timing",
                     )
                 }

@@ -115,7 +115,7 @@ def collect_episode(spec: CollectSpec) -> dict[str, Any]:
     """
     from untwine.policies import make_policy
 
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), time.process_time()
     timing: dict[str, float] = {"reset": 0.0}
     hooks = Labelling(Samples(spec.size), spec.sigma)
     ending = Ending()
@@ -158,6 +158,7 @@ def collect_episode(spec: CollectSpec) -> dict[str, Any]:
     timing["write"] = time.perf_counter() - t0
     summary["timing"] = timing
     summary["wall_s"] = time.perf_counter() - t_start
+    summary["cpu_s"] = time.process_time() - cpu_start  # this process, all its threads
     return summary
 
 
