@@ -1,8 +1,12 @@
-"""The Ray backend: workers run the driver's own code on one thread, and collect the
-samples a local run collects, array for array (issue 17)."""
+"""Running episodes elsewhere (issue 17): Ray workers run the driver's own code on one
+thread and collect the samples a local run collects, array for array; numpy computes on
+one thread."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -134,3 +138,15 @@ def test_ray_collects_the_local_samples(
                     np.testing.assert_array_equal(a[k], b[k], err_msg=f"{a_path.name}: {k}")
                     n += a[k].size
     assert n > 0
+
+
+def test_untwine_computes_numpy_products_on_one_thread() -> None:
+    """numpy's OpenBLAS threads spin between the small products untwine makes (issue 17:
+    DepthFrame.to_world took a third of a one-worker collection's CPU)."""
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    code = "import untwine, os; print(os.environ.get('OPENBLAS_NUM_THREADS'))"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.strip() == "1", out.stderr
+    env["OPENBLAS_NUM_THREADS"] = "3"  # the user's choice wins
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.strip() == "3", out.stderr
