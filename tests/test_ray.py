@@ -116,6 +116,8 @@ def test_ray_workers_run_the_drivers_code(
         # the copy Ray shipped, not the untwine the node's Python would import
         assert Path(r["package"]).resolve() != PACKAGE
         assert r["env"]["LP_NUM_THREADS"] == "1" and r["env"]["MUJOCO_GL"]
+    with pytest.raises(UntwineError, match="invalid literal"):  # a task that raises: one line
+        execute(Items(["not a number"]), int, RunOptions(backend="ray"))
     monkeypatch.setattr(runs, "code_fingerprint", lambda: "another-version")
     with pytest.raises(UntwineError, match="runs untwine"):
         execute(Items(["c"]), runs.worker_info, RunOptions(backend="ray"))

@@ -352,10 +352,10 @@ def _execute_ray(
                 try:
                     result = ray.get(r)
                 except ray.exceptions.RayError as exc:
-                    text = str(exc).strip()
-                    first = text.splitlines()[0] if text else type(exc).__name__
+                    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+                    last = lines[-1] if lines else type(exc).__name__  # the error, not its trace
                     raise UntwineError(
-                        f"a Ray task failed ({first}); the finished episodes are kept: "
+                        f"a Ray task failed ({last}); the finished episodes are kept: "
                         "run again with --resume"
                     ) from None
                 if CODE_MISMATCH in result:
