@@ -10,7 +10,9 @@ its docstring): every configuration runs the same episodes (same seeds) of
 core-hour, CPU seconds per attempt, the wall and CPU-normalised speed-ups, the
 share of the cores the workers got, and where the episodes' time went
 (settle = drop and settle, compute = observe + decide, the rest = the motion's
-physics and the hooks).
+physics and the hooks). Each worker's first episode pays its torch import
+(about 9 s CPU under cProfile on a busy 2-core machine, the other episodes
+3-5 s each): short runs understate the scaling.
 """
 
 from __future__ import annotations

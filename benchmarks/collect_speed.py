@@ -17,6 +17,11 @@ and settle, observe = depth render, decide = supervisor + FGE, execute =
 physics of the motion, label, write. ``--profile DIR`` profiles every episode
 (cProfile, one file per episode) and prints the functions whose CPU time grew
 most from the first to the last worker count.
+
+A worker's first episode also pays the process's start (imports; in bench,
+torch and torchvision for every worker, :func:`untwine.runs.preload_torch`),
+so a short run understates what two workers give: on a quiet machine use
+``--episodes 10`` or more for the figures to report.
 """
 
 from __future__ import annotations
