@@ -15,6 +15,7 @@ everything else has a default that a single-bin, single-primitive policy keeps.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -25,6 +26,7 @@ import numpy as np
 from untwine.cell import Action, AttemptRecord, Observation, Outcome
 from untwine.vision.depth import DepthFrame
 from untwine.vision.grasp import Grasp, GripperModel
+from untwine.vision.refine import RefineConfig, refine_grasp
 
 
 @dataclass
@@ -40,6 +42,9 @@ class Decision:
     compute_s: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)
 
+
+JAW_KINDS = ("pick", "drop", "pull")
+"""Actions whose grasp :meth:`Policy.act` refines (jaw grasps of rigid parts)."""
 
 MISS_RADIUS = 0.01
 """Metres around a grasp that took nothing out in which no grasp is tried again until
@@ -66,8 +71,16 @@ class Policy(ABC):
     needs_state = False
     uses_buffer = False
 
-    def __init__(self, gripper: GripperModel | None = None, seed: int = 0) -> None:
+    def __init__(
+        self,
+        gripper: GripperModel | None = None,
+        seed: int = 0,
+        refine: bool | RefineConfig = True,
+    ) -> None:
         self.gripper = gripper or GripperModel()
+        self.refine: RefineConfig | None = (
+            refine if isinstance(refine, RefineConfig) else RefineConfig() if refine else None
+        )
         self.rng = np.random.default_rng(seed)
         self.last = Decision()
         self.misses: dict[str, list[tuple[float, float]]] = {}
@@ -124,9 +137,28 @@ class Policy(ABC):
     def act(self, obs: Observation, cell: Any = None) -> Action | None:
         t0 = time.perf_counter()
         decision = self.decide(obs, cell)
+        if self.refine is not None:
+            self._refine(decision)
         decision.compute_s = time.perf_counter() - t0
         self.last = decision
         return decision.action
+
+    def _refine(self, d: Decision) -> None:
+        """Turn the decision's jaw grasp across the rod under it (:mod:`untwine.vision.refine`);
+        the detected grasp is kept in ``d.info["detected_grasp"]``."""
+        a, g, hmap = d.action, d.grasp, d.height_map
+        if a is None or g is None or hmap is None or a.kind not in JAW_KINDS:
+            return
+        r = refine_grasp(g, hmap, self.gripper, self.refine)
+        if r is g:
+            return
+        p = np.asarray(hmap.grasp_to_world(r.u, r.v, r.height), dtype=np.float64).ravel()
+        d.action = dataclasses.replace(
+            a, x=float(p[0]), y=float(p[1]), z=float(p[2]), yaw=r.yaw, width=r.width
+        )
+        d.info["detected_grasp"] = g.to_dict()
+        d.grasp = r
+        d.candidates = [r if c is g else c for c in d.candidates]
 
     @abstractmethod
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
