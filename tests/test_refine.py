@@ -148,6 +148,20 @@ def test_no_rod_keeps_the_grasp() -> None:
     assert refine_grasp(g, DepthFrame(boxed, pixel_size=PS)) is g
 
 
+def test_palm_stays_off_a_wall_beside_the_rod() -> None:
+    """A rod 20 mm from a wall along it: the fingers across the rod would clear the wall but
+    the palm (the open hand's footprint plus 4 mm, 24 mm wide) would land on it, so the
+    grasp along the rod is kept (in the cell the palm hit the wall and nothing was held)."""
+    data = _rods([_rod_line(0.0)]).data.copy()
+    wall = int(round(CENTRE[1] - 0.020 / PS))
+    data[: wall + 1] = 0.05
+    frame = DepthFrame(data, pixel_size=PS)
+    g = Grasp(CENTRE[0], CENTRE[1], 0.0, 0.04, 0.0012, 0.5)
+    assert refine_grasp(g, frame) is g
+    data[: wall + 1] = 0.0  # no wall: turned across
+    assert _across(refine_grasp(g, DepthFrame(data, pixel_size=PS)).yaw, 0.0) < 6.0
+
+
 def test_missing_pixels_on_the_rod() -> None:
     """Depth dropouts on the rod's edges and top do not spoil the direction or centre."""
     frame = _rods([_rod_line(1.0)])
