@@ -65,6 +65,11 @@ class Policy(ABC):
     attempt moved nothing. Until an attempt moves a part, :meth:`blocked` masks
     a disc of :data:`MISS_RADIUS` around each, and :meth:`allowed` rejects grasps
     inside one, so the next attempt tries elsewhere.
+
+    Every policy's jaw grasp is refined in :meth:`act`, after :meth:`decide`
+    (:func:`untwine.vision.refine.refine_grasp`: across the rod under it, on its centre
+    line, fingertips below it); ``refine=False`` keeps the grasp as detected (Domae's FGE
+    as chapter 2 computes it), a :class:`~untwine.vision.refine.RefineConfig` tunes it.
     """
 
     name = "policy"
@@ -138,19 +143,20 @@ class Policy(ABC):
         t0 = time.perf_counter()
         decision = self.decide(obs, cell)
         if self.refine is not None:
-            self._refine(decision)
+            self._refine(decision, obs)
         decision.compute_s = time.perf_counter() - t0
         self.last = decision
         return decision.action
 
-    def _refine(self, d: Decision) -> None:
+    def _refine(self, d: Decision, obs: Observation) -> None:
         """Turn the decision's jaw grasp across the rod under it (:mod:`untwine.vision.refine`);
-        the detected grasp is kept in ``d.info["detected_grasp"]``."""
+        the detected grasp is kept in ``d.info["detected_grasp"]``. A refined grasp that
+        moved into the disc of a miss is not taken (the detected one stays)."""
         a, g, hmap = d.action, d.grasp, d.height_map
         if a is None or g is None or hmap is None or a.kind not in JAW_KINDS:
             return
         r = refine_grasp(g, hmap, self.gripper, self.refine)
-        if r is g:
+        if r is g or not self.allowed(obs.bin, r, hmap):
             return
         p = np.asarray(hmap.grasp_to_world(r.u, r.v, r.height), dtype=np.float64).ravel()
         d.action = dataclasses.replace(
