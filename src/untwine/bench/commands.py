@@ -24,6 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="benchmarks: bin-picking tasks, perception speed",
         description="Run bin-picking tasks with policies on the simulated cell "
         "(untwine bench --task empty --policy fge --policy emap --shapes u_bolt,s_hook), "
+        "table 4.1's seven harness actions on saved piles "
+        "(untwine bench --task actions --shapes harness_74 --piles 80 --out DIR), "
         "or time perception (untwine bench perception).",
     )
     p.add_argument(
@@ -34,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="tasks (default), perception speed on real depth images, or decide: "
         "decision time per attempt of each policy (perception + networks)",
     )
-    p.add_argument("--task", choices=("replenish", "empty"), default=None)
+    p.add_argument("--task", choices=("replenish", "empty", "actions"), default=None)
     p.add_argument(
         "--policy", action="append", default=None, help="policy name (repeat for several)"
     )
@@ -82,6 +84,26 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="perception: folder of depth images (default ../shared/real-depth)",
     )
+    a = p.add_argument_group("--task actions (table 4.1)")
+    a.add_argument("--piles", type=int, default=None, help="piles per shape (default 80)")
+    a.add_argument("--out", type=Path, default=None, metavar="DIR", help="piles, logs and report")
+    a.add_argument(
+        "--actions",
+        default=None,
+        help="comma-separated actions of table 4.1 (default all seven, a_dl ... a_tfs)",
+    )
+    a.add_argument(
+        "--harnesses",
+        default=None,
+        metavar="N|MIN-MAX",
+        help="harnesses per pile, drawn from the seed (default 10-15)",
+    )
+    a.add_argument(
+        "--frames",
+        type=int,
+        default=1,
+        help="piles (the first of each shape) pictured in every action (default 1)",
+    )
     p.add_argument("--pixel-size", type=float, default=0.0005)
     p.add_argument("--height-range", type=float, default=0.13)
     p.add_argument("--repeats", type=int, default=5)
@@ -102,8 +124,13 @@ def run_bench(args: argparse.Namespace) -> int:
         return _bench_perception(args)
     if args.target == "decide":
         return _bench_decide(args)
+    if args.task == "actions":
+        return _bench_actions(args)
+    for name in ("piles", "out", "actions", "harnesses"):
+        if getattr(args, name) is not None:
+            raise UntwineError(f"--{name} is for --task actions")
     if args.resume is None and args.task is None:
-        raise UntwineError("give --task replenish|empty (or `untwine bench perception`)")
+        raise UntwineError("give --task replenish|empty|actions (or `untwine bench perception`)")
     options = RunOptions.from_args(args)
     if args.resume is not None:
         from untwine.bench.runner import load_run
@@ -115,6 +142,43 @@ def run_bench(args: argparse.Namespace) -> int:
         out = args.json_out
     check_outputs(run, out, args.force)
     return run_tasks(run, options, out)
+
+
+def _bench_actions(args: argparse.Namespace) -> int:
+    """``--task actions``: table 4.1 on saved harness piles (:mod:`untwine.bench.actions`)."""
+    from untwine.bench.actions import ActionsConfig, parse_actions, parse_harnesses, run_actions
+
+    if args.out is None:
+        raise UntwineError("--task actions needs --out DIR (its piles, logs and report)")
+    for flag, given in (
+        ("--json", args.json_out),
+        ("--report", args.report),
+        ("--resume", args.resume),
+        ("--parts", args.parts),
+        ("--attempts", args.attempts),
+    ):
+        if given is not None:
+            raise UntwineError(
+                f"{flag} is not used by --task actions: everything goes to --out DIR, and "
+                "running the same command again resumes it"
+            )
+    if args.lift != "gripper":
+        raise UntwineError("--task actions grasps with the gripper (no --lift weld)")
+    policies = args.policy or ["fge"]
+    if len(policies) != 1:
+        raise UntwineError("--task actions takes one --policy (the grasp of every action)")
+    options = RunOptions.from_args(args)
+    cfg = ActionsConfig(
+        out=args.out,
+        shapes=args.shapes or "harness_74",
+        piles=80 if args.piles is None else args.piles,
+        seed=args.seed,
+        actions=parse_actions(args.actions),
+        policy=policies[0],
+        harnesses=parse_harnesses(args.harnesses),
+        frames=args.frames,
+    )
+    return run_actions(cfg, options)
 
 
 def check_outputs(run: Any, out: Path | None, force: bool = False) -> None:

@@ -3,11 +3,14 @@
 Table 3.3: simulated replenish task (30 parts, 50 attempts per shape, parts
 lifted directly: our ``weld`` lift), success rate. Table 3.4: real-robot
 empty task (20 parts), success rate, completion, action efficiency, MPPH.
-Per-shape columns are given where the thesis names the shape (U and S);
+Table 4.1: the seven post-grasp actions on wire harnesses (real robot), successes of
+80 and execution time. Per-shape columns are given where the thesis names the shape (U and S);
 averages over its three seen and three unseen shapes otherwise.
 """
 
 from __future__ import annotations
+
+from untwine.cell import HARNESS_ACTIONS
 
 # metric -> policy -> {"u_bolt", "s_hook", "seen", "unseen"}
 TABLE_3_3: dict[str, dict[str, dict[str, float]]] = {
@@ -44,6 +47,23 @@ TABLE_3_4: dict[str, dict[str, dict[str, float]]] = {
         "pdp": {"all": 220.0},
     },
 }
+
+
+TABLE_4_1_PILES = 80
+"""Table 4.1: each action tried on the same 80 real bins of 10-15 harnesses."""
+TABLE_4_1: dict[str, dict[str, float]] = {
+    name: {
+        "complexity": a.complexity,
+        "successes": a.thesis_success,
+        "rate": 100.0 * a.thesis_success / TABLE_4_1_PILES,
+        "time_s": a.thesis_time,
+    }
+    for name, a in HARNESS_ACTIONS.items()
+}
+"""Action -> complexity, successes of 80, success rate (%), execution time (s), from
+``cell.HARNESS_ACTIONS`` (one place for the thesis's figures)."""
+DIRECT_LIFT_RANGE = (23.0, 64.0)
+"""The thesis's real direct-lift success rates (tables 4.1 and 4.4), per cent."""
 
 
 def thesis_value(task: str, metric: str, policy: str, column: str) -> float | None:

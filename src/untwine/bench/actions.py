@@ -1,0 +1,638 @@
+"""``untwine bench --task actions``: thesis table 4.1 (the seven post-grasp actions) in simulation.
+
+For each pile index of each harness shape:
+
+1. the pile is generated once (``cell.reset``: dropped and tumbled, seeded by
+   the run's seed, the shape and the index; the harness count drawn from the
+   same seed, 10-15 by default as in the thesis) and its simulator state saved
+   as ``OUT/piles/NAME.npz`` (the format of ``untwine sim --save-pile``, so
+   ``untwine sim --load-pile`` opens it). A rerun loads the saved pile instead
+   of generating it again: every action of every run starts from the same pile;
+2. the pile is restored and the policy (``fge``: its top grasp on the depth
+   image) chooses one grasp;
+3. each action (``a_dl`` ... ``a_tfs``) runs at that grasp on the restored pile;
+   success is exactly one harness in the goal bin.
+
+One pile (all its actions) is one unit of work of :func:`untwine.runs.execute`,
+so workers parallelise piles. Each pile's results go to ``OUT/piles/NAME.jsonl``
+(one JSON line per record: the pile's header, then one line per action as it
+finishes), rewritten whole through :func:`untwine.files.atomic_write` after
+every action: a kill loses at most the action in flight and never leaves a
+half-written line. A pile is finished when its log holds every planned action
+(or says why none could run); a rerun runs only what is missing, so adding
+``--actions`` or ``--piles`` later reuses the finished work.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from untwine.cell import HARNESS_ACTIONS, Action
+from untwine.errors import PhysicsError, UntwineError
+from untwine.files import atomic_write, check_folder, read_json_file, write_json_atomic
+
+TASK = "actions"
+PILE_FORMAT = "untwine-pile-1"
+"""The pile file format of ``untwine sim --save-pile`` (``format``, ``parts``, ``seed``,
+``state``)."""
+LOG_FORMAT = "untwine-actions-1"
+DEFAULT_HARNESSES = (10, 15)
+"""Harnesses per pile (thesis 4.4.2: 10-15 in the bin), the count drawn from the seed."""
+FRAMES_PER_ACTION = 6
+FRAME_SIZE = (240, 320)  # height, width of one frame of a picture strip
+PILE_KEYS = ("seed", "harnesses", "policy")
+"""The configuration that decides what a pile and its grasp are: a rerun into the same
+folder must keep it (more piles, shapes or actions are fine)."""
+
+
+@dataclass(frozen=True)
+class PileSpec:
+    """One unit of work: one pile of ``count`` harnesses of ``shape``, every action on it."""
+
+    shape: str
+    index: int
+    seed: int
+    count: int
+    actions: tuple[str, ...]
+    policy: str
+    folder: str
+    """Where the pile's state and log go (``OUT/piles``)."""
+    frames: str | None = None
+    """Folder for a picture strip of each action on this pile, or None."""
+
+    @property
+    def key(self) -> str:
+        return f"{self.shape}|{self.index}"
+
+    @property
+    def name(self) -> str:
+        return f"{Path(self.shape).stem}-{self.index:03d}"
+
+    @property
+    def parts(self) -> list[str]:
+        return [f"{self.shape}:{self.count}"]
+
+    @property
+    def pile_path(self) -> Path:
+        return Path(self.folder) / f"{self.name}.npz"
+
+    @property
+    def log_path(self) -> Path:
+        return Path(self.folder) / f"{self.name}.jsonl"
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["actions"] = list(self.actions)
+        return d
+
+
+@dataclass(frozen=True)
+class ActionsConfig:
+    """What an actions run computes (``untwine bench --task actions``)."""
+
+    out: Path
+    shapes: str = "harness_74"
+    piles: int = 80
+    seed: int = 0
+    actions: tuple[str, ...] = tuple(HARNESS_ACTIONS)
+    policy: str = "fge"
+    harnesses: tuple[int, int] = DEFAULT_HARNESSES
+    frames: int = 1
+    """Piles (the first ones of each shape) that get a picture strip of every action."""
+
+
+def parse_actions(text: str | None) -> tuple[str, ...]:
+    """``--actions a_dl,a_tfs``: known names, in table 4.1's order, no duplicates."""
+    if text is None:
+        return tuple(HARNESS_ACTIONS)
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if not names:
+        raise UntwineError("--actions is empty; known: " + ", ".join(HARNESS_ACTIONS))
+    for n in names:
+        if n not in HARNESS_ACTIONS:
+            raise UntwineError(f"unknown action {n!r}; known: {', '.join(HARNESS_ACTIONS)}")
+    return tuple(k for k in HARNESS_ACTIONS if k in names)
+
+
+def parse_harnesses(text: str | None) -> tuple[int, int]:
+    """``--harnesses 12`` or ``--harnesses 10-15``: harnesses per pile (1..60)."""
+    if text is None:
+        return DEFAULT_HARNESSES
+    lo_s, sep, hi_s = str(text).partition("-")
+    try:
+        lo = int(lo_s)
+        hi = int(hi_s) if sep else lo
+    except ValueError:
+        raise UntwineError(f"--harnesses wants N or MIN-MAX, got {text!r}") from None
+    if not 1 <= lo <= hi <= 60:
+        raise UntwineError(f"--harnesses must be within 1..60 with MIN <= MAX, got {text!r}")
+    return lo, hi
+
+
+def pile_count(seed: int, harnesses: tuple[int, int]) -> int:
+    """The harness count of the pile whose bin seed is ``seed`` (drawn from it)."""
+    lo, hi = harnesses
+    return int(np.random.default_rng([int(seed), 41]).integers(lo, hi + 1))
+
+
+# ------------------------------------------------------------------ the plan
+@dataclass
+class ActionsRun:
+    """The resolved configuration, the piles to work and the finished ones."""
+
+    config: dict[str, Any]
+    specs: list[PileSpec]
+    episodes: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    """Finished piles by key (what :func:`run_pile` returned or the log holds)."""
+
+    @property
+    def missing(self) -> list[PileSpec]:
+        return [s for s in self.specs if s.key not in self.episodes]
+
+    @property
+    def out(self) -> Path:
+        return Path(self.config["out"])
+
+
+def plan_actions(cfg: ActionsConfig, workers: int = 1, backend: str = "local") -> ActionsRun:
+    """Check everything, then the piles of the run; finished piles are read from ``cfg.out``.
+
+    Fails with one line (before any work) on a rigid shape, an unknown policy or action,
+    bad counts, or an ``out`` folder that holds a run with another seed, pile size or policy.
+    """
+    from untwine.episode import bin_seed
+    from untwine.policies import make_policy
+    from untwine.sim.harness import HarnessSpec
+    from untwine.sim.parts import expand_parts, resolve_shapes
+
+    if not 1 <= cfg.piles <= 10_000:
+        raise UntwineError(f"--piles must be in 1..10000, got {cfg.piles}")
+    if cfg.seed < 0:
+        raise UntwineError(f"--seed must be a non-negative integer, got {cfg.seed}")
+    if cfg.frames < 0:
+        raise UntwineError(f"--frames must be 0 or more, got {cfg.frames}")
+    actions = parse_actions(",".join(cfg.actions))
+    lo, hi = parse_harnesses(f"{cfg.harnesses[0]}-{cfg.harnesses[1]}")
+    shapes = resolve_shapes(cfg.shapes)
+    for s in shapes:
+        if not isinstance(expand_parts([f"{s}:1"])[0], HarnessSpec):
+            raise UntwineError(
+                f"--task actions works on wire harnesses; {s!r} is a rigid part "
+                "(try --shapes harness_74)"
+            )
+    make_policy(cfg.policy)  # unknown names and missing weights fail here
+    out = Path(cfg.out)
+    check_folder(out)
+    check_folder(out / "piles")
+    check_folder(out / "report")
+    config = {
+        "task": TASK,
+        "format": LOG_FORMAT,
+        "out": str(out),
+        "shapes": shapes,
+        "piles": cfg.piles,
+        "seed": cfg.seed,
+        "harnesses": [lo, hi],
+        "actions": list(actions),
+        "policy": cfg.policy,
+        "frames": cfg.frames,
+        "workers": workers,
+        "backend": backend,
+    }
+    saved = out / "config.json"
+    if saved.exists():
+        old = read_json_file(saved, "run configuration")
+        if not isinstance(old, dict) or old.get("format") != LOG_FORMAT:
+            raise UntwineError(f"{out}: config.json is not an actions run's; choose another --out")
+        for k in PILE_KEYS:
+            if old.get(k) != config[k]:
+                raise UntwineError(
+                    f"{out} holds an actions run with {k} {old.get(k)!r}, not {config[k]!r}: "
+                    "choose another --out (or give the same options to finish that run)"
+                )
+    specs = []
+    for shape in shapes:
+        for i in range(cfg.piles):
+            seed = bin_seed(cfg.seed, shape, i)
+            specs.append(
+                PileSpec(
+                    shape=shape,
+                    index=i,
+                    seed=seed,
+                    count=pile_count(seed, (lo, hi)),
+                    actions=actions,
+                    policy=cfg.policy,
+                    folder=str(out / "piles"),
+                    frames=str(out / "report" / "frames") if i < cfg.frames else None,
+                )
+            )
+    run = ActionsRun(config, specs)
+    for s in specs:
+        log = read_log(s.log_path)
+        if log is not None and finished(log, s):
+            run.episodes[s.key] = summary(s, log)
+    return run
+
+
+# ------------------------------------------------------------------ pile logs
+def read_log(path: Path) -> list[dict[str, Any]] | None:
+    """The records of a pile's log (header first), or None when there is none yet."""
+    path = Path(path)
+    if not path.exists():
+        return None
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UntwineError(f"cannot read the pile log {path}: {exc}") from None
+    records = []
+    for n, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:
+            raise UntwineError(
+                f"{path}: line {n} is not JSON (delete the file to run that pile again)"
+            ) from None
+        if not isinstance(r, dict) or r.get("type") not in ("pile", "attempt"):
+            raise UntwineError(f"{path}: line {n} is not a record of an actions run")
+        records.append(r)
+    if not records or records[0]["type"] != "pile":
+        raise UntwineError(f"{path}: does not start with the pile's header")
+    return records
+
+
+def write_log(path: Path, records: list[dict[str, Any]]) -> None:
+    """The whole log, atomically (the old one or the new one, never a torn line)."""
+    with atomic_write(path) as tmp:
+        tmp.write_text("".join(json.dumps(r, allow_nan=False) + "\n" for r in records))
+
+
+def _attempts(log: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    return {r["action"]: r for r in log if r["type"] == "attempt"}
+
+
+def finished(log: list[dict[str, Any]], spec: PileSpec) -> bool:
+    """Every planned action is in the log, or the header says none can run."""
+    head = log[0]
+    if head.get("error") or head.get("grasp") is None:
+        return bool(head.get("final"))
+    return set(spec.actions) <= set(_attempts(log))
+
+
+def summary(spec: PileSpec, log: list[dict[str, Any]]) -> dict[str, Any]:
+    """A finished pile as the run keeps it: its header and its planned attempts."""
+    head = log[0]
+    got = _attempts(log)
+    return {
+        "key": spec.key,
+        "pile": {k: v for k, v in head.items() if k != "type"},
+        "attempts": [got[a] for a in spec.actions if a in got],
+    }
+
+
+# ------------------------------------------------------------------ pile files
+def write_pile(path: Path, state: np.ndarray, parts: list[str], seed: int) -> None:
+    with atomic_write(path) as tmp, open(tmp, "wb") as f:
+        np.savez(
+            f,
+            format=np.array(PILE_FORMAT),
+            parts=np.array(json.dumps(parts)),
+            seed=np.array(seed),
+            state=np.asarray(state, dtype=np.float64),
+        )
+
+
+def read_pile(path: Path) -> dict[str, Any]:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["format"]) != PILE_FORMAT:
+                raise UntwineError(f"{path} is not an untwine pile ({PILE_FORMAT})")
+            return {
+                "parts": json.loads(str(z["parts"])),
+                "seed": int(z["seed"]),
+                "state": np.asarray(z["state"], dtype=np.float64),
+            }
+    except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
+        raise UntwineError(f"cannot read pile file {path}: {exc}") from None
+
+
+def open_pile(spec: PileSpec) -> tuple[Any, np.ndarray, dict[str, Any]]:
+    """(cell, state, facts): the pile of ``spec`` loaded from its file, generated and saved
+    first when there is none.
+
+    The actions always run in a fresh cell that loaded the saved state (never in the
+    cell that generated it), so a rerun on the saved pile repeats the first run exactly.
+    """
+    from untwine.sim import SimCell
+
+    facts: dict[str, Any] = {"generated": False}
+    if not spec.pile_path.exists():
+        t0, c0 = time.perf_counter(), time.process_time()
+        maker = SimCell()
+        try:
+            maker.reset(spec.parts, seed=spec.seed)
+            state = maker.get_state()
+        finally:
+            maker.close()
+        facts.update(
+            generated=True,
+            generate_wall_s=time.perf_counter() - t0,
+            generate_cpu_s=time.process_time() - c0,
+        )
+        write_pile(spec.pile_path, state, spec.parts, spec.seed)
+    pile = read_pile(spec.pile_path)
+    if pile["parts"] != spec.parts or pile["seed"] != spec.seed:
+        raise UntwineError(
+            f"{spec.pile_path} holds {pile['parts']} of seed {pile['seed']}, not "
+            f"{spec.parts} of seed {spec.seed}: delete it or choose another --out"
+        )
+    cell = SimCell()
+    cell.reset_empty(spec.parts)
+    cell.set_state(pile["state"])  # a state of another model (sizes differ) fails here
+    return cell, pile["state"], facts
+
+
+def grasp_action(cell: Any, state: np.ndarray, spec: PileSpec) -> Action | None:
+    """The policy's action on the restored pile (always restored first, so a generated
+    pile and a loaded one give the same grasp)."""
+    from untwine.policies import make_policy
+
+    cell.set_state(state)
+    policy = make_policy(spec.policy, seed=spec.seed)
+    policy.reset(spec.seed)
+    return policy.act(cell.observation("main"), cell if policy.needs_state else None)
+
+
+# ------------------------------------------------------------------ the work
+def run_pile(spec: PileSpec) -> dict[str, Any]:
+    """Work one pile in this process (every planned action missing from its log)."""
+    from untwine.episode import Ending, contained
+    from untwine.runs import preload_torch
+
+    preload_torch()
+    t0, c0 = time.perf_counter(), time.process_time()
+    log = read_log(spec.log_path)
+    ending = Ending()
+    cell = None
+    head: dict[str, Any] = {
+        "type": "pile",
+        "shape": spec.shape,
+        "index": spec.index,
+        "seed": spec.seed,
+        "harnesses": spec.count,
+        "policy": spec.policy,
+        "error": None,
+    }
+    records: list[dict[str, Any]] = [head]
+    with contained(ending):
+        try:
+            cell, state, facts = open_pile(spec)
+            head.update(facts)
+            head.update(_tangle(cell))
+            t1 = time.perf_counter()
+            action = grasp_action(cell, state, spec)
+            head["decide_s"] = time.perf_counter() - t1
+            head["grasp"] = None if action is None else action.to_dict()
+            if log is not None and log[0].get("grasp") == head["grasp"]:
+                records += [r for r in log[1:] if r["action"] in spec.actions]
+                for k in ("generate_wall_s", "generate_cpu_s"):  # the first run's figures
+                    if k in log[0]:
+                        head[k] = log[0][k]
+            if action is None:
+                head["final"] = True
+            write_log(spec.log_path, records)
+            done = set(_attempts(records))
+            for kind in spec.actions:
+                if kind in done:
+                    continue
+                records.append(attempt(cell, state, action, kind, spec))
+                write_log(spec.log_path, records)
+        finally:
+            if cell is not None:
+                cell.close()
+    if not ending.valid:
+        head["error"], head["final"] = ending.error, True
+        write_log(spec.log_path, records)
+    result = summary(spec, records)
+    result["wall_s"] = time.perf_counter() - t0
+    result["cpu_s"] = time.process_time() - c0
+    return result
+
+
+def _tangle(cell: Any) -> dict[str, Any]:
+    from untwine.oracle.tangle import pile_summary
+
+    t = pile_summary(cell.cable_skeletons())
+    locations = cell.part_locations()
+    return {
+        "crossing_pairs": int(t["crossing_pairs"]),
+        "interlocked_pairs": int(t["interlocked_pairs"]),
+        "in_main": sum(loc == "main" for loc in locations),
+    }
+
+
+def attempt(
+    cell: Any, state: np.ndarray, grasp: Action, kind: str, spec: PileSpec
+) -> dict[str, Any]:
+    """One action at the grasp on the restored pile; a physics failure makes it invalid."""
+    spec_a = HARNESS_ACTIONS[kind]
+    rec: dict[str, Any] = {
+        "type": "attempt",
+        "action": kind,
+        "complexity": spec_a.complexity,
+        "valid": True,
+        "error": None,
+    }
+    cell.set_state(state)
+    strip = _FrameGrabber(cell) if spec.frames else None
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        out = cell.execute(dataclasses.replace(grasp, kind=kind))
+    except PhysicsError as exc:
+        rec.update(valid=False, error=f"physics: {exc}")
+        out = None
+    finally:
+        rec["wall_s"] = time.perf_counter() - t0
+        rec["cpu_s"] = time.process_time() - c0
+        if strip is not None:
+            strip.detach()
+    if out is not None and not out.valid:
+        rec.update(valid=False, error="physics: the simulation became invalid")
+    if out is not None and rec["valid"]:
+        where: dict[str, list[int]] = {"goal": [], "main": [], "buffer": [], "outside": []}
+        for i, loc in sorted(out.destinations.items()):
+            where.setdefault(loc, []).append(int(i))
+        fz = out.force[:, 3] if len(out.force) else np.zeros(0, np.float32)
+        lifted = out.info.get("fz_lifted")
+        rec.update(
+            success=len(where["goal"]) == 1,
+            goal=where["goal"],
+            main=where["main"],
+            outside=where["outside"] + where["buffer"],
+            moved=[int(i) for i in out.moved],
+            modelled_s=float(out.duration_s),
+            peak_fz=float(fz.max()) if len(fz) else None,
+            fz_lifted=_finite(lifted),
+        )
+    if strip is not None and spec.frames:
+        try:
+            strip.save(Path(spec.frames) / f"{spec.name}-{kind}.png", kind)
+        except (UntwineError, OSError) as exc:
+            rec["picture_error"] = str(exc)
+    return rec
+
+
+def _finite(x: Any) -> float | None:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+class _FrameGrabber:
+    """Side-view frames of one action: the simulator state is kept about every 0.1 s of
+    simulated time (a copy of a vector), and only the frames of the strip are rendered."""
+
+    def __init__(self, cell: Any) -> None:
+        self.cell = cell
+        self.states: list[np.ndarray] = []
+        self.calls, self.stride = 0, 1
+        self.every = cell.frame_every
+        cell.frame_every = max(1, int(round(0.1 / cell.model.opt.timestep)))
+        cell.frame_callback = self.grab
+        self.states.append(cell.get_state())
+
+    def grab(self, cell: Any) -> None:
+        if self.calls % self.stride == 0:
+            self.states.append(cell.get_state())
+        self.calls += 1
+        if len(self.states) >= 64:  # a long action: keep every other one, half as often
+            self.states, self.stride = self.states[::2], 2 * self.stride
+
+    def detach(self) -> None:
+        self.states.append(self.cell.get_state())
+        self.cell.frame_callback = None
+        self.cell.frame_every = self.every
+
+    def _render(self, picks: list[int]) -> list[np.ndarray]:
+        import mujoco
+
+        m = self.cell.model
+        d = mujoco.MjData(m)
+        option = mujoco.MjvOption()
+        option.geomgroup[:] = 1  # the gripper too (hidden from the depth camera)
+        option.sitegroup[:] = 0
+        camera = mujoco.MjvCamera()
+        b, g = self.cell.cfg.bin("main"), self.cell.cfg.bin("goal")
+        # from the side of the row of bins: the main bin, the helix above it, the goal bin
+        camera.lookat[:] = ((b.center[0] + g.center[0]) / 2, (b.center[1] + g.center[1]) / 2, 0.3)
+        camera.distance = 1.55
+        camera.azimuth = 0.0
+        camera.elevation = -22.0
+        frames = []
+        with mujoco.Renderer(m, *FRAME_SIZE) as renderer:
+            for k in picks:
+                mujoco.mj_setState(m, d, self.states[k], mujoco.mjtState.mjSTATE_INTEGRATION)
+                mujoco.mj_forward(m, d)
+                renderer.update_scene(d, camera=camera, scene_option=option)
+                frames.append(renderer.render().copy())
+        return frames
+
+    def save(self, path: Path, title: str) -> None:
+        from PIL import Image, ImageDraw
+
+        if not self.states:
+            return
+        n = len(self.states)
+        picks = sorted(set(np.linspace(0, n - 1, FRAMES_PER_ACTION).round().astype(int)))
+        frames = self._render([int(k) for k in picks])
+        h, w = FRAME_SIZE
+        gap = 4
+        strip = np.full((h, len(frames) * (w + gap) - gap, 3), 255, np.uint8)
+        for j, f in enumerate(frames):
+            strip[:, j * (w + gap) : j * (w + gap) + w] = f
+        img = Image.fromarray(strip)
+        ImageDraw.Draw(img).text((6, 4), title, fill=(255, 255, 255))
+        with atomic_write(path) as tmp:
+            img.save(tmp, format="PNG")
+
+
+def save_config(run: ActionsRun) -> None:
+    write_json_atomic(run.out / "config.json", run.config)
+
+
+# ------------------------------------------------------------------ the command
+def run_actions(cfg: ActionsConfig, options: Any) -> int:
+    """Plan, run the missing piles (printing each as it finishes), write the report."""
+    from rich.console import Console
+
+    from untwine.bench.actions_report import rich_table, table_4_1, write_report
+    from untwine.console import progress_bar
+    from untwine.runs import execute
+
+    run = plan_actions(cfg, options.workers, options.backend)
+    save_config(run)
+    console = Console(stderr=True)
+    todo = run.missing
+    n = len(run.specs)
+    if todo:
+        console.print(
+            f"actions: {len(todo)} of {n} piles to work ({n - len(todo)} finished in "
+            f"{run.out}), actions {', '.join(run.config['actions'])}"
+        )
+    t0 = time.perf_counter()
+    with progress_bar(console=console, disable=not options.progress) as progress:
+        bar = progress.add_task("piles", total=n, completed=n - len(todo))
+
+        def done(result: dict[str, Any]) -> None:
+            progress.advance(bar)
+            progress.console.print(pile_line(result))
+
+        try:
+            execute(run, run_pile, options, on_done=done)
+        except KeyboardInterrupt:
+            progress.stop()
+            console.print(
+                f"interrupted: {len(run.episodes)} of {n} piles finished, kept in "
+                f"{run.out}/piles; run the same command again to finish"
+            )
+            return 130
+    if todo:
+        console.print(f"{len(todo)} piles in {time.perf_counter() - t0:.0f} s wall")
+    piles = [run.episodes[s.key] for s in run.specs]
+    figures = table_4_1(piles, run.config["actions"])
+    Console().print(rich_table(figures))
+    path = write_report(figures, run.config, run.out / "report")
+    Console().print(f"report: {path}")
+    if figures["invalid_piles"]:
+        console.print(f"warning: {figures['invalid_piles']} piles were invalid (see the report)")
+    return 0
+
+
+def pile_line(result: dict[str, Any]) -> str:
+    """One line of progress: the pile and what each action did."""
+    head = result["pile"]
+    name = f"{Path(head['shape']).stem} pile {head['index']} ({head['harnesses']} harnesses)"
+    if head.get("error"):
+        return f"[yellow]{name} invalid: {head['error'].splitlines()[0]}"
+    if head.get("grasp") is None:
+        return f"[yellow]{name}: the policy found no grasp"
+    marks = []
+    for a in result["attempts"]:
+        if not a["valid"]:
+            marks.append(f"{a['action']} invalid")
+        else:
+            marks.append(f"{a['action']} {len(a['goal'])}{'*' if a['success'] else ''}")
+    wall = result.get("wall_s")
+    tail = f" ({wall:.0f} s wall, {result.get('cpu_s', 0.0):.0f} s CPU)" if wall else ""
+    return f"{name}: in the goal bin " + ", ".join(marks) + tail

@@ -1,0 +1,283 @@
+"""The report of ``untwine bench --task actions``: table 4.1 beside the thesis's, a plot of
+success against action complexity, picture strips of each action, as Markdown and JSON.
+
+Counting: an *attempt* is one action on one pile at the pile's grasp. Success is
+exactly one harness in the goal bin. An attempt during which the physics failed
+is *invalid*: counted apart, in neither the successes nor the attempts (the
+pile's other actions still count). A pile on which the policy found no grasp
+has no attempts; a pile that could not be generated or restored is an invalid
+pile. Rates are successes / valid attempts, ``None`` (shown ``-``) with no
+valid attempt. The Spearman rank correlation of success rate with complexity
+is over the actions that have a rate; it is undefined (``nan``, null in JSON)
+with fewer than two of them or when either column is constant.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.table import Table
+
+from untwine.bench.thesis import DIRECT_LIFT_RANGE, TABLE_4_1, TABLE_4_1_PILES
+from untwine.cell import HARNESS_ACTIONS
+from untwine.files import atomic_write, check_folder, write_json_atomic
+
+COLUMNS = (
+    "action",
+    "complexity",
+    "successes",
+    "rate % (thesis)",
+    "modelled s (thesis)",
+    "goal 0 / 1 / >1",
+    "invalid",
+    "wall s",
+    "CPU s",
+    "peak F_z N",
+)
+
+
+def ranks(x: np.ndarray) -> np.ndarray:
+    """Ranks 0..n-1 of ``x``, ties sharing their mean rank."""
+    x = np.asarray(x, dtype=float)
+    order = np.argsort(x, kind="stable")
+    r = np.empty(len(x))
+    r[order] = np.arange(len(x), dtype=float)
+    for v in np.unique(x):
+        r[x == v] = r[x == v].mean()
+    return r
+
+
+def spearman(a: Any, b: Any) -> float:
+    """Spearman's rank correlation of ``a`` and ``b``; nan when undefined (fewer than two
+    values, or a constant column)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if len(a) != len(b):
+        raise ValueError("spearman: the columns differ in length")
+    if len(a) < 2:
+        return float("nan")
+    ra, rb = ranks(a), ranks(b)
+    if ra.std() == 0 or rb.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
+def _mean(xs: list[float]) -> float | None:
+    xs = [float(x) for x in xs if x is not None]
+    return statistics.fmean(xs) if xs else None
+
+
+def table_4_1(piles: list[dict[str, Any]], actions: list[str]) -> dict[str, Any]:
+    """The report's figures from the finished piles (:func:`untwine.bench.actions.summary`)."""
+    rows = []
+    for kind in actions:
+        tried = [a for p in piles for a in p["attempts"] if a["action"] == kind]
+        valid = [a for a in tried if a["valid"]]
+        wins = sum(1 for a in valid if a["success"])
+        goal = [len(a["goal"]) for a in valid]
+        thesis = TABLE_4_1[kind]
+        rows.append(
+            {
+                "action": kind,
+                "complexity": HARNESS_ACTIONS[kind].complexity,
+                "successes": wins,
+                "attempts": len(valid),
+                "invalid": len(tried) - len(valid),
+                "rate": 100.0 * wins / len(valid) if valid else None,
+                "goal_0": sum(1 for g in goal if g == 0),
+                "goal_1": sum(1 for g in goal if g == 1),
+                "goal_many": sum(1 for g in goal if g > 1),
+                "outside": sum(1 for a in valid if a["outside"]),
+                "modelled_s": _mean([a["modelled_s"] for a in valid]),
+                "wall_s": _mean([a["wall_s"] for a in tried]),
+                "cpu_s": _mean([a["cpu_s"] for a in tried]),
+                "peak_fz": _mean([a.get("peak_fz") for a in valid]),
+                "thesis_successes": int(thesis["successes"]),
+                "thesis_piles": TABLE_4_1_PILES,
+                "thesis_rate": thesis["rate"],
+                "thesis_time_s": thesis["time_s"],
+            }
+        )
+    rated = [r for r in rows if r["rate"] is not None]
+    rho = spearman([r["complexity"] for r in rated], [r["rate"] for r in rated])
+    heads = [p["pile"] for p in piles]
+    no_grasp = sum(1 for h in heads if not h.get("error") and h.get("grasp") is None)
+    gen = [h["generate_wall_s"] for h in heads if h.get("generate_wall_s") is not None]
+    gen_cpu = [h["generate_cpu_s"] for h in heads if h.get("generate_cpu_s") is not None]
+    return {
+        "rows": rows,
+        "spearman": None if math.isnan(rho) else rho,
+        "piles": len(piles),
+        "invalid_piles": sum(1 for h in heads if h.get("error")),
+        "piles_without_grasp": no_grasp,
+        "harnesses_mean": _mean([h.get("harnesses") for h in heads]),
+        "crossing_pairs_mean": _mean([h.get("crossing_pairs") for h in heads]),
+        "interlocked_pairs_mean": _mean([h.get("interlocked_pairs") for h in heads]),
+        "generate_wall_s": _mean(gen),
+        "generate_cpu_s": _mean(gen_cpu),
+        "pile_wall_s": _mean(
+            [
+                (h.get("generate_wall_s") or 0.0) + sum(a["wall_s"] for a in p["attempts"])
+                for h, p in zip(heads, piles, strict=True)
+            ]
+        ),
+        "pile_cpu_s": _mean(
+            [
+                (h.get("generate_cpu_s") or 0.0) + sum(a["cpu_s"] for a in p["attempts"])
+                for h, p in zip(heads, piles, strict=True)
+            ]
+        ),
+        "errors": [
+            f"{h['shape']} pile {h['index']}: {h['error'].splitlines()[0]}"
+            for h in heads
+            if h.get("error")
+        ],
+    }
+
+
+def _thesis_rho() -> float:
+    rows = list(TABLE_4_1.values())
+    return spearman([r["complexity"] for r in rows], [r["rate"] for r in rows])
+
+
+def _f(x: float | None, digits: int = 1) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def cells(r: dict[str, Any]) -> list[str]:
+    """One row of the table as text (the thesis's figures in parentheses)."""
+    return [
+        r["action"],
+        str(r["complexity"]),
+        f"{r['successes']}/{r['attempts']} ({r['thesis_successes']}/{r['thesis_piles']})",
+        f"{_f(r['rate'])} ({r['thesis_rate']:.1f})",
+        f"{_f(r['modelled_s'])} ({r['thesis_time_s']:g})",
+        f"{r['goal_0']} / {r['goal_1']} / {r['goal_many']}",
+        str(r["invalid"]),
+        _f(r["wall_s"], 0),
+        _f(r["cpu_s"], 0),
+        _f(r["peak_fz"], 2),
+    ]
+
+
+def spearman_text(rho: float | None) -> str:
+    return (
+        "nan (undefined: fewer than two rates, or a constant column)"
+        if rho is None
+        else (f"{rho:.2f}")
+    )
+
+
+def rich_table(figures: dict[str, Any]) -> Table:
+    t = Table(title="Table 4.1 in simulation - ours (thesis, real robot)")
+    for c in COLUMNS:
+        t.add_column(c, justify="right")
+    for r in figures["rows"]:
+        t.add_row(*cells(r))
+    t.caption = (
+        f"{figures['piles']} piles; Spearman(success, complexity) = "
+        f"{spearman_text(figures['spearman'])}"
+    )
+    return t
+
+
+def markdown(figures: dict[str, Any]) -> str:
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|---" * len(COLUMNS) + "|"]
+    lines += ["| " + " | ".join(cells(r)) + " |" for r in figures["rows"]]
+    return "\n".join(lines) + "\n"
+
+
+def plot(figures: dict[str, Any], path: Path) -> Path:
+    """Success rate against complexity, ours and the thesis's."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    rows = figures["rows"]
+    ax.plot(
+        [r["complexity"] for r in rows],
+        [r["thesis_rate"] for r in rows],
+        "--o",
+        color="grey",
+        label="thesis (real robot, 80 bins)",
+    )
+    ours = [r for r in rows if r["rate"] is not None]
+    n = max((r["attempts"] for r in ours), default=0)
+    ax.plot(
+        [r["complexity"] for r in ours],
+        [r["rate"] for r in ours],
+        "-o",
+        color="tab:blue",
+        label=f"simulation ({n} piles)",
+    )
+    ax.set_xticks([r["complexity"] for r in rows], [r["action"] for r in rows])
+    ax.set_xlabel("action (complexity 0..6)")
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    try:
+        with atomic_write(path) as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
+    finally:
+        plt.close(fig)
+    return path
+
+
+def write_report(figures: dict[str, Any], config: dict[str, Any], folder: Path) -> Path:
+    """``folder/README.md``, ``table_4_1.json`` and ``success_vs_complexity.png``."""
+    check_folder(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(folder / "table_4_1.json", {"figures": figures, "config": config})
+    chart = plot(figures, folder / "success_vs_complexity.png")
+    lo, hi = DIRECT_LIFT_RANGE
+    parts = [
+        "# untwine benchmark: table 4.1 (post-grasp actions on wire harnesses)\n",
+        f"Each action at the top `{config['policy']}` grasp of the same saved piles of "
+        f"{config['harnesses'][0]}-{config['harnesses'][1]} {', '.join(config['shapes'])} "
+        "(restored before every action). Success: exactly one harness in the goal bin. "
+        "Figures in parentheses are the thesis's (table 4.1, a real robot, 80 bins; its "
+        "times are the real robot's, ours are the simulated cell's modelled times, which "
+        f"include its slower lift to 0.8 m). The thesis's direct lift succeeded {lo:.0f}-"
+        f"{hi:.0f} % in its real bins (tables 4.1 and 4.4).\n",
+        markdown(figures),
+        f"- piles: {figures['piles']} ({figures['invalid_piles']} invalid, "
+        f"{figures['piles_without_grasp']} without a grasp); harnesses per pile "
+        f"{_f(figures['harnesses_mean'])} on average, crossing pairs "
+        f"{_f(figures['crossing_pairs_mean'])}, interlocked pairs "
+        f"{_f(figures['interlocked_pairs_mean'])}",
+        f"- Spearman rank correlation of success with complexity: "
+        f"{spearman_text(figures['spearman'])} (thesis: {_thesis_rho():.2f})",
+        "- goal 0 / 1 / >1: attempts that put no, one, several harnesses in the goal bin; "
+        "invalid: attempts lost to a physics failure (not counted; the pile went on)",
+        f"- time per pile: {_f(figures['pile_wall_s'], 0)} s wall, "
+        f"{_f(figures['pile_cpu_s'], 0)} s CPU (generation {_f(figures['generate_wall_s'], 0)} s "
+        f"wall, {_f(figures['generate_cpu_s'], 0)} s CPU, for piles generated by this run)\n",
+        f"![success against complexity]({chart.name})\n",
+    ]
+    if figures["errors"]:
+        parts.append("## Invalid piles\n")
+        parts += [f"- {e}" for e in figures["errors"]]
+        parts.append("")
+    strips = sorted((folder / "frames").glob("*.png")) if (folder / "frames").is_dir() else []
+    if strips:
+        parts.append("## Frames of each action (side view, one pile)\n")
+        order = {k: i for i, k in enumerate(HARNESS_ACTIONS)}
+
+        def place(p: Path) -> tuple[str, int]:
+            pile, _, kind = p.stem.rpartition("-")
+            return pile, order.get(kind, len(order))
+
+        strips.sort(key=place)
+        parts += [f"![{p.stem}](frames/{p.name})\n" for p in strips]
+    parts.append("## Configuration\n")
+    parts.append("```\n" + "\n".join(f"{k}: {v}" for k, v in config.items()) + "\n```\n")
+    with atomic_write(folder / "README.md") as tmp:
+        tmp.write_text("\n".join(parts))
+    return folder / "README.md"
