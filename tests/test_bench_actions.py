@@ -59,7 +59,7 @@ def test_a_run_writes_pile_log_report_and_frames(done_run: Path) -> None:
     assert "frames/harness_45-000-a_dl.png" in report
     assert (done_run / "report" / "success_vs_complexity.png").stat().st_size > 1000
     doc = json.loads((done_run / "report" / "table_4_1.json").read_text())
-    assert [r["action"] for r in doc["figures"]["rows"]] == list(ACTIONS)
+    assert [r["action"] for r in doc["shapes"]["harness_45"]["rows"]] == list(ACTIONS)
 
 
 def test_a_rerun_does_nothing_new(done_run: Path, capsys, monkeypatch) -> None:  # noqa: ANN001
@@ -183,7 +183,9 @@ def test_report_counts_a_constructed_log_and_shows_the_thesis(tmp_path: Path) ->
         row = next(line for line in text.splitlines() if line.startswith(f"| {k} |"))
         assert f"{want[k]}/4 ({thesis}/80)" in row
     assert "(8.7)" in text and "(1.2)" in text
-    path = write_report(fig, {"policy": "fge", "harnesses": [10, 15], "shapes": ["h"]}, tmp_path)
+    path = write_report(
+        {"harness_74": fig}, {"policy": "fge", "harnesses": [10, 15], "shapes": ["h"]}, tmp_path
+    )
     assert "Spearman" in path.read_text()
 
 
@@ -192,10 +194,10 @@ def test_a_constant_column_gives_nan_spearman(tmp_path: Path) -> None:
     assert fig["spearman"] is None
     assert all(r["rate"] == 50.0 for r in fig["rows"])
     cfg = {"policy": "fge", "harnesses": [10, 15], "shapes": ["harness_74"]}
-    report = write_report(fig, cfg, tmp_path).read_text()
+    report = write_report({"harness_74": fig}, cfg, tmp_path).read_text()
     assert "correlation of success with complexity: nan" in report
     doc = json.loads((tmp_path / "table_4_1.json").read_text())
-    assert doc["figures"]["spearman"] is None
+    assert doc["shapes"]["harness_74"]["spearman"] is None
     one = table_4_1(_piles({"a_dl": [1]}), ["a_dl"])
     assert one["spearman"] is None  # a single action: undefined
 

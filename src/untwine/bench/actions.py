@@ -609,13 +609,20 @@ def run_actions(cfg: ActionsConfig, options: Any) -> int:
             return 130
     if todo:
         console.print(f"{len(todo)} piles in {time.perf_counter() - t0:.0f} s wall")
-    piles = [run.episodes[s.key] for s in run.specs]
-    figures = table_4_1(piles, run.config["actions"])
-    Console().print(rich_table(figures))
-    path = write_report(figures, run.config, run.out / "report")
-    Console().print(f"report: {path}")
-    if figures["invalid_piles"]:
-        console.print(f"warning: {figures['invalid_piles']} piles were invalid (see the report)")
+    by_shape = {
+        shape: table_4_1(
+            [run.episodes[s.key] for s in run.specs if s.shape == shape], run.config["actions"]
+        )
+        for shape in run.config["shapes"]
+    }
+    stdout = Console()
+    for shape, figures in by_shape.items():
+        stdout.print(rich_table(figures, shape))
+    path = write_report(by_shape, run.config, run.out / "report")
+    stdout.print(f"report: {path}")
+    invalid = sum(f["invalid_piles"] for f in by_shape.values())
+    if invalid:
+        console.print(f"warning: {invalid} piles were invalid (see the report)")
     return 0
 
 
