@@ -230,8 +230,8 @@ def plan_actions(cfg: ActionsConfig, workers: int = 1, backend: str = "local") -
                     count=pile_count(seed, (lo, hi)),
                     actions=actions,
                     policy=cfg.policy,
-                    folder=str(out / "piles"),
-                    frames=str(out / "report" / "frames") if i < cfg.frames else None,
+                    folder=str(out.absolute() / "piles"),  # workers may run elsewhere (Ray)
+                    frames=str(out.absolute() / "report" / "frames") if i < cfg.frames else None,
                 )
             )
     run = ActionsRun(config, specs)
