@@ -33,6 +33,7 @@ COLUMNS = (
     "rate % (thesis)",
     "modelled s (thesis)",
     "goal 0 / 1 / >1",
+    "outside",
     "invalid",
     "wall s",
     "CPU s",
@@ -156,6 +157,7 @@ def cells(r: dict[str, Any]) -> list[str]:
         f"{_f(r['rate'])} ({r['thesis_rate']:.1f})",
         f"{_f(r['modelled_s'])} ({r['thesis_time_s']:g})",
         f"{r['goal_0']} / {r['goal_1']} / {r['goal_many']}",
+        str(r["outside"]),
         str(r["invalid"]),
         _f(r["wall_s"], 0),
         _f(r["cpu_s"], 0),
@@ -269,8 +271,9 @@ def write_report(by_shape: dict[str, dict[str, Any]], config: dict[str, Any], fo
         "times are the real robot's, ours are the simulated cell's modelled times, which "
         f"include its slower lift to 0.8 m). The thesis's direct lift succeeded {lo:.0f}-"
         f"{hi:.0f} % in its real bins (tables 4.1 and 4.4). Goal 0 / 1 / >1: attempts that "
-        "put no, one, several harnesses in the goal bin; invalid: attempts lost to a physics "
-        "failure (not counted; the pile's other actions went on). Wall and CPU s: per "
+        "put no, one, several harnesses in the goal bin; outside: attempts that left a harness "
+        "outside both bins (dragged out, or draped over a wall); invalid: attempts lost to "
+        "a physics failure (not counted; the pile's other actions went on). Wall and CPU s: per "
         "attempt, simulation and pictures.\n",
     ]
     for shape, figures in by_shape.items():
