@@ -18,6 +18,7 @@ from untwine.cell import HARNESS_ACTIONS, Action
 from untwine.cli import main
 from untwine.errors import PhysicsError, UntwineError
 from untwine.runs import RunOptions
+from untwine.sim.piles import read_pile
 
 ACTIONS = ("a_dl", "a_h")
 
@@ -101,10 +102,10 @@ def test_saved_pile_gives_the_same_grasp_as_the_generated_one(done_run: Path) ->
     from untwine.sim import SimCell
 
     spec = plan_actions(_config(done_run)).specs[0]
-    saved = act.read_pile(spec.pile_path)
+    saved = read_pile(spec.pile_path)
     cell = SimCell()
     cell.reset(spec.parts, seed=spec.seed)
-    assert np.array_equal(cell.get_state(), saved["state"])
+    assert np.array_equal(cell.get_state(), saved.state)
     policy = make_policy("fge", seed=spec.seed)
     policy.reset(spec.seed)
     fresh = policy.act(cell.observation("main"))

@@ -40,7 +40,6 @@ from untwine.errors import PhysicsError, UntwineError
 from untwine.files import atomic_write, check_folder, read_json_file, write_json_atomic
 
 TASK = "actions"
-PILE_FORMAT = "untwine-pile-1"
 """The pile file format of ``untwine sim --save-pile`` (``format``, ``parts``, ``seed``,
 ``state``)."""
 LOG_FORMAT = "untwine-actions-1"
@@ -300,31 +299,6 @@ def summary(spec: PileSpec, log: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------ pile files
-def write_pile(path: Path, state: np.ndarray, parts: list[str], seed: int) -> None:
-    with atomic_write(path) as tmp, open(tmp, "wb") as f:
-        np.savez(
-            f,
-            format=np.array(PILE_FORMAT),
-            parts=np.array(json.dumps(parts)),
-            seed=np.array(seed),
-            state=np.asarray(state, dtype=np.float64),
-        )
-
-
-def read_pile(path: Path) -> dict[str, Any]:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            if str(z["format"]) != PILE_FORMAT:
-                raise UntwineError(f"{path} is not an untwine pile ({PILE_FORMAT})")
-            return {
-                "parts": json.loads(str(z["parts"])),
-                "seed": int(z["seed"]),
-                "state": np.asarray(z["state"], dtype=np.float64),
-            }
-    except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
-        raise UntwineError(f"cannot read pile file {path}: {exc}") from None
-
-
 def open_pile(spec: PileSpec) -> tuple[Any, np.ndarray, dict[str, Any]]:
     """(cell, state, facts): the pile of ``spec`` loaded from its file, generated and saved
     first when there is none.
@@ -333,6 +307,7 @@ def open_pile(spec: PileSpec) -> tuple[Any, np.ndarray, dict[str, Any]]:
     cell that generated it), so a rerun on the saved pile repeats the first run exactly.
     """
     from untwine.sim import SimCell
+    from untwine.sim.piles import read_pile, write_pile
 
     facts: dict[str, Any] = {"generated": False}
     if not spec.pile_path.exists():
@@ -340,7 +315,7 @@ def open_pile(spec: PileSpec) -> tuple[Any, np.ndarray, dict[str, Any]]:
         maker = SimCell()
         try:
             maker.reset(spec.parts, seed=spec.seed)
-            state = maker.get_state()
+            write_pile(spec.pile_path, maker.get_state(), spec.parts, spec.seed, maker.model)
         finally:
             maker.close()
         facts.update(
@@ -348,17 +323,17 @@ def open_pile(spec: PileSpec) -> tuple[Any, np.ndarray, dict[str, Any]]:
             generate_wall_s=time.perf_counter() - t0,
             generate_cpu_s=time.process_time() - c0,
         )
-        write_pile(spec.pile_path, state, spec.parts, spec.seed)
     pile = read_pile(spec.pile_path)
-    if pile["parts"] != spec.parts or pile["seed"] != spec.seed:
+    if pile.parts != spec.parts or pile.seed != spec.seed:
         raise UntwineError(
-            f"{spec.pile_path} holds {pile['parts']} of seed {pile['seed']}, not "
+            f"{spec.pile_path} holds {pile.parts} of seed {pile.seed}, not "
             f"{spec.parts} of seed {spec.seed}: delete it or choose another --out"
         )
     cell = SimCell()
     cell.reset_empty(spec.parts)
-    cell.set_state(pile["state"])  # a state of another model (sizes differ) fails here
-    return cell, pile["state"], facts
+    pile.check_model(cell.model)
+    cell.set_state(pile.state)
+    return cell, pile.state, facts
 
 
 def grasp_action(cell: Any, state: np.ndarray, spec: PileSpec) -> Action | None:

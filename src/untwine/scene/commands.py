@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 from pathlib import Path
@@ -59,10 +58,11 @@ def _make_cell(args: argparse.Namespace) -> tuple[Any, list[str]]:
     from untwine.sim.cell import SimCell
     from untwine.sim.harness import HarnessSpec
     from untwine.sim.parts import expand_parts
+    from untwine.sim.piles import read_pile
     from untwine.sim.world import CellConfig
 
-    pile = _read_pile(args.load_pile) if getattr(args, "load_pile", None) else None
-    parts = args.parts or (pile["parts"] if pile is not None else ["u_bolt:20"])
+    pile = read_pile(args.load_pile) if getattr(args, "load_pile", None) else None
+    parts = args.parts or (pile.parts if pile is not None else ["u_bolt:20"])
     shapes = expand_parts(parts)
     harness = any(isinstance(s, HarnessSpec) for s in shapes)
     base = CellConfig.for_harnesses() if harness else CellConfig()
@@ -72,41 +72,10 @@ def _make_cell(args: argparse.Namespace) -> tuple[Any, list[str]]:
         cell.reset(shapes, seed=args.seed)
     else:
         cell.reset_empty(shapes)
-        cell.set_state(pile["state"])
+        pile.check_model(cell.model)
+        cell.set_state(pile.state)
         cell.timing = {"settle_s": 0.0, "settle_sim_s": 0.0}
     return cell, [str(x) for x in parts]
-
-
-PILE_FORMAT = "untwine-pile-1"
-
-
-def _write_pile(cell: Any, path: str, parts: list[str], seed: int) -> None:
-    """The simulator state with the part specs that built it (``.npz``)."""
-    with atomic_write(path) as tmp, open(tmp, "wb") as f:
-        np.savez(
-            f,
-            format=np.array(PILE_FORMAT),
-            parts=np.array(json.dumps(parts)),
-            seed=np.array(seed),
-            state=cell.get_state(),
-        )
-
-
-def _read_pile(path: str) -> dict:
-    p = Path(path)
-    if not p.is_file():
-        raise UntwineError(f"pile file {str(p)!r} not found")
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            if str(z["format"]) != PILE_FORMAT:
-                raise UntwineError(f"{str(p)!r} is not an untwine pile ({PILE_FORMAT})")
-            return {
-                "parts": json.loads(str(z["parts"])),
-                "seed": int(z["seed"]),
-                "state": np.asarray(z["state"], dtype=np.float64),
-            }
-    except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
-        raise UntwineError(f"cannot read pile file {str(p)!r}: {exc}") from None
 
 
 def run_sim(args: argparse.Namespace) -> int:
@@ -121,7 +90,9 @@ def run_sim(args: argparse.Namespace) -> int:
     cell, parts = _make_cell(args)
     timing = {"reset_s": time.perf_counter() - t0, **cell.timing}
     if args.save_pile:
-        _write_pile(cell, args.save_pile, parts, args.seed)
+        from untwine.sim.piles import write_pile
+
+        write_pile(args.save_pile, cell.get_state(), parts, args.seed, cell.model)
     tangle = None
     if cell.idx.harnesses:
         from untwine.oracle.tangle import pile_summary
