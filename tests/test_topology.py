@@ -389,3 +389,115 @@ def test_segment_config_bounds_and_the_empty_segment_set() -> None:
     e = EdgeSegments.empty()
     assert e.pixels.shape == (0, 2, 2) and e.pixels.dtype == np.float32
     assert e.points.shape == (0, 2, 3) and e.points.dtype == np.float64
+
+
+# ------------------------------------------------ precision, blocks and thresholds
+def _rotated_pairs(seed: int, count: int, scale: float, offset: float) -> np.ndarray:
+    """(count, 4, 3) well-separated random pairs, scaled to ``scale`` metres around ``offset``."""
+    return np.array(_random_pairs(seed, count)) * scale + offset
+
+
+def test_gli_computes_in_float64_whatever_the_input_dtype() -> None:
+    p = _rotated_pairs(21, 12, 0.01, 0.3)
+    p32 = p.astype(np.float32)
+    exact = gli(*[p32[:, k].astype(np.float64) for k in range(4)])
+    from_32 = gli(*[p32[:, k] for k in range(4)])
+    np.testing.assert_allclose(from_32, exact, atol=1e-13, rtol=0)
+    seg = p32.reshape(-1, 2, 3)
+    np.testing.assert_allclose(
+        writhe_matrix(seg), writhe_matrix(seg.astype(np.float64)), atol=1e-13, rtol=0
+    )
+
+
+def test_writhe_matrix_of_one_non_degenerate_pair_is_its_gli() -> None:
+    p = _random_pairs(4, 1)[0]
+    t = writhe_matrix(p.reshape(2, 2, 3))
+    assert t[0, 1] == t[1, 0] == pytest.approx(gli(*p), abs=1e-12)
+    assert abs(t[0, 1]) > 1e-3
+
+
+@pytest.mark.parametrize("block", [1, 7, 128])
+def test_writhe_matrix_row_blocks_cover_every_pair(block: int) -> None:
+    rng = np.random.default_rng(8)
+    seg = rng.normal(size=(300, 2, 3)) * 0.01 + np.array([0.2, 0.1, 0.05])
+    seg[150, 0] = seg[149, 1]  # shared endpoints in later blocks: the near-pair path
+    seg[290, 1] = seg[7, 0]
+    seg[200] = seg[5] + np.array([0.0, 0.0, 1e-9])  # nearly the same segment as 5
+    ref = gli(seg[:, None, 0], seg[:, None, 1], seg[None, :, 0], seg[None, :, 1])
+    np.fill_diagonal(ref, 0.0)
+    t = writhe_matrix(seg, block=block)
+    np.testing.assert_allclose(t, ref, atol=1e-9, rtol=0)
+    assert np.count_nonzero(np.abs(t) > 1e-6) > 0.5 * t.size
+
+
+def test_writhe_matrix_is_exact_far_from_the_origin() -> None:
+    # metres-sized workcell coordinates, millimetre segments: the Gram-matrix path must
+    # centre the points first or lose every digit
+    p = _rotated_pairs(9, 20, 0.003, np.array([120.0, -80.0, 45.0]))
+    seg = p.reshape(-1, 2, 3)
+    ref = gli(seg[:, None, 0], seg[:, None, 1], seg[None, :, 0], seg[None, :, 1])
+    np.fill_diagonal(ref, 0.0)
+    np.testing.assert_allclose(writhe_matrix(seg), ref, atol=1e-7, rtol=0)
+
+
+def test_coplanarity_band_is_relative_to_lengths_and_extent() -> None:
+    # a 10 mm and a 5.4 mm segment about 20 mm apart in a plane, the second one's end
+    # lifted off it by ``lift``: the triple product is 2e-4 m^2 * lift, and writhe_matrix
+    # counts as coplanar |triple| <= 1e-10 |da| |db| (reach + radius) = 1.7e-16, i.e.
+    # lift <= 8.7e-13. Outside the band it follows eq. 2.1 to 1e-3 even for tiny GLIs.
+    # (gli's closed form rounds such pairs to about 0 by itself: its band only decides
+    # between an exact 0 and a value far below ZERO_GLI.)
+    a0, a1 = np.array([0.0, 0.0, 0.0]), np.array([0.01, 0.0, 0.0])
+    b0 = np.array([0.004, 0.02, 0.0])
+    for lift, coplanar in ((1e-16, True), (5e-13, True), (1e-12, False), (1e-9, False)):
+        b1 = np.array([0.006, 0.015, lift])
+        t = writhe_matrix(np.stack([[a0, a1], [b0, b1]]))[0, 1]
+        ref = gli_quadrature(a0, a1, b0, b1)
+        assert (t == 0.0) == coplanar, lift
+        if not coplanar:
+            assert t == pytest.approx(ref, rel=1e-3)
+        assert abs(gli(a0, a1, b0, b1) - ref) < 1e-11
+    assert gli(a0, a1, b0, np.array([0.006, 0.015, 1e-16])) == 0.0
+
+
+def test_writhe_matrix_recomputes_nearly_touching_pairs() -> None:
+    # endpoints 1e-14 .. 1e-6 m apart: the Gram-matrix distances lose every digit there
+    rng = np.random.default_rng(17)
+    for k in range(60):
+        seg = rng.normal(size=(12, 2, 3)) * 0.02 + np.array([0.3, 0.2, 0.1])
+        seg[1, 0] = seg[0, 1] + rng.normal(size=3) * 10.0 ** rng.uniform(-14, -6)
+        ref = gli(seg[:, None, 0], seg[:, None, 1], seg[None, :, 0], seg[None, :, 1])
+        np.fill_diagonal(ref, 0.0)
+        np.testing.assert_allclose(writhe_matrix(seg), ref, atol=1e-9, rtol=0, err_msg=str(k))
+
+
+def test_near_coplanar_pairs_never_give_nan() -> None:
+    # normals of nearly coplanar pairs meet at dot products that round past +-1
+    rng = np.random.default_rng(13)
+    p = rng.normal(size=(4000, 4, 3))
+    p[:, :, 2] = rng.normal(size=(4000, 4)) * 10.0 ** rng.uniform(-14, -6, size=(4000, 1))
+    g = gli(p[:, 0], p[:, 1], p[:, 2], p[:, 3])
+    assert np.all(np.isfinite(g)) and np.all(np.abs(g) <= 0.5)
+    seg = p[:200].reshape(-1, 2, 3)
+    assert np.all(np.isfinite(writhe_matrix(seg)))
+
+
+def test_gli_and_writhe_matrix_errors_name_the_shape() -> None:
+    with pytest.raises(
+        UntwineError, match=r"gli: points must be arrays of shape \(\.\.\., 3\), got \(2,\)"
+    ):
+        gli(np.zeros(2), np.ones(2), np.zeros(2), np.ones(2))
+    with pytest.raises(
+        UntwineError, match=r"segments must have shape \(n, 2, 3\), got \(3, 3, 3\)"
+    ):
+        writhe_matrix(np.zeros((3, 3, 3)))
+    with pytest.raises(UntwineError, match="^writhe_matrix: segment coordinates must be finite$"):
+        writhe_matrix(np.full((3, 2, 3), np.nan))
+
+
+def test_gli_of_non_finite_points_is_nan() -> None:
+    p = _random_pairs(6, 1)[0]
+    for bad in (np.nan, np.inf):
+        q = p.copy()
+        q[2, 1] = bad
+        assert np.isnan(gli(*q))

@@ -96,12 +96,8 @@ def _gli_core(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) ->
         + np.arcsin(np.clip(_dot(n3, n4), -1.0, 1.0))
         + np.arcsin(np.clip(_dot(n4, n1), -1.0, 1.0))
     )
-    out = np.where(planar, 0.0, np.sign(triple) * np.abs(omega) / FOUR_PI)
-    # keep NaN input visible as NaN rather than hiding it as "coplanar"
-    bad = ~np.isfinite(triple)
-    if np.any(bad):
-        out = np.where(bad, np.nan, out)
-    return out
+    # non-finite input gives a NaN triple product (never "coplanar"), so NaN comes out
+    return np.where(planar, 0.0, np.sign(triple) * np.abs(omega) / FOUR_PI)
 
 
 def gli(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray | float:
