@@ -501,3 +501,303 @@ def test_gli_of_non_finite_points_is_nan() -> None:
         q = p.copy()
         q[2, 1] = bad
         assert np.isnan(gli(*q))
+
+
+# ------------------------------------------- height grey, edge ends, detectors, centre
+def test_height_grey_maps_floor_to_0_and_top_to_255() -> None:
+    from untwine.vision.topology import height_grey
+
+    h = np.array([[0.0, 0.01, 0.02, np.nan], [-0.01, 0.005, 0.02, 0.0]], np.float32)
+    np.testing.assert_array_equal(
+        height_grey(_frame(h), fill_holes=0.0), [[85, 170, 255, 0], [0, 127, 255, 85]]
+    )
+    up = np.array(
+        [[0.01, 0.02], [0.03, 0.05]], np.float32
+    )  # all above the floor: 0 stays the bottom
+    np.testing.assert_array_equal(height_grey(_frame(up), fill_holes=0.0), [[51, 102], [153, 255]])
+    for flat in (np.zeros((3, 3)), np.full((3, 3), np.nan), np.full((3, 3), -0.01)):
+        g = height_grey(_frame(flat))
+        assert g.dtype == np.uint8 and g.shape == (3, 3) and not g.any()
+
+
+def test_height_grey_fills_holes_smaller_than_the_disc_only() -> None:
+    from untwine.vision.topology import height_grey
+
+    h = np.zeros((40, 40), np.float32)
+    h[5:35, 5:35] = 0.02
+    h[10:13, 10:13] = np.nan  # 1.5 mm speckle
+    h[20:31, 20:31] = np.nan  # 5.5 mm hole
+    g = height_grey(_frame(h), fill_holes=0.003)  # 6 px disc at 0.5 mm/px
+    assert np.all(g[10:13, 10:13] == 255)
+    assert np.all(g[24:28, 24:28] == 0)
+    assert not height_grey(_frame(h), fill_holes=0.0)[10:13, 10:13].any()
+    one = h.copy()
+    one[10:13, 10:13] = 0.02
+    one[11, 11] = np.nan
+    assert height_grey(_frame(one), fill_holes=0.001)[11, 11] == 255  # 2 px: a 3 px disc
+    # the disc is in metres: at 1 mm/px the same 3 mm disc is 3 px and the speckle stays
+    coarse = height_grey(_frame(h, ps=1e-3), fill_holes=0.003)
+    assert not coarse[11, 11]
+    assert np.all(height_grey(_frame(h, ps=1e-3), fill_holes=0.005)[10:13, 10:13] == 255)
+    # a complete image is left as it is
+    full = np.where(np.isfinite(h), h, 0.0).astype(np.float32)
+    np.testing.assert_array_equal(height_grey(_frame(full)), height_grey(_frame(full), 0.0))
+
+
+def test_end_heights_sample_inwards_and_across_on_the_high_side() -> None:
+    from untwine.vision.topology import _end_heights
+
+    h = np.zeros((30, 30), np.float32)
+    h[:, 15:] = 0.02  # a step: high for u >= 15
+    h[0:4, 18] = 0.05  # a spike 3 px beyond the step, at the top end only
+    px = np.array([[[14.5, 1.0], [14.5, 28.0]]], np.float32)  # on the step, top to bottom
+    np.testing.assert_allclose(_end_heights(h, px, 1), [[0.02, 0.02]])
+    np.testing.assert_allclose(_end_heights(h, px, 3), [[0.05, 0.02]])  # reach 3 finds the spike
+    # the same edge drawn the other way, and a diagonal edge: high side found either way
+    np.testing.assert_allclose(_end_heights(h, px[:, ::-1], 3), [[0.02, 0.05]])
+    d = np.zeros((30, 30), np.float32)
+    vv, uu = np.mgrid[0:30, 0:30]
+    d[uu > vv] = 0.01
+    diag = np.array([[[5.0, 5.0], [25.0, 25.0]], [[20.0, 20.0], [8.0, 8.0]]], np.float32)
+    np.testing.assert_allclose(_end_heights(d, diag, 2), [[0.01, 0.01], [0.01, 0.01]])
+    # NaN pixels are skipped, an end with nothing valid is NaN
+    n = h.copy()
+    n[:, 14:17] = np.nan
+    np.testing.assert_allclose(_end_heights(n, px, 3), [[0.05, 0.02]])
+    assert np.isnan(_end_heights(np.full((30, 30), np.nan, np.float32), px, 2)).all()
+
+
+def test_end_heights_reach_the_first_and_last_rows_and_columns() -> None:
+    from untwine.vision.topology import _end_heights
+
+    h = np.zeros((20, 20), np.float32)
+    h[:, 0] = 0.01  # one-pixel stripes on the image border
+    h[:, 19] = 0.02
+    h[0, 5:15] = 0.03
+    h[19, 5:15] = 0.04
+    segs = np.array(
+        [
+            [[0.5, 4.0], [0.5, 15.0]],
+            [[18.5, 4.0], [18.5, 15.0]],
+            [[6.0, 0.5], [13.0, 0.5]],
+            [[6.0, 18.5], [13.0, 18.5]],
+        ],
+        np.float32,
+    )
+    np.testing.assert_allclose(
+        _end_heights(h, segs, 1), [[0.01] * 2, [0.02] * 2, [0.03] * 2, [0.04] * 2]
+    )
+    # samples past the border are clipped onto it, never wrap round
+    w = np.zeros((20, 20), np.float32)
+    w[:, 0] = 0.01
+    w[:, 15:18] = 0.09
+    np.testing.assert_allclose(_end_heights(w, segs[:1], 4), [[0.01, 0.01]])
+
+
+def test_end_heights_of_a_short_segment_stay_on_its_own_half() -> None:
+    from untwine.vision.topology import _end_heights
+
+    h = np.zeros((20, 40), np.float32)
+    h[8:12, 10:30] = 0.01
+    h[8:12, 21:23] = 0.03  # a bump just past the middle of the segment below
+    seg = np.array([[[18.0, 12.0], [22.0, 12.0]]], np.float32)  # 4 px along the bar's edge
+    out = _end_heights(h, seg, 6)
+    assert out[0, 0] == pytest.approx(0.01)  # the start end never samples past u = 20
+    assert out[0, 1] == pytest.approx(0.03)
+    two = np.array([[[18.0, 12.0], [22.0, 12.0]], [[2.0, 12.0], [38.0, 12.0]]], np.float32)
+    np.testing.assert_allclose(_end_heights(h, two, 6)[0], out[0])  # per segment, not global
+
+
+def _box(ps: float = 5e-4):
+    h = np.zeros((120, 120), np.float32)
+    h[30:90, 40:80] = 0.02  # 30 mm x 20 mm
+    return _frame(h, ps)
+
+
+@pytest.mark.parametrize(
+    ("detector", "scale"), [("lsd", 1.0), ("lsd", 0.8), ("lsd", 0.6), ("lsd", 0.5), ("hough", 1.0)]
+)
+def test_edge_segments_lie_on_the_outline(detector: str, scale: float) -> None:
+    from untwine.vision.topology import SegmentConfig, detect_edge_segments
+
+    # the box's sides lie between pixel centres 29|30, 89|90 (rows), 39|40, 79|80 (columns)
+    segs = detect_edge_segments(_box(), SegmentConfig(detector=detector, lsd_scale=scale))
+    u, v = segs.pixels[..., 0], segs.pixels[..., 1]
+    along_v = np.abs(u[:, 0] - u[:, 1]) < np.abs(v[:, 0] - v[:, 1])
+    side = np.where(along_v[:, None], u, v)
+    truth = np.where(along_v[:, None], np.where(u < 60, 39.5, 79.5), np.where(v < 60, 29.5, 89.5))
+    tol = 0.15 if detector == "lsd" else 0.55  # Hough's vertical segment may slant a pixel
+    assert np.abs(side - truth).mean() <= tol, (detector, scale, side)
+    assert segs.pixels.dtype == np.float32 and segs.points.dtype == np.float64
+    if detector == "hough":  # Canny's edge pixels, half a pixel on: half-integers
+        assert np.array_equal(segs.pixels - 0.5, np.rint(segs.pixels - 0.5))
+    mids = segs.midpoints
+    key = np.floor(mids[:, 1]) * 1e4 + mids[:, 0]
+    assert np.all(np.diff(key) >= 0)  # raster order: rows, then columns
+
+
+def test_edge_segment_lengths_filter_and_cap_keep_the_longest() -> None:
+    from untwine.vision.topology import SegmentConfig, detect_edge_segments
+
+    def lengths(cfg: SegmentConfig) -> np.ndarray:
+        segs = detect_edge_segments(_box(), cfg)
+        return np.linalg.norm(segs.points[:, 1, :2] - segs.points[:, 0, :2], axis=1)
+
+    all_sides = lengths(SegmentConfig())
+    assert len(all_sides) == 4 and np.sum(all_sides > 0.025) == 2
+    long_sides = lengths(SegmentConfig(min_length=0.025))
+    assert len(long_sides) == 2 and np.all(long_sides > 0.025)
+    capped = lengths(SegmentConfig(max_segments=2))
+    assert len(capped) == 2 and np.all(capped > 0.025)
+    assert len(lengths(SegmentConfig(max_segments=1))) == 1
+    assert len(lengths(SegmentConfig(min_length=0.05))) == 0
+
+
+def test_edge_segments_use_the_configured_hole_filling_and_reach() -> None:
+    from untwine.vision.topology import SegmentConfig, detect_edge_segments
+
+    h = _box().data.copy()
+    h[50:62, 50:62] = np.nan  # a 6 mm hole inside the box
+    assert len(detect_edge_segments(_frame(h), SegmentConfig(fill_holes=0.008))) == 4
+    assert len(detect_edge_segments(_frame(h), SegmentConfig(fill_holes=0.0))) > 4
+    # a 2 mm wide, 5 mm high step around the box: LSD sees one edge in the middle of it;
+    # 1 px across reaches only the step, 1.5 mm (3 px) the top
+    s = np.zeros((120, 120), np.float32)
+    s[26:94, 36:84] = 0.005
+    s[30:90, 40:80] = 0.02
+    for reach, top in ((0.0, 0.005), (0.0015, 0.02)):
+        segs = detect_edge_segments(_frame(s), SegmentConfig(sample_reach=reach, min_length=0.02))
+        assert len(segs) == 4
+        np.testing.assert_allclose(segs.points[..., 2].max(axis=1), top)
+
+
+def test_edge_segments_of_thin_images() -> None:
+    from untwine.vision.topology import SegmentConfig, detect_edge_segments
+
+    cfg = SegmentConfig(min_length=0.0)
+    for shape, found in (((4, 60), True), ((60, 4), True), ((3, 60), False), ((60, 3), False)):
+        h = np.zeros(shape, np.float32)
+        if shape[0] > shape[1]:  # a step along the long side
+            h[:, : shape[1] // 2] = 0.02
+        else:
+            h[: shape[0] // 2] = 0.02
+        assert (len(detect_edge_segments(_frame(h), cfg)) > 0) == found, shape
+
+
+def test_detector_falls_back_to_hough_where_opencv_lacks_lsd(monkeypatch) -> None:
+    import untwine.vision.topology as topo
+
+    def missing(*args, **kwargs):
+        raise AttributeError("createLineSegmentDetector")
+
+    monkeypatch.setattr(topo, "_LSD_CACHE", {})
+    monkeypatch.setattr(topo.cv2, "createLineSegmentDetector", missing)
+    segs = topo.detect_edge_segments(_box())
+    assert len(segs) >= 4 and np.array_equal(segs.pixels - 0.5, np.rint(segs.pixels - 0.5))
+
+
+def test_as_height_map_names_what_it_got() -> None:
+    from untwine.vision.topology import as_height_map
+
+    with pytest.raises(UntwineError, match="^expected a DepthFrame height map, got ndarray$"):
+        as_height_map(np.zeros((4, 4)))  # type: ignore[arg-type]
+
+
+def test_writhe_density_counts_only_pairs_above_zero_and_strictly_above_the_mean() -> None:
+    from untwine.vision.topology import ZERO_GLI, centre_pair, writhe_density
+
+    assert writhe_density(np.zeros((3, 3))) == (0.0, 0.0)
+    even = np.full((4, 4), 0.25)
+    np.fill_diagonal(even, 0.0)
+    assert writhe_density(even)[1] == 0.0  # none is above the mean of equal values
+    at_zero = np.zeros((3, 3))
+    at_zero[0, 1] = at_zero[1, 0] = ZERO_GLI
+    assert writhe_density(at_zero)[1] == 0.0
+    assert centre_pair(at_zero) is None
+    at_zero[0, 2] = at_zero[2, 0] = 0.1  # one pair above zero: never above its own mean
+    assert writhe_density(at_zero)[1] == 0.0
+    assert centre_pair(at_zero) == (0, 2)
+
+
+@pytest.mark.parametrize(
+    ("pair", "value"), [((0, 3), 0.2), ((2, 3), 1.0), ((0, 1), 0.05), ((1, 3), 0.5)]
+)
+def test_centre_pair_of_a_single_pair_is_that_pair(pair: tuple[int, int], value: float) -> None:
+    from untwine.vision.topology import centre_pair
+
+    t = np.zeros((4, 4))
+    t[pair] = t[pair[::-1]] = value
+    assert centre_pair(t) == pair
+
+
+def test_centre_mask_covers_both_segments_with_the_given_thickness() -> None:
+    from untwine.vision.topology import EdgeSegments, centre_mask
+
+    px = np.array([[[10, 50], [40, 50]], [[60, 50], [90, 50]], [[10, 10], [10, 30]]], np.float32)
+    segs = EdgeSegments(px, np.zeros((3, 2, 3)))
+    rows = {}
+    for thickness in (1, 3, 5):
+        m = centre_mask(segs, (0, 1), (100, 100), thickness)
+        assert m.dtype == bool
+        rows[thickness] = np.count_nonzero(m[:, 25])
+        assert np.count_nonzero(m[:, 75]) == rows[thickness]
+        assert m[50, 50]  # the gap between the two segments is covered (convex hull)
+        assert not m[:, :5].any() and not m[20].any()  # the third segment is not in the pair
+    assert rows[1] == 1 < rows[3] < rows[5]
+    assert np.count_nonzero(centre_mask(segs, (0, 1), (100, 100))[:, 25]) == rows[3]  # default
+    assert not centre_mask(segs, None, (100, 100)).any()
+    assert not centre_mask(EdgeSegments.empty(), (0, 1), (100, 100)).any()
+
+
+def test_topology_coordinates_use_the_config_and_a_2_mm_mask(monkeypatch) -> None:
+    import untwine.vision.topology as topo
+
+    h = np.zeros((200, 200), np.float32)
+    h[90:110, 20:180] = 0.01
+    h[20:180, 90:110] = 0.02
+    assert topo.topology_coordinates(_frame(h), topo.SegmentConfig(max_segments=3)).n_segments == 3
+    seen = []
+    real = topo.centre_mask
+
+    def spy(segments, pair, shape, thickness=3):
+        seen.append(thickness)
+        return real(segments, pair, shape, thickness)
+
+    monkeypatch.setattr(topo, "centre_mask", spy)
+    topo.topology_coordinates(_frame(h, ps=5e-4))
+    topo.topology_coordinates(_frame(h, ps=2.5e-4))
+    topo.topology_coordinates(_frame(h, ps=4e-3))
+    assert seen == [4, 8, 1]
+
+
+def test_edge_segments_come_in_raster_order_of_their_midpoints(monkeypatch) -> None:
+    import untwine.vision.topology as topo
+
+    # midpoints (u, v): rows by floor(v) first, then columns; v's fraction never decides
+    lines = np.array(
+        [
+            [40, 20.9, 60, 20.9],  # (50, 20.9)
+            [10, 20.1, 30, 20.1],  # (20, 20.1)
+            [10, 5.0, 30, 5.0],  # (20, 5)
+            [70, 20.0, 90, 20.0],  # (80, 20)
+            [10, 40.0, 10, 60.0],  # (10, 50)
+        ],
+        np.float32,
+    )
+    monkeypatch.setattr(topo, "_detect_lines", lambda grey, cfg, ps: lines)
+    segs = topo.detect_edge_segments(_frame(np.full((80, 100), 0.01)))
+    np.testing.assert_allclose(
+        segs.midpoints, [[20, 5], [20, 20.1], [50, 20.9], [80, 20], [10, 50]]
+    )
+
+
+def test_the_hough_detector_is_the_one_that_runs_when_asked(monkeypatch) -> None:
+    import untwine.vision.topology as topo
+
+    calls = []
+    real = topo._hough_segments
+    monkeypatch.setattr(topo, "_hough_segments", lambda *a: calls.append(1) or real(*a))
+    topo.detect_edge_segments(_box(), topo.SegmentConfig(detector="lsd"))
+    assert calls == []
+    topo.detect_edge_segments(_box(), topo.SegmentConfig(detector="hough"))
+    assert calls == [1]

@@ -314,7 +314,11 @@ def _lsd(scale: float) -> object | None:
 
 
 def _hough_segments(grey: np.ndarray, min_length_px: float) -> np.ndarray | None:
-    """Fallback detector: Canny edges + probabilistic Hough, (n, 4) x0, y0, x1, y1."""
+    """Fallback detector: Canny edges + probabilistic Hough, (n, 4) u0, v0, u1, v1.
+
+    In pixel-index coordinates (pixel centres at integers): Canny marks the
+    pixel on the low-index side of a step, so the edge lies half a pixel on.
+    """
     edges = cv2.Canny(cv2.GaussianBlur(grey, (5, 5), 1.0), 20, 60)
     lines = cv2.HoughLinesP(
         edges,
@@ -326,15 +330,26 @@ def _hough_segments(grey: np.ndarray, min_length_px: float) -> np.ndarray | None
     )
     if lines is None:
         return None
-    # Hough reports pixel indices; shift to LSD's continuous convention
     return np.asarray(lines, dtype=np.float32).reshape(-1, 4) + np.float32(0.5)
 
 
 def _detect_lines(grey: np.ndarray, cfg: SegmentConfig, pixel_size: float) -> np.ndarray | None:
-    det = None if cfg.detector == "hough" else _lsd(float(cfg.lsd_scale))
+    """Line segments (n, 4) u0, v0, u1, v1 in pixel-index coordinates (centres at integers).
+
+    OpenCV's LSD at scale 1 reports index coordinates; at scale ``s`` it works
+    on a down-sampled image whose pixel ``i`` is centred on ``(i + 0.5) / s - 0.5``
+    of the original and maps back by ``/ s``, which puts every line
+    ``0.5 / s - 0.5`` pixels short (measured on a 30 x 20 mm box: 0.36 px at
+    0.6, 0.5 px at 0.5); that offset is added back.
+    """
+    scale = float(cfg.lsd_scale)
+    det = None if cfg.detector == "hough" else _lsd(scale)
     try:
         if det is not None:
-            return det.detect(grey)[0]  # type: ignore[attr-defined]
+            lines = det.detect(grey)[0]  # type: ignore[attr-defined]
+            if lines is None:
+                return None
+            return np.asarray(lines, np.float32).reshape(-1, 4) + np.float32(0.5 / scale - 0.5)
         return _hough_segments(grey, cfg.min_length / pixel_size)
     except cv2.error:
         return None
@@ -399,8 +414,6 @@ def detect_edge_segments(hmap: DepthFrame, config: SegmentConfig | None = None) 
         return EdgeSegments.empty()
     px = np.asarray(lines, dtype=np.float32).reshape(-1, 2, 2)
     px = px[np.all(np.isfinite(px.reshape(-1, 4)), axis=1)]
-    # LSD reports continuous coordinates (pixel centre at +0.5): move to pixel indices
-    px = px - np.float32(0.5)
     lengths = np.linalg.norm(px[:, 1] - px[:, 0], axis=1) * ps
     keep = lengths >= max(cfg.min_length, 1e-12)
     px, lengths = px[keep], lengths[keep]
