@@ -49,9 +49,9 @@ def isolated(names: list[str], seeds: int) -> list[dict]:
     policy = make_policy("fge")
     rows = []
     for name in names:
-        ok, ratios, walls, invalid = 0, [], [], 0
+        ok, ratios, walls, cpus, invalid = 0, [], [], [], 0
         for seed in range(seeds):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             try:
                 cell.reset(f"{name}:1", seed=seed)
                 action = policy.act(cell.observation("main"))
@@ -68,6 +68,7 @@ def isolated(names: list[str], seeds: int) -> list[dict]:
             if fz > 0.5 * weight:
                 ratios.append(fz / weight)
             walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
         err = np.abs(np.array(ratios) - 1.0) if ratios else np.array([np.nan])
         rows.append(
             {
@@ -80,6 +81,7 @@ def isolated(names: list[str], seeds: int) -> list[dict]:
                 "fz_err_max": float(err.max()),
                 "within_3pct": int((err <= 0.03).sum()) if ratios else 0,
                 "wall_s_per_seed": float(np.mean(walls)) if walls else float("nan"),
+                "cpu_s_per_seed": float(np.mean(cpus)) if cpus else float("nan"),
             }
         )
         r = rows[-1]
@@ -87,13 +89,14 @@ def isolated(names: list[str], seeds: int) -> list[dict]:
             f"{name:12s} picked {r['picked']:2d}/{seeds}  lifted {r['lifted']:2d}  "
             f"F_z/weight-1: median {r['fz_err_median'] * 100:.2f}% max "
             f"{r['fz_err_max'] * 100:.2f}% ({r['within_3pct']} within 3%)  "
-            f"{r['wall_s_per_seed']:.1f} s/seed, {invalid} physics failures",
+            f"{r['cpu_s_per_seed']:.1f} CPU s ({r['wall_s_per_seed']:.1f} s wall) per seed, "
+            f"{invalid} physics failures",
             flush=True,
         )
     return rows
 
 
-def piles(n: int, save_dir: Path | None) -> list[dict]:
+def piles(n: int, save_dir: Path | None, lift: bool = True, first: int = 0) -> list[dict]:
     from untwine.oracle.tangle import pile_summary
     from untwine.policies.registry import make_policy
     from untwine.sim.cell import SimCell
@@ -101,20 +104,39 @@ def piles(n: int, save_dir: Path | None) -> list[dict]:
     cell = SimCell()
     policy = make_policy("fge")
     rows = []
-    for seed in range(n):
+    for seed in range(first, first + n):
         count = int(np.random.default_rng(1000 + seed).integers(10, 16))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         cell.reset(f"harness_74:{count}", seed=seed)
-        gen_s = time.perf_counter() - t0
+        gen_s, gen_cpu = time.perf_counter() - t0, time.process_time() - c0
         if save_dir is not None:
             save_dir.mkdir(parents=True, exist_ok=True)
             np.save(save_dir / f"pile_{seed:03d}_harness_74x{count}.npy", cell.get_state())
         tangle = pile_summary(cell.cable_skeletons())
         in_main = sum(loc == "main" for loc in cell.part_locations())
+        if not lift:
+            rows.append(
+                {
+                    "seed": seed,
+                    "harnesses": count,
+                    "in_main": in_main,
+                    "gen_s": gen_s,
+                    "gen_cpu_s": gen_cpu,
+                    "crossing_pairs": tangle["crossing_pairs"],
+                    "interlocked_pairs": tangle["interlocked_pairs"],
+                }
+            )
+            print(
+                f"pile {seed:3d}: {count} harnesses ({in_main} in the bin), generated in "
+                f"{gen_cpu:.0f} CPU s ({gen_s:.0f} s wall); {tangle['crossing_pairs']} crossing "
+                f"pairs, {tangle['interlocked_pairs']} interlocked",
+                flush=True,
+            )
+            continue
         action = policy.act(cell.observation("main"))
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         out = cell.execute(action) if action is not None else None
-        lift_s = time.perf_counter() - t1
+        lift_s, lift_cpu = time.perf_counter() - t1, time.process_time() - c1
         weight = cell.shapes[0].mass * G
         moved = out.moved if out is not None else []
         fz = float(out.info.get("fz_lifted", float("nan"))) if out is not None else float("nan")
@@ -124,7 +146,10 @@ def piles(n: int, save_dir: Path | None) -> list[dict]:
             "harnesses": count,
             "in_main": in_main,
             "gen_s": gen_s,
+            "gen_cpu_s": gen_cpu,
             "lift_s": lift_s,
+            "lift_cpu_s": lift_cpu,
+            "held": bool(out is not None and out.info.get("fz_lifted", 0.0) > 0.5 * weight),
             "moved": moved,
             "transported": out.transported if out is not None else [],
             "fz_weights": fz / weight,
@@ -135,13 +160,19 @@ def piles(n: int, save_dir: Path | None) -> list[dict]:
         rows.append(row)
         print(
             f"pile {seed:3d}: {count} harnesses ({in_main} in the bin), generated in "
-            f"{gen_s:.0f} s; {tangle['crossing_pairs']} crossing pairs, "
+            f"{gen_cpu:.0f} CPU s ({gen_s:.0f} s wall); {tangle['crossing_pairs']} crossing pairs, "
             f"{tangle['interlocked_pairs']} interlocked; a_dl moved {len(moved)}, "
             f"transported {len(row['transported'])}, F_z {row['fz_weights']:.2f} weights "
-            f"-> {'another came along' if carried else 'alone'} ({lift_s:.0f} s)",
+            f"-> {'another came along' if carried else 'alone'} "
+            f"({lift_cpu:.0f} CPU s, {lift_s:.0f} s wall)",
             flush=True,
         )
+    if not lift:
+        return rows
     k = sum(r["another_came_along"] for r in rows)
+    print(
+        f"the top grasp held a harness (F_z > half a weight) in {sum(r['held'] for r in rows)}/{n}"
+    )
     clean = sum(len(r["transported"]) == 1 and not r["another_came_along"] for r in rows)
     print(
         f"a_dl on {n} piles: another harness came along in {k}/{n}; exactly one harness "
@@ -238,6 +269,8 @@ def main(argv: list[str] | None = None) -> int:
     b = sub.add_parser("piles")
     b.add_argument("--piles", type=int, default=10)
     b.add_argument("--save-dir", type=Path, default=None)
+    b.add_argument("--first", type=int, default=0, help="first seed")
+    b.add_argument("--no-lift", action="store_true", help="generate and measure piles only")
     c = sub.add_parser("actions")
     c.add_argument("--piles-dir", type=Path, required=True)
     c.add_argument("--limit", type=int, default=None)
@@ -246,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.what == "isolated":
         rows = isolated([s for s in args.harnesses.split(",") if s], args.seeds)
     elif args.what == "piles":
-        rows = piles(args.piles, args.save_dir)
+        rows = piles(args.piles, args.save_dir, lift=not args.no_lift, first=args.first)
     else:
         rows = actions(args.piles_dir, args.limit)
     if args.json is not None:

@@ -250,3 +250,52 @@ def test_pair_tangles_tell_stacked_from_interlocked() -> None:
     assert pair_tangles([(0, a), (0, d)]) == []
     s = pile_summary([(0, a), (1, b), (2, d), (2, c)])
     assert s["interlocked_pairs"] == 1 and s["crossing_pairs"] >= 2
+
+
+# ------------------------------------------------------------- speed and long harnesses
+def test_piles_are_generated_with_their_own_physics_then_the_cells() -> None:
+    """Pile generation runs at ``pile_timestep`` with the ``pile_cone``; afterwards the cell
+    steps with its own timestep and cone again."""
+    cell = SimCell()
+    cell.reset_empty(["harness_45:1"])
+    m, ph = cell.model, cell.cfg.physics
+    assert ph.pile_timestep is not None and ph.pile_timestep != ph.timestep
+    seen = []
+    with scene.pile_physics(cell):
+        seen.append((m.opt.timestep, int(m.opt.cone)))
+    assert seen == [(ph.pile_timestep, int(mujoco.mjtCone.mjCONE_PYRAMIDAL))]
+    assert m.opt.timestep == ph.timestep
+    assert int(m.opt.cone) == int(mujoco.mjtCone.mjCONE_ELLIPTIC)
+    cell.reset("harness_45:1", seed=1)
+    assert m.opt.timestep == ph.timestep and cell.part_locations() == ["main"]
+
+
+def test_reach_and_lift_height_let_the_longest_harness_hang_free() -> None:
+    from untwine.sim.primitives.grasp import lift_height
+
+    h = get_harness("harness_120")
+    # the longest path between two ends: the last branch's end to the trunk's start
+    longest = max(b.at + b.length for b in h.branches)
+    assert h.reach > max(h.trunk, longest)
+    assert h.reach < h.total_length
+    cell = SimCell()
+    cell.reset_empty(["harness_45:1", "harness_120:1"])
+    rim = cell.cfg.bin("main").inner[2]
+    z = lift_height(cell, rim)
+    assert z >= rim + h.reach + cell.cfg.gripper.hang_clearance - 1e-9
+    assert z <= cell.cfg.gripper.workspace[2][1]
+
+
+def test_hooked_pair_is_interlocked_through_the_junction() -> None:
+    """The constructed hook: the second harness passes under the first's trunk and over
+    its branch next to the junction (top view: interlocked), both lie in the bin."""
+    from untwine.oracle.tangle import pair_tangles
+
+    cell = SimCell()
+    cell.reset_empty(["harness_74:2"])
+    info = scene.hook_pair(cell)
+    jv = get_harness("harness_74").junctions()[0]
+    assert jv < info["trunk_crossing"][0] <= jv + 7
+    assert cell.part_locations() == ["main", "main"]
+    (t,) = pair_tangles(cell.cable_skeletons())
+    assert t.crossings == 2 and t.interlocked

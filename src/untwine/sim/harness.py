@@ -187,6 +187,17 @@ class HarnessSpec:
             + len(self.branches) * JUNCTION_MASS
         )
 
+    @property
+    def reach(self) -> float:
+        """Longest path along the cables between two free ends, connectors included (m):
+        how far below the grasp the harness can hang, wherever it is held."""
+        ends = [(0.0, 0.0), (self.trunk, 0.0)] + [(b.at, b.length) for b in self.branches]
+        longest = max(
+            abs(a1 - a2) + l1 + l2 for k, (a1, l1) in enumerate(ends) for a2, l2 in ends[k + 1 :]
+        )
+        plug = max(2.0 * c[0] for c in self.connectors)
+        return float(longest + 2.0 * plug + 2.0 * self.radius)
+
     # what the cell asks of every part model (rigid parts answer the same)
     closed = False
 

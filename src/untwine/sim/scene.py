@@ -7,8 +7,9 @@ draw from the cell's seeded generator, so a seed fixes the scene.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import TYPE_CHECKING
 
 import mujoco
@@ -16,6 +17,7 @@ import numpy as np
 
 from untwine.errors import UntwineError
 from untwine.sim.harness_model import pose_harness
+from untwine.sim.world import CONES
 
 if TYPE_CHECKING:
     from untwine.sim.cell import SimCell
@@ -216,6 +218,24 @@ def _harness_spot(
     return float(x), float(y), z
 
 
+@contextlib.contextmanager
+def pile_physics(cell: SimCell) -> Iterator[None]:
+    """The physics a harness pile is generated with (``PhysicsSpec.pile_timestep`` and
+    ``pile_cone``), then the cell's own again."""
+    m = cell.model
+    assert m is not None
+    ph = cell.cfg.physics
+    dt, cone = float(m.opt.timestep), int(m.opt.cone)
+    if ph.pile_timestep is not None:
+        m.opt.timestep = ph.pile_timestep
+    if ph.pile_cone is not None:
+        m.opt.cone = CONES[ph.pile_cone]
+    try:
+        yield
+    finally:
+        m.opt.timestep, m.opt.cone = dt, cone
+
+
 def drop_harnesses(
     cell: SimCell, rng: np.random.Generator, tumble_time: float = TUMBLE_TIME
 ) -> None:
@@ -240,6 +260,103 @@ def drop_harnesses(
         else:
             raise UntwineError(f"could not place harness {i} without collisions")
         level = z + 0.02
-    cell.settle(1.5)
-    if tumble_time > 0:
-        tumble(cell, tumble_time)
+    with pile_physics(cell):
+        cell.settle(1.5)
+        if tumble_time > 0:
+            tumble(cell, tumble_time)
+
+
+# ------------------------------------------------------------ a constructed tangle
+
+
+def _crossings_2d(a: np.ndarray, b: np.ndarray) -> list[tuple[int, int]]:
+    """(edge of a, edge of b) of every top-view crossing of polylines ``a`` and ``b``."""
+    p, r = a[:-1, None, :2], (a[1:] - a[:-1])[:, None, :2]
+    q, s = b[None, :-1, :2], (b[1:] - b[:-1])[None, :, :2]
+    den = r[..., 0] * s[..., 1] - r[..., 1] * s[..., 0]
+    qp = q - p
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (qp[..., 0] * s[..., 1] - qp[..., 1] * s[..., 0]) / den
+        u = (qp[..., 0] * r[..., 1] - qp[..., 1] * r[..., 0]) / den
+    hit = (np.abs(den) > 1e-12) & (t >= 0) & (t < 1) & (u >= 0) & (u < 1)
+    return [(int(i), int(j)) for i, j in zip(*np.nonzero(hit), strict=True)]
+
+
+def hook_pair(cell: SimCell, lift: float = 0.012) -> dict:
+    """Harnesses 0 and 1 on the main bin's floor with 1's trunk threaded through 0's first
+    branch junction: under 0's trunk just past the junction and over 0's branch, so that
+    when 0 is lifted by its trunk its branch carries 1 up into the crotch (a hook).
+
+    The two crossings are made by raising the upper cable ``lift`` m over a few vertices;
+    the pair then settles. Returns the crossing vertices and where to grasp 0 (its trunk
+    vertex farthest along the trunk from the junction)."""
+    m, d, idx = cell.model, cell.data, cell.idx
+    assert m is not None and d is not None and idx is not None
+    if len(idx.harnesses) < 2 or not idx.harnesses[0].spec.branches:
+        raise UntwineError("hook_pair needs two harnesses, the first with a branch")
+    for i in range(cell.n_parts):
+        park_far(cell, i)
+    a, b = idx.harnesses[0], idx.harnesses[1]
+    z0 = 0.011  # the cables' centres: connectors (about 1 cm half-height) clear the floor
+    bin_ = cell.cfg.bin("main")
+    # 0 in the bin's -y half, turned so that its first junction is at the bin's centre
+    jv = a.spec.junctions()[0]
+    jvec = a.rest_vert[jv] - a.centre
+    yaw0 = math.pi / 2 - math.atan2(jvec[1], jvec[0])
+    c0, s0 = math.cos(yaw0), math.sin(yaw0)
+    centre0 = np.array([bin_.center[0], bin_.center[1], z0]) - np.array(
+        [c0 * jvec[0] - s0 * jvec[1], s0 * jvec[0] + c0 * jvec[1], 0.0]
+    )
+    set_part_pose(cell, 0, tuple(centre0), (math.cos(yaw0 / 2), 0.0, 0.0, math.sin(yaw0 / 2)))
+    mujoco.mj_kinematics(m, d)
+    a_cables = [d.xpos[c].copy() for c in a.cable_bodies]
+    rest_b = [d.xpos[c] - d.xpos[c].mean(axis=0) for c in b.cable_bodies]
+    half = 0.5 * np.array(bin_.inner[:2]) - 0.01
+    best: tuple | None = None
+    rng = np.random.default_rng(0)
+    for _ in range(20000):  # a pose of 1 crossing 0's trunk and branch near the junction
+        yaw = rng.uniform(-math.pi, math.pi)
+        c, s = math.cos(yaw), math.sin(yaw)
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        off = a_cables[0][jv] + np.append(rng.uniform(-0.2, 0.2, 2), 0.0)
+        bc = [p @ R.T + off for p in rest_b]
+        pts = np.vstack(bc)
+        if np.any(np.abs(pts[:, :2] - bin_.center) > half):
+            continue
+        xs = [
+            (ka, kb, e)
+            for ka, ca in enumerate(a_cables)
+            for kb, cb in enumerate(bc)
+            for e in _crossings_2d(ca, cb)
+        ]
+        if len(xs) != 2 or {x[0] for x in xs} != {0, 1} or xs[0][1] != xs[1][1]:
+            continue
+        trunk = next(x for x in xs if x[0] == 0)
+        branch = next(x for x in xs if x[0] == 1)
+        if not (jv + 3 <= trunk[2][0] <= jv + 7 and 2 <= branch[2][0] <= 5):
+            continue
+        score = trunk[2][0] + branch[2][0]
+        if best is None or score < best[0]:
+            best = (score, yaw, off, trunk, branch)
+    if best is None:
+        raise UntwineError("no pose threads the second harness through the first's junction")
+    _, yaw, off, trunk, branch = best
+    cable_b = trunk[1]
+    q = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+    set_part_pose(cell, 1, tuple(off), q)
+    # raise the upper cable at each crossing: 0's trunk over 1, 1 over 0's branch
+    bump = np.array([0.5, 1.0, 1.0, 0.5]) * lift
+    for hi, cable, edge in ((a, 0, trunk[2][0]), (b, cable_b, branch[2][1])):
+        first = int(sum(len(c) for c in hi.cable_bodies[:cable]))
+        n = len(hi.cable_bodies[cable])
+        for k, dz in zip(range(edge - 1, edge + 3), bump, strict=True):
+            if 0 <= k < n:
+                d.qpos[hi.vert_qpos[first + k] + 2] += dz
+    mujoco.mj_forward(m, d)
+    cell.settle(1.0)
+    # grasp 0's trunk as far from the junction as the walls allow (4 cm clear of them)
+    trunk0 = d.xpos[a.cable_bodies[0]]
+    inside = np.all(np.abs(trunk0[:, :2] - bin_.center) < 0.5 * np.array(bin_.inner[:2]) - 0.04, 1)
+    order = np.argsort(-np.abs(np.arange(len(trunk0)) - jv), kind="stable")
+    far = int(next(k for k in order if inside[k] and 3 <= k < len(trunk0) - 3))
+    return {"trunk_crossing": trunk[2], "branch_crossing": branch[2], "grasp_vertex": far}

@@ -123,6 +123,9 @@ class GripperSpec:
     """m the fingertips go below a pick's ``z`` (never below the floor). The harness cell
     goes one cable radius deeper: with the tips at the height FGE gives (about a cable's
     centre) the pads held the rod by its lower edge and squeezed it out downwards."""
+    hang_clearance: float | None = None
+    """With harnesses in the cell, a pick lifts at least this far above the rim plus the
+    longest harness's ``reach`` (None: ``lift_clearance`` only); see ``grasp.lift_height``."""
     lift_hold: float = 0.0
     """s to hold still at the top of a pick's lift before carrying (0: carry at once); the
     mean wrist F_z over its second half is reported as ``Outcome.info["fz_lifted"]``."""
@@ -160,6 +163,17 @@ class PhysicsSpec:
     ls_iterations: int = 12
     sleep_tolerance: float = 0.01
     max_speed: float = 20.0  # m/s; faster means the physics blew up
+    cone: str = "elliptic"
+    """Friction cone of the cell's physics ("elliptic" or "pyramidal")."""
+    # Harness piles are generated (dropped, tumbled, settled) with their own step and cone:
+    # the constraint solver is ~90 % of a step and a pyramidal cone costs half an elliptic
+    # one; 4 ms steps halve the steps again (tumble of 15 harness_74: 19.5 -> 5.5 CPU s per
+    # simulated s). None keeps the cell's own.
+    pile_timestep: float | None = 0.004
+    pile_cone: str | None = "pyramidal"
+
+
+CONES = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
 
 
 HARNESS_BIN = (0.40, 0.56, 0.20)
@@ -201,17 +215,21 @@ class CellConfig:
                 workspace=(
                     (-0.5 * HARNESS_BIN[0], 0.5 * HARNESS_BIN[0]),
                     (-reach, reach),
-                    (0.0, 0.85),
+                    (0.0, 1.6),
                 ),
                 home=(0.0, 0.0, 0.55),
-                # 0.8 m: a 74 cm harness held near its middle hangs clear of the bins
+                # 0.8 m: a 74 cm harness held near its middle hangs clear of the bins; held
+                # anywhere, any harness hangs free 3 cm above the rims (harness_120: 1.5 m;
+                # at 0.8 m its ends stayed on the floor and it ended draped over the rims)
                 lift_clearance=0.60,
+                hang_clearance=0.03,
+                vspeed=0.5,
                 lift_hold=0.6,
                 hold_noslip_iterations=0,  # MuJoCo 4.0.1: no noslip with flexes
                 # 20 N pressed the 1.6 g rod vertices 3 mm into the pads; 10 N: 1.7 mm
                 grip_force=10.0,
                 hold_impratio=10.0,
-                extra_depth=0.008,
+                extra_depth=0.016,
                 release_clearance=0.0,
             ),
             settle_time=6.0,
@@ -299,7 +317,7 @@ def build_spec(cfg: CellConfig, shapes: list[PartModel]) -> mujoco.MjSpec:
     opt.solver = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}[
         ph.solver
     ]
-    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    opt.cone = CONES[ph.cone]
     opt.impratio = ph.impratio
     opt.noslip_iterations = ph.noslip_iterations
     opt.iterations = ph.iterations

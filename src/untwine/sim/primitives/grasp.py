@@ -12,6 +12,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from untwine.cell import Action
+from untwine.sim.harness import HarnessSpec
 from untwine.sim.primitives.motion import (
     Trace,
     Waypoint,
@@ -70,6 +71,18 @@ def jaw_grasp(
     return info
 
 
+def lift_height(cell: SimCell, rim: float) -> float:
+    """Where a pick lifts to: ``lift_clearance`` above the rim, and with harnesses high
+    enough that the longest one hangs free above the rims however it is held
+    (``HarnessSpec.reach`` plus ``hang_clearance``); the workspace caps it."""
+    gr = cell.cfg.gripper
+    z = rim + gr.lift_clearance
+    reach = [s.reach for s in cell.shapes if isinstance(s, HarnessSpec)]
+    if reach and gr.hang_clearance is not None:
+        z = max(z, rim + max(reach) + gr.hang_clearance)
+    return min(z, gr.workspace[2][1])
+
+
 def _grip_and_carry(
     cell: SimCell,
     trace: Trace,
@@ -113,7 +126,7 @@ def _grip_and_carry(
     if after_grasp is not None:
         info.update(after_grasp(cell, trace))
         x, y, z_grasp, yaw = (float(v) for v in targets(cell)[:4])
-    z_lift = rim + gr.lift_clearance
+    z_lift = lift_height(cell, rim)
     run_segment(
         cell, trace, Waypoint(x, y, z_lift, yaw, squeeze, abs(z_lift - z_grasp) / gr.vspeed)
     )
