@@ -354,9 +354,9 @@ def hook_pair(cell: SimCell, lift: float = 0.012) -> dict:
                 d.qpos[hi.vert_qpos[first + k] + 2] += dz
     mujoco.mj_forward(m, d)
     cell.settle(1.0)
-    # grasp 0's trunk as far from the junction as the walls allow (4 cm clear of them)
+    # grasp 0's trunk as far from the junction as the walls allow (8 cm clear of them)
     trunk0 = d.xpos[a.cable_bodies[0]]
-    inside = np.all(np.abs(trunk0[:, :2] - bin_.center) < 0.5 * np.array(bin_.inner[:2]) - 0.04, 1)
+    inside = np.all(np.abs(trunk0[:, :2] - bin_.center) < 0.5 * np.array(bin_.inner[:2]) - 0.08, 1)
     order = np.argsort(-np.abs(np.arange(len(trunk0)) - jv), kind="stable")
     far = int(next(k for k in order if inside[k] and 3 <= k < len(trunk0) - 3))
     return {"trunk_crossing": trunk[2], "branch_crossing": branch[2], "grasp_vertex": far}

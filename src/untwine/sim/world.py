@@ -123,6 +123,8 @@ class GripperSpec:
     """m the fingertips go below a pick's ``z`` (never below the floor). The harness cell
     goes one cable radius deeper: with the tips at the height FGE gives (about a cable's
     centre) the pads held the rod by its lower edge and squeezed it out downwards."""
+    carry_hold: float = 0.0
+    """s to hold still over the destination bin before lowering (0: lower at once)."""
     hang_clearance: float | None = None
     """With harnesses in the cell, a pick lifts at least this far above the rim plus the
     longest harness's ``reach`` (None: ``lift_clearance`` only); see ``grasp.lift_height``."""
@@ -224,13 +226,16 @@ class CellConfig:
                 lift_clearance=0.60,
                 hang_clearance=0.03,
                 vspeed=0.5,
-                lift_hold=0.6,
+                # 1.2 s: a 1.2 m harness still swings after 0.6 s (F_z 7 % off)
+                lift_hold=1.2,
                 hold_noslip_iterations=0,  # MuJoCo 4.0.1: no noslip with flexes
                 # 20 N pressed the 1.6 g rod vertices 3 mm into the pads; 10 N: 1.7 mm
                 grip_force=10.0,
                 hold_impratio=10.0,
                 extra_depth=0.016,
-                release_clearance=0.0,
+                # open 8 cm above the goal floor, inside it: opened at the rim, 1.2 m
+                # harnesses ended across it (harness_120 5/10 -> 6/10 with lift_hold 1.2)
+                release_clearance=-0.12,
             ),
             settle_time=6.0,
         )

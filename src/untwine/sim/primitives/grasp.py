@@ -143,6 +143,8 @@ def _grip_and_carry(
         trace,
         Waypoint(dest.center[0], dest.center[1], z_lift, yaw, squeeze, carry / gr.speed + 0.05),
     )
+    if gr.carry_hold > 0:  # let a long hanging load stop swinging before it goes down
+        hold(cell, trace, gr.carry_hold)
     z_open = z_lift
     if gr.release_clearance is not None:
         z_open = min(z_lift, dest.inner[2] + gr.release_clearance)
