@@ -298,4 +298,4 @@ def test_hooked_pair_is_interlocked_through_the_junction() -> None:
     assert jv < info["trunk_crossing"][0] <= jv + 7
     assert cell.part_locations() == ["main", "main"]
     (t,) = pair_tangles(cell.cable_skeletons())
-    assert t.crossings == 2 and t.interlocked
+    assert t.crossings >= 2 and t.interlocked

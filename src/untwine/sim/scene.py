@@ -307,20 +307,32 @@ def hook_pair(cell: SimCell, lift: float = 0.012) -> dict:
     centre0 = np.array([bin_.center[0], bin_.center[1], z0]) - np.array(
         [c0 * jvec[0] - s0 * jvec[1], s0 * jvec[0] + c0 * jvec[1], 0.0]
     )
-    set_part_pose(cell, 0, tuple(centre0), (math.cos(yaw0 / 2), 0.0, 0.0, math.sin(yaw0 / 2)))
+    q0 = (math.cos(yaw0 / 2), 0.0, 0.0, math.sin(yaw0 / 2))
+    set_part_pose(cell, 0, tuple(centre0), q0)
+    mujoco.mj_kinematics(m, d)
+    # then into the bin: connectors 3 cm inside the walls (one left over a wall fell into
+    # the gap between the bins and jammed there, anchoring the pair with ~10 N)
+    pts = np.vstack([d.xpos[np.concatenate(a.cable_bodies)], d.xpos[a.rigid_bodies]])
+    lo = np.array(bin_.center) - 0.5 * np.array(bin_.inner[:2]) + 0.03
+    hi = np.array(bin_.center) + 0.5 * np.array(bin_.inner[:2]) - 0.03
+    shift = np.maximum(lo - pts[:, :2].min(axis=0), 0.0) + np.minimum(
+        hi - pts[:, :2].max(axis=0), 0.0
+    )
+    set_part_pose(cell, 0, tuple(centre0 + np.append(shift, 0.0)), q0)
     mujoco.mj_kinematics(m, d)
     a_cables = [d.xpos[c].copy() for c in a.cable_bodies]
-    rest_b = [d.xpos[c] - d.xpos[c].mean(axis=0) for c in b.cable_bodies]
-    half = 0.5 * np.array(bin_.inner[:2]) - 0.01
+    rest_b = [d.xpos[c] - b.centre for c in b.cable_bodies]
+    rest_b_rigid = d.xpos[b.rigid_bodies] - b.centre
+    half = 0.5 * np.array(bin_.inner[:2]) - 0.015
     best: tuple | None = None
     rng = np.random.default_rng(0)
-    for _ in range(20000):  # a pose of 1 crossing 0's trunk and branch near the junction
+    for _ in range(40000):  # a pose of 1 crossing 0's trunk and branch near the junction
         yaw = rng.uniform(-math.pi, math.pi)
         c, s = math.cos(yaw), math.sin(yaw)
         R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         off = a_cables[0][jv] + np.append(rng.uniform(-0.2, 0.2, 2), 0.0)
         bc = [p @ R.T + off for p in rest_b]
-        pts = np.vstack(bc)
+        pts = np.vstack([*bc, rest_b_rigid @ R.T + off])
         if np.any(np.abs(pts[:, :2] - bin_.center) > half):
             continue
         xs = [
@@ -329,12 +341,11 @@ def hook_pair(cell: SimCell, lift: float = 0.012) -> dict:
             for kb, cb in enumerate(bc)
             for e in _crossings_2d(ca, cb)
         ]
-        if len(xs) != 2 or {x[0] for x in xs} != {0, 1} or xs[0][1] != xs[1][1]:
+        ts = [x for x in xs if x[0] == 0 and jv + 3 <= x[2][0] <= jv + 7]
+        bs = [x for x in xs if x[0] == 1 and 2 <= x[2][0] <= 5]
+        if len(xs) > 4 or len(ts) != 1 or len(bs) != 1 or ts[0][1] != bs[0][1]:
             continue
-        trunk = next(x for x in xs if x[0] == 0)
-        branch = next(x for x in xs if x[0] == 1)
-        if not (jv + 3 <= trunk[2][0] <= jv + 7 and 2 <= branch[2][0] <= 5):
-            continue
+        trunk, branch = ts[0], bs[0]
         score = trunk[2][0] + branch[2][0]
         if best is None or score < best[0]:
             best = (score, yaw, off, trunk, branch)
