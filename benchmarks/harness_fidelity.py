@@ -40,13 +40,13 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 G = 9.81
 
 
-def isolated(names: list[str], seeds: int) -> list[dict]:
+def isolated(names: list[str], seeds: int, refine: bool = True) -> list[dict]:
     from untwine.errors import PhysicsError
     from untwine.policies.registry import make_policy
     from untwine.sim.cell import SimCell
 
     cell = SimCell()
-    policy = make_policy("fge")
+    policy = make_policy("fge", refine=refine)
     rows = []
     for name in names:
         ok, ratios, walls, cpus, invalid = 0, [], [], [], 0
@@ -96,13 +96,15 @@ def isolated(names: list[str], seeds: int) -> list[dict]:
     return rows
 
 
-def piles(n: int, save_dir: Path | None, lift: bool = True, first: int = 0) -> list[dict]:
+def piles(
+    n: int, save_dir: Path | None, lift: bool = True, first: int = 0, refine: bool = True
+) -> list[dict]:
     from untwine.oracle.tangle import pile_summary
     from untwine.policies.registry import make_policy
     from untwine.sim.cell import SimCell
 
     cell = SimCell()
-    policy = make_policy("fge")
+    policy = make_policy("fge", refine=refine)
     rows = []
     for seed in range(first, first + n):
         count = int(np.random.default_rng(1000 + seed).integers(10, 16))
@@ -197,7 +199,7 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(ra, rb)[0, 1])
 
 
-def actions(piles_dir: Path, limit: int | None) -> list[dict]:
+def actions(piles_dir: Path, limit: int | None, refine: bool = True) -> list[dict]:
     import dataclasses
 
     from untwine.cell import HARNESS_ACTIONS
@@ -208,7 +210,7 @@ def actions(piles_dir: Path, limit: int | None) -> list[dict]:
     if not files:
         raise SystemExit(f"no saved piles in {piles_dir} (run the piles task with --save-dir)")
     cell = SimCell()
-    policy = make_policy("fge")
+    policy = make_policy("fge", refine=refine)
     wins = {k: 0 for k in HARNESS_ACTIONS}
     times: dict[str, list[float]] = {k: [] for k in HARNESS_ACTIONS}
     rows = []
@@ -275,13 +277,14 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--piles-dir", type=Path, required=True)
     c.add_argument("--limit", type=int, default=None)
     ap.add_argument("--json", type=Path, default=None, help="write the rows here")
+    ap.add_argument("--no-refine", action="store_true", help="FGE's grasp as detected")
     args = ap.parse_args(argv)
     if args.what == "isolated":
-        rows = isolated([s for s in args.harnesses.split(",") if s], args.seeds)
+        rows = isolated([s for s in args.harnesses.split(",") if s], args.seeds, not args.no_refine)
     elif args.what == "piles":
-        rows = piles(args.piles, args.save_dir, lift=not args.no_lift, first=args.first)
+        rows = piles(args.piles, args.save_dir, not args.no_lift, args.first, not args.no_refine)
     else:
-        rows = actions(args.piles_dir, args.limit)
+        rows = actions(args.piles_dir, args.limit, not args.no_refine)
     if args.json is not None:
         args.json.write_text(json.dumps(rows, indent=1))
     return 0
