@@ -209,12 +209,77 @@ def _record(
     )
 
 
-def open_cell(parts: list[str], seed: int, state: np.ndarray | None = None) -> Any:
-    """A simulated cell holding ``parts``: dropped and settled by ``seed``, or restored to
-    a saved simulator ``state`` (:meth:`untwine.sim.SimCell.get_state` of the same parts)."""
-    from untwine.sim import SimCell
+COLLISIONS = ("capsule", "cuboid")
+"""Part collision models of the simulated cell (``untwine.sim.part_geoms``)."""
+PHYSICS = ("default", "thesis")
+"""Physics presets of the simulated cell (``untwine.sim.world.physics_preset``)."""
 
-    cell = SimCell()
+
+@dataclass(frozen=True)
+class CellSettings:
+    """The named settings of the simulated cell a run uses: the parts' collision model
+    (``capsule``; ``cuboid``: thesis 3.4.3's boxes) and the physics (``default``: steel,
+    stiff damped contacts; ``thesis``: table 3.2)."""
+
+    collision: str = "capsule"
+    physics: str = "default"
+
+    def __post_init__(self) -> None:
+        if self.collision not in COLLISIONS:
+            raise UntwineError(
+                f"unknown --collision {self.collision!r}; known: {', '.join(COLLISIONS)}"
+            )
+        if self.physics not in PHYSICS:
+            raise UntwineError(f"unknown --physics {self.physics!r}; known: {', '.join(PHYSICS)}")
+
+    @property
+    def is_default(self) -> bool:
+        return self == CellSettings()
+
+    @classmethod
+    def from_args(cls, args: Any) -> CellSettings:
+        return cls(getattr(args, "collision", "capsule"), getattr(args, "physics", "default"))
+
+    def to_dict(self) -> dict[str, str]:
+        return {"collision": self.collision, "physics": self.physics}
+
+
+def add_cell_arguments(p: Any) -> None:
+    """``--collision`` and ``--physics`` on an argparse parser (values checked by
+    :class:`CellSettings`, one line on a bad one)."""
+    p.add_argument(
+        "--collision",
+        default="capsule",
+        metavar="|".join(COLLISIONS),
+        help="rigid parts' collision model: capsule (default) or cuboid (the thesis's "
+        "boxes of the rod's diameter, 3.4.3)",
+    )
+    p.add_argument(
+        "--physics",
+        default="default",
+        metavar="|".join(PHYSICS),
+        help="default (steel parts) or thesis (table 3.2: 1 g/cm^3, restitution 0.4 / 0.05)",
+    )
+
+
+def open_cell(
+    parts: list[str],
+    seed: int,
+    state: np.ndarray | None = None,
+    settings: CellSettings | None = None,
+) -> Any:
+    """A simulated cell holding ``parts``: dropped and settled by ``seed``, or restored to
+    a saved simulator ``state`` (:meth:`untwine.sim.SimCell.get_state` of the same parts).
+    ``settings``: the collision model and physics (None: the defaults)."""
+    from untwine.sim import CellConfig, SimCell
+
+    settings = settings or CellSettings()
+    config = (
+        None
+        if settings.is_default
+        else CellConfig().with_settings(settings.collision, settings.physics)
+    )
+    cell = SimCell(config)
     if state is None:
         cell.reset(parts, seed=seed)
     else:

@@ -13,6 +13,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from untwine.episode import CellSettings, add_cell_arguments
 from untwine.errors import UntwineError
 from untwine.files import check_destination, check_folder
 from untwine.runs import RunOptions, add_run_arguments
@@ -51,6 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="weld: the part under the grasp point is lifted directly (thesis's "
         "simulated experiment); gripper: the physical grasp",
     )
+    add_cell_arguments(p)
     p.add_argument("--episodes", type=int, default=1, help="bins per policy and shape")
     p.add_argument(
         "--parts", type=int, default=None, help="parts per bin (default: 30 replenish, 20 empty)"
@@ -218,10 +220,13 @@ class BenchConfig:
     attempts: int | None = None
     """Attempts per episode (default: 50 replenish, 3 x parts empty)."""
     report: Path | None = None
+    settings: CellSettings = CellSettings()
+    """The cell's collision model and physics."""
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> BenchConfig:
         return cls(
+            settings=CellSettings.from_args(args),
             task=args.task,
             policies=tuple(args.policy or ("fge", "emap")),
             shapes=args.shapes or "u_bolt,s_hook",
@@ -267,6 +272,8 @@ def plan(cfg: BenchConfig, options: RunOptions) -> Any:
             attempts,
             cfg.lift,
             pictures if ep == 0 else None,
+            cfg.settings.collision,
+            cfg.settings.physics,
         )
         for policy in policies
         for shape in shapes
@@ -277,6 +284,8 @@ def plan(cfg: BenchConfig, options: RunOptions) -> Any:
         "policies": policies,
         "shapes": shapes,
         "lift": cfg.lift,
+        "collision": cfg.settings.collision,
+        "physics": cfg.settings.physics,
         "episodes_per_shape": cfg.episodes,
         "parts": n_parts,
         "attempts": attempts,

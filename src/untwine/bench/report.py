@@ -50,6 +50,20 @@ def _shape_group(shape: str) -> str:
     return "unseen" if "unseen" in tags else "seen"
 
 
+def column_labels(rows: list[dict[str, Any]]) -> dict[str, str]:
+    """Shape (catalog name or part file) -> what the tables call it: a part file by its
+    ``name`` field; two files of the same name keep their paths apart."""
+    names = {r["shape"]: str(r.get("name") or r["shape"]) for r in rows}
+    taken: dict[str, int] = {}
+    for n in names.values():
+        taken[n] = taken.get(n, 0) + 1
+    return {s: n if taken[n] == 1 else f"{n} ({s})" for s, n in names.items()}
+
+
+def _label(labels: dict[str, str], column: str) -> str:
+    return labels.get(column, column)
+
+
 def grid(rows: list[dict[str, Any]], task: str, metric: str) -> tuple[list[str], list[str], dict]:
     """(policies, columns, {(policy, column): (ours, thesis)}) for one metric."""
     rows = [r for r in rows if r["task"] == task]
@@ -88,12 +102,13 @@ def _fmt(ours: float | None, thesis: float | None, metric: str) -> str:
 
 def rich_tables(rows: list[dict[str, Any]], task: str) -> list[Table]:
     out = []
+    labels = column_labels(rows)
     for metric in METRICS[task]:
         policies, columns, cells = grid(rows, task, metric)
         t = Table(title=f"{task}: {TITLES[metric]} - ours (thesis)")
         t.add_column("policy")
         for c in columns:
-            t.add_column(c, justify="right")
+            t.add_column(_label(labels, c), justify="right")
         for p in policies:
             t.add_row(p, *(_fmt(*cells.get((p, c), (None, None)), metric) for c in columns))
         out.append(t)
@@ -104,7 +119,7 @@ def rich_tables(rows: list[dict[str, Any]], task: str) -> list[Table]:
         if r["task"] == task:
             failures.add_row(
                 r["policy"],
-                r["shape"],
+                _label(labels, r["shape"]),
                 str(r["attempts"]),
                 str(r["failures"]["A"]),
                 str(r["failures"]["B"]),
@@ -120,10 +135,11 @@ def rich_tables(rows: list[dict[str, Any]], task: str) -> list[Table]:
 
 def markdown(rows: list[dict[str, Any]], task: str) -> str:
     lines = []
+    labels = column_labels(rows)
     for metric in METRICS[task]:
         policies, columns, cells = grid(rows, task, metric)
         lines.append(f"### {task}: {TITLES[metric]} - ours (thesis)\n")
-        lines.append("| policy | " + " | ".join(columns) + " |")
+        lines.append("| policy | " + " | ".join(_label(labels, c) for c in columns) + " |")
         lines.append("|---" * (len(columns) + 1) + "|")
         for p in policies:
             vals = [_fmt(*cells.get((p, c), (None, None)), metric) for c in columns]
@@ -135,7 +151,7 @@ def markdown(rows: list[dict[str, Any]], task: str) -> str:
     for r in rows:
         if r["task"] == task:
             lines.append(
-                f"| {r['policy']} | {r['shape']} | {r['attempts']} | "
+                f"| {r['policy']} | {_label(labels, r['shape'])} | {r['attempts']} | "
                 f"{r['failures']['A']} | {r['failures']['B']} | {r['actions']['pick']} "
                 f"| {r['actions']['drop']} | {r['actions']['pull']} "
                 f"| {r.get('invalid_attempts', 0)} | {r.get('decision_ms_median', 0):.0f} |"
@@ -151,6 +167,7 @@ def bar_chart(rows: list[dict[str, Any]], task: str, path: Path) -> Path:
     import numpy as np
 
     metrics = [m for m in METRICS[task] if m != "mpph"]
+    labels = column_labels(rows)
     fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 4), squeeze=False)
     for ax, metric in zip(axes[0], metrics, strict=True):
         policies, columns, cells = grid(rows, task, metric)
@@ -159,7 +176,7 @@ def bar_chart(rows: list[dict[str, Any]], task: str, path: Path) -> Path:
         for i, p in enumerate(policies):
             vals = [cells.get((p, c), (None, None))[0] or 0.0 for c in columns]
             ax.bar(x + i * width - 0.4 + width / 2, vals, width, label=p)
-        ax.set_xticks(x, [Path(c).stem for c in columns], rotation=30, ha="right")
+        ax.set_xticks(x, [_label(labels, c) for c in columns], rotation=30, ha="right")
         ax.set_ylim(0, 100)
         ax.set_title(TITLES[metric])
         ax.grid(axis="y", alpha=0.3)
@@ -179,8 +196,11 @@ def write_report(doc: dict[str, Any], folder: Path) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     rows = doc["results"]
     tasks = list(dict.fromkeys(r["task"] for r in rows))
+    cfg = doc["config"]
     parts = [
         "# untwine benchmark\n",
+        f"Cell: {cfg.get('collision', 'capsule')} parts, {cfg.get('physics', 'default')} "
+        "physics.\n",
         "Figures in parentheses are the thesis's own (table 3.3 for replenish, "
         "table 3.4 for empty; the latter are real-robot results).\n",
         "Metrics as thesis 3.5.1 defines them: goal attempts are picks and pulls, action "

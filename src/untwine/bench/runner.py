@@ -64,6 +64,7 @@ def summarise(episodes: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
             "policy": policy,
             "task": task,
             "shape": shape,
+            "name": part_name(shape, eps),
             "episodes": len(valid),
             "invalid_episodes": len(eps) - len(valid),
         }
@@ -72,6 +73,22 @@ def summarise(episodes: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
         row["decision_ms_median"] = 1e3 * decisions[len(decisions) // 2] if decisions else 0.0
         rows.append(row)
     return rows
+
+
+def part_name(shape: str, episodes: Iterable[dict[str, Any]] = ()) -> str:
+    """What a report calls ``shape``: a part file by its ``name`` field (as the episodes
+    recorded it, or read from the file), a catalog shape by its own name."""
+    for e in episodes:
+        if e.get("part"):
+            return str(e["part"])
+    if not shape.endswith(".json"):
+        return shape
+    from untwine.sim.parts import get_shape
+
+    try:
+        return get_shape(shape).name
+    except UntwineError:  # the file is gone or changed since: its file name
+        return Path(shape).stem
 
 
 def load_run(path: Path) -> BenchRun:

@@ -22,7 +22,15 @@ from pathlib import Path
 from typing import Any
 
 from untwine.cell import AttemptRecord
-from untwine.episode import EmptyBin, EpisodeHooks, Step, bin_seed, open_cell, run_attempts
+from untwine.episode import (
+    CellSettings,
+    EmptyBin,
+    EpisodeHooks,
+    Step,
+    bin_seed,
+    open_cell,
+    run_attempts,
+)
 from untwine.errors import UntwineError
 
 TASKS = ("replenish", "empty")
@@ -42,6 +50,14 @@ class EpisodeSpec:
     lift: str = "gripper"
     pictures: str | None = None
     """Folder for overlay pictures of this episode's first success and failure."""
+    collision: str = "capsule"
+    """The cell's part collision model (``CellSettings``)."""
+    physics: str = "default"
+    """The cell's physics preset (``CellSettings``)."""
+
+    @property
+    def settings(self) -> CellSettings:
+        return CellSettings(self.collision, self.physics)
 
     @property
     def key(self) -> str:
@@ -87,7 +103,8 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
         try:
             policy = make_policy(spec.policy, seed=spec.seed)
             policy.reset(spec.seed)
-            cell = open_cell([f"{spec.shape}:{spec.n_parts}"], spec.seed)
+            cell = open_cell([f"{spec.shape}:{spec.n_parts}"], spec.seed, settings=spec.settings)
+            result["part"] = cell.shapes[0].name
             result["settle_s"] = cell.timing.get("settle_s", 0.0)
             result["parts_at_start"] = cell.part_locations().count("main")
             hooks = task_hooks(spec)

@@ -10,6 +10,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from untwine.episode import CellSettings, add_cell_arguments
 from untwine.errors import UntwineError
 from untwine.runs import RunOptions, add_run_arguments
 
@@ -47,6 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="oracle: the thesis's rules; oracle_pull: pull whenever every part is "
         "tangled (many more PullNet samples)",
     )
+    add_cell_arguments(c)
     c.set_defaults(func=run_collect)
 
     d = sub.add_parser("data", help="verify or draw a collected dataset")
@@ -128,6 +130,7 @@ def run_collect(args: argparse.Namespace) -> int:
             args.lift,
             args.max_attempts,
             supervisor=args.supervisor,
+            settings=CellSettings.from_args(args),
         )
 
     if args.resume:

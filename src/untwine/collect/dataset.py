@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from untwine.collect.episode import CollectSpec
-from untwine.episode import MAX_IDLE, bin_seed
+from untwine.episode import MAX_IDLE, CellSettings, bin_seed
 from untwine.errors import UntwineError
 from untwine.files import atomic_write, jsonable, write_json_atomic
 from untwine.learn.samples import (
@@ -149,6 +149,11 @@ class Collection:
         return True
 
 
+SPEC_DEFAULTS = CellSettings().to_dict()
+"""Episode fields newer than some datasets (the cell settings), with the values shards
+written before them had."""
+
+
 def plan_collection(
     out: Path,
     shapes: list[str],
@@ -160,6 +165,7 @@ def plan_collection(
     max_attempts: int | None = None,
     sigma: float = 0.006,
     supervisor: str = "oracle",
+    settings: CellSettings | None = None,
 ) -> Collection:
     """The episodes of a new dataset (``episodes`` per shape), seeded like the benchmark."""
     from untwine.sim.world import CellConfig
@@ -172,6 +178,7 @@ def plan_collection(
         raise UntwineError(f"--size must be in 32..1024 pixels, got {size}")
     if lift not in ("gripper", "weld"):
         raise UntwineError(f"--lift must be gripper or weld, got {lift!r}")
+    settings = settings or CellSettings()
     attempts = 3 * n_parts if max_attempts is None else max_attempts
     if attempts < 1:
         raise UntwineError(f"--max-attempts must be at least 1, got {attempts}")
@@ -189,6 +196,8 @@ def plan_collection(
             lift,
             sigma,
             supervisor,
+            settings.collision,
+            settings.physics,
         )
         for ep in range(episodes)  # episode-major: a collection stopped early covers every shape
         for shape in shapes
@@ -205,7 +214,10 @@ def plan_collection(
         "supervisor_policy": supervisor,
         "max_idle": MAX_IDLE,
         "supervisor": _supervisor_config(),
-        "cell": jsonable(dataclasses.asdict(CellConfig())),
+        "cell_settings": settings.to_dict(),
+        "cell": jsonable(
+            dataclasses.asdict(CellConfig().with_settings(settings.collision, settings.physics))
+        ),
         "code": code_version(),
         "specs": [dataclasses.replace(s, out="").to_dict() for s in specs],
     }
@@ -274,7 +286,9 @@ def open_collection(
             damaged.append((p, str(exc)))
             continue
         planned = {k: v for k, v in spec.to_dict().items() if k != "out"}
+        # fields added since the shard was written take their defaults (old shards resume)
         held = {k: v for k, v in (meta.get("spec") or planned).items() if k != "out"}
+        held = {**{k: v for k, v in SPEC_DEFAULTS.items() if k not in held}, **held}
         if held != planned:
             wrong = sorted(k for k in planned if held.get(k) != planned[k])
             raise UntwineError(

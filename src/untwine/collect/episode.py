@@ -27,7 +27,15 @@ from typing import Any
 import numpy as np
 
 from untwine.collect.label import Samples, label_attempt
-from untwine.episode import EmptyBin, Ending, Step, contained, open_cell, run_attempts
+from untwine.episode import (
+    CellSettings,
+    EmptyBin,
+    Ending,
+    Step,
+    contained,
+    open_cell,
+    run_attempts,
+)
 from untwine.errors import UntwineError
 from untwine.files import atomic_write
 
@@ -49,6 +57,10 @@ class CollectSpec:
     supervisor: str = "oracle"
     """The full-state policy that acts: ``oracle`` (thesis rules) or ``oracle_pull``
     (pulls whenever every part is tangled: more PullNet samples)."""
+    collision: str = "capsule"
+    """The cell's part collision model (``CellSettings``)."""
+    physics: str = "default"
+    """The cell's physics preset (``CellSettings``)."""
 
     @property
     def key(self) -> str:
@@ -126,7 +138,8 @@ def collect_episode(spec: CollectSpec) -> dict[str, Any]:
             t0 = time.perf_counter()
             policy = make_policy(spec.supervisor, seed=spec.seed)
             policy.reset(spec.seed)
-            cell = open_cell([f"{spec.shape}:{spec.n_parts}"], spec.seed)
+            settings = CellSettings(spec.collision, spec.physics)
+            cell = open_cell([f"{spec.shape}:{spec.n_parts}"], spec.seed, settings=settings)
             parts_at_start = cell.part_locations().count("main")
             timing["reset"] += time.perf_counter() - t0
             run_attempts(cell, policy, hooks, spec.key, spec.max_attempts, spec.lift, timing)

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from untwine.episode import EpisodeHooks, Step, run_attempts
+from untwine.episode import CellSettings, EpisodeHooks, Step, add_cell_arguments, run_attempts
 from untwine.errors import UntwineError
 from untwine.files import atomic_write, check_destination, write_json_atomic
 
@@ -50,6 +50,7 @@ def _scene_args(p: argparse.ArgumentParser) -> None:
         help="shape name or part .json with a count, e.g. u_bolt:20 (repeatable)",
     )
     p.add_argument("--seed", type=int, default=0)
+    add_cell_arguments(p)
 
 
 def _make_cell(args: argparse.Namespace) -> tuple[Any, list[str]]:
@@ -65,7 +66,15 @@ def _make_cell(args: argparse.Namespace) -> tuple[Any, list[str]]:
     parts = args.parts or (pile["parts"] if pile is not None else ["u_bolt:20"])
     shapes = expand_parts(parts)
     harness = any(isinstance(s, HarnessSpec) for s in shapes)
+    settings = CellSettings.from_args(args)
+    if harness and not settings.is_default:
+        raise UntwineError(
+            "--collision cuboid and --physics thesis are for rigid parts; "
+            "a wire harness has its own model"
+        )
     base = CellConfig.for_harnesses() if harness else CellConfig()
+    if not settings.is_default:
+        base = base.with_settings(settings.collision, settings.physics)
     noise = bool(getattr(args, "noise", False))
     cell = SimCell(dataclasses.replace(base, camera=dataclasses.replace(base.camera, noise=noise)))
     if pile is None:
@@ -182,6 +191,7 @@ def run_sim(args: argparse.Namespace) -> int:
             "outcome": outcome.to_dict() if outcome is not None else None,
             "timing_s": timing,
             "seed": args.seed,
+            "cell": cell.cfg.settings,
         }
         if tangle is not None:
             doc["tangle"] = tangle

@@ -66,9 +66,14 @@ class SimCell:
     # ------------------------------------------------------------- building
     def _build(self, shapes: list[PartModel]) -> None:
         self.close()
+        harness = any(isinstance(s, HarnessSpec) for s in shapes)
         if self._auto_config:
-            harness = any(isinstance(s, HarnessSpec) for s in shapes)
             self.cfg = CellConfig.for_harnesses() if harness else CellConfig()
+        elif harness and (self.cfg.collision != "capsule" or self.cfg.physics.name != "default"):
+            raise UntwineError(
+                "the cuboid collision model and the thesis physics are for rigid parts; "
+                "a wire harness has its own model"
+            )
         spec = build_spec(self.cfg, shapes)
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)

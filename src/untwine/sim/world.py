@@ -11,6 +11,7 @@ the two fingers on slide joints.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -19,6 +20,7 @@ import numpy as np
 
 from untwine.sim.harness import HarnessSpec
 from untwine.sim.harness_model import HarnessIndex, add_harness, index_harness
+from untwine.sim.part_geoms import check_collision, segment_boxes
 from untwine.sim.parts import PartModel
 from untwine.vision.grasp import GripperModel
 
@@ -160,6 +162,51 @@ class PhysicsSpec:
     ls_iterations: int = 12
     sleep_tolerance: float = 0.01
     max_speed: float = 20.0  # m/s; faster means the physics blew up
+    name: str = "default"
+    """Which preset this is (``PHYSICS_PRESETS``), recorded in logs and reports."""
+    part_density: float | None = None
+    """kg/m^3 for every rigid part (None: each part's own, steel for the catalog)."""
+    bin_solref: tuple[float, float] | None = None
+    """Contact solref of the bins and the ground (None: MuJoCo's default, 0.02 s / 1)."""
+
+    @classmethod
+    def thesis(cls) -> PhysicsSpec:
+        """Table 3.2's parameters: object density 1 g/cm^3, restitution 0.4 (objects) and
+        0.05 (bin), frictions 0.30 / 0.40 (the defaults already; MuJoCo has one friction
+        coefficient, the static one is used). MuJoCo has no restitution coefficient: a
+        contact's solref damping ratio sets how much of the impact speed comes back
+        (``THESIS_DAMPRATIO`` and docs/benchmarks.md for the mapping and the measured
+        bounce)."""
+        return cls(
+            name="thesis",
+            part_density=1000.0,
+            solref=(THESIS_TIMECONST, THESIS_DAMPRATIO["part"]),
+            bin_solref=(THESIS_TIMECONST, THESIS_DAMPRATIO["bin"]),
+        )
+
+
+THESIS_TIMECONST = 0.02
+"""s, contact time constant of the thesis physics (parts and bins alike, so that a
+part-bin contact mixes only the damping ratios)."""
+THESIS_DAMPRATIO = {"part": 0.29, "bin": 0.83}
+"""Contact damping ratios of the thesis physics. MuJoCo mixes two geoms' solref by their
+``solmix`` weights (equal here: the mean), as PhysX's default ``average`` combine mode
+mixes restitutions: part-part contacts get the part's ratio (restitution 0.40), part-bin
+contacts the mean (restitution (0.40 + 0.05) / 2 = 0.225). Measured with
+``benchmarks/bounce.py``."""
+PHYSICS_PRESETS = ("default", "thesis")
+
+
+def physics_preset(name: str) -> PhysicsSpec:
+    """The physics of a preset name: ``default`` (steel parts, stiff damped contacts) or
+    ``thesis`` (table 3.2)."""
+    if name == "default":
+        return PhysicsSpec()
+    if name == "thesis":
+        return PhysicsSpec.thesis()
+    from untwine.errors import UntwineError
+
+    raise UntwineError(f"unknown physics {name!r}; known: {', '.join(PHYSICS_PRESETS)}")
 
 
 HARNESS_BIN = (0.40, 0.56, 0.20)
@@ -188,6 +235,25 @@ class CellConfig:
     helix: HelixSpec = field(default_factory=HelixSpec)
     settle_time: float = 4.0  # s, longest simulated settling
     settle_speed: float = 0.02  # m/s, a pile is settled when every part is slower
+    collision: str = "capsule"
+    """Collision model of the rigid parts: ``capsule`` or ``cuboid`` (the thesis's,
+    :mod:`untwine.sim.part_geoms`)."""
+
+    def with_settings(self, collision: str | None = None, physics: str | None = None) -> CellConfig:
+        """This configuration with a collision model and a physics preset (None: keep)."""
+        from untwine.sim.part_geoms import check_collision
+
+        out = self
+        if collision is not None:
+            out = dataclasses.replace(out, collision=check_collision(collision))
+        if physics is not None:
+            out = dataclasses.replace(out, physics=physics_preset(physics))
+        return out
+
+    @property
+    def settings(self) -> dict[str, str]:
+        """The named settings, for logs: collision model and physics preset."""
+        return {"collision": self.collision, "physics": self.physics.name}
 
     @classmethod
     def for_harnesses(cls) -> CellConfig:
@@ -328,11 +394,13 @@ def build_spec(cfg: CellConfig, shapes: list[PartModel]) -> mujoco.MjSpec:
     )
     ground.contype, ground.conaffinity = _BIN, _PART | _GRIPPER
     ground.friction = [0.5, 0.005, 0.0001]
+    if ph.bin_solref is not None:
+        ground.solref = list(ph.bin_solref)
     light = wb.add_light(pos=[0.0, 0.0, 1.5], dir=[0, 0, -1])
     light.diffuse = [0.8, 0.8, 0.8]
 
     for b in cfg.bins:
-        _add_bin(wb, b, lid=any_harness and b.name == "main")
+        _add_bin(wb, b, lid=any_harness and b.name == "main", solref=ph.bin_solref)
         cam = wb.add_camera(
             name=f"cam_{b.name}", pos=[b.center[0], b.center[1], cfg.camera.distance]
         )
@@ -345,22 +413,7 @@ def build_spec(cfg: CellConfig, shapes: list[PartModel]) -> mujoco.MjSpec:
             continue
         body = wb.add_body(name=f"part{i}", pos=[0, 0, 1.0 + 0.2 * i])
         body.add_freejoint(name=f"part{i}_free")
-        rgba = _part_color(i)
-        for k, (a, bpt) in enumerate(shape.segments.astype(np.float64)):
-            g = body.add_geom(
-                name=f"part{i}_c{k}",
-                type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                fromto=[*a, *bpt],
-                size=[shape.radius, 0, 0],
-                # mass of the cylinder part only: the caps overlap at the joints
-                mass=shape.density * math.pi * shape.radius**2 * float(np.linalg.norm(bpt - a)),
-                rgba=rgba,
-                group=PART_GROUP,
-            )
-            g.contype, g.conaffinity = _PART, _PART | _BIN | _GRIPPER
-            g.friction = [ph.part_friction, 0.003, 0.0001]
-            g.solref = list(ph.solref)
-            g.condim = 3
+        _add_part_geoms(body, i, shape, cfg)
 
     _add_gripper(spec, cfg)
 
@@ -395,13 +448,56 @@ def build_spec(cfg: CellConfig, shapes: list[PartModel]) -> mujoco.MjSpec:
     return spec
 
 
+def _add_part_geoms(body: mujoco.MjsBody, i: int, shape: PartModel, cfg: CellConfig) -> None:
+    """Rigid part ``i``'s geoms (capsules or cuboids, ``cfg.collision``) on ``body``."""
+    ph = cfg.physics
+    density = ph.part_density if ph.part_density is not None else shape.density
+    rgba = _part_color(i)
+    r = float(shape.radius)
+    if check_collision(cfg.collision) == "capsule":
+        for k, (a, bpt) in enumerate(shape.segments.astype(np.float64)):
+            body.add_geom(
+                name=f"part{i}_c{k}",
+                type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                fromto=[*a, *bpt],
+                size=[r, 0, 0],
+                # mass of the cylinder part only: the caps overlap at the joints
+                mass=density * math.pi * r**2 * float(np.linalg.norm(bpt - a)),
+                rgba=rgba,
+                group=PART_GROUP,
+            )
+    else:
+        for k, box in enumerate(segment_boxes(shape)):
+            body.add_geom(
+                name=f"part{i}_c{k}",
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                pos=box.center,
+                quat=box.quat,
+                size=box.half,
+                # square cross-section along the skeleton, joints counted once
+                mass=density * (2 * r) ** 2 * box.length,
+                rgba=rgba,
+                group=PART_GROUP,
+            )
+    for g in body.geoms:
+        g.contype, g.conaffinity = _PART, _PART | _BIN | _GRIPPER
+        g.friction = [ph.part_friction, 0.003, 0.0001]
+        g.solref = list(ph.solref)
+        g.condim = 3
+
+
 def _part_color(i: int) -> list[float]:
     h = (i * 0.618034) % 1.0
     r, g, b = (0.5 + 0.45 * math.cos(2 * math.pi * (h + k / 3.0)) for k in range(3))
     return [r, g, b, 1.0]
 
 
-def _add_bin(wb: mujoco.MjsBody, b: BinSpec, lid: bool = False) -> None:
+def _add_bin(
+    wb: mujoco.MjsBody,
+    b: BinSpec,
+    lid: bool = False,
+    solref: tuple[float, float] | None = None,
+) -> None:
     """The bin's floor and walls; with ``lid``, a lid (a mocap body) that waits below the
     ground, out of everything's way, and is moved onto the rim while a pile is tumbled
     (``scene.tumble``); it is never drawn (gripper group)."""
@@ -436,6 +532,8 @@ def _add_bin(wb: mujoco.MjsBody, b: BinSpec, lid: bool = False) -> None:
         )
         g.contype, g.conaffinity = _BIN, _PART | _GRIPPER
         g.friction = [b.friction, 0.005, 0.0001]
+        if solref is not None:
+            g.solref = list(solref)
 
 
 def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
