@@ -136,6 +136,9 @@ def test_bad_arguments_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "--task", "empty", "--policy", "nope"]) == 2
     assert "known policies" in capsys.readouterr().err
     assert main(["bench", "--task", "empty", "--shapes", "no_such_shape"]) == 2
+    assert main(["bench", "--task", "empty", "--collision", "box"]) == 2
+    assert "known: capsule, cuboid" in capsys.readouterr().err
+    assert main(["bench", "--task", "empty", "--physics", "physx"]) == 2
     assert main(["bench", "--resume", "/nonexistent/log.json"]) == 2
     assert main(["bench"]) == 2
 
@@ -236,3 +239,27 @@ def _assert_row_matches_its_attempts(row: dict, doc: dict) -> None:
     }
     assert row["actions"]["pick"] == kinds.count("pick")
     assert row["actions"]["none"] == kinds.count(None)
+
+
+def test_a_part_file_is_named_by_its_name_and_the_cell_settings_are_recorded(
+    tmp_path: Path,
+) -> None:
+    part = tmp_path / "upload_7f3a.json"
+    skeleton = [[-0.03, 0.0, 0.0], [0.0, 0.02, 0.0], [0.03, 0.0, 0.0]]
+    part.write_text(json.dumps({"name": "my_hook", "skeleton": skeleton, "radius": 0.003}))
+    out = tmp_path / "b.json"
+    args = ["bench", "--task", "replenish", "--policy", "fge", "--shapes", str(part)]
+    args += ["--parts", "3", "--attempts", "2", "--lift", "weld", "--workers", "1"]
+    args += ["--collision", "cuboid", "--physics", "thesis"]
+    rc = main([*args, "--json", str(out), "--report", str(tmp_path / "rep")])
+    assert rc == 0
+    doc = json.loads(out.read_text())
+    (row,) = doc["results"]
+    assert row["name"] == "my_hook" and row["shape"] == str(part)
+    assert (doc["config"]["collision"], doc["config"]["physics"]) == ("cuboid", "thesis")
+    assert doc["episodes"][0]["spec"]["collision"] == "cuboid"
+    readme = (tmp_path / "rep" / "README.md").read_text()
+    tables = readme[: readme.index("## Configuration")]
+    assert "my_hook" in tables and "upload_7f3a" not in tables
+    assert "cuboid parts, thesis physics" in readme
+    assert all("upload_7f3a" not in p.name for p in (tmp_path / "rep" / "pictures").glob("*"))

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from untwine.bench.metrics import compute_metrics
-from untwine.bench.tasks import EpisodeSpec
+from untwine.bench.tasks import EpisodeSpec, part_name
 from untwine.cell import AttemptRecord
 from untwine.errors import UntwineError
 
@@ -73,22 +73,6 @@ def summarise(episodes: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
         row["decision_ms_median"] = 1e3 * decisions[len(decisions) // 2] if decisions else 0.0
         rows.append(row)
     return rows
-
-
-def part_name(shape: str, episodes: Iterable[dict[str, Any]] = ()) -> str:
-    """What a report calls ``shape``: a part file by its ``name`` field (as the episodes
-    recorded it, or read from the file), a catalog shape by its own name."""
-    for e in episodes:
-        if e.get("part"):
-            return str(e["part"])
-    if not shape.endswith(".json"):
-        return shape
-    from untwine.sim.parts import get_shape
-
-    try:
-        return get_shape(shape).name
-    except UntwineError:  # the file is gone or changed since: its file name
-        return Path(shape).stem
 
 
 def load_run(path: Path) -> BenchRun:

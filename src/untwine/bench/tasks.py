@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import zlib
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -65,6 +67,22 @@ class EpisodeSpec:
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+
+def part_name(shape: str, episodes: Iterable[dict[str, Any]] = ()) -> str:
+    """What a report calls ``shape``: a part file by its ``name`` field (as the episodes
+    recorded it, or read from the file), a catalog shape by its own name."""
+    for e in episodes:
+        if e.get("part"):
+            return str(e["part"])
+    if not shape.endswith(".json"):
+        return shape
+    from untwine.sim.parts import get_shape
+
+    try:
+        return get_shape(shape).name
+    except UntwineError:  # the file is gone or changed since: its file name
+        return Path(shape).stem
 
 
 def default_counts(task: str) -> tuple[int, int]:
@@ -126,6 +144,8 @@ class Pictures:
 
     def __init__(self, spec: EpisodeSpec) -> None:
         self.spec = spec
+        self.label = part_name(spec.shape) if spec.pictures else spec.shape
+        """The part's name in titles and file names (a part file: its ``name`` field)."""
         self.shots: dict[str, bool] = {}
         self.error: str | None = None
         """Why pictures stopped (a picture failing never changes the episode's result)."""
@@ -133,7 +153,7 @@ class Pictures:
     def __call__(self, step: Step) -> None:
         if self.spec.pictures and self.error is None:
             try:
-                _picture(self.spec, step.record, step.decision, self.shots)
+                _picture(self.spec, self.label, step.record, step.decision, self.shots)
             except (UntwineError, OSError) as exc:
                 self.error = str(exc)
 
@@ -170,7 +190,7 @@ def task_hooks(spec: EpisodeSpec) -> EpisodeHooks:
     raise UntwineError(f"unknown task {spec.task!r}; known tasks: {', '.join(TASKS)}")
 
 
-def _picture(spec: EpisodeSpec, rec: AttemptRecord, decision: Any, shots: dict) -> None:
+def _picture(spec: EpisodeSpec, label: str, rec: AttemptRecord, decision: Any, shots: dict) -> None:
     """Save the first success, failure, drop and pull of an episode, grasp drawn."""
     # drops and pulls are neither success nor failure: they do not aim at the goal bin
     kind = rec.kind if rec.kind in ("drop", "pull") else ("success" if rec.success else "failure")
@@ -186,11 +206,15 @@ def _picture(spec: EpisodeSpec, rec: AttemptRecord, decision: Any, shots: dict) 
         top = float(side.max())
         side = side / top if top > 0 else side
     title = (
-        f"{spec.policy} on {spec.shape}, attempt {rec.index + 1}: {kind} "
+        f"{spec.policy} on {label}, attempt {rec.index + 1}: {kind} "
         f"({rec.n_transported} transported)"
     )
     grasps = [decision.grasp] if decision.grasp else []
-    name = f"{spec.policy}-{spec.task}-{Path(spec.shape).stem}-{spec.episode}-{kind}.png"
+    # a part file: its name and a hash of its path (two files may share a name)
+    stem = "".join(c if c.isalnum() or c in "_-" else "_" for c in label)
+    if spec.shape.endswith(".json"):
+        stem = f"{stem}-{zlib.crc32(spec.shape.encode()):08x}"
+    name = f"{spec.policy}-{spec.task}-{stem}-{spec.episode}-{kind}.png"
     save_png(
         overlay(decision.height_map, grasps, side_map=side, title=title, roi=decision.roi),
         Path(spec.pictures) / name,
