@@ -87,9 +87,7 @@ def test_thesis_physics_density_and_bin() -> None:
         assert mass < 0.2 * shape.density * part_volume(shape, "cuboid")  # not steel
     # table 3.2: a 22.5 cm cube of a bin
     assert THESIS.bin("main").inner == (0.225, 0.225, 0.225)
-    walls = [
-        int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"bin_main_{k}")) for k in (1, 2)
-    ]
+    walls = [int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"bin_main_{k}")) for k in (1, 2)]
     inner_x = [abs(m.geom_pos[g][0]) - m.geom_size[g][0] for g in walls]
     assert np.allclose(inner_x, 0.1125, atol=1e-9)
     floor = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "bin_main_0"))

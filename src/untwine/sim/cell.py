@@ -29,7 +29,7 @@ from untwine.sim.harness import HarnessSpec
 from untwine.sim.harness_model import tune_twist, vertex_positions
 from untwine.sim.parts import PartModel, expand_parts
 from untwine.sim.primitives import Primitive, grasp, helix, motion, weld
-from untwine.sim.world import CellConfig, ModelIndex, build_spec, index_model
+from untwine.sim.world import CellConfig, ModelIndex, compile_cell, index_model
 from untwine.vision.depth import DepthFrame
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -54,6 +54,7 @@ class SimCell:
         self.data: mujoco.MjData | None = None
         self.idx: ModelIndex | None = None
         self._twist: np.ndarray | None = None
+        self._spin: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self.shapes: list[PartModel] = []
         self._camera: DepthCamera | None = None
         self._rng = np.random.default_rng(0)
@@ -74,11 +75,11 @@ class SimCell:
                 "the cuboid collision model and the thesis physics are for rigid parts; "
                 "a wire harness has its own model"
             )
-        spec = build_spec(self.cfg, shapes)
-        self.model = spec.compile()
+        self.model = compile_cell(self.cfg, shapes)
         self.data = mujoco.MjData(self.model)
         self.idx = index_model(self.model, self.cfg, shapes)
         self._twist = None
+        self._spin = None
         for h in self.idx.harnesses.values():
             tune_twist(self.model, h)
         self.shapes = list(shapes)
@@ -218,7 +219,22 @@ class SimCell:
             if np.abs(qvel[twist]).max() > self.cfg.physics.max_speed * 100:
                 self.valid = False
                 raise PhysicsError("physics exploded (a cable spins): episode marked invalid")
-            qvel = np.delete(qvel, twist)
+        # a rigid part's spin is judged by how fast its points move, not in rad/s: a 1 mm
+        # rod rolling at 0.3 m/s turns at 300 rad/s about its own axis, and the 200 rad/s
+        # limit below marked such bins invalid ("velocity 216") though nothing was wrong
+        spin_dofs, points, reach, others = self._spin_geometry()
+        if len(spin_dofs):
+            w = qvel[spin_dofs]  # (N, 3) angular velocities, body frames
+            rim = np.linalg.norm(np.cross(w[:, None, :], points), axis=2).max(axis=1)
+            rim = rim + np.linalg.norm(w, axis=1) * reach
+            k = int(np.argmax(rim))
+            if rim[k] > self.cfg.physics.max_speed:
+                self.valid = False
+                raise PhysicsError(
+                    f"physics exploded (a part spins at {np.linalg.norm(w[k]):.3g} rad/s, "
+                    f"{rim[k]:.3g} m/s at its rim): episode marked invalid"
+                )
+        qvel = qvel[others]
         vmax = float(np.abs(qvel).max()) if qvel.size else 0.0
         if vmax > self.cfg.physics.max_speed * 10:
             self.valid = False
@@ -229,6 +245,33 @@ class SimCell:
             if v > self.cfg.physics.max_speed:
                 self.valid = False
                 raise PhysicsError(f"a part moves at {v:.3g} m/s: episode marked invalid")
+
+    def _spin_geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """For the health check: the rigid parts' angular velocity dofs (N, 3), their
+        skeleton points in the body frame (N, P, 3, zero-padded), their tube radii (N,),
+        and every other dof but the harnesses' twists (the rad/s limit applies there)."""
+        if self._spin is None:
+            assert self.idx is not None and self.model is not None
+            rigid = [i for i, dof in enumerate(self.idx.part_dofs) if dof >= 0]
+            n_pts = max((len(self.shapes[i].skeleton) for i in rigid), default=0)
+            points = np.zeros((len(rigid), n_pts, 3))
+            for k, i in enumerate(rigid):
+                sk = self.shapes[i].skeleton
+                points[k, : len(sk)] = sk
+            dofs = np.array(
+                [self.idx.part_dofs[i] + 3 + np.arange(3) for i in rigid], dtype=np.int64
+            ).reshape(-1, 3)
+            others = np.ones(self.model.nv, dtype=bool)
+            others[dofs.ravel()] = False
+            if self.idx.harnesses:
+                others[self._twist_dofs()] = False
+            self._spin = (
+                dofs,
+                points,
+                np.array([float(self.shapes[i].radius) for i in rigid]),
+                np.flatnonzero(others),
+            )
+        return self._spin
 
     def _twist_dofs(self) -> np.ndarray:
         assert self.idx is not None

@@ -486,6 +486,40 @@ def _add_part_geoms(body: mujoco.MjsBody, i: int, shape: PartModel, cfg: CellCon
         g.condim = 3
 
 
+MIN_INERTIA_RATIO = 0.05
+"""Smallest principal moment of inertia of a rigid part, as a fraction of its largest.
+A thin straight rod has almost none about its own axis (m r^2 / 2: a 6 cm rod of 1 mm
+radius, 1/1700 of the others); contacts on its surface then spin it up about that axis
+until the step diverges (18,700 rad/s, then NaN: ``benchmarks/custom_part_blowups.py
+--family thin_rod``). Raising that moment to this fraction slows the rod's roll and
+keeps the step stable; every catalog shape is above it already (j_hook, the lowest, 0.14)."""
+
+
+def compile_cell(cfg: CellConfig, shapes: list[PartModel]) -> mujoco.MjModel:
+    """``build_spec`` compiled, with every rigid part's inertia bounded below by
+    ``MIN_INERTIA_RATIO`` (parts that need it get an explicit inertia; the model is
+    compiled again only then)."""
+    spec = build_spec(cfg, shapes)
+    model = spec.compile()
+    changed = False
+    for i, shape in enumerate(shapes):
+        if isinstance(shape, HarnessSpec):
+            continue
+        b = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"part{i}"))
+        inertia = model.body_inertia[b].astype(np.float64)
+        floor = MIN_INERTIA_RATIO * float(inertia.max())
+        if float(inertia.min()) >= floor:
+            continue
+        body = spec.body(f"part{i}")
+        body.explicitinertial = True
+        body.mass = float(model.body_mass[b])
+        body.ipos = model.body_ipos[b].astype(np.float64)
+        body.iquat = model.body_iquat[b].astype(np.float64)
+        body.inertia = np.maximum(inertia, floor)
+        changed = True
+    return spec.compile() if changed else model
+
+
 def _part_color(i: int) -> list[float]:
     h = (i * 0.618034) % 1.0
     r, g, b = (0.5 + 0.45 * math.cos(2 * math.pi * (h + k / 3.0)) for k in range(3))
