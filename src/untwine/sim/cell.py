@@ -223,15 +223,18 @@ class SimCell:
         # rod rolling at 0.3 m/s turns at 300 rad/s about its own axis, and the 200 rad/s
         # limit below marked such bins invalid ("velocity 216") though nothing was wrong
         spin_dofs, points, reach, others = self._spin_geometry()
-        if len(spin_dofs):
-            w = qvel[spin_dofs]  # (N, 3) angular velocities, body frames
-            rim = np.linalg.norm(np.cross(w[:, None, :], points), axis=2).max(axis=1)
-            rim = rim + np.linalg.norm(w, axis=1) * reach
+        w = qvel[spin_dofs]  # (N, 3) angular velocities, body frames
+        wn = np.sqrt((w * w).sum(axis=1))
+        fast = np.flatnonzero(wn * reach[:, 1] > self.cfg.physics.max_speed)  # bound first
+        if len(fast):
+            w, wn = w[fast], wn[fast]
+            rim = np.linalg.norm(np.cross(w[:, None, :], points[fast]), axis=2).max(axis=1)
+            rim = rim + wn * reach[fast, 0]
             k = int(np.argmax(rim))
             if rim[k] > self.cfg.physics.max_speed:
                 self.valid = False
                 raise PhysicsError(
-                    f"physics exploded (a part spins at {np.linalg.norm(w[k]):.3g} rad/s, "
+                    f"physics exploded (a part spins at {wn[k]:.3g} rad/s, "
                     f"{rim[k]:.3g} m/s at its rim): episode marked invalid"
                 )
         qvel = qvel[others]
@@ -248,8 +251,9 @@ class SimCell:
 
     def _spin_geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """For the health check: the rigid parts' angular velocity dofs (N, 3), their
-        skeleton points in the body frame (N, P, 3, zero-padded), their tube radii (N,),
-        and every other dof but the harnesses' twists (the rad/s limit applies there)."""
+        skeleton points in the body frame (N, P, 3, zero-padded), their tube radius and
+        farthest reach from the centre (N, 2), and every other dof but the harnesses'
+        twists (the rad/s limit applies there)."""
         if self._spin is None:
             assert self.idx is not None and self.model is not None
             rigid = [i for i, dof in enumerate(self.idx.part_dofs) if dof >= 0]
@@ -265,10 +269,12 @@ class SimCell:
             others[dofs.ravel()] = False
             if self.idx.harnesses:
                 others[self._twist_dofs()] = False
+            radius = np.array([float(self.shapes[i].radius) for i in rigid])
+            far = np.linalg.norm(points, axis=2).max(axis=1) if n_pts else np.zeros(0)
             self._spin = (
                 dofs,
                 points,
-                np.array([float(self.shapes[i].radius) for i in rigid]),
+                np.stack([radius, far + radius], axis=1).reshape(-1, 2),
                 np.flatnonzero(others),
             )
         return self._spin

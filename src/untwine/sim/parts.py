@@ -1,10 +1,13 @@
 """Part catalog: tangle-prone rigid parts described by a skeleton polyline and a tube radius.
 
-Each part becomes one rigid MuJoCo body made of capsules along its skeleton.
+Each part becomes one rigid MuJoCo body made of capsules along its skeleton
+(or cuboids: ``CellConfig.collision``, :mod:`untwine.sim.part_geoms`).
 Dimensions are real (5-10 cm across, 4-8 mm thick). Density defaults to steel
 (7850 kg/m^3) rather than table 3.2's 1 g/cm^3: real U-bolts and hooks are
-steel, and their weight is what the wrist force sensor must tell apart; pass
-``density=1000`` for the thesis's value.
+steel, and their weight is what the wrist force sensor must tell apart; the
+cell's ``thesis`` physics (``--physics thesis``) gives every part 1 g/cm^3.
+A part's smallest principal inertia is raised to ``world.MIN_INERTIA_RATIO``
+of its largest when it is below (thin straight rods: see docs/benchmarks.md).
 
 Shapes live in one registry with tags: ``seen`` shapes are for training,
 ``unseen`` ones are held apart for generalisation tests; ``planar`` /
