@@ -198,3 +198,35 @@ def test_collection_remembers_a_grasp_that_moved_nothing(
     assert all(e["moved"] == [] and e["kind"] == "pick" for e in log)
     assert len(set(tried)) == len(tried), tried  # no grasp repeated in the same bin state
     assert len({t for t, _ in tried}) > 1  # a target that failed yields to the others
+
+
+def test_collection_in_the_thesis_setting_records_it_and_old_shards_resume(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "ds"
+    args = ["collect", *ARGS, "--episodes", "2", "--out", str(out), "--workers", "1"]
+    assert main([*args, "--collision", "cuboid", "--physics", "thesis"]) == 0
+    doc = json.loads((out / MANIFEST).read_text())
+    assert doc["config"]["cell_settings"] == {"collision": "cuboid", "physics": "thesis"}
+    assert doc["config"]["cell"]["collision"] == "cuboid"
+    assert doc["config"]["cell"]["physics"]["part_density"] == 1000.0
+    assert all(s["physics"] == "thesis" for s in doc["config"]["specs"])
+    # a dataset of the default settings from before the fields existed still resumes
+    plain = tmp_path / "plain"
+    assert main(["collect", *ARGS, "--episodes", "1", "--out", str(plain), "--workers", "1"]) == 0
+    doc = json.loads((plain / MANIFEST).read_text())
+    for s in doc["config"]["specs"]:
+        del s["collision"], s["physics"]
+    (plain / MANIFEST).write_text(json.dumps(doc))
+    (shard,) = shard_files(plain)
+    with np.load(shard) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(str(arrays["meta"][()]))
+    del meta["spec"]["collision"], meta["spec"]["physics"]
+    arrays["meta"] = np.array(json.dumps(meta))
+    with open(shard, "wb") as f:
+        np.savez(f, **arrays)
+    stamp = shard.stat().st_mtime_ns
+    assert main(["collect", "--out", str(plain), "--resume", "--workers", "1"]) == 0
+    assert shard.stat().st_mtime_ns == stamp  # taken as finished, not redone
+    assert main([*args[:-4], "--collision", "sphere", "--out", str(tmp_path / "x")]) == 2

@@ -144,8 +144,6 @@ class Pictures:
 
     def __init__(self, spec: EpisodeSpec) -> None:
         self.spec = spec
-        self.label = part_name(spec.shape) if spec.pictures else spec.shape
-        """The part's name in titles and file names (a part file: its ``name`` field)."""
         self.shots: dict[str, bool] = {}
         self.error: str | None = None
         """Why pictures stopped (a picture failing never changes the episode's result)."""
@@ -153,7 +151,7 @@ class Pictures:
     def __call__(self, step: Step) -> None:
         if self.spec.pictures and self.error is None:
             try:
-                _picture(self.spec, self.label, step.record, step.decision, self.shots)
+                _picture(self.spec, step.record, step.decision, self.shots)
             except (UntwineError, OSError) as exc:
                 self.error = str(exc)
 
@@ -190,8 +188,9 @@ def task_hooks(spec: EpisodeSpec) -> EpisodeHooks:
     raise UntwineError(f"unknown task {spec.task!r}; known tasks: {', '.join(TASKS)}")
 
 
-def _picture(spec: EpisodeSpec, label: str, rec: AttemptRecord, decision: Any, shots: dict) -> None:
-    """Save the first success, failure, drop and pull of an episode, grasp drawn."""
+def _picture(spec: EpisodeSpec, rec: AttemptRecord, decision: Any, shots: dict) -> None:
+    """Save the first success, failure, drop and pull of an episode, grasp drawn; the part
+    is named as the reports name it (a part file: its ``name`` field)."""
     # drops and pulls are neither success nor failure: they do not aim at the goal bin
     kind = rec.kind if rec.kind in ("drop", "pull") else ("success" if rec.success else "failure")
     if shots.get(kind) or decision.height_map is None:
@@ -205,6 +204,7 @@ def _picture(spec: EpisodeSpec, label: str, rec: AttemptRecord, decision: Any, s
     if side is not None:
         top = float(side.max())
         side = side / top if top > 0 else side
+    label = part_name(spec.shape)
     title = (
         f"{spec.policy} on {label}, attempt {rec.index + 1}: {kind} "
         f"({rec.n_transported} transported)"
