@@ -488,7 +488,7 @@ def _add_part_geoms(body: mujoco.MjsBody, i: int, shape: PartModel, cfg: CellCon
 
 MIN_INERTIA_RATIO = 0.05
 """Smallest principal moment of inertia of a rigid part, as a fraction of its largest.
-A thin straight rod has almost none about its own axis (m r^2 / 2: a 6 cm rod of 1 mm
+A thin straight rod has almost none about its own axis (m r^2 / 2: a 6 cm rod of 0.6 mm
 radius, 1/1700 of the others); contacts on its surface then spin it up about that axis
 until the step diverges (18,700 rad/s, then NaN: ``benchmarks/custom_part_blowups.py
 --family thin_rod``). Raising that moment to this fraction slows the rod's roll and
