@@ -21,7 +21,7 @@ import numpy as np
 from untwine.sim.harness import HarnessSpec
 from untwine.sim.harness_model import HarnessIndex, add_harness, index_harness
 from untwine.sim.part_geoms import check_collision, segment_boxes
-from untwine.sim.parts import PartModel
+from untwine.sim.parts import PartModel, PartShape
 from untwine.vision.grasp import GripperModel
 
 # collision bits
@@ -241,8 +241,6 @@ class CellConfig:
 
     def with_settings(self, collision: str | None = None, physics: str | None = None) -> CellConfig:
         """This configuration with a collision model and a physics preset (None: keep)."""
-        from untwine.sim.part_geoms import check_collision
-
         out = self
         if collision is not None:
             out = dataclasses.replace(out, collision=check_collision(collision))
@@ -448,7 +446,7 @@ def build_spec(cfg: CellConfig, shapes: list[PartModel]) -> mujoco.MjSpec:
     return spec
 
 
-def _add_part_geoms(body: mujoco.MjsBody, i: int, shape: PartModel, cfg: CellConfig) -> None:
+def _add_part_geoms(body: mujoco.MjsBody, i: int, shape: PartShape, cfg: CellConfig) -> None:
     """Rigid part ``i``'s geoms (capsules or cuboids, ``cfg.collision``) on ``body``."""
     ph = cfg.physics
     density = ph.part_density if ph.part_density is not None else shape.density
