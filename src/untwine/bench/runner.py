@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from untwine.bench.metrics import compute_metrics
-from untwine.bench.tasks import EpisodeSpec
+from untwine.bench.tasks import EpisodeSpec, part_name
 from untwine.cell import AttemptRecord
 from untwine.errors import UntwineError
 
@@ -64,6 +64,7 @@ def summarise(episodes: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
             "policy": policy,
             "task": task,
             "shape": shape,
+            "name": part_name(shape, eps),
             "episodes": len(valid),
             "invalid_episodes": len(eps) - len(valid),
         }

@@ -17,12 +17,22 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import zlib
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from untwine.cell import AttemptRecord
-from untwine.episode import EmptyBin, EpisodeHooks, Step, bin_seed, open_cell, run_attempts
+from untwine.episode import (
+    CellSettings,
+    EmptyBin,
+    EpisodeHooks,
+    Step,
+    bin_seed,
+    open_cell,
+    run_attempts,
+)
 from untwine.errors import UntwineError
 
 TASKS = ("replenish", "empty")
@@ -42,6 +52,14 @@ class EpisodeSpec:
     lift: str = "gripper"
     pictures: str | None = None
     """Folder for overlay pictures of this episode's first success and failure."""
+    collision: str = "capsule"
+    """The cell's part collision model (``CellSettings``)."""
+    physics: str = "default"
+    """The cell's physics preset (``CellSettings``)."""
+
+    @property
+    def settings(self) -> CellSettings:
+        return CellSettings(self.collision, self.physics)
 
     @property
     def key(self) -> str:
@@ -49,6 +67,22 @@ class EpisodeSpec:
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+
+def part_name(shape: str, episodes: Iterable[dict[str, Any]] = ()) -> str:
+    """What a report calls ``shape``: a part file by its ``name`` field (as the episodes
+    recorded it, or read from the file), a catalog shape by its own name."""
+    for e in episodes:
+        if e.get("part"):
+            return str(e["part"])
+    if not shape.endswith(".json"):
+        return shape
+    from untwine.sim.parts import get_shape
+
+    try:
+        return get_shape(shape).name
+    except UntwineError:  # the file is gone or changed since: its file name
+        return Path(shape).stem
 
 
 def default_counts(task: str) -> tuple[int, int]:
@@ -87,7 +121,8 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
         try:
             policy = make_policy(spec.policy, seed=spec.seed)
             policy.reset(spec.seed)
-            cell = open_cell([f"{spec.shape}:{spec.n_parts}"], spec.seed)
+            cell = open_cell([f"{spec.shape}:{spec.n_parts}"], spec.seed, settings=spec.settings)
+            result["part"] = cell.shapes[0].name
             result["settle_s"] = cell.timing.get("settle_s", 0.0)
             result["parts_at_start"] = cell.part_locations().count("main")
             hooks = task_hooks(spec)
@@ -155,7 +190,8 @@ def task_hooks(spec: EpisodeSpec) -> EpisodeHooks:
 
 
 def _picture(spec: EpisodeSpec, rec: AttemptRecord, decision: Any, shots: dict) -> None:
-    """Save the first success, failure, drop and pull of an episode, grasp drawn."""
+    """Save the first success, failure, drop and pull of an episode, grasp drawn; the part
+    is named as the reports name it (a part file: its ``name`` field)."""
     # drops and pulls are neither success nor failure: they do not aim at the goal bin
     kind = rec.kind if rec.kind in ("drop", "pull") else ("success" if rec.success else "failure")
     if shots.get(kind) or decision.height_map is None:
@@ -169,12 +205,17 @@ def _picture(spec: EpisodeSpec, rec: AttemptRecord, decision: Any, shots: dict) 
     if side is not None:
         top = float(side.max())
         side = side / top if top > 0 else side
+    label = part_name(spec.shape)
     title = (
-        f"{spec.policy} on {spec.shape}, attempt {rec.index + 1}: {kind} "
+        f"{spec.policy} on {label}, attempt {rec.index + 1}: {kind} "
         f"({rec.n_transported} transported)"
     )
     grasps = [decision.grasp] if decision.grasp else []
-    name = f"{spec.policy}-{spec.task}-{Path(spec.shape).stem}-{spec.episode}-{kind}.png"
+    # a part file: its name and a hash of its path (two files may share a name)
+    stem = "".join(c if c.isalnum() or c in "_-" else "_" for c in label)
+    if spec.shape.endswith(".json"):
+        stem = f"{stem}-{zlib.crc32(spec.shape.encode()):08x}"
+    name = f"{spec.policy}-{spec.task}-{stem}-{spec.episode}-{kind}.png"
     save_png(
         overlay(decision.height_map, grasps, side_map=side, title=title, roi=decision.roi),
         Path(spec.pictures) / name,
