@@ -801,3 +801,51 @@ def test_the_hough_detector_is_the_one_that_runs_when_asked(monkeypatch) -> None
     assert calls == []
     topo.detect_edge_segments(_box(), topo.SegmentConfig(detector="hough"))
     assert calls == [1]
+
+
+def test_two_segments_have_a_writhe_a_density_and_a_centre() -> None:
+    from untwine.vision.topology import centre_pair, writhe_density
+
+    t = np.array([[0.0, 0.3], [0.3, 0.0]])
+    assert writhe_density(t) == (pytest.approx(0.15), 0.0)
+    assert centre_pair(t) == (0, 1)
+
+
+def test_end_heights_never_wrap_round_the_top_border() -> None:
+    from untwine.vision.topology import _end_heights
+
+    h = np.zeros((20, 20), np.float32)
+    h[0, :] = 0.01
+    h[15:18, :] = 0.09  # where a negative row index would wrap to
+    seg = np.array([[[4.0, 0.5], [15.0, 0.5]]], np.float32)
+    np.testing.assert_allclose(_end_heights(h, seg, 4), [[0.01, 0.01]])
+
+
+def test_hole_filling_leaves_gaps_between_objects_open() -> None:
+    from untwine.vision.topology import height_grey
+
+    h = np.zeros((30, 30), np.float32)
+    h[5:25, 5:14] = 0.02
+    h[5:25, 16:25] = 0.02  # a 2 px gap between two plateaus
+    h[10, 8] = np.nan  # one missing pixel elsewhere switches the filling on
+    g = height_grey(_frame(h), fill_holes=0.003)
+    assert g[10, 8] == 255 and not g[5:25, 14:16].any()
+
+
+def test_featureless_grey_with_the_hough_detector_gives_no_segments() -> None:
+    from untwine.vision.topology import SegmentConfig, centre_mask, detect_edge_segments
+
+    h = np.zeros((30, 30), np.float32)
+    h[15, 15] = 0.02  # a single raised pixel: no line anywhere
+    assert len(detect_edge_segments(_frame(h), SegmentConfig(detector="hough"))) == 0
+    from untwine.vision.topology import EdgeSegments
+
+    assert centre_mask(EdgeSegments.empty(), None, (4, 4)).dtype == bool
+
+
+def test_a_detector_that_finds_nothing_gives_no_segments(monkeypatch) -> None:
+    import untwine.vision.topology as topo
+
+    for nothing in (None, np.zeros((0, 4), np.float32)):
+        monkeypatch.setattr(topo, "_detect_lines", lambda grey, cfg, ps, r=nothing: r)
+        assert len(topo.detect_edge_segments(_box())) == 0
