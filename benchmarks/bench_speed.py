@@ -30,6 +30,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 def run(args: argparse.Namespace, workers: int, backend: str, profile: Path | None) -> dict:
     from untwine.bench.commands import BenchConfig, plan
     from untwine.bench.tasks import run_episode
+    from untwine.policies.registry import needs_torch
     from untwine.runs import RunOptions
 
     cfg = BenchConfig(
@@ -41,7 +42,8 @@ def run(args: argparse.Namespace, workers: int, backend: str, profile: Path | No
         episodes=args.episodes,
     )
     bench = plan(cfg, RunOptions(workers=workers, backend=backend))
-    t = timed_execute(bench, run_episode, workers, backend, profile)
+    torch = any(needs_torch(p) for p in cfg.policies)  # as untwine bench decides
+    t = timed_execute(bench, run_episode, workers, backend, profile, torch)
     eps = list(bench.episodes.values())
     bad = [e["key"] for e in eps if not e["valid"]]
     attempts = [a for e in eps for a in e["attempts"]]

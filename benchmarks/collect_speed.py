@@ -62,9 +62,11 @@ def timed_execute(
     workers: int,
     backend: str = "local",
     profile: Path | None = None,
+    torch: bool = True,
 ) -> dict[str, float]:
     """Run ``plan`` with ``fn``; wall time, and the CPU time of this process and its
-    workers together (``os.times``: worker processes count once they ended)."""
+    workers together (``os.times``: worker processes count once they ended). ``torch``:
+    whether worker processes import torch first (``RunOptions.torch``)."""
     from untwine.runs import RunOptions, execute
 
     if profile is not None:
@@ -72,7 +74,7 @@ def timed_execute(
         fn = Profiled(fn, str(profile))
     before = os.times()
     t0 = time.perf_counter()
-    execute(plan, fn, RunOptions(workers=workers, backend=backend, progress=False))
+    execute(plan, fn, RunOptions(workers=workers, backend=backend, progress=False, torch=torch))
     wall = time.perf_counter() - t0
     after = os.times()
     total = sum(after[:4]) - sum(before[:4])  # user, system, children user, children system

@@ -42,6 +42,9 @@ class RunOptions:
     backend: str = "local"
     ray_address: str | None = None
     progress: bool = True
+    torch: bool = True
+    """Whether worker processes import torch before their first episode (needed when any
+    item runs a learned policy: :func:`preload_torch`); False saves each worker the import."""
 
     def __post_init__(self) -> None:
         if self.seed < 0:
@@ -84,14 +87,21 @@ class Plan(Protocol):
     def missing(self) -> Sequence[Any]: ...
 
 
+NO_TORCH_ENV = "UNTWINE_WORKER_NO_TORCH"
+"""Set in a worker process of a run whose items need no torch (``RunOptions.torch``)."""
+
+
 def preload_torch() -> None:
     """Import torch and torchvision before any OpenGL context exists in this process.
 
     torchvision loads triton's LLVM, which segfaults once Mesa's software
     renderer (llvmpipe, behind MuJoCo's EGL rendering here) is loaded. Worker
     processes run many episodes, so the first one imports them up front
-    whatever its policy.
+    whatever its policy, unless the run said that none of its items needs torch
+    (a local worker of ``RunOptions(torch=False)``: about 9 s of CPU saved per worker).
     """
+    if os.environ.get(NO_TORCH_ENV) == "1":
+        return
     try:
         import torchvision.models  # noqa: F401
         import torchvision.transforms.v2  # noqa: F401
@@ -127,7 +137,7 @@ def execute(
         for item in todo:
             finish(fn(item))
     else:
-        _execute_pool(todo, options.workers, finish, fn)
+        _execute_pool(todo, options.workers, finish, fn, options.torch)
 
 
 WORKER_THREADS = {"LP_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
@@ -147,11 +157,14 @@ def limit_threads() -> None:
     cv2.setNumThreads(1)
 
 
-def _worker_setup(parent: int) -> None:
+def _worker_setup(parent: int, torch: bool = True) -> None:
     """Every worker process: one thread of computing (:func:`limit_threads`); Ctrl-C is the
     parent's to handle (a terminal sends SIGINT to the whole process group; the parent
-    then ends the workers), and it dies with the parent."""
+    then ends the workers), and it dies with the parent. ``torch=False``: no item of the
+    run needs torch, so :func:`preload_torch` does nothing here."""
     limit_threads()
+    if not torch:
+        os.environ[NO_TORCH_ENV] = "1"
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     end_with_parent(parent)
 
@@ -188,6 +201,7 @@ def _execute_pool(
     workers: int,
     finish: Callable[[dict[str, Any]], None],
     fn: Callable[[Any], dict[str, Any]],
+    torch: bool = True,
 ) -> None:
     import multiprocessing as mp
 
@@ -196,7 +210,7 @@ def _execute_pool(
         max_workers=workers,
         mp_context=ctx,
         initializer=_worker_setup,
-        initargs=(os.getpid(),),
+        initargs=(os.getpid(), torch),
     )
     pending: set[Future] = set()
     try:

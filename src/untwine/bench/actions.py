@@ -553,10 +553,12 @@ def run_actions(cfg: ActionsConfig, options: Any) -> int:
 
     from untwine.bench.actions_report import rich_table, table_4_1, write_report
     from untwine.console import progress_bar
+    from untwine.policies.registry import needs_torch
     from untwine.runs import execute
 
     run = plan_actions(cfg, options.workers, options.backend)
     save_config(run)
+    options = dataclasses.replace(options, torch=needs_torch(cfg.policy))
     console = Console(stderr=True)
     todo = run.missing
     n = len(run.specs)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import sys
 import time
@@ -367,12 +368,14 @@ def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
     from untwine.bench.tasks import run_episode
     from untwine.console import progress_bar
     from untwine.files import write_json_atomic
+    from untwine.policies.registry import needs_torch
     from untwine.runs import execute
 
     console = Console(stderr=True)
     todo = run.missing
     if not todo:  # a complete log: show it, never rewrite its figures
         return _show(run.document(), run, out)
+    options = dataclasses.replace(options, torch=any(needs_torch(s.policy) for s in todo))
     t0 = time.perf_counter()
     with progress_bar(console=console, disable=not options.progress) as progress:
         bar = progress.add_task(

@@ -76,6 +76,13 @@ def policy_class(name: str) -> type[Policy]:
     return getattr(importlib.import_module(module), cls)
 
 
+def needs_torch(name: str) -> bool:
+    """Whether policy ``name`` runs a network (imports torch); unknown names count as yes."""
+    return POLICIES.get(name, ("untwine.policies.learned:",))[0].startswith(
+        "untwine.policies.learned:"
+    )
+
+
 def make_policy(name: str, **kwargs: Any) -> Policy:
     """A fresh policy by name; an unknown name lists the known ones."""
     return policy_class(name)(**kwargs)
