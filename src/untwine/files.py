@@ -165,3 +165,17 @@ def read_json_file(path: str | Path, what: str, max_bytes: int = 1 << 20) -> Any
         raise UntwineError(f"{what} {str(p)!r} is not valid JSON: {exc}") from None
     except RecursionError:
         raise UntwineError(f"{what} {str(p)!r} is nested too deeply") from None
+
+
+def save_figure(fig: Any, path: str | Path, dpi: int = 110) -> Path:
+    """Write a matplotlib figure to ``path`` as PNG (whatever its suffix), atomically, and
+    close the figure."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    try:
+        with atomic_write(path) as tmp:
+            fig.savefig(tmp, dpi=dpi, format="png")
+    finally:
+        plt.close(fig)
+    return path

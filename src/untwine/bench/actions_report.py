@@ -24,7 +24,7 @@ from rich.table import Table
 
 from untwine.bench.thesis import DIRECT_LIFT_RANGE, TABLE_4_1, TABLE_4_1_PILES
 from untwine.cell import HARNESS_ACTIONS
-from untwine.files import atomic_write, check_folder, write_json_atomic
+from untwine.files import atomic_write, check_folder, save_figure, write_json_atomic
 
 COLUMNS = (
     "action",
@@ -224,12 +224,7 @@ def plot(by_shape: dict[str, dict[str, Any]], path: Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
     fig.tight_layout()
-    try:
-        with atomic_write(path) as tmp:
-            fig.savefig(tmp, dpi=110, format="png")
-    finally:
-        plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 def _section(shape: str, figures: dict[str, Any]) -> list[str]:

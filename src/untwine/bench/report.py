@@ -10,7 +10,7 @@ from typing import Any
 from rich.table import Table
 
 from untwine.bench.thesis import thesis_value
-from untwine.files import atomic_write, check_folder
+from untwine.files import atomic_write, check_folder, save_figure
 
 METRICS = {
     "replenish": ["success_rate"],
@@ -182,12 +182,7 @@ def bar_chart(rows: list[dict[str, Any]], task: str, path: Path) -> Path:
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].legend()
     fig.tight_layout()
-    try:
-        with atomic_write(path) as tmp:
-            fig.savefig(tmp, dpi=110, format="png")
-    finally:
-        plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 def write_report(doc: dict[str, Any], folder: Path) -> Path:

@@ -36,7 +36,7 @@ import numpy as np
 from untwine.collect.episode import CollectSpec
 from untwine.episode import MAX_IDLE, CellSettings, bin_seed
 from untwine.errors import UntwineError
-from untwine.files import atomic_write, jsonable, write_json_atomic
+from untwine.files import jsonable, save_figure, write_json_atomic
 from untwine.learn.samples import (
     FORMAT,
     LABELS,
@@ -531,10 +531,4 @@ def draw_sample(sample: dict[str, Any], path: Path) -> Path:
         f"{sample['shard']} attempt {sample['attempt']}: {sample['label']} (part {sample['part']})"
     )
     fig.tight_layout()
-    path = Path(path)
-    try:
-        with atomic_write(path) as tmp:  # exactly this name: the format is PNG whatever it is
-            fig.savefig(tmp, dpi=80, format="png")
-    finally:
-        plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=80)
