@@ -86,3 +86,64 @@ def test_annotation_lookups_and_dict() -> None:
         "minus": {"0": 1, "1": 0},
         "n_crossings": 1,
     }
+
+
+# ------------------------------------------------ closed loops, part subsets, counts
+def _poly(*pts: tuple[float, float, float]) -> np.ndarray:
+    return np.array(pts, dtype=np.float64)
+
+
+def test_closed_loops_count_the_closing_segment_and_not_their_own_corners() -> None:
+    from untwine.oracle.crossings import annotate, find_crossings, find_crossings_reference
+
+    square = _poly((0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0))
+    # a bar crossing only the closing segment (0, 1) -> (0, 0) of the square
+    bar = _poly((-0.5, 0.5, 0.1), (0.2, 0.5, 0.1))
+    for find in (find_crossings, find_crossings_reference):
+        assert len(find([square, bar], closed=[True, False])) == 1
+        assert find([square, bar]) == []  # open: the closing segment is not there
+        # a closed square has no self-crossing (its first and last segments meet at a corner)
+        assert find([square], closed=[True], include_self=True) == []
+    # a closed figure eight crosses itself once
+    eight = _poly((0, 0, 0), (1, 1, 0.01), (1, 0, 0.02), (0, 1, 0.03))
+    for find in (find_crossings, find_crossings_reference):
+        assert len(find([eight], closed=[True], include_self=True)) == 1
+    a = annotate([eight], closed=[True], include_self=True)
+    assert a.plus == {0: 1} and a.minus == {0: 1}
+    # an open wire crossing itself three times counts three on each side
+    knot = _poly(
+        (0, 0, 0), (2, 2, 0.01), (2, 0, 0.02), (0, 2, 0.03), (0, 0.5, 0.04), (2, 0.5, 0.05)
+    )
+    assert len(find_crossings([knot], include_self=True)) == 3
+    a = annotate([knot], include_self=True)
+    assert a.plus == {0: 3} and a.minus == {0: 3}
+
+
+def test_parts_limit_the_crossings_and_counts_add_up() -> None:
+    from untwine.oracle.crossings import annotate, find_crossings, find_crossings_reference
+
+    top = _poly((0, 0.5, 0.2), (3, 0.5, 0.2))  # over both bars
+    left = _poly((0.5, 0, 0), (0.5, 1, 0))
+    right = _poly((2.5, 0, 0), (2.5, 1, 0))
+    sk = [top, left, right]
+    for find in (find_crossings, find_crossings_reference):
+        assert {(c.a, c.b) for c in find(sk)} == {(0, 1), (0, 2)}
+        assert {(c.a, c.b) for c in find(sk, parts=[0, 2])} == {(0, 2)}
+    a = annotate(sk)
+    assert a.plus == {0: 2, 1: 0, 2: 0} and a.minus == {0: 0, 1: 1, 2: 1}
+    assert a.parts == (0, 1, 2) and len(a.crossings) == 2
+    b = annotate(sk, parts=[2, 0, 0])
+    assert b.parts == (0, 2) and b.plus == {0: 1, 2: 0} and b.minus == {0: 0, 2: 1}
+    tilted = annotate(sk, direction=(0.0, 3.0, 4.0))
+    assert tilted.direction == pytest.approx((0.0, 0.6, 0.8))
+
+
+def test_bad_part_indices_and_closed_flags_name_the_range() -> None:
+    from untwine.errors import UntwineError
+    from untwine.oracle.crossings import find_crossings
+
+    sk = [_poly((0, 0, 0), (1, 0, 0)), _poly((0, 1, 0), (1, 1, 0))]
+    with pytest.raises(UntwineError, match=r"^part index 2 out of range \(0\.\.1\)$"):
+        find_crossings(sk, parts=[2])
+    with pytest.raises(UntwineError, match="^2 skeletons but 1 closed flags$"):
+        find_crossings(sk, closed=[True])
