@@ -22,7 +22,7 @@ import os
 import sys
 from pathlib import Path
 
-from collect_speed import profile_growth, report, timed_execute
+from collect_speed import profile_growth, report, timed_execute, worker_configs
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -72,9 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profile", type=Path, default=None, metavar="DIR")
     args = ap.parse_args(argv)
     args.policy = args.policy or ["fge"]
-    configs = [("local", int(w)) for w in args.workers.split(",")]
-    if args.ray:
-        configs.append(("ray", max(w for _, w in configs)))
+    configs = worker_configs(args.workers, args.ray)
     print(
         f"cores: {os.cpu_count()}; bench --task {args.task} --policy {','.join(args.policy)} "
         f"--shapes {args.shapes} --parts {args.parts} --episodes {args.episodes} "

@@ -56,6 +56,14 @@ class Profiled:
         return result
 
 
+def worker_configs(workers: str, ray: bool) -> list[tuple[str, int]]:
+    """(backend, workers) to measure: ``--workers 1,2`` locally, plus Ray with the most."""
+    configs = [("local", int(w)) for w in workers.split(",")]
+    if ray:
+        configs.append(("ray", max(w for _, w in configs)))
+    return configs
+
+
 def timed_execute(
     plan: Any,
     fn: Callable[[Any], dict[str, Any]],
@@ -163,9 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profile", type=Path, default=None, metavar="DIR")
     args = ap.parse_args(argv)
     shapes = [s for s in args.shapes.split(",") if s]
-    configs = [("local", int(w)) for w in args.workers.split(",")]
-    if args.ray:
-        configs.append(("ray", max(w for _, w in configs)))
+    configs = worker_configs(args.workers, args.ray)
     print(
         f"cores: {os.cpu_count()}; {len(shapes)} shapes x {args.episodes} episodes, "
         f"{args.parts} parts"
