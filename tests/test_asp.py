@@ -1,0 +1,492 @@
+"""Action success prediction: action-grasp inference, algorithm 2, the trial format, ASPNet."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from untwine.errors import UntwineError
+from untwine.learn.asp import (
+    ACTIONS,
+    COMPLEXITY,
+    AspSample,
+    action_grasp_inference,
+    active_learning,
+    initial_selection,
+    logical,
+    logical_ratios,
+    optimal_action,
+    predicted_action,
+)
+from untwine.learn.asp_data import (
+    UNTRIED,
+    frame_uv,
+    load_dataset,
+    read_shard,
+    split_scenes,
+    write_shard,
+)
+from untwine.learn.samples import Framing
+
+
+# ------------------------------------------------------------------ action-grasp inference
+def test_all_below_threshold_takes_top_fge_grasp_with_a_tfs():
+    p = np.full((3, 7), 0.2)
+    p[1, 0] = 0.49
+    c = action_grasp_inference(p, np.array([0.1, 0.3, 0.9]))
+    assert (c.grasp, c.action, c.fallback) == (2, "a_tfs", True)
+    assert c.complexity == 6
+
+
+def test_lowest_complexity_above_threshold_wins_over_higher_scores():
+    p = np.full((2, 7), 0.1)
+    p[0, 6] = 0.99  # a_tfs, very sure
+    p[1, 2] = 0.55  # a_hs, just above
+    c = action_grasp_inference(p, np.array([0.9, 0.1]))
+    assert (c.grasp, c.action, c.fallback) == (1, "a_hs", False)
+    assert c.score == pytest.approx(0.55)
+
+
+def test_ties_in_complexity_go_to_the_higher_fge_score():
+    p = np.full((3, 7), 0.1)
+    p[0, 3] = 0.9
+    p[2, 3] = 0.6
+    c = action_grasp_inference(p, np.array([0.2, 0.5, 0.7]))
+    assert (c.grasp, c.action) == (2, "a_f")
+
+
+def test_threshold_is_inclusive_and_settable():
+    p = np.full((1, 7), 0.1)
+    p[0, 1] = 0.5
+    assert action_grasp_inference(p, np.zeros(1)).action == "a_h"
+    assert action_grasp_inference(p, np.zeros(1), p_thld=0.6).fallback
+
+
+def test_inference_rejects_bad_shapes_with_one_line():
+    with pytest.raises(UntwineError, match=r"\(grasps, 7\)"):
+        action_grasp_inference(np.zeros((2, 6)), np.zeros(2))
+    with pytest.raises(UntwineError, match="2 grasps but 3"):
+        action_grasp_inference(np.zeros((2, 7)), np.zeros(3))
+    with pytest.raises(UntwineError, match="at least one grasp"):
+        action_grasp_inference(np.zeros((0, 7)), np.zeros(0))
+    with pytest.raises(UntwineError, match="finite"):
+        action_grasp_inference(np.full((1, 7), np.nan), np.zeros(1))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(1, 5).flatmap(
+        lambda g: st.tuples(
+            st.lists(st.floats(0, 1), min_size=7 * g, max_size=7 * g),
+            st.lists(st.floats(0, 1), min_size=g, max_size=g),
+        )
+    )
+)
+def test_inference_matches_its_definition(pf):
+    flat, fge_l = pf
+    p = np.array(flat).reshape(-1, 7)
+    fge = np.array(fge_l)
+    c = action_grasp_inference(p, fge)
+    if (p < 0.5).all():
+        assert c.fallback and c.action == "a_tfs" and fge[c.grasp] == fge.max()
+        return
+    assert p[c.grasp, ACTIONS.index(c.action)] >= 0.5
+    lowest = min(COMPLEXITY[a] for g in range(len(p)) for a in range(7) if p[g, a] >= 0.5)
+    assert c.complexity == lowest
+    rivals = [g for g in range(len(p)) if p[g, COMPLEXITY.tolist().index(lowest)] >= 0.5]
+    assert fge[c.grasp] == max(fge[g] for g in rivals)
+
+
+def test_predicted_action_for_one_grasp():
+    row = np.array([0.1, 0.2, 0.7, 0.9, 0.1, 0.1, 0.1])
+    assert predicted_action(row) == "a_hs"
+    assert predicted_action(np.zeros(7)) == "a_tfs"
+
+
+# ------------------------------------------------------------------ logical samples
+@pytest.mark.parametrize(
+    ("action", "success", "predicted", "kind"),
+    [
+        ("a_f", True, "a_h", "success"),  # redundant success: a simpler action would do
+        ("a_f", True, "a_f", "success"),  # equal complexity counts (<=)
+        ("a_f", True, "a_tf", None),
+        ("a_h", False, "a_f", "failure"),  # failed and the model asks for more
+        ("a_h", False, "a_h", None),  # equal complexity is not failure-logical (>)
+        ("a_h", False, "a_dl", None),
+    ],
+)
+def test_logical(action, success, predicted, kind):
+    assert logical(action, success, predicted) == kind
+
+
+def test_logical_ratios_count_per_label():
+    s = [AspSample(0, 0, "a_f", True), AspSample(0, 0, "a_h", False), AspSample(0, 1, "a_h", True)]
+    assert logical_ratios(s, ["a_h", "a_f", "a_tf"]) == (0.5, 1.0)
+    assert logical_ratios([], []) == (None, None)
+
+
+def test_optimal_action_is_the_simplest_success():
+    assert optimal_action({"a_dl": False, "a_f": True, "a_h": True}) == "a_h"
+    assert optimal_action({"a_dl": False}) is None
+
+
+# ------------------------------------------------------------------ algorithm 2
+def _pool(n_scenes: int = 10) -> tuple[list[AspSample], dict]:
+    """Every grasp needs complexity >= its scene's level (scene % 7)."""
+    samples, truth = [], {}
+    for sc in range(n_scenes):
+        level = sc % 7
+        truth[(sc, 0)] = {a: COMPLEXITY[k] >= level for k, a in enumerate(ACTIONS)}
+        for k, a in enumerate(ACTIONS):
+            samples.append(AspSample(sc, 0, a, bool(COMPLEXITY[k] >= level)))
+    return samples, truth
+
+
+def test_initial_selection_is_balanced_and_optimal():
+    samples, truth = _pool(21)
+    chosen = initial_selection(samples, 2, np.random.default_rng(0), truth)
+    per = {a: [samples[i] for i in chosen if samples[i].action == a] for a in ACTIONS}
+    assert all(len(v) <= 2 for v in per.values())
+    assert sum(len(v) for v in per.values()) >= 10
+    for i in chosen:
+        s = samples[i]
+        best = optimal_action(truth[(s.scene, s.grasp)])
+        if s.success:
+            assert s.action == best
+        else:
+            assert COMPLEXITY[ACTIONS.index(s.action)] < COMPLEXITY[ACTIONS.index(best)]
+
+
+def test_initial_selection_needs_a_positive_size():
+    with pytest.raises(UntwineError, match="at least 1"):
+        initial_selection(_pool()[0], 0, np.random.default_rng(0))
+
+
+class _Oracle:
+    """A model that predicts each scene's level exactly once it has seen a trial of it."""
+
+    def __init__(self, samples):
+        self.samples, self.known, self.fits = samples, set(), []
+
+    def fit(self, train, r):
+        self.fits.append((r, len(train)))
+        self.known = {self.samples[i].scene for i in train}
+        return {"val_loss": 1.0 / (1 + len(train))}
+
+    def predict(self, ids):
+        out = []
+        for i in ids:
+            sc = self.samples[i].scene
+            out.append(ACTIONS[sc % 7] if sc in self.known else "a_dl")
+        return out
+
+
+def test_active_learning_moves_only_logical_samples_at_the_ratio():
+    samples, _ = _pool(14)
+    model = _Oracle(samples)
+    rounds = active_learning(samples, [0, 1], model.fit, model.predict, 0.4, seed=3)
+    assert rounds[0].train == 2 and rounds[0].moved == 0
+    pool = len(samples) - 2
+    for r in rounds[1:]:
+        assert r.moved <= math.ceil(0.4 * pool)
+        assert r.moved == r.moved_success + r.moved_failure
+        assert r.train == rounds[r.round - 1].train + r.moved
+        pool -= r.moved
+        assert r.pool == pool
+    assert [f[0] for f in model.fits] == [r.round for r in rounds]
+
+
+def test_active_learning_stops_when_nothing_is_logical():
+    samples = [AspSample(0, 0, "a_tfs", False), AspSample(1, 0, "a_tfs", False)]
+    fits = []
+    rounds = active_learning(
+        samples,
+        [0],
+        lambda t, r: fits.append(r) or {"val_loss": 1.0},
+        lambda ids: ["a_tfs"] * len(ids),
+        0.5,
+        seed=0,
+    )
+    assert len(rounds) == 1 and fits == [0]
+
+
+def test_active_learning_early_stops_on_validation_loss():
+    samples, _ = _pool(14)
+    losses = iter([1.0, 0.5, 0.6, 0.4])
+    rounds = active_learning(
+        samples,
+        [0],
+        lambda t, r: {"val_loss": next(losses)},
+        lambda ids: ["a_dl"] * len(ids),
+        0.1,
+        seed=0,
+        patience=1,
+    )
+    assert [r.round for r in rounds] == [0, 1, 2]
+
+
+def test_active_learning_resumed_repeats_the_uninterrupted_run():
+    samples, _ = _pool(14)
+    a = _Oracle(samples)
+    full = active_learning(samples, [0, 3], a.fit, a.predict, 0.3, seed=5, max_rounds=4)
+    assert len(full) >= 3
+    saved = []
+    b = _Oracle(samples)
+    active_learning(
+        samples,
+        [0, 3],
+        b.fit,
+        b.predict,
+        0.3,
+        seed=5,
+        max_rounds=2,
+        on_round=lambda r, t: saved.append((r, t)),
+    )
+    c = _Oracle(samples)
+    c.known = {samples[i].scene for i in saved[-1][1]}
+    rest = active_learning(
+        samples,
+        saved[-1][1],
+        c.fit,
+        c.predict,
+        0.3,
+        seed=5,
+        max_rounds=4,
+        done=[r for r, _ in saved],
+    )
+    assert [(r.round, r.train, r.moved) for r in rest] == [
+        (r.round, r.train, r.moved) for r in full
+    ]
+
+
+def test_active_learning_rejects_bad_settings():
+    samples, _ = _pool(2)
+    with pytest.raises(UntwineError, match="transfer ratio"):
+        active_learning(samples, [0], lambda t, r: {}, lambda i: [], 0.0, seed=0)
+    with pytest.raises(UntwineError, match="initial training set"):
+        active_learning(samples, [], lambda t, r: {}, lambda i: [], 0.5, seed=0)
+
+
+# ------------------------------------------------------------------ the trial format
+def _shard(tmp_path, name="s-000", grasps=None, outcome=None, **meta):
+    h = np.zeros((40, 60), np.float32)
+    h[10:20, 10:30] = 0.02
+    g = np.array([[15.0, 12.0], [40.0, 30.0]] if grasps is None else grasps, np.float32)
+    o = np.array(
+        [[0, 0, 1, 1, 1, 1, 1], [0, -1, -1, -1, -1, -1, 1]] if outcome is None else outcome,
+        np.int8,
+    )
+    path = tmp_path / f"{name}.npz"
+    write_shard(
+        path,
+        h,
+        0.002,
+        g,
+        np.zeros((len(g), 4)),
+        np.linspace(1, 0.5, len(g)),
+        o,
+        {"name": name, "protocol": "all", **meta},
+    )
+    return path
+
+
+def test_shard_round_trip(tmp_path):
+    path = _shard(tmp_path, harnesses=12)
+    arrays, meta = read_shard(path)
+    assert meta["harnesses"] == 12 and meta["protocol"] == "all"
+    assert arrays["outcome"].dtype == np.int8 and arrays["outcome"][1, 1] == UNTRIED
+    assert arrays["height"].shape == (40, 60)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"grasps": [[70.0, 5.0]], "outcome": [[0] * 7]}, "outside the height map"),
+        ({"outcome": [[2] * 7, [0] * 7]}, "-1, 0 or 1"),
+        ({"protocol": "some"}, "protocol"),
+    ],
+)
+def test_bad_shards_fail_with_one_line(tmp_path, kwargs, message):
+    with pytest.raises(UntwineError, match=message):
+        _shard(tmp_path, **kwargs)
+    assert not list(tmp_path.glob("*.npz"))  # nothing half-written
+
+
+def test_unreadable_shard(tmp_path):
+    (tmp_path / "x.npz").write_bytes(b"not a zip")
+    with pytest.raises(UntwineError, match="not a readable shard"):
+        read_shard(tmp_path / "x.npz")
+
+
+def test_frame_uv_uses_pixel_edges():
+    f = Framing.of((40, 60), 30)  # padded to 60 x 60, halved
+    uv = frame_uv(f, np.array([[0.0, 0.0], [59.0, 39.0]]))
+    # pixel (0, 0) of the crop: sample pixel centre (-0.25, 4.75) at half scale
+    assert uv[0] == pytest.approx([(0.5 * 0.5 - 0.5 + 0.5) / 30, ((10 + 0.5) * 0.5) / 30])
+    assert uv[1, 0] == pytest.approx(59.5 / 60)
+
+
+def test_load_dataset_keeps_tried_pairs_only(tmp_path):
+    _shard(tmp_path, "a-000")
+    _shard(tmp_path, "a-001")
+    data = load_dataset(tmp_path, 32)
+    assert data.images.shape == (2, 32, 32)
+    assert len(data.samples) == 2 * (7 + 2)
+    assert data.uv.shape == (18, 2) and np.all((data.uv > 0) & (data.uv < 1))
+    truth = data.truth()
+    assert truth[(0, 1)] == {"a_dl": False, "a_tfs": True}
+
+
+def test_load_dataset_errors(tmp_path):
+    with pytest.raises(UntwineError, match="no harness-trial shards"):
+        load_dataset(tmp_path, 32)
+    with pytest.raises(UntwineError, match="no such dataset folder"):
+        load_dataset(tmp_path / "missing", 32)
+
+
+def test_split_scenes_is_disjoint_and_seeded():
+    tr, va = split_scenes(10, 0.2, 0)
+    assert len(va) == 2 and set(tr) | set(va) == set(range(10)) and not set(tr) & set(va)
+    assert split_scenes(10, 0.2, 0) == (tr, va)
+    with pytest.raises(UntwineError, match="at least 2 scenes"):
+        split_scenes(1, 0.2, 0)
+
+
+# ------------------------------------------------------------------ synthetic harness trials
+def synthetic_trials(folder, scenes=24, grasps=4, seed=0, protocol="all"):
+    """Scenes where a grasp needs complexity >= 4 in the middle half of the bin's width and
+    >= 1 outside it, +2 where a tall block stands in the scene (clipped to 6); the rule is
+    symmetric under the 180 degree turn the training augments with."""
+    rng = np.random.default_rng(seed)
+    for sc in range(scenes):
+        h = np.zeros((48, 64), np.float32)
+        tall = sc % 2 == 0
+        if tall:
+            h[20:28, 28:36] = 0.09
+        g = np.stack([rng.uniform(2, 61, grasps), rng.uniform(2, 45, grasps)], axis=1)
+        o = np.zeros((grasps, 7), np.int8)
+        for k, (u, _) in enumerate(g):
+            need = min(6, (4 if abs(u - 31.5) < 16 else 1) + (2 if tall else 0))
+            o[k] = need <= COMPLEXITY
+        if protocol == "one":
+            keep = rng.integers(0, 7, grasps)
+            o = np.where(np.arange(7)[None, :] == keep[:, None], o, UNTRIED).astype(np.int8)
+        write_shard(
+            folder / f"syn-{sc:03d}.npz",
+            h,
+            0.002,
+            g,
+            np.zeros((grasps, 4)),
+            rng.uniform(0.5, 1.0, grasps),
+            o,
+            {"name": f"syn-{sc:03d}", "protocol": protocol},
+        )
+    return folder
+
+
+torch = pytest.importorskip("torch")
+
+
+def test_aspnet_pairs_equal_forward_per_pair():
+    from untwine.learn.aspnet import ASPNet
+
+    torch.manual_seed(0)
+    net = ASPNet(width=8).eval()
+    x = torch.rand(1, 1, 64, 64)
+    uv = torch.tensor([[0.2, 0.3], [0.8, 0.5]])
+    p = net.pairs(x, uv)
+    assert p.shape == (2, 7)
+    with torch.no_grad():
+        one = torch.sigmoid(net(x, uv[1:2], torch.tensor([5])))
+    assert float(one) == pytest.approx(float(p[1, 5]), abs=1e-6)
+
+
+def test_aspnet_local_features_see_under_the_grasp():
+    """With local features, the score depends on what lies under the grasp; the thesis's
+    pooled network cannot tell two grasps apart by the image alone."""
+    from untwine.learn.aspnet import ASPNet
+
+    torch.manual_seed(0)
+    x = torch.zeros(1, 1, 64, 64)
+    x[..., 0:16, 0:16] = 1.0
+    uv = torch.tensor([[0.1, 0.1], [0.9, 0.9]])
+    for local in (True, False):
+        net = ASPNet(width=8, grasp_units=1, local=local).eval()
+        # silence the grasp branch: any difference must come from the image features
+        torch.nn.init.zeros_(net.grasp_fc[0].weight)
+        p = net.pairs(x, uv)
+        assert (not torch.allclose(p[0], p[1])) == local
+
+
+def test_train_full_learns_the_rule_and_resumes(tmp_path):
+    from untwine.learn.asp_train import AspConfig, train_aspnet
+    from untwine.learn.aspnet import load_aspnet
+
+    data = synthetic_trials(tmp_path / "data")
+    cfg = AspConfig(
+        data=str(data), out=str(tmp_path / "run"), epochs=12, batch=32, size=32, width=8,
+        lr=3e-3, device="cpu", threads=1,
+    )  # fmt: skip
+    half = AspConfig(**{**cfg.__dict__, "epochs": 6})
+    train_aspnet(half, show_progress=False)
+    result = train_aspnet(cfg, resume=True, show_progress=False)
+    h = result["history"]
+    assert [r["epoch"] for r in h] == list(range(1, 13))
+    best = min(h, key=lambda r: r["val_loss"])
+    assert best["val_accuracy"] >= 0.85
+    pol = best["policy"]
+    assert pol["aspnet_success"] >= pol["dl_success"] + 0.3  # a_dl fails everywhere here
+    assert pol["aspnet_complexity"] < 6  # it does not just play a_tfs
+    net, meta = load_aspnet(tmp_path / "run" / "aspnet.safetensors")
+    assert meta["kind"] == "aspnet" and meta["size"] == 32
+    card = (tmp_path / "run" / "aspnet.md").read_text()
+    assert "untwine train aspnet --data DATA/data --mode full" in card
+    # an uninterrupted run gives the same history
+    again = train_aspnet(
+        AspConfig(**{**cfg.__dict__, "out": str(tmp_path / "run2")}), show_progress=False
+    )
+    assert [round(r["val_loss"], 5) for r in again["history"]] == [
+        round(r["val_loss"], 5) for r in h
+    ]
+
+
+def test_train_active_runs_algorithm_2(tmp_path):
+    from untwine.learn.asp_train import AspConfig, train_aspnet
+
+    data = synthetic_trials(tmp_path / "data", scenes=16, protocol="one")
+    cfg = AspConfig(
+        data=str(data), out=str(tmp_path / "run"), mode="active", epochs=4,
+        fine_tune_epochs=2, batch=32, size=32, width=8, device="cpu", threads=1,
+        init_per_action=3, max_rounds=3, patience=3,
+    )  # fmt: skip
+    result = train_aspnet(cfg, show_progress=False)
+    rounds = result["rounds"]
+    assert rounds[0]["round"] == 0 and rounds[0]["train"] <= 7 * 3
+    for prev, r in zip(rounds, rounds[1:], strict=False):
+        assert r["train"] == prev["train"] + r["moved"] and r["moved"] > 0
+    meta = json.loads(
+        __import__("safetensors")
+        .safe_open(str(tmp_path / "run" / "last.safetensors"), framework="pt")
+        .metadata()["untwine"]
+    )
+    assert len(meta["active"]["rounds"]) == len(rounds)
+    assert "Active learning (table 4.2)" in (tmp_path / "run" / "aspnet.md").read_text()
+
+
+def test_train_cli_errors(tmp_path, capsys):
+    from untwine.cli import main
+
+    assert main(["train", "aspnet", "--data", str(tmp_path / "none")]) == 2
+    assert "no such dataset folder" in capsys.readouterr().err
+    assert main(["train", "aspnet", "--data", str(tmp_path), "--backbone", "resnet18"]) == 2
+    assert "--backbone does not apply to aspnet" in capsys.readouterr().err
+    assert main(["train", "picknet", "--data", str(tmp_path), "--ratio", "0.4"]) == 2
+    assert "--ratio does not apply to picknet" in capsys.readouterr().err
+    assert main(["train", "aspnet", "--data", str(tmp_path), "--mode", "active", "--ratio",
+                 "2"]) == 2  # fmt: skip
+    assert "--ratio must be in (0, 1]" in capsys.readouterr().err
