@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from untwine import trials
 from untwine.bench import actions as act
 from untwine.bench.actions import ActionsConfig, plan_actions, run_actions
 from untwine.bench.actions_report import markdown, spearman, table_4_1, write_report
@@ -45,7 +46,7 @@ def done_run(tmp_path_factory) -> Path:  # noqa: ANN001
 # ------------------------------------------------------------------ simulated runs
 def test_a_run_writes_pile_log_report_and_frames(done_run: Path) -> None:
     pile = done_run / "piles" / "harness_45-000.npz"
-    log = act.read_log(done_run / "piles" / "harness_45-000.jsonl")
+    log = trials.read_log(done_run / "piles" / "harness_45-000.jsonl")
     assert pile.is_file() and log is not None
     head, *attempts = log
     assert head["harnesses"] == 2 and head["grasp"] is not None and head["generated"]
@@ -110,10 +111,10 @@ def test_saved_pile_gives_the_same_grasp_as_the_generated_one(done_run: Path) ->
     policy.reset(spec.seed)
     fresh = policy.act(cell.observation("main"))
     cell.close()
-    loaded, state, _ = act.open_pile(spec)
+    loaded, state, _ = trials.open_pile(spec)
     restored = act.grasp_action(loaded, state, spec)
     loaded.close()
-    head = act.read_log(spec.log_path)[0]
+    head = trials.read_log(spec.log_path)[0]
     assert fresh is not None and restored is not None
     assert fresh.to_dict() == restored.to_dict() == head["grasp"]
 
@@ -135,7 +136,7 @@ class _FailingCell:
 def test_a_physics_failure_makes_the_attempt_invalid_not_the_pile(tmp_path: Path) -> None:
     spec = plan_actions(_config(tmp_path, frames=0)).specs[0]
     grasp = Action(kind="pick", x=0.0, y=0.0, z=0.02)
-    rec = act.attempt(_FailingCell(), np.zeros(3), grasp, "a_dl", spec)
+    rec = trials.attempt(_FailingCell(), np.zeros(3), grasp, "a_dl", spec)
     assert rec["valid"] is False and rec["error"].startswith("physics: qacc")
     fig = table_4_1([{"pile": {"harnesses": 2}, "attempts": [rec]}], ["a_dl"])
     row = fig["rows"][0]

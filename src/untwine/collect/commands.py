@@ -18,23 +18,33 @@ from untwine.runs import RunOptions, add_run_arguments
 def register(sub: argparse._SubParsersAction) -> None:
     c = sub.add_parser(
         "collect",
-        help="collect PickNet/PullNet data with the full-state supervisor (Algorithm 1)",
+        help="collect PickNet/PullNet data with the full-state supervisor (Algorithm 1), "
+        "or ASPNet's harness trials (--task harness)",
         description="Drop parts, let the algorithmic supervisor pick and pull, and label "
         "every attempt that takes parts out (thesis 3.4). One shard per episode; "
-        "interrupt at any time and finish with --resume.",
+        "interrupt at any time and finish with --resume. --task harness: for each saved "
+        "harness pile, try every action of table 4.1 from several FGE grasps on the "
+        "restored pile (ASPNet's data, thesis 4.3); the same command again finishes it.",
+    )
+    c.add_argument(
+        "--task",
+        choices=("parts", "harness"),
+        default="parts",
+        help="parts: PickNet/PullNet samples (default); harness: ASPNet trials",
     )
     c.add_argument(
         "--shapes",
-        default="seen",
-        help="comma-separated shapes or part files, or 'seen' (the training shapes, default)",
+        default=None,
+        help="comma-separated shapes or part files, or 'seen' (the training shapes, default; "
+        "--task harness: harness_74)",
     )
-    c.add_argument("--parts", type=int, default=10, help="parts per drop (default 10)")
-    c.add_argument("--episodes", type=int, default=1, help="drops per shape")
+    c.add_argument("--parts", type=int, default=None, help="parts per drop (default 10)")
+    c.add_argument("--episodes", type=int, default=None, help="drops per shape (default 1)")
     c.add_argument("--out", type=Path, required=True, metavar="DIR")
     add_run_arguments(c)
     c.add_argument("--resume", action="store_true", help="finish the dataset in --out")
-    c.add_argument("--size", type=int, default=256, help="sample side in pixels (default 256)")
-    c.add_argument("--lift", choices=("gripper", "weld"), default="gripper")
+    c.add_argument("--size", type=int, default=None, help="sample side in pixels (default 256)")
+    c.add_argument("--lift", choices=("gripper", "weld"), default=None)
     c.add_argument(
         "--max-attempts",
         type=int,
@@ -44,11 +54,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     c.add_argument(
         "--supervisor",
         choices=("oracle", "oracle_pull"),
-        default="oracle",
+        default=None,
         help="oracle: the thesis's rules; oracle_pull: pull whenever every part is "
         "tangled (many more PullNet samples)",
     )
     add_cell_arguments(c)
+    h = c.add_argument_group("--task harness (ASPNet's trials)")
+    h.add_argument("--piles", type=int, default=None, help="piles per shape (default 10)")
+    h.add_argument(
+        "--harnesses", default=None, help="harnesses per pile: N or MIN-MAX (default 10-15)"
+    )
+    h.add_argument("--grasps", type=int, default=None, help="FGE grasps per pile (default 3)")
+    h.add_argument(
+        "--spacing", type=float, default=None, help="metres between grasps (default 0.03)"
+    )
+    h.add_argument(
+        "--protocol",
+        choices=("all", "one"),
+        default=None,
+        help="all: every action from every grasp (default); one: the top grasp and one "
+        "action drawn per pile, as the thesis collected",
+    )
+    h.add_argument("--actions", default=None, help="comma-separated actions (default all)")
     c.set_defaults(func=run_collect)
 
     d = sub.add_parser("data", help="verify or draw a collected dataset")
@@ -67,6 +94,35 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     sh.add_argument("--out", type=Path, default=None, metavar="PNG")
     sh.set_defaults(func=run_show)
+
+
+PARTS_ONLY = ("parts", "episodes", "size", "lift", "max_attempts", "supervisor")
+HARNESS_ONLY = ("piles", "harnesses", "grasps", "spacing", "protocol", "actions")
+
+
+def run_collect_harness(args: argparse.Namespace) -> int:
+    from untwine.collect.harness import HarnessCollectConfig, run_harness_collection
+    from untwine.trials import parse_actions, parse_harnesses
+
+    if args.resume:
+        raise UntwineError(
+            "--task harness resumes by itself: run the same command again (no --resume)"
+        )
+    if args.collision != "capsule" or args.physics != "default":
+        raise UntwineError("--collision and --physics are for rigid parts (not --task harness)")
+    base = HarnessCollectConfig(out=args.out)
+    cfg = HarnessCollectConfig(
+        out=args.out,
+        shapes=args.shapes or base.shapes,
+        piles=args.piles if args.piles is not None else base.piles,
+        seed=args.seed,
+        harnesses=parse_harnesses(args.harnesses),
+        grasps=args.grasps if args.grasps is not None else base.grasps,
+        spacing=args.spacing if args.spacing is not None else base.spacing,
+        protocol=args.protocol or base.protocol,
+        actions=parse_actions(args.actions),
+    )
+    return run_harness_collection(cfg, RunOptions.from_args(args))
 
 
 def _progress_run(col: Any, options: RunOptions) -> int:
@@ -113,6 +169,18 @@ def run_collect(args: argparse.Namespace) -> int:
     from untwine.learn.samples import MANIFEST, shard_files
     from untwine.sim.parts import resolve_shapes
 
+    task_only = PARTS_ONLY if args.task == "harness" else HARNESS_ONLY
+    wrong = [k for k in task_only if getattr(args, k) is not None]
+    if wrong:
+        raise UntwineError(f"--{wrong[0].replace('_', '-')} does not apply to --task {args.task}")
+    if args.task == "harness":
+        return run_collect_harness(args)
+    args.shapes = args.shapes or "seen"
+    args.parts = 10 if args.parts is None else args.parts
+    args.episodes = 1 if args.episodes is None else args.episodes
+    args.size = 256 if args.size is None else args.size
+    args.lift = args.lift or "gripper"
+    args.supervisor = args.supervisor or "oracle"
     options = RunOptions.from_args(args)
     out: Path = args.out
     check_folder(out)

@@ -1,0 +1,336 @@
+"""``untwine collect --task harness``: ASPNet's trials, several actions from the same pile.
+
+The thesis collected ASPNet's 710 samples on a real robot, one action per scene.
+A simulator can restore a pile and try again, so for each saved pile this
+collector takes the ``grasps`` best FGE candidates (refined like every policy's
+grasp, at least ``spacing`` apart) and runs each action of table 4.1 from each
+grasp on the restored pile (``protocol`` "all"). ``protocol`` "one" keeps the
+thesis's protocol: the top grasp and one action drawn per scene, so that
+algorithm 2 can be run as published.
+
+Piles come from :mod:`untwine.trials` (generated once, saved as
+``OUT/piles/NAME.npz`` in ``untwine sim --save-pile``'s format, every trial run
+in a fresh cell restored from the file) and each trial is that bench's
+:func:`untwine.trials.attempt` (success: exactly one harness in the goal
+bin; where every harness went, modelled time, peak wrist force). A pile's
+trials are logged to ``OUT/piles/NAME.jsonl`` as they finish (rewritten whole
+and atomically: a kill loses at most the trial in flight); when every planned
+trial is in, the pile's shard ``OUT/NAME.npz`` is written (format:
+:mod:`untwine.learn.asp_data`). Running the same command again skips finished
+shards and finishes cut-short piles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from untwine.errors import UntwineError
+from untwine.files import check_folder, read_json_file, write_json_atomic
+
+FORMAT = "untwine-harness-collection-1"
+PLAN_KEYS = ("seed", "harnesses", "grasps", "spacing", "protocol")
+"""What decides the trials of a pile: a rerun into the same folder must keep them."""
+
+
+@dataclass(frozen=True)
+class HarnessCollectConfig:
+    out: Path
+    shapes: str = "harness_74"
+    piles: int = 10
+    seed: int = 0
+    harnesses: tuple[int, int] = (10, 15)
+    grasps: int = 3
+    """FGE candidates tried per pile (protocol "all")."""
+    spacing: float = 0.03
+    """Metres between the centres of a pile's grasps (distinct grasps, not one twice)."""
+    protocol: str = "all"
+    actions: tuple[str, ...] = ()
+    """Actions tried (default: all seven)."""
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One unit of work: one pile and its trials."""
+
+    pile: Any
+    """The :class:`untwine.trials.PileSpec` (its folder: ``OUT/piles``)."""
+    out: str
+    grasps: int
+    spacing: float
+    protocol: str
+
+    @property
+    def key(self) -> str:
+        return self.pile.key
+
+    @property
+    def shard_path(self) -> Path:
+        return Path(self.out) / f"{self.pile.name}.npz"
+
+
+@dataclass
+class HarnessCollection:
+    config: dict[str, Any]
+    specs: list[TrialSpec]
+    episodes: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+
+    @property
+    def missing(self) -> list[TrialSpec]:
+        return [s for s in self.specs if s.key not in self.episodes]
+
+    @property
+    def out(self) -> Path:
+        return Path(self.config["out"])
+
+
+def plan_harness_collection(cfg: HarnessCollectConfig) -> HarnessCollection:
+    """Check everything (one line per problem, before any work), then the piles."""
+    from untwine.episode import bin_seed
+    from untwine.learn.asp_data import PROTOCOLS
+    from untwine.sim.harness import HarnessSpec
+    from untwine.sim.parts import expand_parts, resolve_shapes
+    from untwine.trials import PileSpec, parse_actions, parse_harnesses, pile_count
+
+    if not 1 <= cfg.piles <= 100_000:
+        raise UntwineError(f"--piles must be in 1..100000, got {cfg.piles}")
+    if cfg.seed < 0:
+        raise UntwineError(f"--seed must be a non-negative integer, got {cfg.seed}")
+    if not 1 <= cfg.grasps <= 20:
+        raise UntwineError(f"--grasps must be in 1..20, got {cfg.grasps}")
+    if not 0.0 <= cfg.spacing <= 0.3:
+        raise UntwineError(f"--spacing must be in 0..0.3 m, got {cfg.spacing}")
+    if cfg.protocol not in PROTOCOLS:
+        raise UntwineError(f"--protocol must be one of {', '.join(PROTOCOLS)}")
+    actions = parse_actions(",".join(cfg.actions) if cfg.actions else None)
+    lo, hi = parse_harnesses(f"{cfg.harnesses[0]}-{cfg.harnesses[1]}")
+    shapes = resolve_shapes(cfg.shapes)
+    for s in shapes:
+        if not isinstance(expand_parts([f"{s}:1"])[0], HarnessSpec):
+            raise UntwineError(
+                f"--task harness collects wire harnesses; {s!r} is a rigid part "
+                "(try --shapes harness_74)"
+            )
+    out = Path(cfg.out)
+    check_folder(out)
+    check_folder(out / "piles")
+    config = {
+        "format": FORMAT,
+        "out": str(out),
+        "shapes": shapes,
+        "piles": cfg.piles,
+        "seed": cfg.seed,
+        "harnesses": [lo, hi],
+        "grasps": cfg.grasps if cfg.protocol == "all" else 1,
+        "spacing": cfg.spacing,
+        "protocol": cfg.protocol,
+        "actions": list(actions),
+    }
+    saved = out / "collection.json"
+    if saved.exists():
+        old = read_json_file(saved, "collection configuration")
+        if not isinstance(old, dict) or old.get("format") != FORMAT:
+            raise UntwineError(f"{out}: collection.json is not a harness collection's")
+        for k in PLAN_KEYS:
+            if old.get(k) != config[k]:
+                raise UntwineError(
+                    f"{out} holds a harness collection with {k} {old.get(k)!r}, not "
+                    f"{config[k]!r}: choose another --out (or give the same options)"
+                )
+    specs = []
+    for shape in shapes:
+        for i in range(cfg.piles):
+            seed = bin_seed(cfg.seed, shape, i)
+            pile = PileSpec(
+                shape=shape,
+                index=i,
+                seed=seed,
+                count=pile_count(seed, (lo, hi)),
+                actions=actions,
+                policy="fge",
+                folder=str(out.absolute() / "piles"),
+            )
+            specs.append(
+                TrialSpec(pile, str(out.absolute()), config["grasps"], cfg.spacing, cfg.protocol)
+            )
+    col = HarnessCollection(config, specs)
+    for s in specs:
+        if s.shard_path.exists():
+            col.episodes[s.key] = {"key": s.key, "done": True}
+    return col
+
+
+def grasp_candidates(cell: Any, n: int, spacing: float) -> tuple[Any, list[Any], list[Any]]:
+    """(height map, grasps, actions): the ``n`` best FGE grasps of the main bin, refined,
+    at least ``spacing`` apart, with their pick actions."""
+    from untwine.cell import Action
+    from untwine.policies import make_policy
+    from untwine.vision.refine import refine_grasp
+
+    policy = make_policy("fge")
+    obs = cell.observation("main")
+    d = policy.decide(obs)
+    hmap = d.height_map
+    grasps: list[Any] = []
+    actions: list[Any] = []
+    for g in d.candidates:
+        r = refine_grasp(g, hmap, policy.gripper, policy.refine)
+        p = np.asarray(hmap.grasp_to_world(r.u, r.v, r.height), dtype=np.float64).ravel()
+        if any(np.hypot(p[0] - a.x, p[1] - a.y) < spacing for a in actions):
+            continue
+        grasps.append(r)
+        actions.append(Action.from_grasp(r, hmap, kind="pick", bin="main"))
+        if len(grasps) >= n:
+            break
+    return hmap, grasps, actions
+
+
+def planned_trials(spec: TrialSpec, n_grasps: int) -> list[tuple[int, str]]:
+    """The (grasp, action) pairs of a pile: all of them, or (protocol "one") the top grasp
+    with one action drawn from the pile's seed."""
+    actions = list(spec.pile.actions)
+    if spec.protocol == "one":
+        if n_grasps == 0:
+            return []
+        k = int(np.random.default_rng([spec.pile.seed, 17]).integers(len(actions)))
+        return [(0, actions[k])]
+    return [(g, a) for g in range(n_grasps) for a in actions]
+
+
+def collect_pile(spec: TrialSpec) -> dict[str, Any]:
+    """Work one pile in this process: its missing trials, then its shard."""
+    from untwine.episode import Ending, contained
+    from untwine.learn.asp import ACTIONS
+    from untwine.learn.asp_data import UNTRIED, write_shard
+    from untwine.runs import preload_torch
+    from untwine.trials import attempt, open_pile, read_log, write_log
+
+    preload_torch()
+    t0, c0 = time.perf_counter(), time.process_time()
+    pile = spec.pile
+    ending = Ending()
+    cell = None
+    result: dict[str, Any] = {"key": spec.key, "done": False, "trials": 0, "successes": 0}
+    with contained(ending):
+        try:
+            cell, state, facts = open_pile(pile)
+            cell.set_state(state)
+            hmap, grasps, actions = grasp_candidates(cell, spec.grasps, spec.spacing)
+            head = {
+                "type": "pile",
+                "shape": pile.shape,
+                "index": pile.index,
+                "seed": pile.seed,
+                "harnesses": pile.count,
+                "protocol": spec.protocol,
+                "grasps": [a.to_dict() for a in actions],
+                **facts,
+            }
+            log = read_log(pile.log_path)
+            records: list[dict[str, Any]] = [head]
+            if log is not None and log[0].get("grasps") == head["grasps"]:
+                records += [r for r in log[1:] if r["type"] == "attempt"]
+                for k in ("generate_wall_s", "generate_cpu_s", "generated"):
+                    if k in log[0]:
+                        head[k] = log[0][k]
+            write_log(pile.log_path, records)
+            done = {(r["grasp"], r["action"]) for r in records[1:]}
+            for g, kind in planned_trials(spec, len(actions)):
+                if (g, kind) in done:
+                    continue
+                rec = attempt(cell, state, actions[g], kind, pile)
+                rec["grasp"] = g
+                records.append(rec)
+                write_log(pile.log_path, records)
+            outcome = np.full((len(actions), len(ACTIONS)), UNTRIED, np.int8)
+            for r in records[1:]:
+                if r.get("valid") and "success" in r:
+                    outcome[r["grasp"], ACTIONS.index(r["action"])] = int(bool(r["success"]))
+            poses = np.array([[a.x, a.y, a.z, a.yaw] for a in actions], np.float32).reshape(-1, 4)
+            write_shard(
+                spec.shard_path,
+                hmap.data,
+                float(hmap.pixel_size),
+                np.array([[g.u, g.v] for g in grasps], np.float32).reshape(-1, 2),
+                poses,
+                np.array([g.score for g in grasps], np.float32),
+                outcome,
+                {
+                    "name": pile.name,
+                    "protocol": spec.protocol,
+                    "shape": pile.shape,
+                    "index": pile.index,
+                    "seed": pile.seed,
+                    "harnesses": pile.count,
+                    "pile_file": pile.pile_path.name,
+                    "trials": records[1:],
+                    "facts": {k: v for k, v in head.items() if k not in ("type", "grasps")},
+                },
+            )
+            result.update(
+                done=True,
+                trials=int((outcome >= 0).sum()),
+                successes=int((outcome == 1).sum()),
+                invalid=sum(not r.get("valid", False) for r in records[1:]),
+            )
+        finally:
+            if cell is not None:
+                cell.close()
+    if not ending.valid:
+        result["error"] = ending.error
+    result["wall_s"] = time.perf_counter() - t0
+    result["cpu_s"] = time.process_time() - c0
+    return result
+
+
+def run_harness_collection(cfg: HarnessCollectConfig, options: Any) -> int:
+    """Plan, work the missing piles with progress, print the totals."""
+    from rich.console import Console
+
+    from untwine.console import progress_bar
+    from untwine.runs import execute
+
+    col = plan_harness_collection(cfg)
+    write_json_atomic(col.out / "collection.json", col.config)
+    options = dataclasses.replace(options, torch=False)
+    console = Console(stderr=True)
+    todo = col.missing
+    n = len(col.specs)
+    t0 = time.perf_counter()
+    totals = {"trials": 0, "successes": 0, "cpu_s": 0.0}
+    with progress_bar(
+        "{task.fields[trials]} trials", console=console, disable=not options.progress
+    ) as progress:
+        bar = progress.add_task("piles", total=n, completed=n - len(todo), trials=0)
+
+        def done(result: dict[str, Any]) -> None:
+            for k in totals:
+                totals[k] += result.get(k, 0)
+            progress.update(bar, advance=1, trials=totals["trials"])
+            if result.get("error"):
+                first = str(result["error"]).splitlines()[0]
+                progress.console.print(f"[yellow]pile {result['key']} ended early: {first}")
+
+        try:
+            execute(col, collect_pile, options, on_done=done)
+        except KeyboardInterrupt:
+            progress.stop()
+            console.print(
+                f"interrupted: finished piles are kept in {col.out}; run the same command "
+                "again to finish"
+            )
+            return 130
+    wall = time.perf_counter() - t0
+    shards = sum(s.shard_path.exists() for s in col.specs)
+    per_hour = 3600 * totals["trials"] / totals["cpu_s"] if totals["cpu_s"] else 0.0
+    Console().print(
+        f"{shards} of {n} piles collected in {col.out}; this run: {totals['trials']} trials "
+        f"({totals['successes']} successes), {wall:.0f} s wall, {per_hour:.0f} trials per "
+        "core-hour (CPU time)"
+    )
+    return 0 if shards == n else 1

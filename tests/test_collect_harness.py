@@ -1,0 +1,102 @@
+"""``untwine collect --task harness``: ASPNet's trials on saved piles, resumable, one shard
+per pile in the format ASPNet trains from."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from untwine.cli import main
+from untwine.collect.harness import HarnessCollectConfig, plan_harness_collection, planned_trials
+from untwine.errors import UntwineError
+from untwine.learn.asp import ACTIONS
+from untwine.learn.asp_data import UNTRIED, load_dataset, read_shard
+from untwine.trials import read_log
+
+ARGS = ["--shapes", "harness_45", "--piles", "1", "--harnesses", "1", "--seed", "2",
+        "--actions", "a_dl,a_h", "--grasps", "2", "--workers", "1"]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def collected(tmp_path_factory) -> Path:  # noqa: ANN001
+    out = tmp_path_factory.mktemp("harness-trials")
+    assert main(["collect", "--task", "harness", "--out", str(out), *ARGS]) == 0
+    return out
+
+
+def test_a_pile_becomes_one_shard_of_every_tried_pair(collected: Path) -> None:
+    shard = collected / "harness_45-000.npz"
+    arrays, meta = read_shard(shard)
+    g = len(arrays["grasps"])
+    assert 1 <= g <= 2
+    o = arrays["outcome"]
+    tried = [ACTIONS.index("a_dl"), ACTIONS.index("a_h")]
+    assert np.all(o[:, tried] >= 0)  # both actions from every grasp
+    assert np.all(np.delete(o, tried, axis=1) == UNTRIED)
+    assert len(meta["trials"]) == 2 * g
+    for t in meta["trials"]:
+        assert t["valid"], t["error"]
+        assert t["success"] == (len(t["goal"]) == 1)
+        assert o[t["grasp"], ACTIONS.index(t["action"])] == int(t["success"])
+    assert arrays["height"].max() > 0.005  # the harness is in the picture
+    # the pile file is the one `untwine sim --load-pile` reads, and the log is complete
+    assert (collected / "piles" / meta["pile_file"]).is_file()
+    log = read_log(collected / "piles" / "harness_45-000.jsonl")
+    assert log is not None and len(log) == 1 + 2 * g
+    data = load_dataset(collected, 32)
+    assert len(data.samples) == 2 * g
+
+
+def test_running_again_does_nothing_new(collected: Path, capsys) -> None:  # noqa: ANN001
+    before = (collected / "harness_45-000.npz").stat().st_mtime_ns
+    assert main(["collect", "--task", "harness", "--out", str(collected), *ARGS]) == 0
+    assert (collected / "harness_45-000.npz").stat().st_mtime_ns == before
+    assert "1 of 1 piles collected" in capsys.readouterr().out
+
+
+def test_other_plan_in_the_same_folder_is_refused(collected: Path, capsys) -> None:  # noqa: ANN001
+    args = [a if a != "2" else "3" for a in ARGS]  # --seed 3 --grasps 3
+    assert main(["collect", "--task", "harness", "--out", str(collected), *args]) == 2
+    assert "holds a harness collection with seed 2, not 3" in capsys.readouterr().err
+
+
+def test_protocol_one_draws_one_action_per_pile(tmp_path: Path) -> None:
+    col = plan_harness_collection(
+        HarnessCollectConfig(out=tmp_path, piles=4, protocol="one", shapes="harness_45")
+    )
+    drawn = [planned_trials(s, 3) for s in col.specs]
+    assert all(len(t) == 1 and t[0][0] == 0 for t in drawn)
+    assert len({t[0][1] for t in drawn}) > 1  # not the same action everywhere
+    assert col.config["grasps"] == 1
+    assert planned_trials(col.specs[0], 0) == []
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--shapes", "u_bolt"], "rigid part"),
+        (["--grasps", "0"], "--grasps must be in 1..20"),
+        (["--parts", "5"], "--parts does not apply to --task harness"),
+        (["--resume"], "resumes by itself"),
+        (["--actions", "a_xx"], "unknown action"),
+    ],
+)
+def test_bad_options_fail_with_one_line(tmp_path: Path, capsys, extra, message) -> None:  # noqa: ANN001
+    assert main(["collect", "--task", "harness", "--out", str(tmp_path / "o"), *extra]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_harness_options_are_refused_for_parts(tmp_path: Path, capsys) -> None:  # noqa: ANN001
+    assert main(["collect", "--out", str(tmp_path / "o"), "--piles", "3"]) == 2
+    assert "--piles does not apply to --task parts" in capsys.readouterr().err
+
+
+def test_plan_errors_before_any_work(tmp_path: Path) -> None:
+    with pytest.raises(UntwineError, match="--spacing"):
+        plan_harness_collection(HarnessCollectConfig(out=tmp_path, spacing=-1.0))
+    assert not (tmp_path / "collection.json").exists()
+    json.dumps(plan_harness_collection(HarnessCollectConfig(out=tmp_path)).config)
