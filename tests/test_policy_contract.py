@@ -17,7 +17,7 @@ from untwine.cell import Action, AttemptRecord
 from untwine.episode import EpisodeHooks, run_attempts
 from untwine.errors import UntwineError
 from untwine.policies import Policy, make_policy, policy_doc, policy_names
-from untwine.policies.registry import POLICIES, policy_class
+from untwine.policies.registry import HARNESS_POLICIES, POLICIES, policy_class
 from untwine.sim import SimCell
 
 
@@ -34,7 +34,7 @@ def test_registry_entries_are_policies_named_as_registered() -> None:
         cls = policy_class(name)
         assert issubclass(cls, Policy) and cls.name == name, name
         assert policy_doc(name) and len(policy_doc(name).splitlines()) == 1
-    with pytest.raises(UntwineError, match="known policies: emap, fge"):
+    with pytest.raises(UntwineError, match="known policies: .*emap, fge"):
         policy_class("fgee")
 
 
@@ -48,7 +48,7 @@ def test_the_registry_imports_no_policy_until_asked() -> None:
     assert r.returncode == 0, r.stdout + r.stderr
 
 
-@pytest.mark.parametrize("name", policy_names())
+@pytest.mark.parametrize("name", [n for n in policy_names() if n not in HARNESS_POLICIES])
 def test_policy_keeps_the_protocol(name: str, bin_state: tuple[SimCell, np.ndarray]) -> None:
     cell, state = bin_state
     cell.set_state(state)

@@ -2,8 +2,9 @@
 
 The thesis collected ASPNet's 710 samples on a real robot, one action per scene.
 A simulator can restore a pile and try again, so for each saved pile this
-collector takes the ``grasps`` best FGE candidates (refined like every policy's
-grasp, at least ``spacing`` apart) and runs each action of table 4.1 from each
+collector takes the ``grasps`` best FGE candidates (as every harness policy
+chooses them: :func:`untwine.policies.harness.candidates`, refined, at least
+``spacing`` apart) and runs each action of table 4.1 from each
 grasp on the restored pile (``protocol`` "all"). ``protocol`` "one" keeps the
 thesis's protocol: the top grasp and one action drawn per scene, so that
 algorithm 2 can be run as published.
@@ -165,31 +166,6 @@ def plan_harness_collection(cfg: HarnessCollectConfig) -> HarnessCollection:
     return col
 
 
-def grasp_candidates(cell: Any, n: int, spacing: float) -> tuple[Any, list[Any], list[Any]]:
-    """(height map, grasps, actions): the ``n`` best FGE grasps of the main bin, refined,
-    at least ``spacing`` apart, with their pick actions."""
-    from untwine.cell import Action
-    from untwine.policies import make_policy
-    from untwine.vision.refine import refine_grasp
-
-    policy = make_policy("fge")
-    obs = cell.observation("main")
-    d = policy.decide(obs)
-    hmap = d.height_map
-    grasps: list[Any] = []
-    actions: list[Any] = []
-    for g in d.candidates:
-        r = refine_grasp(g, hmap, policy.gripper, policy.refine)
-        p = np.asarray(hmap.grasp_to_world(r.u, r.v, r.height), dtype=np.float64).ravel()
-        if any(np.hypot(p[0] - a.x, p[1] - a.y) < spacing for a in actions):
-            continue
-        grasps.append(r)
-        actions.append(Action.from_grasp(r, hmap, kind="pick", bin="main"))
-        if len(grasps) >= n:
-            break
-    return hmap, grasps, actions
-
-
 def planned_trials(spec: TrialSpec, n_grasps: int) -> list[tuple[int, str]]:
     """The (grasp, action) pairs of a pile: all of them, or (protocol "one") the top grasp
     with one action drawn from the pile's seed."""
@@ -207,8 +183,12 @@ def collect_pile(spec: TrialSpec) -> dict[str, Any]:
     from untwine.episode import Ending, contained
     from untwine.learn.asp import ACTIONS
     from untwine.learn.asp_data import UNTRIED, write_shard
+    from untwine.policies.harness import candidates
     from untwine.runs import preload_torch
     from untwine.trials import attempt, open_pile, read_log, write_log
+    from untwine.vision.fge import FGEConfig
+    from untwine.vision.grasp import GripperModel
+    from untwine.vision.refine import RefineConfig
 
     preload_torch()
     t0, c0 = time.perf_counter(), time.process_time()
@@ -220,7 +200,14 @@ def collect_pile(spec: TrialSpec) -> dict[str, Any]:
         try:
             cell, state, facts = open_pile(pile)
             cell.set_state(state)
-            hmap, grasps, actions = grasp_candidates(cell, spec.grasps, spec.spacing)
+            hmap, grasps, actions, _ = candidates(
+                cell.observation("main"),
+                spec.grasps,
+                GripperModel(),
+                FGEConfig(),
+                RefineConfig(),
+                spec.spacing,
+            )
             head = {
                 "type": "pile",
                 "shape": pile.shape,

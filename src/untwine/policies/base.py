@@ -44,7 +44,9 @@ class Decision:
 
 
 JAW_KINDS = ("pick", "drop", "pull")
-"""Actions whose grasp :meth:`Policy.act` refines (jaw grasps of rigid parts)."""
+"""Actions whose grasp :meth:`Policy.act` refines (jaw grasps of rigid parts). Harness
+policies refine their candidates themselves (:func:`untwine.policies.harness.candidates`),
+before a network scores them."""
 
 MISS_RADIUS = 0.01
 """Metres around a grasp that took nothing out in which no grasp is tried again until

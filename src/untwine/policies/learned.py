@@ -205,3 +205,70 @@ class PDPPolicy(PDPolicy):
         d.candidates = [g]
         d.action = Action.from_grasp(g, hmap, kind="pull", bin=obs.bin, pull_angle=angle)
         return True
+
+
+class ASPNetPolicy(Policy):
+    """Chapter 4's policy (Ours-FM): ASPNet scores every (grasp, action) pair of the FGE
+    candidates; action-grasp inference picks the simplest action expected to succeed
+    (:func:`untwine.learn.asp.action_grasp_inference`)."""
+
+    name = "aspnet"
+
+    def __init__(
+        self,
+        aspnet: str | Path | None = None,
+        config: FGEConfig | None = None,
+        grasps: int = 10,
+        p_thld: float = 0.5,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        from untwine.learn.aspnet import load_aspnet
+
+        _threads()
+        if grasps < 1:
+            raise UntwineError(f"the ASPNet policy needs at least 1 grasp candidate, not {grasps}")
+        self.net, self.meta = load_aspnet(_weights(aspnet, "aspnet"))
+        self.size = int(self.meta["size"])
+        self.config = config or FGEConfig()
+        self.n_grasps = grasps
+        self.p_thld = p_thld
+
+    def scores(self, hmap: DepthFrame, grasps: list[Grasp]) -> np.ndarray:
+        """(G, 7) predicted success of each candidate with each action of table 4.1."""
+        import torch
+
+        from untwine.learn.asp_data import frame_uv
+        from untwine.learn.aspnet import as_input
+        from untwine.learn.samples import Framing
+
+        framing = Framing.of(hmap.shape, self.size)
+        x = as_input(framing.heights(hmap.data)[None])
+        uv = torch.from_numpy(frame_uv(framing, np.array([[g.u, g.v] for g in grasps])))
+        device = next(self.net.parameters()).device
+        return self.net.pairs(x.to(device), uv.to(device)).cpu().numpy()
+
+    def decide(self, obs: Observation, cell: Any = None) -> Decision:
+        import dataclasses
+
+        from untwine.learn.asp import action_grasp_inference
+        from untwine.policies.harness import candidates
+
+        hmap, grasps, actions, rank = candidates(
+            obs, self.n_grasps, self.gripper, self.config, self.refine
+        )
+        d = Decision(candidates=grasps, height_map=hmap, roi=obs.roi, maps={"graspability": rank})
+        if not grasps:
+            return d
+        p = self.scores(hmap, grasps)
+        c = action_grasp_inference(p, np.array([g.score for g in grasps]), self.p_thld)
+        d.grasp = grasps[c.grasp]
+        d.action = dataclasses.replace(actions[c.grasp], kind=c.action)  # type: ignore[arg-type]
+        d.info.update(
+            action=c.action,
+            complexity=c.complexity,
+            score=c.score,
+            fallback=c.fallback,
+            scores=np.round(p, 4).tolist(),
+        )
+        return d

@@ -52,8 +52,27 @@ POLICIES: dict[str, tuple[str, str]] = {
         "untwine.policies.learned:PDPPolicy",
         "PickNet, dropping and PullNet's pulling in the buffer bin (fig. 3.2)",
     ),
+    "dl": (
+        "untwine.policies.harness:DLPolicy",
+        "harnesses: the top FGE grasp, lifted directly (a_dl; table 4.4's DL)",
+    ),
+    "tfs": (
+        "untwine.policies.harness:TFSPolicy",
+        "harnesses: the top FGE grasp with two helix turns and a spin (a_tfs; TFS)",
+    ),
+    "rand_action": (
+        "untwine.policies.harness:RandomActionPolicy",
+        "harnesses: the top FGE grasp with a random action of table 4.1 (RAND)",
+    ),
+    "aspnet": (
+        "untwine.policies.learned:ASPNetPolicy",
+        "harnesses: ASPNet's scores and action-grasp inference (Ours-FM, 4.3)",
+    ),
 }
 """name -> ("module:Class", one-line description)."""
+HARNESS_POLICIES: tuple[str, ...] = ("aspnet", "dl", "rand_action", "tfs")
+"""Policies whose actions are table 4.1's harness actions (chapter 4); the others pick,
+drop and pull rigid parts (chapters 2-3)."""
 
 
 def policy_names() -> list[str]:

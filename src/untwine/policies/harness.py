@@ -1,0 +1,98 @@
+"""Chapter 4's harness policies without a network: the baselines of table 4.4.
+
+* ``dl``: the top FGE grasp, lifted directly (``a_dl``);
+* ``tfs``: the top FGE grasp with the most complex action (``a_tfs``);
+* ``rand_action``: the top FGE grasp with an action drawn at random (RAND).
+
+:func:`candidates` is the one way a harness grasp is chosen from the depth
+image: FGE's ranked grasps, each refined across the cable under it
+(:func:`untwine.vision.refine.refine_grasp`), at least ``spacing`` apart. The
+ASPNet policy (:mod:`untwine.policies.learned`) scores the same candidates and
+the harness collector (``untwine collect --task harness``) tries them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from untwine.cell import HARNESS_ACTIONS, Action, Observation
+from untwine.policies.base import Decision, Policy
+from untwine.vision.depth import DepthFrame
+from untwine.vision.fge import FGEConfig, graspability, grasps_from_maps
+from untwine.vision.grasp import Grasp, GripperModel
+from untwine.vision.refine import RefineConfig, refine_grasp
+
+SPACING = 0.03
+"""Metres between the centres of two harness grasp candidates."""
+
+
+def candidates(
+    obs: Observation,
+    n: int,
+    gripper: GripperModel,
+    config: FGEConfig | None = None,
+    refine: RefineConfig | None = None,
+    spacing: float = SPACING,
+) -> tuple[DepthFrame, list[Grasp], list[Action], np.ndarray]:
+    """(height map, grasps, their ``a_dl`` actions, FGE graspability map): the ``n`` best
+    FGE grasps of the observed bin, refined, at least ``spacing`` apart, best first."""
+    config = config or FGEConfig()
+    hmap = obs.height_map()
+    maps, scale, _ = graspability(hmap, gripper, config, obs.roi)
+    grasps: list[Grasp] = []
+    actions: list[Action] = []
+    for g in grasps_from_maps(maps, hmap, scale, gripper, config):
+        r = refine_grasp(g, hmap, gripper, refine) if refine is not None else g
+        a = Action.from_grasp(r, hmap, kind="a_dl", bin=obs.bin)
+        if any(np.hypot(a.x - b.x, a.y - b.y) < spacing for b in actions):
+            continue
+        grasps.append(r)
+        actions.append(a)
+        if len(grasps) >= n:
+            break
+    return hmap, grasps, actions, maps.ranking(config.prefer_high)
+
+
+class _HarnessPolicy(Policy):
+    """The top candidate with one action (``action``, or drawn per attempt)."""
+
+    action: str | None = "a_dl"
+
+    def __init__(self, config: FGEConfig | None = None, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.config = config or FGEConfig()
+
+    def choose_action(self) -> str:
+        return self.action or "a_dl"
+
+    def decide(self, obs: Observation, cell: Any = None) -> Decision:
+        hmap, grasps, actions, rank = candidates(obs, 1, self.gripper, self.config, self.refine)
+        d = Decision(candidates=grasps, height_map=hmap, roi=obs.roi, maps={"graspability": rank})
+        if grasps:
+            kind = self.choose_action()
+            d.grasp = grasps[0]
+            d.action = dataclasses.replace(actions[0], kind=kind)
+            d.info["complexity"] = HARNESS_ACTIONS[kind].complexity
+        return d
+
+
+class DLPolicy(_HarnessPolicy):
+    name = "dl"
+    action = "a_dl"
+
+
+class TFSPolicy(_HarnessPolicy):
+    name = "tfs"
+    action = "a_tfs"
+
+
+class RandomActionPolicy(_HarnessPolicy):
+    name = "rand_action"
+    action = None
+
+    def choose_action(self) -> str:
+        kinds = list(HARNESS_ACTIONS)
+        return kinds[int(self.rng.integers(len(kinds)))]

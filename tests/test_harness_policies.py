@@ -1,0 +1,133 @@
+"""Chapter 4's harness policies: the baselines DL / TFS / RAND and ASPNet with
+action-grasp inference, on a synthetic observation (no simulator needed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from untwine.cell import HARNESS_ACTIONS, Observation
+from untwine.errors import UntwineError
+from untwine.policies import make_policy
+from untwine.policies.harness import candidates
+from untwine.policies.registry import needs_torch
+from untwine.vision.grasp import GripperModel
+from untwine.vision.refine import RefineConfig
+from untwine.vision.synthetic import random_scene
+
+
+def _obs(seed: int = 4) -> Observation:
+    frame, _ = random_scene(seed, n_parts=8, size=(240, 240), pixel_size=0.001)
+    return Observation(frame=frame)
+
+
+def test_candidates_are_spaced_ranked_and_refined() -> None:
+    obs = _obs()
+    hmap, grasps, actions, rank = candidates(obs, 5, GripperModel(), refine=RefineConfig())
+    assert 2 <= len(grasps) <= 5 and len(actions) == len(grasps)
+    assert rank.shape[:2] != (0, 0)
+    for i, a in enumerate(actions):
+        assert a.kind == "a_dl"
+        for b in actions[:i]:
+            assert np.hypot(a.x - b.x, a.y - b.y) >= 0.03 - 1e-9
+    scores = [g.score for g in grasps]
+    assert scores[0] == max(scores)
+
+
+@pytest.mark.parametrize(("name", "kind"), [("dl", "a_dl"), ("tfs", "a_tfs")])
+def test_baselines_use_the_top_grasp_with_their_action(name: str, kind: str) -> None:
+    obs = _obs()
+    policy = make_policy(name)
+    a = policy.act(obs)
+    assert a is not None and a.kind == kind
+    _, grasps, actions, _ = candidates(obs, 1, policy.gripper, refine=policy.refine)
+    assert (a.x, a.y, a.z, a.yaw) == (actions[0].x, actions[0].y, actions[0].z, actions[0].yaw)
+    assert not needs_torch(name)
+
+
+def test_random_action_is_seeded_and_varies() -> None:
+    obs = _obs()
+    kinds = [make_policy("rand_action", seed=s).act(obs).kind for s in range(8)]
+    assert set(kinds) <= set(HARNESS_ACTIONS) and len(set(kinds)) >= 3
+    assert kinds == [make_policy("rand_action", seed=s).act(obs).kind for s in range(8)]
+
+
+torch = pytest.importorskip("torch")
+
+
+def _weights(tmp_path: Path, bias: float) -> Path:
+    """An ASPNet checkpoint whose every score is sigmoid(bias + a per-action offset)."""
+    from untwine.learn.aspnet import KIND, ASPNet
+    from untwine.learn.checkpoint import save_checkpoint
+
+    net = ASPNet(width=4)
+    first, last = net.head[0], net.head[-1]
+    act_at = first.in_features - net.config["action_units"]  # the action features, last
+    with torch.no_grad():
+        for layer in (net.action_fc[0], first, last):
+            layer.weight.zero_()
+            layer.bias.zero_()
+        for k in range(7):  # one-hot -> hidden unit k -> the logit, weighted by k
+            net.action_fc[0].weight[k, k] = 1.0
+            first.weight[k, act_at + k] = 1.0
+            last.weight[0, k] = float(k)
+        last.bias.fill_(bias)
+    path = tmp_path / "aspnet.safetensors"
+    save_checkpoint(path, net, {"kind": KIND, "size": 64, "network": net.config})
+    return path
+
+
+def test_aspnet_policy_takes_the_simplest_action_above_threshold(tmp_path: Path) -> None:
+    # scores sigmoid(-2.5 + k): below 0.5 for k <= 2, above from a_f (k = 3) on
+    policy = make_policy("aspnet", aspnet=_weights(tmp_path, -2.5), grasps=4)
+    a = policy.act(_obs())
+    assert a is not None and a.kind == "a_f"
+    info = policy.last.info
+    assert info["complexity"] == 3 and not info["fallback"]
+    assert np.array(info["scores"]).shape == (len(policy.last.candidates), 7)
+    # every grasp scores alike here, so the tie goes to the best FGE grasp
+    assert policy.last.grasp.score == max(g.score for g in policy.last.candidates)
+
+
+def test_aspnet_policy_falls_back_to_a_tfs(tmp_path: Path) -> None:
+    policy = make_policy("aspnet", aspnet=_weights(tmp_path, -20.0))
+    assert policy.act(_obs()).kind == "a_tfs"
+    assert policy.last.info["fallback"]
+
+
+def test_aspnet_policy_without_weights_says_how_to_train(tmp_path: Path) -> None:
+    with pytest.raises(UntwineError, match="untwine train aspnet"):
+        make_policy("aspnet", aspnet=tmp_path / "none.safetensors")
+    assert needs_torch("aspnet")
+
+
+@pytest.fixture(scope="module")
+def harness_cell():  # noqa: ANN201
+    from untwine.sim import SimCell
+
+    cell = SimCell()
+    cell.reset(["harness_45:2"], seed=5)
+    yield cell, cell.get_state()
+    cell.close()
+
+
+@pytest.mark.parametrize("name", ["dl", "aspnet"])
+def test_harness_policy_keeps_the_protocol(name: str, harness_cell, tmp_path: Path) -> None:  # noqa: ANN001
+    from untwine.policies.registry import HARNESS_POLICIES
+
+    assert name in HARNESS_POLICIES
+    cell, state = harness_cell
+    cell.set_state(state)
+    kw = {"aspnet": _weights(tmp_path, 0.0)} if name == "aspnet" else {}
+    policy = make_policy(name, seed=1, **kw)
+    obs = cell.observation("main")
+    action = policy.act(obs)
+    assert action is not None and action.kind in HARNESS_ACTIONS and action.bin == "main"
+    g = policy.last.grasp
+    assert obs.roi is not None and obs.roi[int(round(g.v)), int(round(g.u))]
+    vv, uu = np.nonzero(obs.mask >= 0)  # a cable lies between the open jaws
+    near = np.hypot(uu - g.u, vv - g.v).min() * float(policy.last.height_map.pixel_size)
+    assert near < 0.5 * g.width
+    assert policy.act(cell.observation("goal")) is None  # nothing there: no action
