@@ -476,6 +476,7 @@ def test_train_active_runs_algorithm_2(tmp_path):
     )
     assert len(meta["active"]["rounds"]) == len(rounds)
     assert "Active learning (table 4.2)" in (tmp_path / "run" / "aspnet.md").read_text()
+    assert (tmp_path / "run" / "aspnet_initial.safetensors").is_file()  # Ours-IM
 
 
 def test_train_cli_errors(tmp_path, capsys):

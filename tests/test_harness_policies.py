@@ -49,9 +49,9 @@ def test_baselines_use_the_top_grasp_with_their_action(name: str, kind: str) -> 
 
 def test_random_action_is_seeded_and_varies() -> None:
     obs = _obs()
-    kinds = [make_policy("rand_action", seed=s).act(obs).kind for s in range(8)]
+    kinds = [make_policy("rand", seed=s).act(obs).kind for s in range(8)]
     assert set(kinds) <= set(HARNESS_ACTIONS) and len(set(kinds)) >= 3
-    assert kinds == [make_policy("rand_action", seed=s).act(obs).kind for s in range(8)]
+    assert kinds == [make_policy("rand", seed=s).act(obs).kind for s in range(8)]
 
 
 torch = pytest.importorskip("torch")
@@ -81,7 +81,7 @@ def _weights(tmp_path: Path, bias: float) -> Path:
 
 def test_aspnet_policy_takes_the_simplest_action_above_threshold(tmp_path: Path) -> None:
     # scores sigmoid(-2.5 + k): below 0.5 for k <= 2, above from a_f (k = 3) on
-    policy = make_policy("aspnet", aspnet=_weights(tmp_path, -2.5), grasps=4)
+    policy = make_policy("asp_fm", aspnet=_weights(tmp_path, -2.5), grasps=4)
     a = policy.act(_obs())
     assert a is not None and a.kind == "a_f"
     info = policy.last.info
@@ -92,15 +92,15 @@ def test_aspnet_policy_takes_the_simplest_action_above_threshold(tmp_path: Path)
 
 
 def test_aspnet_policy_falls_back_to_a_tfs(tmp_path: Path) -> None:
-    policy = make_policy("aspnet", aspnet=_weights(tmp_path, -20.0))
+    policy = make_policy("asp_fm", aspnet=_weights(tmp_path, -20.0))
     assert policy.act(_obs()).kind == "a_tfs"
     assert policy.last.info["fallback"]
 
 
 def test_aspnet_policy_without_weights_says_how_to_train(tmp_path: Path) -> None:
     with pytest.raises(UntwineError, match="untwine train aspnet"):
-        make_policy("aspnet", aspnet=tmp_path / "none.safetensors")
-    assert needs_torch("aspnet")
+        make_policy("asp_fm", aspnet=tmp_path / "none.safetensors")
+    assert needs_torch("asp_fm")
 
 
 @pytest.fixture(scope="module")
@@ -113,14 +113,14 @@ def harness_cell():  # noqa: ANN201
     cell.close()
 
 
-@pytest.mark.parametrize("name", ["dl", "aspnet"])
+@pytest.mark.parametrize("name", ["dl", "asp_fm_r"])
 def test_harness_policy_keeps_the_protocol(name: str, harness_cell, tmp_path: Path) -> None:  # noqa: ANN001
     from untwine.policies.registry import HARNESS_POLICIES
 
     assert name in HARNESS_POLICIES
     cell, state = harness_cell
     cell.set_state(state)
-    kw = {"aspnet": _weights(tmp_path, 0.0)} if name == "aspnet" else {}
+    kw = {"aspnet": _weights(tmp_path, 0.0)} if name.startswith("asp") else {}
     policy = make_policy(name, seed=1, **kw)
     obs = cell.observation("main")
     action = policy.act(obs)
@@ -131,3 +131,51 @@ def test_harness_policy_keeps_the_protocol(name: str, harness_cell, tmp_path: Pa
     near = np.hypot(uu - g.u, vv - g.v).min() * float(policy.last.height_map.pixel_size)
     assert near < 0.5 * g.width
     assert policy.act(cell.observation("goal")) is None  # nothing there: no action
+
+
+# ------------------------------------------------------------------ force recovery
+W = HARNESS_74 = 0.111 * 9.81
+
+
+def _trace(*levels: float, n: int = 60, noise: float = 0.02, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    parts = [np.full(n // len(levels), lv) for lv in levels]
+    return np.concatenate(parts) + rng.normal(0, noise, n // len(levels) * len(levels))
+
+
+@pytest.mark.parametrize(
+    ("fz", "recover"),
+    [
+        (_trace(W), False),  # one harness
+        (_trace(2 * W), True),  # two harnesses hang on
+        (_trace(2 * W, W, W), False),  # a snag that lets go during the hold
+        (_trace(W, W, 2 * W), True),  # ... or catches late
+        (np.r_[_trace(W), [40.0]], False),  # one spike is not a load
+        (np.array([]), False),
+        (np.array([np.nan, np.nan]), False),
+    ],
+)
+def test_needs_recovery_on_hand_made_traces(fz: np.ndarray, recover: bool) -> None:
+    from untwine.cell import needs_recovery
+
+    assert needs_recovery(fz, 1.5 * W) is recover
+
+
+def test_place_limit_round_trips_and_is_checked() -> None:
+    from untwine.cell import Action
+
+    a = Action(kind="a_tfs", x=0.0, y=0.0, z=0.02, place_limit=1.6)
+    assert Action.from_dict(a.to_dict()) == a
+    assert "place_limit" not in Action(kind="a_dl", x=0.0, y=0.0, z=0.02).to_dict()
+    with pytest.raises(UntwineError, match="place limit"):
+        Action(kind="a_dl", x=0.0, y=0.0, z=0.02, place_limit=-1.0)
+
+
+def test_recovery_policy_asks_for_the_force_check(tmp_path: Path) -> None:
+    fm = make_policy("asp_fm", aspnet=_weights(tmp_path, 0.0)).act(_obs())
+    fm_r = make_policy("asp_fm_r", aspnet=_weights(tmp_path, 0.0)).act(_obs())
+    assert fm.place_limit is None
+    assert fm_r.place_limit == pytest.approx(1.5 * HARNESS_74)
+    assert (fm_r.x, fm_r.y, fm_r.kind) == (fm.x, fm.y, fm.kind)
+    with pytest.raises(UntwineError, match="untwine train aspnet"):
+        make_policy("asp_im", aspnet=tmp_path / "aspnet_initial.safetensors")

@@ -85,6 +85,11 @@ class Action:
     pull_angle: float = 0.0
     pull_distance: float = 0.05
     lift: str = "gripper"
+    place_limit: float | None = None
+    """Force recovery (thesis 4.4.4; harness actions): after the lift, when the wrist F_z
+    held still (:func:`needs_recovery` on the measured trace) exceeds this many newtons,
+    more than one harness hangs from the gripper, and the load goes back into the bin it
+    came from instead of the goal bin. None: always to the goal bin."""
 
     def __post_init__(self) -> None:
         if self.kind not in ACTION_KINDS:
@@ -105,6 +110,8 @@ class Action:
             raise UntwineError(f"action width must be in [0, 1] m, got {self.width}")
         if not (0.0 <= float(self.pull_distance) <= 1.0):
             raise UntwineError(f"pull distance must be in [0, 1] m, got {self.pull_distance}")
+        if self.place_limit is not None and not (0.0 < float(self.place_limit) < 1e3):
+            raise UntwineError(f"place limit must be in (0, 1000) N, got {self.place_limit}")
 
     @property
     def position(self) -> tuple[float, float, float]:
@@ -122,6 +129,7 @@ class Action:
             "pull_angle": float(self.pull_angle),
             "pull_distance": float(self.pull_distance),
             "lift": self.lift,
+            **({} if self.place_limit is None else {"place_limit": float(self.place_limit)}),
         }
 
     @classmethod
@@ -139,6 +147,7 @@ class Action:
                 pull_angle=float(d.get("pull_angle", 0.0)),
                 pull_distance=float(d.get("pull_distance", 0.05)),
                 lift=str(d.get("lift", "gripper")),
+                place_limit=None if d.get("place_limit") is None else float(d["place_limit"]),
             )
         except KeyError as exc:
             raise UntwineError(f"action is missing the field {exc.args[0]!r}") from None
@@ -229,6 +238,32 @@ class Outcome:
                 "data": np.round(self.force.astype(np.float64), 5).tolist(),
             }
         return d
+
+
+RECOVERY_FILTER = 11
+"""Samples of the median filter over F_z before the recovery test (the thesis author's
+closed loop filtered its 20 Hz readings with a width of 11)."""
+
+
+def needs_recovery(fz: np.ndarray, limit: float, filter_width: int = RECOVERY_FILTER) -> bool:
+    """Force recovery's test (thesis 4.4.4) on the wrist F_z (N, upwards load positive)
+    measured while the lifted load is held still: True when the load still weighs more
+    than ``limit``, i.e. more than one harness hangs from the gripper.
+
+    The readings are median-filtered (one spike is not a load) and the last third of the
+    hold decides: a snag that lets go during the hold (a second harness sliding off) ends
+    light and passes, a second harness that stays hooked does not.
+    """
+    f = np.asarray(fz, dtype=np.float64).ravel()
+    f = f[np.isfinite(f)]
+    if f.size == 0:
+        return False
+    w = max(1, min(int(filter_width), f.size))
+    pad = np.pad(f, (w // 2, w - 1 - w // 2), mode="edge")
+    windows = np.lib.stride_tricks.sliding_window_view(pad, w)
+    smooth = np.median(windows, axis=1)
+    tail = smooth[-max(1, smooth.size // 3) :]
+    return bool(np.median(tail) > limit)
 
 
 def failure_label(n_transported: int) -> str | None:

@@ -15,6 +15,7 @@ model with the lowest validation loss, ``OUT/last.safetensors`` adds the
 optimizer state and, for active learning, the training set and the rounds done,
 so ``--resume`` continues where a run stopped and repeats an uninterrupted run
 (every epoch's shuffling and every round's draw are seeded by the run's seed).
+Active learning also keeps its initial model, ``OUT/aspnet_initial.safetensors``.
 """
 
 from __future__ import annotations
@@ -47,6 +48,8 @@ from untwine.learn.checkpoint import read_checkpoint, restore_optimizer, save_ch
 from untwine.learn.nets import pick_device
 
 MODES = ("full", "active")
+INITIAL = "aspnet_initial.safetensors"
+"""Active learning's initial model (round 0), beside the final one (the ``asp_im`` policy)."""
 
 
 @dataclass
@@ -376,6 +379,10 @@ def train_aspnet(cfg: AspConfig, resume: bool = False, show_progress: bool = Tru
                 finished.append(rnd)
                 rows = [asdict(x) for x in finished]
                 save({"active": {"rounds": rows, "train": [int(i) for i in local]}})
+                if rnd.round == 0:  # Ours-IM: the model before any fine-tuning
+                    save_checkpoint(
+                        out / INITIAL, trainer.model, _meta(cfg, trainer, {"history": history})
+                    )
 
             rounds = active_learning(
                 samples,

@@ -2,12 +2,12 @@
 
 * ``dl``: the top FGE grasp, lifted directly (``a_dl``);
 * ``tfs``: the top FGE grasp with the most complex action (``a_tfs``);
-* ``rand_action``: the top FGE grasp with an action drawn at random (RAND).
+* ``rand``: the top FGE grasp with an action drawn at random (RAND).
 
 :func:`candidates` is the one way a harness grasp is chosen from the depth
 image: FGE's ranked grasps, each refined across the cable under it
 (:func:`untwine.vision.refine.refine_grasp`), at least ``spacing`` apart. The
-ASPNet policy (:mod:`untwine.policies.learned`) scores the same candidates and
+ASPNet policies (:mod:`untwine.policies.learned`) scores the same candidates and
 the harness collector (``untwine collect --task harness``) tries them.
 """
 
@@ -90,7 +90,7 @@ class TFSPolicy(_HarnessPolicy):
 
 
 class RandomActionPolicy(_HarnessPolicy):
-    name = "rand_action"
+    name = "rand"
     action = None
 
     def choose_action(self) -> str:

@@ -33,8 +33,8 @@ from untwine.vision.grasp import Grasp
 WEIGHTS = Path(__file__).resolve().parents[1] / "data" / "weights"
 
 
-def _weights(path: str | Path | None, kind: str) -> Path:
-    p = Path(path) if path is not None else WEIGHTS / f"{kind}.safetensors"
+def _weights(path: str | Path | None, kind: str, file: str | None = None) -> Path:
+    p = Path(path) if path is not None else WEIGHTS / f"{file or kind}.safetensors"
     if not p.is_file():
         raise UntwineError(
             f"no trained {kind} weights at {p}: train them with "
@@ -207,12 +207,20 @@ class PDPPolicy(PDPolicy):
         return True
 
 
-class ASPNetPolicy(Policy):
-    """Chapter 4's policy (Ours-FM): ASPNet scores every (grasp, action) pair of the FGE
-    candidates; action-grasp inference picks the simplest action expected to succeed
-    (:func:`untwine.learn.asp.action_grasp_inference`)."""
+HARNESS_74_WEIGHT = 0.111 * 9.81
+"""N: the weight of the seen harness (``harness_74``, 111 g), the default load that force
+recovery compares against."""
 
-    name = "aspnet"
+
+class ASPNetPolicy(Policy):
+    """Chapter 4's policy (Ours-FM, ``asp_fm``): ASPNet scores every (grasp, action) pair of
+    the FGE candidates; action-grasp inference picks the simplest action expected to
+    succeed (:func:`untwine.learn.asp.action_grasp_inference`). Weights:
+    ``aspnet.safetensors`` (``untwine train aspnet``)."""
+
+    name = "asp_fm"
+    weights_file = "aspnet"
+    recover = False
 
     def __init__(
         self,
@@ -220,6 +228,8 @@ class ASPNetPolicy(Policy):
         config: FGEConfig | None = None,
         grasps: int = 10,
         p_thld: float = 0.5,
+        harness_weight: float = HARNESS_74_WEIGHT,
+        recover_weights: float = 1.5,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
@@ -228,11 +238,14 @@ class ASPNetPolicy(Policy):
         _threads()
         if grasps < 1:
             raise UntwineError(f"the ASPNet policy needs at least 1 grasp candidate, not {grasps}")
-        self.net, self.meta = load_aspnet(_weights(aspnet, "aspnet"))
+        if not (harness_weight > 0 and recover_weights > 1):
+            raise UntwineError("force recovery needs a harness weight > 0 and recover_weights > 1")
+        self.net, self.meta = load_aspnet(_weights(aspnet, "aspnet", self.weights_file))
         self.size = int(self.meta["size"])
         self.config = config or FGEConfig()
         self.n_grasps = grasps
         self.p_thld = p_thld
+        self.place_limit = recover_weights * harness_weight if self.recover else None
 
     def scores(self, hmap: DepthFrame, grasps: list[Grasp]) -> np.ndarray:
         """(G, 7) predicted success of each candidate with each action of table 4.1."""
@@ -263,7 +276,11 @@ class ASPNetPolicy(Policy):
         p = self.scores(hmap, grasps)
         c = action_grasp_inference(p, np.array([g.score for g in grasps]), self.p_thld)
         d.grasp = grasps[c.grasp]
-        d.action = dataclasses.replace(actions[c.grasp], kind=c.action)  # type: ignore[arg-type]
+        d.action = dataclasses.replace(
+            actions[c.grasp],
+            kind=c.action,  # type: ignore[arg-type]
+            place_limit=self.place_limit,
+        )
         d.info.update(
             action=c.action,
             complexity=c.complexity,
@@ -272,3 +289,20 @@ class ASPNetPolicy(Policy):
             scores=np.round(p, 4).tolist(),
         )
         return d
+
+
+class ASPInitialPolicy(ASPNetPolicy):
+    """Ours-IM (``asp_im``): the initial model of active learning (round 0), weights
+    ``aspnet_initial.safetensors``."""
+
+    name = "asp_im"
+    weights_file = "aspnet_initial"
+
+
+class ASPRecoveryPolicy(ASPNetPolicy):
+    """Ours-FM-R (``asp_fm_r``, thesis 4.4.4): ``asp_fm`` with force recovery: when the
+    wrist still reads more than ``recover_weights`` harness weights after the lift
+    (:func:`untwine.cell.needs_recovery`), the load goes back into the parts bin."""
+
+    name = "asp_fm_r"
+    recover = True

@@ -60,17 +60,25 @@ POLICIES: dict[str, tuple[str, str]] = {
         "untwine.policies.harness:TFSPolicy",
         "harnesses: the top FGE grasp with two helix turns and a spin (a_tfs; TFS)",
     ),
-    "rand_action": (
+    "rand": (
         "untwine.policies.harness:RandomActionPolicy",
         "harnesses: the top FGE grasp with a random action of table 4.1 (RAND)",
     ),
-    "aspnet": (
+    "asp_im": (
+        "untwine.policies.learned:ASPInitialPolicy",
+        "harnesses: ASPNet's initial model (round 0 of active learning) deciding (Ours-IM)",
+    ),
+    "asp_fm": (
         "untwine.policies.learned:ASPNetPolicy",
         "harnesses: ASPNet's scores and action-grasp inference (Ours-FM, 4.3)",
     ),
+    "asp_fm_r": (
+        "untwine.policies.learned:ASPRecoveryPolicy",
+        "harnesses: asp_fm, putting a load of several harnesses back (Ours-FM-R, 4.4.4)",
+    ),
 }
 """name -> ("module:Class", one-line description)."""
-HARNESS_POLICIES: tuple[str, ...] = ("aspnet", "dl", "rand_action", "tfs")
+HARNESS_POLICIES: tuple[str, ...] = ("asp_fm", "asp_fm_r", "asp_im", "dl", "rand", "tfs")
 """Policies whose actions are table 4.1's harness actions (chapter 4); the others pick,
 drop and pull rigid parts (chapters 2-3)."""
 
