@@ -179,3 +179,19 @@ def test_recovery_policy_asks_for_the_force_check(tmp_path: Path) -> None:
     assert (fm_r.x, fm_r.y, fm_r.kind) == (fm.x, fm.y, fm.kind)
     with pytest.raises(UntwineError, match="untwine train aspnet"):
         make_policy("asp_im", aspnet=tmp_path / "aspnet_initial.safetensors")
+
+
+def test_the_cell_puts_a_load_over_the_limit_back(harness_cell) -> None:  # noqa: ANN001
+    """The recovery decision is the wrist's: a limit below one harness's weight sends
+    whatever was lifted back into the main bin; a limit far above it lets it go on."""
+    import dataclasses
+
+    cell, state = harness_cell
+    cell.set_state(state)
+    a = make_policy("dl").act(cell.observation("main"))
+    back = cell.execute(dataclasses.replace(a, place_limit=0.05))
+    assert back.info["recovered"] and back.info["fz_lifted"] > 0.05
+    assert "goal" not in back.destinations.values() and not back.transported
+    cell.set_state(state)
+    on = cell.execute(dataclasses.replace(a, place_limit=100.0))
+    assert on.info["recovered"] is False and on.transported
