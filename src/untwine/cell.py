@@ -312,13 +312,14 @@ class AttemptRecord:
 
     @property
     def is_goal(self) -> bool:
-        """A goal attempt (thesis 3.5.1): a pick or a pull; not a drop, and not an attempt
-        on which the policy found no action (see :mod:`untwine.bench.metrics`)."""
-        return self.kind in GOAL_KINDS
+        """A goal attempt (thesis 3.5.1; a *place attempt* of 4.4.2): a pick, a pull or a
+        harness action; not a drop, not an attempt on which the policy found no action, and
+        not one whose load force recovery put back (``info["recovered"]``, 4.4.4)."""
+        return self.kind in GOAL_KINDS and not self.info.get("recovered")
 
     @property
     def success(self) -> bool:
-        return self.kind in GOAL_KINDS and self.n_transported == 1
+        return self.is_goal and self.n_transported == 1
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -205,8 +205,22 @@ def _record(
         grasp=decision.grasp.to_dict() if decision.grasp else None,
         action=first.to_dict(),
         moved=moved,
+        info=_record_info(outcomes),
         follow_ups=[o.action.to_dict() for o in outcomes[1:]],
     )
+
+
+def _record_info(outcomes: list[Outcome]) -> dict[str, Any]:
+    """What the metrics need beyond counts: whether force recovery put the load back
+    (``recovered``), and how many parts ended outside every bin (``outside``, when any)."""
+    info: dict[str, Any] = {}
+    rec = [o.info["recovered"] for o in outcomes if "recovered" in o.info]
+    if rec:
+        info["recovered"] = bool(rec[-1])
+    outside = {i for o in outcomes for i, where in o.destinations.items() if where == "outside"}
+    if outside:
+        info["outside"] = len(outside)
+    return info
 
 
 COLLISIONS = ("capsule", "cuboid")

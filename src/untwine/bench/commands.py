@@ -38,7 +38,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="tasks (default), perception speed on real depth images, or decide: "
         "decision time per attempt of each policy (perception + networks)",
     )
-    p.add_argument("--task", choices=("replenish", "empty", "actions"), default=None)
+    p.add_argument(
+        "--task",
+        choices=("replenish", "empty", "actions", "consecutive", "randomized"),
+        default=None,
+        help="replenish / empty: tables 3.3 / 3.4; actions: table 4.1; consecutive / "
+        "randomized: table 4.4 (harnesses)",
+    )
     p.add_argument(
         "--policy", action="append", default=None, help="policy name (repeat for several)"
     )
@@ -133,7 +139,10 @@ def run_bench(args: argparse.Namespace) -> int:
         if getattr(args, name) is not None:
             raise UntwineError(f"--{name} is for --task actions")
     if args.resume is None and args.task is None:
-        raise UntwineError("give --task replenish|empty|actions (or `untwine bench perception`)")
+        raise UntwineError(
+            "give --task replenish|empty|actions|consecutive|randomized "
+            "(or `untwine bench perception`)"
+        )
     options = RunOptions.from_args(args)
     if args.resume is not None:
         from untwine.bench.runner import load_run
@@ -314,9 +323,10 @@ def plan(cfg: BenchConfig, options: RunOptions) -> Any:
     for name in policies:
         make_policy(name)  # unknown names and missing weights fail here, before any worker
     shapes = resolve_shapes(cfg.shapes)
+    _check_shapes(cfg.task, shapes, policies)
     n_parts, attempts = default_counts(cfg.task)
     n_parts = cfg.parts if cfg.parts is not None else n_parts
-    if cfg.task == "empty":
+    if cfg.task in ("empty", "consecutive"):
         attempts = 3 * n_parts
     attempts = cfg.attempts if cfg.attempts is not None else attempts
     if n_parts < 1 or n_parts > 200:
@@ -361,6 +371,26 @@ def plan(cfg: BenchConfig, options: RunOptions) -> Any:
         "episodes": [s.to_dict() for s in specs],
     }
     return BenchRun(config, specs)
+
+
+def _check_shapes(task: str, shapes: list[str], policies: list[str]) -> None:
+    """Harness tasks take harnesses, harness policies act on harnesses (one line each)."""
+    from untwine.bench.tasks import HARNESS_TASKS
+    from untwine.policies.registry import HARNESS_POLICIES
+    from untwine.sim.harness import HarnessSpec
+    from untwine.sim.parts import expand_parts
+
+    harness = {s: isinstance(expand_parts([f"{s}:1"])[0], HarnessSpec) for s in shapes}
+    if task in HARNESS_TASKS:
+        rigid = [s for s, h in harness.items() if not h]
+        if rigid:
+            raise UntwineError(
+                f"--task {task} works on wire harnesses; {rigid[0]!r} is a rigid part "
+                "(try --shapes harness_74)"
+            )
+    for p in policies:
+        if p in HARNESS_POLICIES and not all(harness.values()):
+            raise UntwineError(f"policy {p} acts on wire harnesses; --shapes has rigid parts")
 
 
 def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:

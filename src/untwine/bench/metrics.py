@@ -11,6 +11,14 @@
 * failure modes: A = a goal attempt that transported nothing, B = one that
   transported several parts.
 
+Harnesses (4.4.2, 4.4.4): the seven actions of table 4.1 are goal attempts;
+one whose load force recovery put back into the parts bin is not a *place
+attempt* and not a goal attempt (``recovered`` counts them); success rate =
+single-harness placements / place attempts; ``grasp_successes`` = attempts that
+lifted something (placed or put back); ``mean_complexity`` = the average table 4.1
+complexity of the harness actions executed; ``dragged_out`` = parts that ended
+outside every bin.
+
 An attempt on which the policy found nothing to do executed no action, so it
 counts in none of these (thesis 3.5.1 counts executed picks, drops and pulls):
 not as a goal attempt, not in the total of action efficiency or the drop and
@@ -30,7 +38,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from untwine.cell import AttemptRecord
+from untwine.cell import HARNESS_ACTIONS, AttemptRecord
 
 
 @dataclass
@@ -52,6 +60,11 @@ class Metrics:
     motion_s: float
     compute_s: float
     invalid_attempts: int = 0
+    recovered: int = 0
+    grasp_successes: int = 0
+    dragged_out: int = 0
+    mean_complexity: float | None = None
+    """Average table 4.1 complexity of the harness actions executed (None: none)."""
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -84,6 +97,9 @@ def compute_metrics(attempts: Iterable[AttemptRecord], parts_at_start: int) -> M
     compute = sum(r.compute_s for r in records)
     hours = (motion + compute) / 3600.0
     n = len(records) - actions["none"]  # executed actions: picks, drops and pulls
+    recovered = sum(1 for r in records if r.info.get("recovered"))
+    kinds = [r.kind for r in records if r.kind in HARNESS_ACTIONS]
+    complexities = [HARNESS_ACTIONS[k].complexity for k in kinds]
     return Metrics(
         attempts=len(records),
         goal_attempts=len(goal),
@@ -101,4 +117,8 @@ def compute_metrics(attempts: Iterable[AttemptRecord], parts_at_start: int) -> M
         motion_s=motion,
         compute_s=compute,
         invalid_attempts=len(everything) - len(records),
+        recovered=recovered,
+        grasp_successes=recovered + sum(1 for r in goal if r.n_transported > 0),
+        dragged_out=sum(int(r.info.get("outside", 0)) for r in records),
+        mean_complexity=_ratio(sum(complexities), len(complexities)),
     )

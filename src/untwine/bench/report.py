@@ -15,7 +15,11 @@ from untwine.files import atomic_write, check_folder, save_figure
 METRICS = {
     "replenish": ["success_rate"],
     "empty": ["success_rate", "completion", "action_efficiency", "mpph"],
+    "consecutive": ["success_rate", "mpph", "mean_complexity", "action_efficiency"],
+    "randomized": ["success_rate", "mpph", "mean_complexity"],
 }
+UNSCALED = ("mpph", "mean_complexity")
+"""Metrics printed as they are (the others are rates, printed in per cent)."""
 FAILURE_COLUMNS = (
     "policy",
     "shape",
@@ -26,6 +30,8 @@ FAILURE_COLUMNS = (
     "drops",
     "pulls",
     "invalid",
+    "recovered",
+    "outside",
     "decision (ms)",
 )
 """Columns of the failure-mode table; ``invalid``: attempts lost to a physics failure."""
@@ -36,6 +42,7 @@ TITLES = {
     "mpph": "Mean picks per hour",
     "drop_rate": "Dropping rate (%)",
     "pull_rate": "Pulling rate (%)",
+    "mean_complexity": "Average action complexity",
 }
 
 
@@ -77,14 +84,15 @@ def grid(rows: list[dict[str, Any]], task: str, metric: str) -> tuple[list[str],
     for g in ("seen", "unseen"):
         if any(groups[s] == g for s in shapes):
             columns.append(f"{g} avg")
-    scale = 1.0 if metric == "mpph" else 100.0
+    scale = 1.0 if metric in UNSCALED else 100.0
     cells: dict[tuple[str, str], tuple[float | None, float | None]] = {}
     for p in policies:
         for s in ordered:
             r = next((x for x in rows if x["policy"] == p and x["shape"] == s), None)
             value = None if r is None or r["episodes"] == 0 else r.get(metric)
             ours = None if value is None else value * scale
-            cells[(p, s)] = (ours, thesis_value(task, metric, p, Path(s).stem))
+            parts = None if r is None else r.get("parts")
+            cells[(p, s)] = (ours, thesis_value(task, metric, p, Path(s).stem, parts))
         for g in ("seen", "unseen"):
             vals = [cells[(p, s)][0] for s in ordered if groups[s] == g]
             vals = [v for v in vals if v is not None]
@@ -95,7 +103,7 @@ def grid(rows: list[dict[str, Any]], task: str, metric: str) -> tuple[list[str],
 
 
 def _fmt(ours: float | None, thesis: float | None, metric: str) -> str:
-    digits = 0 if metric == "mpph" else 1
+    digits = {"mpph": 0, "mean_complexity": 2}.get(metric, 1)
     a = "-" if ours is None else f"{ours:.{digits}f}"
     return a if thesis is None else f"{a} ({thesis:.{digits}f})"
 
@@ -127,6 +135,8 @@ def rich_tables(rows: list[dict[str, Any]], task: str) -> list[Table]:
                 str(r["actions"]["drop"]),
                 str(r["actions"]["pull"]),
                 str(r.get("invalid_attempts", 0)),
+                str(r.get("recovered", 0)),
+                str(r.get("dragged_out", 0)),
                 f"{r.get('decision_ms_median', 0):.0f}",
             )
     out.append(failures)
@@ -154,7 +164,8 @@ def markdown(rows: list[dict[str, Any]], task: str) -> str:
                 f"| {r['policy']} | {_label(labels, r['shape'])} | {r['attempts']} | "
                 f"{r['failures']['A']} | {r['failures']['B']} | {r['actions']['pick']} "
                 f"| {r['actions']['drop']} | {r['actions']['pull']} "
-                f"| {r.get('invalid_attempts', 0)} | {r.get('decision_ms_median', 0):.0f} |"
+                f"| {r.get('invalid_attempts', 0)} | {r.get('recovered', 0)} "
+                f"| {r.get('dragged_out', 0)} | {r.get('decision_ms_median', 0):.0f} |"
             )
     return "\n".join(lines) + "\n"
 
@@ -166,7 +177,7 @@ def bar_chart(rows: list[dict[str, Any]], task: str, path: Path) -> Path:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    metrics = [m for m in METRICS[task] if m != "mpph"]
+    metrics = [m for m in METRICS[task] if m not in UNSCALED]  # the rates, 0-100 %
     labels = column_labels(rows)
     fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 4), squeeze=False)
     for ax, metric in zip(axes[0], metrics, strict=True):
@@ -197,7 +208,8 @@ def write_report(doc: dict[str, Any], folder: Path) -> Path:
         f"Cell: {cfg.get('collision', 'capsule')} parts, {cfg.get('physics', 'default')} "
         "physics.\n",
         "Figures in parentheses are the thesis's own (table 3.3 for replenish, "
-        "table 3.4 for empty; the latter are real-robot results).\n",
+        "table 3.4 for empty, table 4.4 for consecutive and randomized, by the bin's "
+        "harness count; 3.4 and 4.4 are real-robot results).\n",
         "Metrics as thesis 3.5.1 defines them: goal attempts are picks and pulls, action "
         "efficiency divides by all executed picks, drops and pulls; an attempt on which the "
         "policy found no action counts in neither (only completion and MPPH see it).\n",

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from untwine.bench.metrics import compute_metrics
-from untwine.bench.tasks import EpisodeSpec, part_name
+from untwine.bench.tasks import TASKS, EpisodeSpec, part_name
 from untwine.cell import AttemptRecord
 from untwine.errors import UntwineError
 
@@ -64,6 +64,7 @@ def summarise(episodes: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
             "policy": policy,
             "task": task,
             "shape": shape,
+            "parts": eps[0]["spec"]["n_parts"],
             "name": part_name(shape, eps),
             "episodes": len(valid),
             "invalid_episodes": len(eps) - len(valid),
@@ -90,7 +91,7 @@ def load_run(path: Path) -> BenchRun:
     try:
         config = doc["config"]
         specs = [EpisodeSpec(**s) for s in config["episodes"]]
-        if config["task"] not in ("replenish", "empty"):
+        if config["task"] not in TASKS:
             raise ValueError(f"unknown task {config['task']!r}")
         run = BenchRun(config, specs)
         keys = {s.key for s in specs}

@@ -1,4 +1,5 @@
-"""Benchmark tasks: ``replenish`` (table 3.3) and ``empty`` (table 3.4).
+"""Benchmark tasks: ``replenish`` (table 3.3), ``empty`` (table 3.4), and for wire
+harnesses ``consecutive`` and ``randomized`` (table 4.4).
 
 One *episode* is one seeded bin worked by one policy:
 
@@ -8,6 +9,11 @@ One *episode* is one seeded bin worked by one policy:
 * ``empty``: a bin of ``n_parts`` (20) parts; attempts until the main bin
   (and the buffer bin, for policies that use it) is empty, or 5 consecutive
   attempts move nothing, or ``3 x n_parts`` attempts in total.
+* ``consecutive`` (harnesses, 4.4.2): ``empty`` on a bin of 5, 10 or 15 harnesses.
+* ``randomized`` (harnesses, 4.4.2): after every attempt the bin is reloaded and
+  shuffled: all ``n_parts`` harnesses back in a new agitated pile (the cell's
+  ``reset`` with a seed of the episode and the attempt), so every attempt meets a
+  full, new pile of 18-25; ``attempts`` (20) attempts.
 
 The bin of episode ``i`` of a shape depends only on the run's seed, the shape
 and ``i``, never on the policy, so policies face the same bins.
@@ -35,9 +41,11 @@ from untwine.episode import (
 )
 from untwine.errors import UntwineError
 
-TASKS = ("replenish", "empty")
+TASKS = ("replenish", "empty", "consecutive", "randomized")
+HARNESS_TASKS = ("consecutive", "randomized")
+"""Tasks of wire harnesses only (table 4.4)."""
 LIFTS = ("weld", "gripper")
-__all__ = ["TASKS", "EpisodeSpec", "bin_seed", "default_counts", "run_episode"]
+__all__ = ["HARNESS_TASKS", "TASKS", "EpisodeSpec", "bin_seed", "default_counts", "run_episode"]
 
 
 @dataclass(frozen=True)
@@ -91,6 +99,10 @@ def default_counts(task: str) -> tuple[int, int]:
         return 30, 50
     if task == "empty":
         return 20, 60
+    if task == "consecutive":
+        return 10, 30
+    if task == "randomized":
+        return 20, 20
     raise UntwineError(f"unknown task {task!r}; known tasks: {', '.join(TASKS)}")
 
 
@@ -180,12 +192,28 @@ class Replenish(EpisodeHooks):
             cell.return_parts(away)
 
 
+class Randomized(EpisodeHooks):
+    """``randomized``: after every attempt every harness goes back into a new agitated pile
+    (thesis 4.4.2: "we reload the bin and shuffle the wire harnesses")."""
+
+    def __init__(self, spec: EpisodeSpec) -> None:
+        self.spec = spec
+        self.pictures = Pictures(spec)
+
+    def after_attempt(self, cell: Any, step: Step) -> None:
+        self.pictures(step)
+        seed = bin_seed(self.spec.seed, f"{self.spec.shape}/reload", step.record.index)
+        cell.reset([f"{self.spec.shape}:{self.spec.n_parts}"], seed=seed)
+
+
 def task_hooks(spec: EpisodeSpec) -> EpisodeHooks:
     """The episode hooks of ``spec.task``."""
     if spec.task == "replenish":
         return Replenish(spec)
-    if spec.task == "empty":
+    if spec.task in ("empty", "consecutive"):
         return Empty(spec)
+    if spec.task == "randomized":
+        return Randomized(spec)
     raise UntwineError(f"unknown task {spec.task!r}; known tasks: {', '.join(TASKS)}")
 
 

@@ -66,8 +66,79 @@ DIRECT_LIFT_RANGE = (23.0, 64.0)
 """The thesis's real direct-lift success rates (tables 4.1 and 4.4), per cent."""
 
 
-def thesis_value(task: str, metric: str, policy: str, column: str) -> float | None:
-    """The thesis's figure for a cell of our table, or None where it has none."""
+TABLE_4_4: dict[str, dict[str, dict[str, tuple[float, float, float | None]]]] = {
+    "consecutive": {
+        "5": {
+            "dl": (64.0, 128.0, None),
+            "rand": (88.0, 115.0, 2.3),
+            "tfs": (96.0, 133.0, None),
+            "asp_im": (84.0, 131.0, 0.8),
+            "asp_fm": (88.0, 156.0, 0.8),
+            "asp_fm_r": (89.8, 154.0, 0.8),
+        },
+        "10": {
+            "dl": (60.0, 92.0, None),
+            "rand": (92.0, 117.0, 2.5),
+            "tfs": (92.0, 127.0, None),
+            "asp_im": (76.0, 117.0, 2.3),
+            "asp_fm": (88.0, 140.0, 2.8),
+            "asp_fm_r": (89.8, 142.0, 2.8),
+        },
+        "15": {
+            "dl": (56.0, 108.0, None),
+            "rand": (76.0, 66.0, 2.8),
+            "tfs": (90.0, 124.0, None),
+            "asp_im": (74.0, 111.0, 2.9),
+            "asp_fm": (86.0, 143.0, 2.3),
+            "asp_fm_r": (84.4, 123.0, 2.9),
+        },
+    },
+    "randomized": {
+        "18-20": {
+            "dl": (46.6, 93.0, None),
+            "asp_fm": (86.7, 113.0, 2.9),
+            "asp_fm_r": (92.6, 108.0, 2.6),
+        },
+        "20-22": {
+            "dl": (40.0, 80.0, None),
+            "asp_fm": (80.0, 112.0, 3.3),
+            "asp_fm_r": (91.7, 103.0, 4.5),
+        },
+        "22-25": {
+            "dl": (23.3, 47.0, None),
+            "asp_fm": (73.3, 103.0, 4.3),
+            "asp_fm_r": (76.9, 107.0, 4.6),
+        },
+    },
+}
+"""Table 4.4 (real robot, 74 cm harness): task -> harnesses in the bin -> policy ->
+(success rate %, picks per hour, average action complexity; None where the policy has
+one action). Our policy names: Ours-IM ``asp_im``, Ours-FM ``asp_fm``, Ours-FM-R
+``asp_fm_r``, RAND ``rand``."""
+TABLE_4_4_METRICS = ("success_rate", "mpph", "mean_complexity")
+
+
+def table_4_4_column(task: str, parts: int) -> str | None:
+    """The column of table 4.4 a bin of ``parts`` harnesses compares with (randomized: the
+    first range that holds it)."""
+    for col in TABLE_4_4.get(task, {}):
+        lo, _, hi = col.partition("-")
+        if int(lo) <= parts <= int(hi or lo):
+            return col
+    return None
+
+
+def thesis_value(
+    task: str, metric: str, policy: str, column: str, parts: int | None = None
+) -> float | None:
+    """The thesis's figure for a cell of our table, or None where it has none (table 4.4:
+    by the bin's harness count ``parts``)."""
+    if task in TABLE_4_4:
+        col = None if parts is None else table_4_4_column(task, parts)
+        row = TABLE_4_4[task].get(col or "", {}).get(policy)
+        if row is None or metric not in TABLE_4_4_METRICS:
+            return None
+        return row[TABLE_4_4_METRICS.index(metric)]
     table = TABLE_3_3 if task == "replenish" else TABLE_3_4
     row = table.get(metric, {}).get(policy, {})
     if metric == "mpph":
