@@ -100,3 +100,48 @@ def test_plan_errors_before_any_work(tmp_path: Path) -> None:
         plan_harness_collection(HarnessCollectConfig(out=tmp_path, spacing=-1.0))
     assert not (tmp_path / "collection.json").exists()
     json.dumps(plan_harness_collection(HarnessCollectConfig(out=tmp_path)).config)
+
+
+def test_kill_9_mid_pile_then_rerun_equals_the_uninterrupted_run(
+    collected: Path, tmp_path: Path
+) -> None:
+    """A pile killed after its first trial keeps that trial; the rerun does only the rest
+    and ends with the shard an uninterrupted run wrote, outcome for outcome."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "killed"
+    log = out / "piles" / "harness_45-000.jsonl"
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    cmd = [sys.executable, "-m", "untwine.cli", "collect", "--task", "harness", "--out",
+           str(out), *ARGS]  # fmt: skip
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and proc.poll() is None:
+            if log.exists() and len(log.read_text().splitlines()) >= 2:  # header + 1 trial
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the collection ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+    kept = read_log(log)
+    assert kept is not None and len(kept) >= 2
+    assert not (out / "harness_45-000.npz").exists()
+    first = {(r["grasp"], r["action"]): r["cpu_s"] for r in kept[1:]}
+    assert main(["collect", "--task", "harness", "--out", str(out), *ARGS]) == 0
+    done = read_log(log)
+    assert {(r["grasp"], r["action"]): r["cpu_s"] for r in done[1:] if (r["grasp"], r["action"])
+            in first} == first  # fmt: skip
+    a, meta_a = read_shard(out / "harness_45-000.npz")
+    b, meta_b = read_shard(collected / "harness_45-000.npz")
+    for key in ("outcome", "grasps", "fge", "height"):
+        np.testing.assert_array_equal(a[key], b[key])
+    strip = ("wall_s", "cpu_s")
+    assert [{k: v for k, v in t.items() if k not in strip} for t in meta_a["trials"]] == [
+        {k: v for k, v in t.items() if k not in strip} for t in meta_b["trials"]
+    ]
