@@ -1,0 +1,135 @@
+"""Chapter 5's closed-loop decisions on hand-made wrist traces: the sensor's reading,
+algorithm 3's stop / regrasp / finish, algorithm 4's tuning."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from untwine.errors import UntwineError
+from untwine.policies.closed_loop import (
+    LoopParams,
+    Tuning,
+    f_fail_from,
+    lift_check,
+    sensor_fz,
+    transport_check,
+    tune,
+)
+
+W = 0.111 * 9.81  # one harness_74
+P = LoopParams(f_stop=3.0, f_fail=1.3)
+
+
+def _trace(f, duration: float = 2.0, hz: float = 500.0, noise: float = 0.02, seed: int = 0):
+    t = np.arange(0.0, duration, 1.0 / hz)
+    return t, f(t) + np.random.default_rng(seed).normal(0, noise, t.size)
+
+
+def test_the_sensor_reads_20_hz_and_filters_spikes_causally() -> None:
+    t = np.arange(0.0, 2.0, 0.002)
+    fz = np.where(t >= 1.0, 2.0, 1.0)
+    fz[100] = 50.0  # a one-sample spike at 0.2 s
+    ts, f = sensor_fz(t, fz)
+    assert ts.size == 40 and np.allclose(np.diff(ts), 0.05)
+    assert f.max() <= 2.0  # the spike is gone
+    before = f[ts < 1.0]
+    assert np.all(before == 1.0)  # nothing of the step leaks backwards
+    assert f[-1] == 2.0 and f[ts >= 1.0][0] == 1.0  # the median lags behind the step
+
+
+def test_sensor_errors() -> None:
+    with pytest.raises(UntwineError, match="one time per reading"):
+        sensor_fz(np.zeros(3), np.zeros(2))
+    with pytest.raises(UntwineError, match="backwards"):
+        sensor_fz(np.array([0.0, 1.0, 0.5]), np.zeros(3))
+    assert sensor_fz(np.array([np.nan]), np.array([1.0]))[1].size == 0
+
+
+def test_lift_of_one_harness_goes_on() -> None:
+    t, fz = _trace(lambda t: W * np.clip(t / 1.5, 0, 1))  # the harness comes up off the pile
+    assert lift_check(t, fz, P) == ("ok", None)
+
+
+def test_lift_with_a_snag_stops_when_it_crosses_f_stop() -> None:
+    t, fz = _trace(lambda t: np.where(t < 1.2, W * t / 1.5, W + 6.0 * (t - 1.2)))
+    verdict, when = lift_check(t, fz, P)
+    crossing = 1.2 + (3.0 - W) / 6.0  # where the raw load crosses F_stop
+    # the median over 11 readings at 20 Hz answers about a quarter of a second late
+    assert verdict == "stop" and crossing < when <= crossing + 0.3
+
+
+def test_lift_holding_the_end_of_a_long_harness_asks_for_a_regrasp() -> None:
+    t, fz = _trace(lambda t: 0.05 + 0.0 * t)  # nothing loads the gripper
+    assert lift_check(t, fz, P) == ("regrasp", None)
+    assert lift_check(np.zeros(0), np.zeros(0), P) == ("regrasp", None)
+
+
+@pytest.mark.parametrize(
+    ("f", "verdict"),
+    [
+        (lambda t: W + 0 * t, "finish"),  # one harness all the way
+        (lambda t: 2 * W + 0 * t, "retry"),  # two came along
+        (lambda t: W + 3.0 * np.exp(-(((t - 1.0) / 0.5) ** 2)), "retry"),  # snag mid-way
+        (lambda t: W + 3.0 * np.exp(-(((t - 1.0) / 0.1) ** 2)), "finish"),  # a knock
+        (lambda t: np.where(t < 1.5, 2 * W, W), "finish"),  # the second one fell off
+    ],
+)
+def test_transport_check(f, verdict: str) -> None:  # noqa: ANN001
+    t, fz = _trace(f)
+    got, final = transport_check(t, fz, P)
+    assert got == verdict and final is not None
+
+
+def test_f_fail_settles_between_one_and_two_harnesses() -> None:
+    rng = np.random.default_rng(1)
+    finals = list(W + rng.normal(0, 0.02, 20)) + [2 * W, 2.1 * W, 1.9 * W]
+    f = f_fail_from(finals)
+    assert W < f < 1.5 * W
+    assert f_fail_from(finals[:2]) is None
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(0.3, 3.0), st.integers(5, 30), st.integers(0, 1000))
+def test_f_fail_is_above_the_single_cluster_for_any_weight(w: float, n: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    finals = list(w + rng.normal(0, 0.01 * w, n))
+    f = f_fail_from(finals)
+    assert f > max(finals) - 0.02 * w and f < 1.5 * w
+
+
+def test_tune_follows_algorithm_4() -> None:
+    tuning = Tuning(LoopParams())
+    # a lift passed, the transport stopped: F_stop comes down by dF
+    p = tune(tuning, stopped_lift=False, stopped_transport=True, final_fz=None,
+             transport_failed=False)  # fmt: skip
+    assert p.f_stop == pytest.approx(2.9) and p.swing == LoopParams().swing
+    # a failed transport: the swing grows by d_theta, within the joint limits
+    p = tune(tuning, False, False, None, transport_failed=True)
+    assert p.swing[0] == pytest.approx(math.pi / 4 + math.pi / 18)
+    for _ in range(20):
+        p = tune(tuning, False, False, None, transport_failed=True)
+    assert p.swing == pytest.approx(LoopParams().swing_limit)
+    # clean attempts teach F_fail the weight of one harness
+    for f in W + np.random.default_rng(2).normal(0, 0.01, 6):
+        p = tune(tuning, False, False, float(f), False)
+    assert W < p.f_fail < 1.2 * W
+    assert len(tuning.history) == 28 and tuning.history[-1] == (p.f_stop, p.f_fail)
+
+
+def test_f_stop_never_falls_to_f_fail() -> None:
+    tuning = Tuning(LoopParams(f_stop=1.15, f_fail=1.0))
+    for _ in range(5):
+        p = tune(tuning, False, True, None, False)
+    assert p.f_stop > p.f_fail
+
+
+def test_params_are_checked() -> None:
+    with pytest.raises(UntwineError, match="F_fail < F_stop"):
+        LoopParams(f_stop=1.0, f_fail=2.0)
+    with pytest.raises(UntwineError, match="joint limits"):
+        LoopParams(swing=(3.0, 0.0, 0.0))
