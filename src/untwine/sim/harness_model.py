@@ -23,6 +23,11 @@ from untwine.sim.harness import JUNCTION_MASS, HarnessSpec
 
 CONNECTOR_ROLL_DAMPING = 1e-4  # N m s/rad (and N s/m) on each connector's free joint
 CONNECTOR_ARMATURE = 2e-6  # kg m^2 (and kg) added to each of its DOFs
+EDGE_SOLREF = (0.004, 1.0)
+"""solref of the rods' edge-length equalities. MuJoCo's default (0.02 s) is a soft spring
+under load: a lifted harness_120 hung with its trunk stretched from 1.20 to 1.70 m (edges
+next to the grasp at +99 %), its lowest connector dragged on the floor and across the
+rims; 0.004 s (as the junction and connector ties) leaves 3 % (at most 4 % on one edge)."""
 
 
 def park_position(i: int) -> np.ndarray:
@@ -87,7 +92,7 @@ def harness_xml(h: HarnessSpec, origin: np.ndarray, rgba: list[float], group: in
         )
         lines.append(
             f'<elasticity young="{h.young}" shear="{h.shear}" damping="{h.damping}"/>'
-            '<edge equality="true"/>'
+            f'<edge equality="true" solref="{EDGE_SOLREF[0]} {EDGE_SOLREF[1]}"/>'
             f'<contact selfcollide="auto" friction="{h.cable_friction} 0.005 0.0001" '
             'condim="3" solref="0.005 1" solimp="0.95 0.99 0.001" contype="1" conaffinity="7"/>'
             "</flexcomp>"
