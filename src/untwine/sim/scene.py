@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from untwine.errors import UntwineError
-from untwine.sim.harness_model import pose_harness
+from untwine.sim.harness_model import HarnessIndex, pose_harness
 from untwine.sim.world import CONES
 
 if TYPE_CHECKING:
@@ -282,92 +282,86 @@ def _crossings_2d(a: np.ndarray, b: np.ndarray) -> list[tuple[int, int]]:
     return [(int(i), int(j)) for i, j in zip(*np.nonzero(hit), strict=True)]
 
 
-def hook_pair(cell: SimCell, lift: float = 0.012) -> dict:
-    """Harnesses 0 and 1 on the main bin's floor with 1's trunk threaded through 0's first
-    branch junction: under 0's trunk just past the junction and over 0's branch, so that
-    when 0 is lifted by its trunk its branch carries 1 up into the crotch (a hook).
+def hook_pair(cell: SimCell, lift: float = 0.012, grasp_offset: int = 3) -> dict:
+    """Harnesses 0 and 1 on the main bin's floor, 1 hooked by its first junction over 0's
+    trunk: 1's trunk crosses over 0's trunk two to four edges past 1's junction (the only
+    crossing of the pair), so that 1's junction with its branch and its trunk's start lies
+    on one side of 0's trunk and the rest of 1's trunk on the other. Lifted by its trunk
+    next to the crossing, 0 carries 1 up by that crotch, as a coat hook does: gravity
+    presses the junction onto 0's trunk and 1 can only come off by sliding along it.
 
-    The two crossings are made by raising the upper cable ``lift`` m over a few vertices;
-    the pair then settles. Returns the crossing vertices and where to grasp 0 (its trunk
-    vertex farthest along the trunk from the junction)."""
+    The crossing is made by raising 1's trunk ``lift`` m over a few vertices; the pair then
+    settles. Returns the crossing (0's trunk edge, 1's trunk edge) and where to grasp 0:
+    its trunk vertex ``grasp_offset`` vertices from the crossing, on the side farther from
+    the walls."""
     m, d, idx = cell.model, cell.data, cell.idx
     assert m is not None and d is not None and idx is not None
-    if len(idx.harnesses) < 2 or not idx.harnesses[0].spec.branches:
-        raise UntwineError("hook_pair needs two harnesses, the first with a branch")
+    if len(idx.harnesses) < 2 or not idx.harnesses[1].spec.branches:
+        raise UntwineError("hook_pair needs two harnesses, the second with a branch")
     for i in range(cell.n_parts):
         park_far(cell, i)
     a, b = idx.harnesses[0], idx.harnesses[1]
     z0 = 0.011  # the cables' centres: connectors (about 1 cm half-height) clear the floor
     bin_ = cell.cfg.bin("main")
-    # 0 in the bin's -y half, turned so that its first junction is at the bin's centre
-    jv = a.spec.junctions()[0]
-    jvec = a.rest_vert[jv] - a.centre
-    yaw0 = math.pi / 2 - math.atan2(jvec[1], jvec[0])
-    c0, s0 = math.cos(yaw0), math.sin(yaw0)
-    centre0 = np.array([bin_.center[0], bin_.center[1], z0]) - np.array(
-        [c0 * jvec[0] - s0 * jvec[1], s0 * jvec[0] + c0 * jvec[1], 0.0]
-    )
-    q0 = (math.cos(yaw0 / 2), 0.0, 0.0, math.sin(yaw0 / 2))
-    set_part_pose(cell, 0, tuple(centre0), q0)
-    mujoco.mj_kinematics(m, d)
-    # then into the bin: connectors 3 cm inside the walls (one left over a wall fell into
-    # the gap between the bins and jammed there, anchoring the pair with ~10 N)
-    pts = np.vstack([d.xpos[np.concatenate(a.cable_bodies)], d.xpos[a.rigid_bodies]])
-    lo = np.array(bin_.center) - 0.5 * np.array(bin_.inner[:2]) + 0.03
-    hi = np.array(bin_.center) + 0.5 * np.array(bin_.inner[:2]) - 0.03
-    shift = np.maximum(lo - pts[:, :2].min(axis=0), 0.0) + np.minimum(
-        hi - pts[:, :2].max(axis=0), 0.0
-    )
-    set_part_pose(cell, 0, tuple(centre0 + np.append(shift, 0.0)), q0)
-    mujoco.mj_kinematics(m, d)
-    a_cables = [d.xpos[c].copy() for c in a.cable_bodies]
-    rest_b = [d.xpos[c] - b.centre for c in b.cable_bodies]
-    rest_b_rigid = d.xpos[b.rigid_bodies] - b.centre
-    half = 0.5 * np.array(bin_.inner[:2]) - 0.015
-    best: tuple | None = None
-    rng = np.random.default_rng(0)
-    for _ in range(40000):  # a pose of 1 crossing 0's trunk and branch near the junction
-        yaw = rng.uniform(-math.pi, math.pi)
+    centre = np.array(bin_.center)
+    half = 0.5 * np.array(bin_.inner[:2]) - 0.03  # both 3 cm inside the walls
+    jv = b.spec.junctions()[0]
+
+    def rest_cables(hi: HarnessIndex) -> list[np.ndarray]:
+        cuts = np.cumsum([len(c) for c in hi.cable_bodies])[:-1]
+        return np.split(hi.rest_vert - hi.centre, cuts)
+
+    rest_a, rest_b = rest_cables(a), rest_cables(b)
+    rigid_a = a.rest_rigid_pos - a.centre
+    rigid_b = b.rest_rigid_pos - b.centre
+
+    def posed(
+        rest: list[np.ndarray], rigid: np.ndarray, yaw: float, off: np.ndarray
+    ) -> tuple[list[np.ndarray], np.ndarray]:
         c, s = math.cos(yaw), math.sin(yaw)
         R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        off = a_cables[0][jv] + np.append(rng.uniform(-0.2, 0.2, 2), 0.0)
-        bc = [p @ R.T + off for p in rest_b]
-        pts = np.vstack([*bc, rest_b_rigid @ R.T + off])
-        if np.any(np.abs(pts[:, :2] - bin_.center) > half):
+        return [p @ R.T + off for p in rest], rigid @ R.T + off
+
+    rng = np.random.default_rng(0)
+    best: tuple | None = None
+    for _ in range(20000):
+        yaw_a, yaw_b = rng.uniform(-math.pi, math.pi, 2)
+        off_a = np.append(centre + rng.uniform(-0.05, 0.05, 2), z0)
+        off_b = np.append(centre + rng.uniform(-0.12, 0.12, 2), z0)
+        ca, ra = posed(rest_a, rigid_a, yaw_a, off_a)
+        cb, rb = posed(rest_b, rigid_b, yaw_b, off_b)
+        pts = np.vstack([*ca, ra, *cb, rb])
+        if np.any(np.abs(pts[:, :2] - centre) > half):
             continue
         xs = [
             (ka, kb, e)
-            for ka, ca in enumerate(a_cables)
-            for kb, cb in enumerate(bc)
-            for e in _crossings_2d(ca, cb)
+            for ka, p in enumerate(ca)
+            for kb, q in enumerate(cb)
+            for e in _crossings_2d(p, q)
         ]
-        ts = [x for x in xs if x[0] == 0 and jv + 3 <= x[2][0] <= jv + 7]
-        bs = [x for x in xs if x[0] == 1 and 2 <= x[2][0] <= 5]
-        if len(xs) > 4 or len(ts) != 1 or len(bs) != 1 or ts[0][1] != bs[0][1]:
+        if len(xs) != 1 or xs[0][:2] != (0, 0) or not jv + 2 <= xs[0][2][1] <= jv + 4:
             continue
-        trunk, branch = ts[0], bs[0]
-        score = trunk[2][0] + branch[2][0]
-        if best is None or score < best[0]:
-            best = (score, yaw, off, trunk, branch)
+        ea = xs[0][2][0]
+        # the grasp: 0's trunk on either side of the crossing, as far from the walls as can be
+        for g in (ea - grasp_offset, ea + 1 + grasp_offset):
+            if not 2 <= g < len(ca[0]) - 2:
+                continue
+            room = float(np.min(half + 0.03 - np.abs(ca[0][g, :2] - centre)))
+            if best is None or room > best[0]:
+                best = (room, yaw_a, off_a, yaw_b, off_b, xs[0][2], g)
+        if best is not None and best[0] > 0.12:
+            break
     if best is None:
-        raise UntwineError("no pose threads the second harness through the first's junction")
-    _, yaw, off, trunk, branch = best
-    cable_b = trunk[1]
-    q = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
-    set_part_pose(cell, 1, tuple(off), q)
-    # raise the upper cable at each crossing: 0's trunk over 1, 1 over 0's branch
+        raise UntwineError("no pose hooks the second harness's junction over the first's trunk")
+    _, yaw_a, off_a, yaw_b, off_b, (ea, eb), g = best
+    for i, yaw, off in ((0, yaw_a, off_a), (1, yaw_b, off_b)):
+        set_part_pose(cell, i, tuple(off), (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)))
+    # raise 1's trunk over 0's
     bump = np.array([0.5, 1.0, 1.0, 0.5]) * lift
-    for hi, cable, edge in ((a, 0, trunk[2][0]), (b, cable_b, branch[2][1])):
-        first = int(sum(len(c) for c in hi.cable_bodies[:cable]))
-        n = len(hi.cable_bodies[cable])
-        for k, dz in zip(range(edge - 1, edge + 3), bump, strict=True):
-            if 0 <= k < n:
-                d.qpos[hi.vert_qpos[first + k] + 2] += dz
+    n = len(b.cable_bodies[0])
+    for k, dz in zip(range(eb - 1, eb + 3), bump, strict=True):
+        if 0 <= k < n:
+            d.qpos[b.vert_qpos[k] + 2] += dz
     mujoco.mj_forward(m, d)
     cell.settle(1.0)
-    # grasp 0's trunk as far from the junction as the walls allow (8 cm clear of them)
-    trunk0 = d.xpos[a.cable_bodies[0]]
-    inside = np.all(np.abs(trunk0[:, :2] - bin_.center) < 0.5 * np.array(bin_.inner[:2]) - 0.08, 1)
-    order = np.argsort(-np.abs(np.arange(len(trunk0)) - jv), kind="stable")
-    far = int(next(k for k in order if inside[k] and 3 <= k < len(trunk0) - 3))
-    return {"trunk_crossing": trunk[2], "branch_crossing": branch[2], "grasp_vertex": far}
+    return {"crossing": (ea, eb), "grasp_vertex": g}

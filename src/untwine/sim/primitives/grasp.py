@@ -11,6 +11,8 @@ import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from untwine.cell import Action
 from untwine.sim.harness import HarnessSpec
 from untwine.sim.primitives.motion import (
@@ -31,6 +33,7 @@ from untwine.sim.primitives.motion import (
     wait_landed,
     wrap_yaw,
 )
+from untwine.sim.world import BinSpec
 
 if TYPE_CHECKING:
     from untwine.sim.cell import SimCell
@@ -81,6 +84,29 @@ def lift_height(cell: SimCell, rim: float) -> float:
     if reach and gr.hang_clearance is not None:
         z = max(z, rim + max(reach) + gr.hang_clearance)
     return min(z, gr.workspace[2][1])
+
+
+HANG_MODE = 1.2024
+"""The lowest pendulum mode of a chain of length L hanging from one end: omega = HANG_MODE *
+sqrt(g / L) (the first zero of J0, 2.4048, halved)."""
+
+
+def carry_time(cell: SimCell, distance: float) -> float:
+    """How long a pick's carry over ``distance`` takes (a cosine velocity profile).
+
+    Rigid parts: ``distance / speed``. With harnesses the load is a pendulum as long as the
+    longest ``reach`` (period P); a cosine move that lasts 1.5 P leaves it at rest at the
+    end (its acceleration has no component at the swing's frequency), and shorter hangs
+    (higher frequencies) keep a small residual swing. Moved faster, a 1.2 m harness arrived
+    over the goal swinging by ~0.2 m and was lowered onto the rim."""
+    gr = cell.cfg.gripper
+    t = distance / gr.speed + 0.05
+    if harness_mode(cell):
+        reach = [s.reach for s in cell.shapes if isinstance(s, HarnessSpec)]
+        g = float(np.linalg.norm(cell.model.opt.gravity)) if cell.model is not None else 9.81
+        period = 2.0 * math.pi / (HANG_MODE * math.sqrt(g / max(reach)))
+        t = max(t, 1.5 * period)
+    return t
 
 
 def _grip_and_carry(
@@ -141,20 +167,72 @@ def _grip_and_carry(
     run_segment(
         cell,
         trace,
-        Waypoint(dest.center[0], dest.center[1], z_lift, yaw, squeeze, carry / gr.speed + 0.05),
+        Waypoint(dest.center[0], dest.center[1], z_lift, yaw, squeeze, carry_time(cell, carry)),
     )
     if gr.carry_hold > 0:  # let a long hanging load stop swinging before it goes down
         hold(cell, trace, gr.carry_hold)
     z_open = z_lift
+    cx, cy = dest.center
     if gr.release_clearance is not None:
         z_open = min(z_lift, dest.inner[2] + gr.release_clearance)
-        run_segment(
-            cell,
-            trace,
-            Waypoint(
-                dest.center[0], dest.center[1], z_open, yaw, squeeze, (z_lift - z_open) / gr.vspeed
-            ),
-        )
+        fz = info.get("fz_lifted", 0.0)
+        touch = None
+        if harness_mode(cell) and fz > 0:  # stop when the load starts resting on the floor
+
+            def touch() -> bool:
+                return float(cell.wrench()[2]) < TOUCH_DOWN * fz
+
+        lower = Waypoint(cx, cy, z_open, yaw, squeeze, (z_lift - z_open) / gr.vspeed)
+        if run_segment(cell, trace, lower, until=touch):
+            lay_down(cell, trace, dest, z_open, yaw, squeeze)
     release_holds(cell)
-    run_segment(cell, trace, Waypoint(dest.center[0], dest.center[1], z_open, yaw, 0.0, 0.12))
+    run_segment(cell, trace, Waypoint(*targets(cell)[:2], z_open, yaw, 0.0, 0.12))
     return info
+
+
+TOUCH_DOWN = 0.75
+"""A harness being lowered touches the floor when the wrist reads less than this share of
+what hung at the top (the lowering's own deceleration takes up to ~9 %)."""
+LAY_SPEED = 0.2
+"""m/s, along the path and down at once while a harness is laid into the bin."""
+
+
+def harness_mode(cell: SimCell) -> bool:
+    """Whether picks treat their load as a hanging harness (see ``lift_height``)."""
+    return cell.cfg.gripper.hang_clearance is not None and any(
+        isinstance(s, HarnessSpec) for s in cell.shapes
+    )
+
+
+def lay_down(
+    cell: SimCell, trace: Trace, dest: BinSpec, z_open: float, yaw: float, squeeze: float
+) -> None:
+    """Lay the rest of a hanging harness onto the floor of ``dest``: go down to ``z_open``
+    while moving along an ellipse from the bin's centre, as fast along it as down, so that
+    the cable lies along the path instead of buckling up into loops (lowered straight down,
+    a 1.2 m harness stood in arches 30-40 cm tall that came to rest across the rims)."""
+    gm = cell.cfg.gripper.model
+    x0, y0, z0 = (float(v) for v in targets(cell)[:3])
+    clear = 0.5 * gm.footprint + 0.03  # the jaws stay this far from the walls
+    a = 0.5 * dest.inner[0] - clear - abs(x0 - dest.center[0])
+    b = 0.5 * (0.5 * dest.inner[1] - clear - abs(y0 - dest.center[1]))
+    if a <= 0.0 or b <= 0.0 or z0 <= z_open:
+        return
+    side = -1.0 if y0 <= dest.center[1] else 1.0  # the ellipse lies on the bin's far side
+    length = z0 - z_open
+    # path length of a step of the ellipse (x0 + a sin t, y0 + side * b (1 - cos t))
+    n = max(8, int(length / 0.02))
+    t = np.linspace(0.0, 2.0 * math.pi * 4, 4000)
+    ds = np.hypot(a * np.cos(t), b * np.sin(t)) * (t[1] - t[0])
+    s = np.concatenate([[0.0], np.cumsum(ds[:-1])])
+    for k in range(1, n + 1):
+        theta = float(np.interp(length * k / n, s, t))
+        wp = Waypoint(
+            x0 + a * math.sin(theta),
+            y0 + side * b * (1.0 - math.cos(theta)),
+            z0 - length * k / n,
+            yaw,
+            squeeze,
+            length / n / LAY_SPEED,
+        )
+        run_segment(cell, trace, wp, smooth=False)

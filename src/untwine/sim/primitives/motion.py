@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -119,12 +119,15 @@ def run_segment(
     wp: Waypoint,
     wiggle: tuple[float, int] | None = None,
     smooth: bool = True,
-) -> None:
+    until: Callable[[], bool] | None = None,
+) -> bool:
     """Interpolate joint targets from the current ones to ``wp`` over its duration.
 
     ``wiggle`` = (amplitude in rad, half-periods) adds a yaw oscillation on the way.
     ``smooth``: a cosine profile (start and stop at rest); otherwise linear, for a chain
-    of segments along a path (the helix).
+    of segments along a path (the helix). ``until``: checked whenever the wrench is
+    recorded; when it holds the segment stops there (the targets stay where they were) and
+    True is returned (the modelled time counts only the part run).
     """
     m, d, idx = cell.model, cell.data, cell.idx
     assert m is not None and d is not None and idx is not None
@@ -132,7 +135,6 @@ def run_segment(
     x, y, z = clip_to_workspace(cell.cfg, wp.x, wp.y, wp.z)
     goal = np.array([x, y, z, wp.yaw, wp.close])
     n = max(1, int(round(wp.duration / m.opt.timestep)))
-    trace.modelled += wp.duration
     for k in range(1, n + 1):
         s = k / n
         # smooth start and stop (cosine profile): a velocity step shakes parts loose
@@ -148,6 +150,11 @@ def run_segment(
         cell.step(1)
         if k % FT_DECIMATION == 0:
             record(cell, trace)
+            if until is not None and until():
+                trace.modelled += wp.duration * k / n
+                return True
+    trace.modelled += wp.duration
+    return False
 
 
 def hold(cell: SimCell, trace: Trace, duration: float) -> None:
