@@ -286,19 +286,45 @@ def test_reach_and_lift_height_let_the_longest_harness_hang_free() -> None:
     assert z <= cell.cfg.gripper.workspace[2][1]
 
 
-def test_hooked_pair_is_interlocked_through_the_junction() -> None:
-    """The constructed hook: the second harness passes under the first's trunk and over
-    its branch next to the junction (top view: interlocked), both lie in the bin."""
+def test_hooked_pair_hangs_the_second_by_its_junction_on_the_first() -> None:
+    """The constructed hook: the second harness's trunk crosses over the first's trunk two
+    to four edges past its junction (on top at every crossing), both lie in the bin, and
+    the grasp is on the first's trunk next to the crossing."""
     from untwine.oracle.tangle import pair_tangles
 
     cell = SimCell()
     cell.reset_empty(["harness_74:2"])
     info = scene.hook_pair(cell)
     jv = get_harness("harness_74").junctions()[0]
-    assert jv < info["trunk_crossing"][0] <= jv + 7
+    ea, eb = info["crossing"]
+    assert jv + 2 <= eb <= jv + 4
+    assert abs(info["grasp_vertex"] - ea) <= 4
     assert cell.part_locations() == ["main", "main"]
     (t,) = pair_tangles(cell.cable_skeletons())
-    assert t.crossings >= 2 and t.interlocked
+    assert (t.a, t.b) == (0, 1) and 1 <= t.crossings <= 3 and t.a_over == 0
+
+
+@pytest.mark.slow
+def test_a_direct_lift_brings_the_hooked_pair_up_together() -> None:
+    """a_dl at the hook's grasp lifts both harnesses: the wrist reads two weights at the top
+    (within 10 %) and both leave the main bin."""
+    from untwine.cell import Action
+
+    cell = SimCell()
+    cell.reset_empty(["harness_74:2"])
+    info = scene.hook_pair(cell)
+    trunk = cell.part_skeletons()[0].astype(np.float64)
+    k = info["grasp_vertex"]
+    t, p = trunk[k + 1] - trunk[k - 1], trunk[k]
+    yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)
+    out = cell.execute(
+        Action(
+            kind="a_dl", x=float(p[0]), y=float(p[1]), z=float(p[2]) + 0.005, yaw=yaw, width=0.03
+        )
+    )
+    weight = get_harness("harness_74").mass * 9.81
+    assert out.info["fz_lifted"] == pytest.approx(2 * weight, rel=0.10)
+    assert sorted(out.moved) == [0, 1]
 
 
 @pytest.mark.slow

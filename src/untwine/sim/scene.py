@@ -284,13 +284,16 @@ def _crossings_2d(a: np.ndarray, b: np.ndarray) -> list[tuple[int, int]]:
 
 def hook_pair(cell: SimCell, lift: float = 0.012, grasp_offset: int = 3) -> dict:
     """Harnesses 0 and 1 on the main bin's floor, 1 hooked by its first junction over 0's
-    trunk: 1's trunk crosses over 0's trunk two to four edges past 1's junction (the only
-    crossing of the pair), so that 1's junction with its branch and its trunk's start lies
-    on one side of 0's trunk and the rest of 1's trunk on the other. Lifted by its trunk
-    next to the crossing, 0 carries 1 up by that crotch, as a coat hook does: gravity
+    trunk: 1's trunk crosses over 0's trunk, at 30 degrees or more, two to four edges past
+    1's junction, so that 1's junction with its branch and its trunk's start lies on one
+    side of 0's trunk and the rest of 1's trunk on the other (two C-shaped harnesses that
+    cross once lie nested; in the bin they cross at a wide angle only two or three times,
+    so up to two more crossings are allowed, 1 on top there too).
+    Lifted by its trunk next to the crossing, 0 carries 1 up by that crotch, as a coat
+    hook does: gravity
     presses the junction onto 0's trunk and 1 can only come off by sliding along it.
 
-    The crossing is made by raising 1's trunk ``lift`` m over a few vertices; the pair then
+    The crossings are made by raising 1 ``lift`` m over a few vertices; the pair then
     settles. Returns the crossing (0's trunk edge, 1's trunk edge) and where to grasp 0:
     its trunk vertex ``grasp_offset`` vertices from the crossing, on the side farther from
     the walls."""
@@ -304,7 +307,7 @@ def hook_pair(cell: SimCell, lift: float = 0.012, grasp_offset: int = 3) -> dict
     z0 = 0.011  # the cables' centres: connectors (about 1 cm half-height) clear the floor
     bin_ = cell.cfg.bin("main")
     centre = np.array(bin_.center)
-    half = 0.5 * np.array(bin_.inner[:2]) - 0.03  # both 3 cm inside the walls
+    half = 0.5 * np.array(bin_.inner[:2]) - 0.02  # both 2 cm inside the walls
     jv = b.spec.junctions()[0]
 
     def rest_cables(hi: HarnessIndex) -> list[np.ndarray]:
@@ -327,9 +330,12 @@ def hook_pair(cell: SimCell, lift: float = 0.012, grasp_offset: int = 3) -> dict
     for _ in range(20000):
         yaw_a, yaw_b = rng.uniform(-math.pi, math.pi, 2)
         off_a = np.append(centre + rng.uniform(-0.05, 0.05, 2), z0)
-        off_b = np.append(centre + rng.uniform(-0.12, 0.12, 2), z0)
         ca, ra = posed(rest_a, rigid_a, yaw_a, off_a)
-        cb, rb = posed(rest_b, rigid_b, yaw_b, off_b)
+        # 1's trunk three vertices past its junction on a trunk vertex of 0
+        cb, rb = posed(rest_b, rigid_b, yaw_b, np.zeros(3))
+        at = ca[0][rng.integers(4, len(ca[0]) - 4)] + np.append(rng.uniform(-0.01, 0.01, 2), 0)
+        off_b = at - cb[0][jv + 3]
+        cb, rb = [p + off_b for p in cb], rb + off_b
         pts = np.vstack([*ca, ra, *cb, rb])
         if np.any(np.abs(pts[:, :2] - centre) > half):
             continue
@@ -339,29 +345,35 @@ def hook_pair(cell: SimCell, lift: float = 0.012, grasp_offset: int = 3) -> dict
             for kb, q in enumerate(cb)
             for e in _crossings_2d(p, q)
         ]
-        if len(xs) != 1 or xs[0][:2] != (0, 0) or not jv + 2 <= xs[0][2][1] <= jv + 4:
+        hook = [x for x in xs if x[:2] == (0, 0) and jv + 2 <= x[2][1] <= jv + 4]
+        if len(xs) > 3 or len(hook) != 1:
             continue
-        ea = xs[0][2][0]
+        ea, eb = hook[0][2]
+        u, v = ca[0][ea + 1, :2] - ca[0][ea, :2], cb[0][eb + 1, :2] - cb[0][eb, :2]
+        if abs(float(u @ v)) > math.cos(math.radians(30)) * np.linalg.norm(u) * np.linalg.norm(v):
+            continue  # across 0's trunk, not alongside it
         # the grasp: 0's trunk on either side of the crossing, as far from the walls as can be
         for g in (ea - grasp_offset, ea + 1 + grasp_offset):
             if not 2 <= g < len(ca[0]) - 2:
                 continue
             room = float(np.min(half + 0.03 - np.abs(ca[0][g, :2] - centre)))
             if best is None or room > best[0]:
-                best = (room, yaw_a, off_a, yaw_b, off_b, xs[0][2], g)
+                best = (room, yaw_a, off_a, yaw_b, off_b, xs, (ea, eb), g)
         if best is not None and best[0] > 0.12:
             break
     if best is None:
         raise UntwineError("no pose hooks the second harness's junction over the first's trunk")
-    _, yaw_a, off_a, yaw_b, off_b, (ea, eb), g = best
+    _, yaw_a, off_a, yaw_b, off_b, xs, (ea, eb), g = best
     for i, yaw, off in ((0, yaw_a, off_a), (1, yaw_b, off_b)):
         set_part_pose(cell, i, tuple(off), (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)))
-    # raise 1's trunk over 0's
+    # raise 1 over 0 at each crossing
     bump = np.array([0.5, 1.0, 1.0, 0.5]) * lift
-    n = len(b.cable_bodies[0])
-    for k, dz in zip(range(eb - 1, eb + 3), bump, strict=True):
-        if 0 <= k < n:
-            d.qpos[b.vert_qpos[k] + 2] += dz
+    for _, kb, (_, e) in xs:
+        first = int(sum(len(c) for c in b.cable_bodies[:kb]))
+        n = len(b.cable_bodies[kb])
+        for k, dz in zip(range(e - 1, e + 3), bump, strict=True):
+            if 0 <= k < n:
+                d.qpos[b.vert_qpos[first + k] + 2] += dz
     mujoco.mj_forward(m, d)
     cell.settle(1.0)
     return {"crossing": (ea, eb), "grasp_vertex": g}
