@@ -8,7 +8,10 @@
 (the top grasp) and picked (lift, carry, lower into the goal bin, open). Per
 catalog harness: picks that ended in the goal bin out of the seeds, and the
 wrist F_z held still at the top of the lift against the harness's weight
-(for the lifts that held it: F_z above half the weight).
+(for the lifts that held it: F_z above half the weight). Beside the strict count (a
+harness is in a bin when ``HARNESS_IN_BIN`` of its vertices are inside it, up to the rim),
+``over the goal``: picks that ended with that share of the vertices above the goal bin's
+floor at any height (cables standing in arches above the rim count there, not in "picked").
 
 ``piles``: piles of 10-15 ``harness_74`` (the count drawn from the seed),
 dropped and tumbled; the pile's top-view crossing figures; then a vertical
@@ -43,13 +46,14 @@ G = 9.81
 def isolated(names: list[str], seeds: int, refine: bool = True) -> list[dict]:
     from untwine.errors import PhysicsError
     from untwine.policies.registry import make_policy
-    from untwine.sim.cell import SimCell
+    from untwine.sim.cell import HARNESS_IN_BIN, SimCell
+    from untwine.sim.harness_model import vertex_positions
 
     cell = SimCell()
     policy = make_policy("fge", refine=refine)
     rows = []
     for name in names:
-        ok, ratios, walls, cpus, invalid = 0, [], [], [], 0
+        ok, over, ratios, walls, cpus, invalid = 0, 0, [], [], [], 0
         for seed in range(seeds):
             t0, c0 = time.perf_counter(), time.process_time()
             try:
@@ -64,6 +68,7 @@ def isolated(names: list[str], seeds: int, refine: bool = True) -> list[dict]:
                 print(f"{name} seed {seed}: {exc}", flush=True)
                 continue
             ok += out.transported == [0]
+            over += _over_goal(cell, vertex_positions) >= HARNESS_IN_BIN
             fz = float(out.info.get("fz_lifted", float("nan")))
             if fz > 0.5 * weight:
                 ratios.append(fz / weight)
@@ -74,6 +79,7 @@ def isolated(names: list[str], seeds: int, refine: bool = True) -> list[dict]:
             {
                 "harness": name,
                 "picked": ok,
+                "over_goal": over,
                 "seeds": seeds,
                 "invalid": invalid,
                 "lifted": len(ratios),
@@ -86,7 +92,8 @@ def isolated(names: list[str], seeds: int, refine: bool = True) -> list[dict]:
         )
         r = rows[-1]
         print(
-            f"{name:12s} picked {r['picked']:2d}/{seeds}  lifted {r['lifted']:2d}  "
+            f"{name:12s} picked {r['picked']:2d}/{seeds} (over the goal {over:2d})  "
+            f"lifted {r['lifted']:2d}  "
             f"F_z/weight-1: median {r['fz_err_median'] * 100:.2f}% max "
             f"{r['fz_err_max'] * 100:.2f}% ({r['within_3pct']} within 3%)  "
             f"{r['cpu_s_per_seed']:.1f} CPU s ({r['wall_s_per_seed']:.1f} s wall) per seed, "
@@ -94,6 +101,14 @@ def isolated(names: list[str], seeds: int, refine: bool = True) -> list[dict]:
             flush=True,
         )
     return rows
+
+
+def _over_goal(cell, vertex_positions) -> float:
+    """Share of harness 0's vertices above the goal bin's floor (any height)."""
+    g = cell.cfg.bin("goal")
+    pts = np.vstack(vertex_positions(cell.data, cell.idx.harnesses[0]))
+    half = 0.5 * np.array(g.inner[:2]) + 0.005
+    return float(np.mean(np.all(np.abs(pts[:, :2] - np.array(g.center)) <= half, axis=1)))
 
 
 def piles(
