@@ -329,21 +329,17 @@ def test_a_direct_lift_brings_the_hooked_pair_up_together() -> None:
 
 @pytest.mark.slow
 def test_a_lifted_long_harness_hangs_without_stretching() -> None:
-    """Picked by its trunk near one end, harness_120 hangs with its trunk within 5 % of its
-    rest length at the top of the lift (MuJoCo's default edge solref let it stretch 41 %)
-    and the wrist reads its weight within 3 %."""
-    from untwine.cell import Action
+    """Dropped alone (seed 0) and picked at FGE's top grasp, harness_120 hangs with its
+    trunk within 5 % of its rest length at the top of the lift (MuJoCo's default edge
+    solref let it stretch 41 %) and the wrist reads its weight within 3 %."""
+    from untwine.policies.registry import make_policy
     from untwine.sim.harness_model import vertex_positions
     from untwine.sim.primitives.grasp import lift_height
 
     cell = SimCell()
-    cell.reset_empty(["harness_120:1"])
-    scene.set_part_pose(cell, 0, (0.0, 0.0, 0.03))
-    cell.settle(1.0)
-    trunk = cell.part_skeletons()[0].astype(np.float64)
-    k = 4
-    t = trunk[k + 1] - trunk[k - 1]
-    p = trunk[k]
+    cell.reset("harness_120:1", seed=0)
+    action = make_policy("fge").act(cell.observation("main"))
+    assert action is not None
     hi = cell.idx.harnesses[0]
     z_top = lift_height(cell, cell.cfg.bin("main").inner[2])
     lengths: list[float] = []
@@ -354,10 +350,7 @@ def test_a_lifted_long_harness_hangs_without_stretching() -> None:
             lengths.append(float(np.linalg.norm(np.diff(v, axis=0), axis=1).sum()))
 
     cell.frame_callback = at_top
-    yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)
-    out = cell.execute(
-        Action(kind="pick", x=float(p[0]), y=float(p[1]), z=float(p[2]), yaw=yaw, width=0.03)
-    )
+    out = cell.execute(action)
     weight = get_harness("harness_120").mass * 9.81
     assert lengths and max(lengths) < 1.05 * get_harness("harness_120").trunk
     assert out.info["fz_lifted"] == pytest.approx(weight, rel=0.03)
