@@ -3,6 +3,7 @@
     python benchmarks/harness_fidelity.py isolated [--harnesses harness_74,...] [--seeds 20]
     python benchmarks/harness_fidelity.py piles [--piles 10] [--save-dir DIR]
     python benchmarks/harness_fidelity.py actions --piles-dir DIR [--limit N]
+    python benchmarks/harness_fidelity.py speed [--harnesses 15] [--piles 3] [--action a_tfs]
 
 ``isolated``: one harness alone in the bin, grasped by FGE on the depth image
 (the top grasp) and picked (lift, carry, lower into the goal bin, open). Per
@@ -183,6 +184,89 @@ def piles(
     return rows
 
 
+def speed(harnesses: int, n: int, kind: str, first: int = 0, refine: bool = True) -> list[dict]:
+    """CPU and wall time of generating a pile of ``harnesses`` ``harness_74`` and of one
+    ``kind`` action at its top FGE grasp, per seed; where the action's time went."""
+    import dataclasses
+
+    import mujoco
+
+    from untwine.cell import HARNESS_ACTIONS
+    from untwine.errors import PhysicsError
+    from untwine.policies.registry import make_policy
+    from untwine.sim.cell import SimCell
+
+    if kind not in HARNESS_ACTIONS:
+        raise SystemExit(f"unknown action {kind!r}; known: {', '.join(HARNESS_ACTIONS)}")
+    cell = SimCell()
+    policy = make_policy("fge", refine=refine)
+    rows = []
+    for seed in range(first, first + n):
+        c0, t0 = time.process_time(), time.perf_counter()
+        cell.reset(f"harness_74:{harnesses}", seed=seed)
+        gen_cpu, gen_s = time.process_time() - c0, time.perf_counter() - t0
+        grasp = policy.act(cell.observation("main"))
+        if grasp is None:
+            print(f"seed {seed}: FGE found no grasp", flush=True)
+            continue
+        m, d = cell.model, cell.data
+        assert m is not None and d is not None
+        awake: list[int] = []
+        cell.frame_every = 1
+        cell.frame_callback = lambda c, awake=awake: awake.append(c.data.ntree_awake)
+        for timer in d.timer:
+            timer.duration, timer.number = 0.0, 0
+        load = os.getloadavg()[0]
+        c1, t1, sim0 = time.process_time(), time.perf_counter(), d.time
+        try:
+            out = cell.execute(dataclasses.replace(grasp, kind=kind))
+        except PhysicsError as exc:
+            print(f"seed {seed}: {exc}", flush=True)
+            continue
+        finally:
+            cell.frame_callback = None
+        cpu, wall = time.process_time() - c1, time.perf_counter() - t1
+        step_t = d.timer[mujoco.mjtTimer.mjTIMER_STEP].duration
+        solver_t = d.timer[mujoco.mjtTimer.mjTIMER_CONSTRAINT].duration
+        weight = cell.shapes[0].mass * G
+        fz = float(out.info.get("fz_lifted", float("nan")))
+        row = {
+            "seed": seed,
+            "harnesses": harnesses,
+            "action": kind,
+            "gen_cpu_s": gen_cpu,
+            "gen_s": gen_s,
+            "cpu_s": cpu,
+            "wall_s": wall,
+            "sim_s": float(d.time - sim0),
+            "load_avg": load,
+            "awake_frac": float(np.mean(np.array(awake) > 0.1 * m.ntree)) if awake else 0.0,
+            "solver_share": solver_t / step_t if step_t > 0 else float("nan"),
+            "held": fz > 0.5 * weight,
+            "fz_weights": fz / weight,
+            "transported": out.transported,
+            "moved": out.moved,
+        }
+        rows.append(row)
+        print(
+            f"seed {seed}: {harnesses} harnesses generated in {gen_cpu:.0f} CPU s ({gen_s:.0f} s "
+            f"wall); {kind} {cpu:.0f} CPU s ({wall:.0f} s wall, load {load:.1f}) for "
+            f"{row['sim_s']:.1f} simulated s, pile awake {100 * row['awake_frac']:.0f} % of the "
+            f"steps, solver {100 * row['solver_share']:.0f} % of mj_step; F_z at the top "
+            f"{row['fz_weights']:.2f} weights, {len(out.transported)} in the goal bin",
+            flush=True,
+        )
+    if rows:
+        cpus = [r["cpu_s"] for r in rows]
+        print(
+            f"{kind} on {len(rows)} piles of {harnesses}: CPU s median {np.median(cpus):.0f}, "
+            f"max {max(cpus):.0f}; generation median "
+            f"{np.median([r['gen_cpu_s'] for r in rows]):.0f} CPU s; the grasp held in "
+            f"{sum(r['held'] for r in rows)}"
+        )
+    return rows
+
+
 def _ranks(x: np.ndarray) -> np.ndarray:
     order = np.argsort(x, kind="stable")
     r = np.empty(len(x))
@@ -276,6 +360,11 @@ def main(argv: list[str] | None = None) -> int:
     c = sub.add_parser("actions")
     c.add_argument("--piles-dir", type=Path, required=True)
     c.add_argument("--limit", type=int, default=None)
+    e = sub.add_parser("speed")
+    e.add_argument("--harnesses", type=int, default=15)
+    e.add_argument("--piles", type=int, default=3)
+    e.add_argument("--action", default="a_tfs")
+    e.add_argument("--first", type=int, default=0, help="first seed")
     ap.add_argument("--json", type=Path, default=None, help="write the rows here")
     ap.add_argument("--no-refine", action="store_true", help="FGE's grasp as detected")
     args = ap.parse_args(argv)
@@ -283,6 +372,8 @@ def main(argv: list[str] | None = None) -> int:
         rows = isolated([s for s in args.harnesses.split(",") if s], args.seeds, not args.no_refine)
     elif args.what == "piles":
         rows = piles(args.piles, args.save_dir, not args.no_lift, args.first, not args.no_refine)
+    elif args.what == "speed":
+        rows = speed(args.harnesses, args.piles, args.action, args.first, not args.no_refine)
     else:
         rows = actions(args.piles_dir, args.limit, not args.no_refine)
     if args.json is not None:
