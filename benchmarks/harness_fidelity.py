@@ -193,6 +193,7 @@ def speed(harnesses: int, n: int, kind: str, first: int = 0, refine: bool = True
 
     from untwine.cell import HARNESS_ACTIONS
     from untwine.errors import PhysicsError
+    from untwine.oracle.tangle import pile_summary
     from untwine.policies.registry import make_policy
     from untwine.sim.cell import SimCell
 
@@ -205,6 +206,7 @@ def speed(harnesses: int, n: int, kind: str, first: int = 0, refine: bool = True
         c0, t0 = time.process_time(), time.perf_counter()
         cell.reset(f"harness_74:{harnesses}", seed=seed)
         gen_cpu, gen_s = time.process_time() - c0, time.perf_counter() - t0
+        tangle = pile_summary(cell.cable_skeletons())
         grasp = policy.act(cell.observation("main"))
         if grasp is None:
             print(f"seed {seed}: FGE found no grasp", flush=True)
@@ -236,6 +238,8 @@ def speed(harnesses: int, n: int, kind: str, first: int = 0, refine: bool = True
             "action": kind,
             "gen_cpu_s": gen_cpu,
             "gen_s": gen_s,
+            "crossing_pairs": tangle["crossing_pairs"],
+            "interlocked_pairs": tangle["interlocked_pairs"],
             "cpu_s": cpu,
             "wall_s": wall,
             "sim_s": float(d.time - sim0),
@@ -250,7 +254,8 @@ def speed(harnesses: int, n: int, kind: str, first: int = 0, refine: bool = True
         rows.append(row)
         print(
             f"seed {seed}: {harnesses} harnesses generated in {gen_cpu:.0f} CPU s ({gen_s:.0f} s "
-            f"wall); {kind} {cpu:.0f} CPU s ({wall:.0f} s wall, load {load:.1f}) for "
+            f"wall), {tangle['crossing_pairs']} crossing pairs, {tangle['interlocked_pairs']} "
+            f"interlocked; {kind} {cpu:.0f} CPU s ({wall:.0f} s wall, load {load:.1f}) for "
             f"{row['sim_s']:.1f} simulated s, pile awake {100 * row['awake_frac']:.0f} % of the "
             f"steps, solver {100 * row['solver_share']:.0f} % of mj_step; F_z at the top "
             f"{row['fz_weights']:.2f} weights, {len(out.transported)} in the goal bin",

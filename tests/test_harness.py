@@ -253,21 +253,26 @@ def test_pair_tangles_tell_stacked_from_interlocked() -> None:
 
 
 # ------------------------------------------------------------- speed and long harnesses
-def test_piles_are_generated_with_their_own_physics_then_the_cells() -> None:
-    """Pile generation runs at ``pile_timestep`` with the ``pile_cone``; afterwards the cell
-    steps with its own timestep and cone again."""
+def test_harness_cells_step_at_their_own_timestep_and_piles_with_their_own_cone() -> None:
+    """A cell with a harness steps at ``harness_timestep`` (a rigid-only cell at
+    ``timestep``); pile generation runs with the ``pile_cone``, then the cell's cone again."""
     cell = SimCell()
     cell.reset_empty(["harness_45:1"])
     m, ph = cell.model, cell.cfg.physics
-    assert ph.pile_timestep is not None and ph.pile_timestep != ph.timestep
+    assert ph.harness_timestep is not None and ph.harness_timestep != ph.timestep
+    assert m.opt.timestep == ph.harness_timestep
     seen = []
     with scene.pile_physics(cell):
-        seen.append((m.opt.timestep, int(m.opt.cone)))
-    assert seen == [(ph.pile_timestep, int(mujoco.mjtCone.mjCONE_PYRAMIDAL))]
-    assert m.opt.timestep == ph.timestep
+        seen.append(int(m.opt.cone))
+    assert seen == [int(mujoco.mjtCone.mjCONE_PYRAMIDAL)]
     assert int(m.opt.cone) == int(mujoco.mjtCone.mjCONE_ELLIPTIC)
     cell.reset("harness_45:1", seed=1)
-    assert m.opt.timestep == ph.timestep and cell.part_locations() == ["main"]
+    assert m.opt.timestep == ph.harness_timestep and cell.part_locations() == ["main"]
+    assert int(m.opt.cone) == int(mujoco.mjtCone.mjCONE_ELLIPTIC)
+    rigid = SimCell()
+    rigid.reset_empty(["u_bolt:1"])
+    assert rigid.model.opt.timestep == ph.timestep
+    rigid.close()
 
 
 def test_reach_and_lift_height_let_the_longest_harness_hang_free() -> None:

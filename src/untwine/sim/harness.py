@@ -67,7 +67,10 @@ class HarnessSpec:
     young: float = 1.6e7  # Pa, bending
     shear: float = 1.0e7  # Pa, torsion
     damping: float = 0.005  # s, Rayleigh damping of the rod elasticity
-    spacing: float = 0.02  # m between rod vertices
+    # m between rod vertices. 3 cm (2 cm before): 15 harness_74 have 2721 DOFs instead of
+    # 3741; generating a pile took 31 instead of 47 CPU s with as many crossing and
+    # interlocked pairs (docs/harness.md, Measured); 3 cm is 3 diameters of the 5 mm rod.
+    spacing: float = 0.03
     connectors: tuple[tuple[float, float, float], ...] = ((0.02, 0.012, 0.009),)
     connector_mass: float = 0.006  # kg each
     curl: float = 2.0  # 1/m, rest curvature of the trunk

@@ -220,20 +220,18 @@ def _harness_spot(
 
 @contextlib.contextmanager
 def pile_physics(cell: SimCell) -> Iterator[None]:
-    """The physics a harness pile is generated with (``PhysicsSpec.pile_timestep`` and
-    ``pile_cone``), then the cell's own again."""
+    """The friction cone a harness pile is generated with (``PhysicsSpec.pile_cone``),
+    then the cell's own again."""
     m = cell.model
     assert m is not None
     ph = cell.cfg.physics
-    dt, cone = float(m.opt.timestep), int(m.opt.cone)
-    if ph.pile_timestep is not None:
-        m.opt.timestep = ph.pile_timestep
+    cone = int(m.opt.cone)
     if ph.pile_cone is not None:
         m.opt.cone = CONES[ph.pile_cone]
     try:
         yield
     finally:
-        m.opt.timestep, m.opt.cone = dt, cone
+        m.opt.cone = cone
 
 
 def drop_harnesses(

@@ -169,11 +169,21 @@ class PhysicsSpec:
     max_speed: float = 20.0  # m/s; faster means the physics blew up
     cone: str = "elliptic"
     """Friction cone of the cell's physics ("elliptic" or "pyramidal")."""
-    # Harness piles are generated (dropped, tumbled, settled) with their own step and cone:
-    # the constraint solver is ~90 % of a step and a pyramidal cone costs half an elliptic
-    # one; 4 ms steps halve the steps again (tumble of 15 harness_74: 19.5 -> 5.5 CPU s per
-    # simulated s). None keeps the cell's own.
-    pile_timestep: float | None = 0.004
+    # Cells with a harness step at ``harness_timestep`` (None: ``timestep``), piles and
+    # actions alike. The constraint solver is ~90 % of a step; 4 ms halves the steps and
+    # costs 1.15-1.6x per step (Newton needs a few more iterations), so a simulated second
+    # of a 15-harness pile costs ~0.6x (a_tfs on one pile: 152 -> 94 CPU s; FGE's top grasp
+    # held in 9/10 piles, as at 2 ms; the grasped harness left the jaws at the same moment
+    # of the helix). Contact time constants below 2 dt are raised to 2 dt by MuJoCo: the
+    # harness model's 5 ms cable contacts become 8 ms, the pads' 10 ms stay.
+    harness_timestep: float | None = 0.004
+    # Harness piles are generated (dropped, tumbled, settled) with their own friction cone:
+    # a pyramidal cone costs about half an elliptic one (tumbling 15 harness_74 at 4 ms:
+    # 11.3 -> 5.5 CPU s per simulated s). The actions keep the elliptic cone: with a
+    # pyramidal one the grasped harness left the jaws under the helix's drag in 3 of 3
+    # a_tfs tries (at 2.3-2.6 s; elliptic held it to 6.2 s on the same pile, and through the
+    # whole action on another, where pyramidal lost it), whatever the pad friction (1-2),
+    # grip force (10-15 N), impratio (10-50) or pad condim (3-6). None keeps the cell's.
     pile_cone: str | None = "pyramidal"
     name: str = "default"
     """Which preset this is (``PHYSICS_PRESETS``), recorded in logs and reports."""
@@ -376,8 +386,10 @@ def build_spec(cfg: CellConfig, shapes: list[PartModel]) -> mujoco.MjSpec:
     spec.modelname = "untwine_cell"
     spec.compiler.degree = False
     opt = spec.option
-    opt.timestep = ph.timestep
     any_harness = any(isinstance(s, HarnessSpec) for s in shapes)
+    opt.timestep = (
+        ph.harness_timestep if any_harness and ph.harness_timestep is not None else ph.timestep
+    )
     opt.integrator = (
         mujoco.mjtIntegrator.mjINT_DISCRETE
         if any_harness
