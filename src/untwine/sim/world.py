@@ -180,10 +180,10 @@ class PhysicsSpec:
     # Harness piles are generated (dropped, tumbled, settled) with their own friction cone:
     # a pyramidal cone costs about half an elliptic one (tumbling 15 harness_74 at 4 ms:
     # 11.3 -> 5.5 CPU s per simulated s). The actions keep the elliptic cone: with a
-    # pyramidal one the grasped harness left the jaws under the helix's drag in 3 of 3
-    # a_tfs tries (at 2.3-2.6 s; elliptic held it to 6.2 s on the same pile, and through the
-    # whole action on another, where pyramidal lost it), whatever the pad friction (1-2),
-    # grip force (10-15 N), impratio (10-50) or pad condim (3-6). None keeps the cell's.
+    # pyramidal one the grasped harness left the jaws under the helix's drag in every a_tfs
+    # tried (4 piles; at 2.3-2.6 s on one where elliptic held it to 6.2 s, whatever the pad
+    # friction 1-2, grip force 10-15 N, impratio 10-50 or pad condim 3-6; on another
+    # elliptic held it through the whole action). None keeps the cell's.
     pile_cone: str | None = "pyramidal"
     name: str = "default"
     """Which preset this is (``PHYSICS_PRESETS``), recorded in logs and reports."""
