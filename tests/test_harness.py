@@ -178,8 +178,14 @@ def test_a_blow_up_raises_physics_error(tmp_path, monkeypatch) -> None:
 
 def test_weld_lift_refuses_harnesses(pile: SimCell) -> None:
     from untwine.cell import Action
+    from untwine.sim.primitives.weld import part_between_jaws
 
-    p = pile.part_skeletons()[0][10]
+    # a trunk point where the weld lift finds the harness between the jaws
+    p = next(
+        q
+        for q in pile.part_skeletons()[0]
+        if part_between_jaws(pile, float(q[0]), float(q[1]), 0.0, None, z=0.0) is not None
+    )
     pile.set_state(pile.get_state())
     a = Action(kind="pick", x=float(p[0]), y=float(p[1]), z=0.0, yaw=0.0, lift="weld")
     with pytest.raises(UntwineError, match="rigid parts only"):
