@@ -199,6 +199,8 @@ def speed(harnesses: int, n: int, kind: str, first: int = 0, refine: bool = True
 
     if kind not in HARNESS_ACTIONS:
         raise SystemExit(f"unknown action {kind!r}; known: {', '.join(HARNESS_ACTIONS)}")
+    if harnesses < 1 or n < 1:
+        raise SystemExit("--harnesses and --piles must be at least 1")
     cell = SimCell()
     policy = make_policy("fge", refine=refine)
     rows = []
