@@ -298,21 +298,25 @@ def test_reach_and_lift_height_let_the_longest_harness_hang_free() -> None:
 
 
 def test_hooked_pair_hangs_the_second_by_its_junction_on_the_first() -> None:
-    """The constructed hook: the second harness's trunk crosses over the first's trunk two
-    to four edges past its junction (on top at every crossing), both lie in the bin, and
-    the grasp is on the first's trunk next to the crossing."""
+    """The constructed hook: the second harness's trunk crosses over the first's trunk 4-8
+    cm past its junction (on top at every crossing), both lie in the bin, and the grasp is
+    on the first's trunk next to the crossing."""
     from untwine.oracle.tangle import pair_tangles
 
     cell = SimCell()
     cell.reset_empty(["harness_74:2"])
     info = scene.hook_pair(cell)
-    jv = get_harness("harness_74").junctions()[0]
+    spec = get_harness("harness_74")
+    jv = spec.junctions()[0]
     ea, eb = info["crossing"]
-    assert jv + 2 <= eb <= jv + 4
+    lo, hi = scene.hook_band(spec.spacing)
+    assert jv + lo <= eb <= jv + hi
+    assert lo * spec.spacing >= 0.025 and hi * spec.spacing <= 0.1
     assert abs(info["grasp_vertex"] - ea) <= 4
     assert cell.part_locations() == ["main", "main"]
     (t,) = pair_tangles(cell.cable_skeletons())
-    assert (t.a, t.b) == (0, 1) and 1 <= t.crossings <= 3 and t.a_over == 0
+    # posed with at most 3 crossings; settling may add one where the cables come to rest
+    assert (t.a, t.b) == (0, 1) and 1 <= t.crossings <= 4 and t.a_over == 0
 
 
 @pytest.mark.slow
@@ -365,3 +369,34 @@ def test_a_lifted_long_harness_hangs_without_stretching() -> None:
     weight = get_harness("harness_120").mass * 9.81
     assert lengths and max(lengths) < 1.05 * get_harness("harness_120").trunk
     assert out.info["fz_lifted"] == pytest.approx(weight, rel=0.03)
+
+
+@pytest.mark.slow
+def test_an_action_does_not_depend_on_the_actions_before_it() -> None:
+    """Sleeping is not part of the saved state: restoring must wake every part, or parts
+    that fell asleep in one action stay frozen in the next (table 4.1 runs seven actions
+    on one restored pile). a_tfs gives the same outcome first and after an a_dl."""
+    from untwine.cell import Action
+
+    cell = SimCell()
+    cell.reset_empty(["harness_74:2"])
+    info = scene.hook_pair(cell)
+    state = cell.get_state()
+    trunk = cell.part_skeletons()[0].astype(np.float64)
+    k = info["grasp_vertex"]
+    t, p = trunk[k + 1] - trunk[k - 1], trunk[k]
+    yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)
+
+    def run(kind: str) -> tuple:
+        cell.set_state(state)
+        assert int(cell.data.ntree_awake) == int(cell.model.ntree)  # everything awake
+        out = cell.execute(
+            Action(
+                kind=kind, x=float(p[0]), y=float(p[1]), z=float(p[2]) + 0.005, yaw=yaw, width=0.03
+            )  # fmt: skip
+        )
+        return out.destinations, out.info["fz_lifted"], len(out.force)
+
+    first = run("a_tfs")
+    run("a_dl")
+    assert run("a_tfs") == first

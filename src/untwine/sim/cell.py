@@ -166,6 +166,11 @@ class SimCell:
                 f"state of shape {s.shape} does not fit this cell's model ({size} values): "
                 "save it with get_state after a reset with the same parts"
             )
+        # Sleeping is not in the state: a part asleep at the end of the last action would
+        # stay frozen in the restored pile until something touched it (and the result of
+        # an action would depend on the actions before it). Resetting first wakes every
+        # tree, as in a fresh cell.
+        mujoco.mj_resetData(self.model, self.data)
         mujoco.mj_setState(self.model, self.data, s, STATE_SPEC)
         mujoco.mj_forward(self.model, self.data)
         self.valid = True

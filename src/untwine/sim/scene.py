@@ -280,21 +280,32 @@ def _crossings_2d(a: np.ndarray, b: np.ndarray) -> list[tuple[int, int]]:
     return [(int(i), int(j)) for i, j in zip(*np.nonzero(hit), strict=True)]
 
 
-def hook_pair(cell: SimCell, lift: float = 0.012, grasp_offset: int = 3) -> dict:
+HOOK_BAND = (0.04, 0.08)
+"""m along 1's trunk past its junction where it crosses 0's trunk (the hook's crotch)."""
+
+
+def hook_band(spacing: float) -> tuple[int, int]:
+    """The trunk edges past the junction where the hook may cross, for a vertex spacing."""
+    lo, hi = HOOK_BAND
+    return max(1, round(lo / spacing)), max(1, round(hi / spacing))
+
+
+def hook_pair(cell: SimCell, lift: float = 0.012, grasp_offset: float = 0.06) -> dict:
     """Harnesses 0 and 1 on the main bin's floor, 1 hooked by its first junction over 0's
-    trunk: 1's trunk crosses over 0's trunk, at 30 degrees or more, two to four edges past
-    1's junction, so that 1's junction with its branch and its trunk's start lies on one
-    side of 0's trunk and the rest of 1's trunk on the other (two C-shaped harnesses that
-    cross once lie nested; in the bin they cross at a wide angle only two or three times,
-    so up to two more crossings are allowed, 1 on top there too).
+    trunk: 1's trunk crosses over 0's trunk, at 30 degrees or more, 4 to 8 cm
+    (:data:`HOOK_BAND`) past 1's junction, so that 1's junction with its branch and its
+    trunk's start lies on one side of 0's trunk and the rest of 1's trunk on the other
+    (two C-shaped harnesses that cross once lie nested; in the bin they cross at a wide
+    angle only two or three times, so up to two more crossings are allowed, 1 on top
+    there too).
     Lifted by its trunk next to the crossing, 0 carries 1 up by that crotch, as a coat
     hook does: gravity
     presses the junction onto 0's trunk and 1 can only come off by sliding along it.
 
     The crossings are made by raising 1 ``lift`` m over a few vertices; the pair then
     settles. Returns the crossing (0's trunk edge, 1's trunk edge) and where to grasp 0:
-    its trunk vertex ``grasp_offset`` vertices from the crossing, on the side farther from
-    the walls."""
+    its trunk vertex about ``grasp_offset`` m from the crossing, on the side farther from
+    the walls. Distances, not vertex counts, so the hook is the same at any spacing."""
     m, d, idx = cell.model, cell.data, cell.idx
     assert m is not None and d is not None and idx is not None
     if len(idx.harnesses) < 2 or not idx.harnesses[1].spec.branches:
@@ -307,6 +318,9 @@ def hook_pair(cell: SimCell, lift: float = 0.012, grasp_offset: int = 3) -> dict
     centre = np.array(bin_.center)
     half = 0.5 * np.array(bin_.inner[:2]) - 0.02  # both 2 cm inside the walls
     jv = b.spec.junctions()[0]
+    band = hook_band(b.spec.spacing)
+    past = round(0.5 * (band[0] + band[1]))
+    g_off = max(1, round(grasp_offset / a.spec.spacing))
 
     def rest_cables(hi: HarnessIndex) -> list[np.ndarray]:
         cuts = np.cumsum([len(c) for c in hi.cable_bodies])[:-1]
@@ -329,10 +343,10 @@ def hook_pair(cell: SimCell, lift: float = 0.012, grasp_offset: int = 3) -> dict
         yaw_a, yaw_b = rng.uniform(-math.pi, math.pi, 2)
         off_a = np.append(centre + rng.uniform(-0.05, 0.05, 2), z0)
         ca, ra = posed(rest_a, rigid_a, yaw_a, off_a)
-        # 1's trunk three vertices past its junction on a trunk vertex of 0
+        # 1's trunk, in the middle of the band past its junction, on a trunk vertex of 0
         cb, rb = posed(rest_b, rigid_b, yaw_b, np.zeros(3))
         at = ca[0][rng.integers(4, len(ca[0]) - 4)] + np.append(rng.uniform(-0.01, 0.01, 2), 0)
-        off_b = at - cb[0][jv + 3]
+        off_b = at - cb[0][jv + past]
         cb, rb = [p + off_b for p in cb], rb + off_b
         pts = np.vstack([*ca, ra, *cb, rb])
         if np.any(np.abs(pts[:, :2] - centre) > half):
@@ -343,7 +357,7 @@ def hook_pair(cell: SimCell, lift: float = 0.012, grasp_offset: int = 3) -> dict
             for kb, q in enumerate(cb)
             for e in _crossings_2d(p, q)
         ]
-        hook = [x for x in xs if x[:2] == (0, 0) and jv + 2 <= x[2][1] <= jv + 4]
+        hook = [x for x in xs if x[:2] == (0, 0) and jv + band[0] <= x[2][1] <= jv + band[1]]
         if len(xs) > 3 or len(hook) != 1:
             continue
         ea, eb = hook[0][2]
@@ -351,7 +365,7 @@ def hook_pair(cell: SimCell, lift: float = 0.012, grasp_offset: int = 3) -> dict
         if abs(float(u @ v)) > math.cos(math.radians(30)) * np.linalg.norm(u) * np.linalg.norm(v):
             continue  # across 0's trunk, not alongside it
         # the grasp: 0's trunk on either side of the crossing, as far from the walls as can be
-        for g in (ea - grasp_offset, ea + 1 + grasp_offset):
+        for g in (ea - g_off, ea + 1 + g_off):
             if not 2 <= g < len(ca[0]) - 2:
                 continue
             room = float(np.min(half + 0.03 - np.abs(ca[0][g, :2] - centre)))
