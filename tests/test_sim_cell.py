@@ -50,13 +50,18 @@ def test_same_seed_same_bin(cell: SimCell) -> None:
 
 
 def test_saved_state_replays_exactly(cell: SimCell) -> None:
+    """A restored state has one future, whatever ran before the restore. (Sleeping is not
+    in the state: a restore wakes every part, so the live run that saved it, with parts
+    asleep, may differ from the replays; the replays never differ from each other.)"""
     cell.reset(["u_bolt:4"], seed=3)
     state = cell.get_state()
+    cell.set_state(state)
     cell.step(100)
     qpos = cell.data.qpos.copy()
+    cell.step(300)  # something else happens: parts move, settle, fall asleep
     cell.valid = False
     cell.set_state(state)
-    assert cell.valid
+    assert cell.valid and int(cell.data.ntree_awake) == int(cell.model.ntree)
     cell.step(100)
     assert np.array_equal(cell.data.qpos, qpos)
     with pytest.raises(UntwineError, match="does not fit"):
