@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import cv2
@@ -15,7 +16,9 @@ from untwine.errors import UntwineError
 from untwine.vision.depth import DepthFrame
 from untwine.vision.emap import (
     EmapConfig,
+    EmapResult,
     _interp_matrix,
+    _positions,
     _window_stats,
     emap_weights,
     entanglement_map,
@@ -24,7 +27,7 @@ from untwine.vision.emap import (
     select_regions,
 )
 from untwine.vision.grasp import Grasp
-from untwine.vision.topology import writhe_density
+from untwine.vision.topology import EdgeSegments, SegmentConfig, writhe_density, writhe_matrix
 
 PS = 0.0005
 REAL = Path(__file__).resolve().parents[1] / ".." / "shared" / "real-depth"
@@ -306,3 +309,395 @@ def test_real_images(path: Path) -> None:
     # hot where the parts are: E is higher on object pixels than on the floor
     obj = object_mask(frame, 0.005)
     assert r.emap[obj].mean() > r.emap[~obj].mean()
+
+
+# ------------------------------------------------------------ settings, exactly
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"window": 100.5}, "window must be a positive length"),
+        ({"stride": 0.0}, "stride must be a positive length"),
+        ({"window_fraction": 0.0}, r"window_fraction must be in \(0, 1\]"),
+        ({"stride_fraction": 1.01}, r"stride_fraction must be in \(0, 1\]"),
+        ({"sigma_w": 1.1, "sigma_d": -0.15}, r"weights .* must be >= 0 and sum to 1"),
+        ({"sigma_w": float("nan")}, r"weights .* must be >= 0 and sum to 1"),
+        ({"regions": 0}, "regions must be at least 1"),
+        ({"graspability_weight": 1.5}, r"graspability_weight must be in \[0, 1\]"),
+        ({"graspability_weight": -0.1}, r"graspability_weight must be in \[0, 1\]"),
+        ({"tangled_writhe": -0.01}, "tangled_writhe must be >= 0"),
+        ({"object_height": float("nan")}, "object_height must be >= 0"),
+        ({"min_object_fraction": float("inf")}, "min_object_fraction must be >= 0"),
+    ],
+)
+def test_config_errors_name_the_setting(kwargs: dict, message: str) -> None:
+    with pytest.raises(UntwineError, match=f"^emap config: {message}"):
+        EmapConfig(**kwargs)
+
+
+def test_config_accepts_its_bounds() -> None:
+    EmapConfig(window=100.0, stride=100.0)
+    EmapConfig(window_fraction=1.0, stride_fraction=1.0)
+    EmapConfig(sigma_w=0.8, sigma_d=0.2, sigma_c=0.0)
+    EmapConfig(graspability_weight=0.0)
+    EmapConfig(graspability_weight=1.0)
+    EmapConfig(tangled_writhe=0.0, object_height=0.0, min_object_fraction=0.0)
+
+
+def test_window_px_and_positions() -> None:
+    # 60 mm / 20 mm at 0.5 mm per pixel; fractions of the shorter side; at least 1 px
+    assert EmapConfig().window_px((400, 300), 0.0005) == (120, 40)
+    assert EmapConfig(window_fraction=0.5, stride_fraction=0.1).window_px((400, 300), 1.0) == (
+        150,
+        30,
+    )
+    assert EmapConfig(window=1e-4, stride=1e-4).window_px((10, 10), 0.001) == (1, 1)
+    starts = _positions(400, 120, 40)
+    assert starts.tolist() == [0, 40, 80, 120, 160, 200, 240, 280]
+    assert starts.dtype.kind == "i"
+    assert _positions(11, 10, 5).tolist() == [0, 1]  # one pixel to spare: two windows
+    assert _positions(50, 80, 20).tolist() == [0]
+
+
+def test_window_stats_small_cases() -> None:
+    # two segments: the one pair counts once, divided by the two segments
+    a = np.array([[0.0, 0.3], [0.3, 0.0]])
+    w, d, has = _window_stats(a, np.array([[True, True], [True, False]]), 1e-6)
+    assert w.tolist() == pytest.approx([0.15, 0.0])
+    assert has.tolist() == [True, False] and d.tolist() == [0.0, 0.0]
+    # fewer than two segments: nothing anywhere, and ``has`` is still a mask
+    w, d, has = _window_stats(np.zeros((1, 1)), np.ones((3, 1), bool), 1e-6)
+    assert has.dtype == bool and not has.any() and w.tolist() == [0.0] * 3
+    # |GLI| exactly at the zero level counts as zero; a lone value is not above its mean
+    a = np.zeros((6, 6))
+    for (i, j), v in {(0, 1): 1e-6, (2, 3): 0.4, (2, 4): 0.5, (3, 4): 1.0, (4, 5): 1e-6}.items():
+        a[i, j] = a[j, i] = v
+    members = np.zeros((3, 6), bool)
+    members[0, [0, 1]] = True
+    members[1, [2, 3]] = True
+    members[2, [2, 3, 4, 5]] = True
+    w, d, has = _window_stats(a, members, 1e-6)
+    assert has.tolist() == [False, True, True]
+    assert d.tolist() == pytest.approx([0.0, 0.0, 1 / 3])  # 0.4, 0.5, 1.0 around 0.633
+    assert w.tolist() == pytest.approx([0.5e-6, 0.2, (1.9 + 1e-6) / 4])
+
+
+def test_eq_2_4_weights_follow_the_config() -> None:
+    cfg = EmapConfig(sigma_w=0.5, sigma_d=0.3, sigma_c=0.2)
+    assert emap_weights(0.1, 0.2, cfg) == pytest.approx((0.5, 0.3, 0.2))
+    assert emap_weights(0.3, 0.2, cfg) == pytest.approx((0.35, 0.45, 0.2))
+
+
+# ------------------------------------------------------------ the map, exactly
+def test_window_grids_match_a_window_by_window_computation() -> None:
+    """W_s and D_s per window from the segments whose midpoint pixel lies in it,
+    normalised; the weights from their mean density; E at each window's centre."""
+    frame = pile_in_corner()
+    # odd windows (41 px) centre on a pixel; a 5 px stride puts many window edges
+    # next to segment midpoints
+    cfg = EmapConfig(window=0.0205, stride=0.0025, sigma_w=0.6, sigma_d=0.3, sigma_c=0.1)
+    r = entanglement_map(frame, cfg)
+    assert r.writhe_grid.dtype == np.float32 and r.density_grid.dtype == np.float32
+    pix = np.floor(r.segments.midpoints.astype(np.float64) + 0.5)
+    abs_t = np.abs(writhe_matrix(r.segments.points))
+    w_ref, d_ref, has = [], [], []
+    for x0, y0, x1, y1 in r.windows:
+        inside = (pix[:, 0] >= x0) & (pix[:, 0] < x1) & (pix[:, 1] >= y0) & (pix[:, 1] < y1)
+        sub = abs_t[np.ix_(inside, inside)]
+        w, d = writhe_density(sub)
+        w_ref.append(w)
+        d_ref.append(d)
+        has.append(bool((sub > 1e-6).any()))
+    w_ref, d_ref, has = np.array(w_ref), np.array(d_ref), np.array(has)
+    assert 0 < d_ref.max() < 1 and has.any() and not has.all()
+    np.testing.assert_allclose(r.writhe_grid.ravel(), w_ref / w_ref.max(), atol=1e-6)
+    np.testing.assert_allclose(r.density_grid.ravel(), d_ref / d_ref.max(), atol=1e-6)
+    assert r.weights == pytest.approx(emap_weights(d_ref[has].mean(), r.topology.density, cfg))
+    cx = r.windows[:, 0] + 20
+    cy = r.windows[:, 1] + 20
+    sw, sd, sc = r.weights
+    expect = sw * r.writhe_grid.ravel() + sd * r.density_grid.ravel()
+    expect = np.clip(expect + sc * r.topology.centre_mask[cy, cx], 0, 1)
+    np.testing.assert_allclose(r.emap[cy, cx], expect, atol=1e-5)
+
+
+def test_centre_mask_term_alone() -> None:
+    frame = pile_in_corner()
+    r = entanglement_map(frame, EmapConfig(sigma_w=0.0, sigma_d=0.0, sigma_c=1.0))
+    assert r.topology.centre_mask.any()
+    np.testing.assert_array_equal(r.emap, r.topology.centre_mask.astype(np.float32))
+
+
+def test_tangled_at_the_threshold_and_never_without_writhe() -> None:
+    frame = pile_in_corner()
+    w = entanglement_map(frame).topology.writhe
+    assert entanglement_map(frame, EmapConfig(tangled_writhe=w)).tangled
+    assert not entanglement_map(frame, EmapConfig(tangled_writhe=np.nextafter(w, 1))).tangled
+    assert not entanglement_map(separated(), EmapConfig(tangled_writhe=0.0)).tangled
+
+
+def test_segment_settings_reach_the_detector(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The segments come from ``config.segments``, and are detected and their
+    writhe matrix computed once per map (the topology reuses them)."""
+    from untwine.vision import emap as emap_module
+    from untwine.vision import topology
+
+    calls: list[str] = []
+
+    def counted(name: str):
+        real = getattr(topology, name)
+
+        def wrapper(*args, **kwargs):
+            calls.append(name)
+            return real(*args, **kwargs)
+
+        return wrapper
+
+    for name in ("detect_edge_segments", "writhe_matrix"):
+        wrapped = counted(name)
+        monkeypatch.setattr(topology, name, wrapped)
+        monkeypatch.setattr(emap_module, name, wrapped)
+    frame = pile_in_corner()
+    r = entanglement_map(frame, EmapConfig(segments=SegmentConfig(max_segments=5)))
+    assert sorted(calls) == ["detect_edge_segments", "writhe_matrix"]
+    assert 2 <= len(r.segments) <= 5
+    assert len(entanglement_map(frame).segments) > 5
+
+
+class _Clock:
+    """perf_counter stand-in: 10, 11, 13, 17, ... (each step twice the last)."""
+
+    def __init__(self) -> None:
+        self.t, self.step = 10.0, 1.0
+
+    def perf_counter(self) -> float:
+        t = self.t
+        self.t += self.step
+        self.step *= 2
+        return t
+
+
+def test_stage_timings_in_milliseconds(monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("untwine.vision.fge")
+    from untwine.vision import emap as emap_module
+
+    monkeypatch.setattr(emap_module, "time", _Clock())
+    r = entanglement_map(pile_in_corner())
+    assert r.timing_ms == {
+        "segments": 1000.0,
+        "writhe_matrix": 2000.0,
+        "windows": 4000.0,
+        "emap": 7000.0,
+    }
+    monkeypatch.setattr(emap_module, "time", _Clock())
+    _, r = emap_module.detect_emap_grasps(separated())
+    # map stages at 10..17, the grasp stage from 25 to 41
+    assert r.timing_ms == {
+        "segments": 1000.0,
+        "writhe_matrix": 2000.0,
+        "windows": 4000.0,
+        "emap": 7000.0,
+        "grasps": 16000.0,
+    }
+
+
+# ------------------------------------------------------------ object pixels
+def test_object_mask_floor_and_parts() -> None:
+    h = np.zeros((200, 200), np.float32)
+    h[40:160, 50:150] = 0.01  # a 50 mm slab: wider than the 30 mm floor square
+    h[20:180, 170:186] = 0.008  # an 8 mm bar
+    mask = object_mask(DepthFrame(h, pixel_size=PS), 0.005)
+    assert mask.dtype == bool and mask.shape == h.shape
+    assert mask[20:180, 170:186].all()
+    assert not mask[h == 0].any()  # the floor is no object
+    assert not mask[50:150, 60:140].any()  # the slab counts as floor 5 mm inside its edges
+    # a larger floor square takes the slab for a part
+    assert object_mask(DepthFrame(h, pixel_size=PS), 0.005, floor_kernel=0.08)[100, 100]
+    # "more than" object_height: a part exactly that high is floor
+    h = np.zeros((120, 120), np.float32)
+    h[20:100, 50:66] = np.float32(0.005)
+    assert not object_mask(DepthFrame(h, pixel_size=PS), 0.005).any()
+    assert object_mask(DepthFrame(h, pixel_size=PS), 0.0049)[20:100, 50:66].all()
+
+
+def test_object_mask_missing_pixels() -> None:
+    # a bar right beside a wide band of missing pixels is still an object
+    h = np.zeros((200, 200), np.float32)
+    h[:, :80] = np.nan
+    h[20:180, 80:96] = 0.008
+    mask = object_mask(DepthFrame(h, pixel_size=PS), 0.005)
+    assert mask[20:180, 80:96].all() and not mask[:, :80].any()
+    # missing pixels are never objects, even above a floor below zero
+    h = np.full((120, 120), -0.02, np.float32)
+    h[57:63, 57:63] = np.nan
+    assert not object_mask(DepthFrame(h, pixel_size=PS), 0.005).any()
+    nothing = object_mask(DepthFrame(np.full((30, 40), np.nan, np.float32), pixel_size=PS), 0.0)
+    assert nothing.shape == (30, 40) and nothing.dtype == bool and not nothing.any()
+
+
+# ------------------------------------------------------------ regions, exactly
+def _segments_at(midpoints: list[tuple[float, float]]) -> EdgeSegments:
+    """Zero-length segments whose midpoints are the given (u, v) pixels."""
+    px = np.repeat(np.array(midpoints, np.float32)[:, None, :], 2, axis=1)
+    return EdgeSegments(px, np.zeros((len(midpoints), 2, 3)))
+
+
+def test_regions_match_a_box_by_box_ranking() -> None:
+    frame = pile_in_corner()
+    r = entanglement_map(frame)
+    rng = np.random.default_rng(3)
+    x0, y0 = rng.integers(0, 360, 150), rng.integers(0, 360, 150)
+    x1 = np.minimum(x0 + rng.integers(10, 140, 150), 400)
+    y1 = np.minimum(y0 + rng.integers(10, 140, 150), 400)
+    boxes = np.stack([x0, y0, x1, y1], axis=1)
+    cfg = EmapConfig(regions=6, min_object_fraction=0.1, min_segments=3, region_object_weight=0.4)
+    got = select_regions(frame, dataclasses.replace(r, windows=boxes), cfg)
+    obj = object_mask(frame, cfg.object_height)
+    pix = np.floor(r.segments.midpoints + 0.5)
+    cost = np.full(len(boxes), np.inf)
+    for k, (a, b, c, d) in enumerate(boxes):
+        o = obj[b:d, a:c]
+        n_seg = np.count_nonzero(
+            (pix[:, 0] >= a) & (pix[:, 0] < c) & (pix[:, 1] >= b) & (pix[:, 1] < d)
+        )
+        if o.sum() >= max(0.1 * o.size, 1) and n_seg >= 3:
+            cost[k] = r.emap[b:d, a:c][o].mean() + 0.4 * (1 - o.mean())
+    chosen: list[int] = []
+    skipped = 0
+    for k in np.argsort(cost, kind="stable"):
+        if not np.isfinite(cost[k]) or len(chosen) == 6:
+            break
+        a = (boxes[k, 2] - boxes[k, 0]) * (boxes[k, 3] - boxes[k, 1])
+        shared = [
+            max(0, min(boxes[k, 2], boxes[j, 2]) - max(boxes[k, 0], boxes[j, 0]))
+            * max(0, min(boxes[k, 3], boxes[j, 3]) - max(boxes[k, 1], boxes[j, 1]))
+            for j in chosen
+        ]
+        if all(s <= 0.5 * a for s in shared):
+            chosen.append(int(k))
+        else:
+            skipped += 1
+    assert len(chosen) == 6 and skipped > 0 and np.isinf(cost).any()
+    assert got.tolist() == boxes[chosen].tolist()
+
+
+def _blocks_frame() -> DepthFrame:
+    """Square parts (10 mm high, narrower than the floor square) on a flat floor."""
+    h = np.zeros((100, 200), np.float32)
+    h[10:50, 10:50] = 0.01
+    h[60:80, 40:60] = 0.01
+    h[60:80, 80:100] = 0.01
+    h[60:80, 120:140] = 0.01
+    h[60:70, 160:170] = 0.01  # 100 pixels
+    h[60:69, 180:191] = 0.01  # 99 pixels
+    return DepthFrame(h, pixel_size=PS)
+
+
+def _with(frame: DepthFrame, windows, emap=None, midpoints=None) -> EmapResult:
+    r = entanglement_map(frame)
+    return dataclasses.replace(
+        r,
+        windows=np.array(windows, np.int64),
+        emap=np.zeros(frame.shape, np.float32) if emap is None else emap,
+        segments=_segments_at(midpoints) if midpoints else EdgeSegments.empty(),
+    )
+
+
+def test_regions_need_the_object_share_and_segments() -> None:
+    frame = _blocks_frame()
+    obj = object_mask(frame, 0.005)
+    np.testing.assert_array_equal(obj, frame.data > 0.005)
+    # 100 and 99 object pixels in 20 x 20 windows: a quarter is enough, 99 is not
+    r = _with(frame, [(155, 55, 175, 75), (175, 55, 195, 75)])
+    cfg = EmapConfig(regions=5, min_object_fraction=0.25, min_segments=0)
+    assert select_regions(frame, r, cfg).tolist() == [[155, 55, 175, 75]]
+    # a midpoint on a pixel's lower or left edge lies in that pixel
+    windows = [(40, 60, 60, 80), (80, 60, 100, 80), (120, 60, 140, 80)]
+    mids = [(39.5, 70.0), (99.5, 70.0), (90.0, 79.5), (130.0, 59.5)]
+    r = _with(frame, windows, midpoints=mids)
+    cfg = EmapConfig(regions=5, min_segments=1)
+    assert select_regions(frame, r, cfg).tolist() == [[40, 60, 60, 80], [120, 60, 140, 80]]
+    # segments without objects do not qualify a window
+    r = _with(frame, [(60, 10, 80, 30), (40, 60, 60, 80)], midpoints=[(70, 20), (50, 70)])
+    assert select_regions(frame, r, cfg).tolist() == [[40, 60, 60, 80]]
+    # E is averaged over the object pixels: one calm-ish pixel ranks after a full window
+    emap = np.zeros(frame.shape, np.float32)
+    emap[60:80, 40:60] = 1.0
+    emap[60, 160] = 0.8
+    r = _with(frame, [(141, 41, 161, 61), (40, 60, 60, 80)], emap=emap)  # 1 and 400 px
+    cfg = EmapConfig(regions=5, min_object_fraction=0.0, min_segments=0)
+    assert select_regions(frame, r, cfg).tolist() == [[40, 60, 60, 80], [141, 41, 161, 61]]
+
+
+def test_regions_skip_windows_overlapping_a_chosen_one_by_more_than_half() -> None:
+    frame = _blocks_frame()
+    v, u = np.mgrid[0:100, 0:200]
+    emap = ((u + 0.3 * v) / 1000).astype(np.float32)  # calmer to the top left
+    a, b, c = (10, 10, 30, 30), (20, 10, 40, 30), (14, 14, 34, 34)
+    e, f = (30, 10, 50, 30), (10, 30, 30, 50)
+    # costs: a < c < f < b < e; c shares 16 x 16 > 200 px with a; b shares exactly
+    # half with a and with e; e and f only touch a
+    r = _with(frame, [b, e, c, f, a], emap=emap)
+    cfg = EmapConfig(regions=10, min_segments=0)
+    assert select_regions(frame, r, cfg).tolist() == [list(w) for w in (a, f, b, e)]
+    assert select_regions(frame, r, dataclasses.replace(cfg, regions=3)).tolist() == [
+        list(w) for w in (a, f, b)
+    ]
+
+
+def test_rank_grasps_reads_e_at_the_clamped_centre() -> None:
+    emap = (np.arange(120, dtype=np.float32).reshape(12, 10) / 200).astype(np.float32)
+    for (u, v), cell in {
+        (0, 0): (0, 0),
+        (9, 11): (11, 9),
+        (-3, -2): (0, 0),
+        (14, 15): (11, 9),
+        (3.4, 5.6): (6, 3),
+    }.items():
+        (g,) = rank_grasps([Grasp(u, v, 0.0, 0.02, 0.01, 0.6)], emap)  # weight 0.5
+        assert g.score == pytest.approx(0.3 + 0.5 * (1 - emap[cell]), abs=1e-6), (u, v)
+    # the score stays in [0, 1] whatever the detector's scores
+    (hi,) = rank_grasps([Grasp(5, 5, 0.0, 0.02, 0.01, 3.0)], emap, 0.5)
+    (lo,) = rank_grasps([Grasp(5, 5, 0.0, 0.02, 0.01, -3.0)], emap, 0.5)
+    assert hi.score == 1.0 and lo.score == 0.0
+
+
+def test_detect_emap_grasps_passes_its_settings_on() -> None:
+    pytest.importorskip("untwine.vision.fge")
+    from untwine.vision.emap import detect_emap_grasps
+    from untwine.vision.fge import FGEConfig, detect_grasps
+    from untwine.vision.grasp import GripperModel
+
+    grip = GripperModel(max_opening=0.03, finger_width=0.008)
+    fcfg = FGEConfig(n_orientations=4, top_k=3)
+
+    def same(x: list[Grasp], y: list[Grasp]) -> bool:
+        return [g.to_dict() for g in x] == [g.to_dict() for g in y]
+
+    # not tangled: plain FGE with the gripper, settings and roi given
+    frame = separated()
+    roi = np.zeros(frame.shape, bool)
+    roi[:, 200:] = True
+    grasps, r = detect_emap_grasps(frame, grip, fcfg, roi=roi)
+    assert r.regions.shape == (0, 4) and r.regions.dtype == np.int64
+    assert grasps and same(grasps, detect_grasps(frame, grip, fcfg, mask=roi))
+    assert not same(grasps, detect_grasps(frame, mask=roi))
+    # tangled: FGE inside the regions and the roi, ranked with the config's weight
+    frame = pile_in_corner()
+    ecfg = EmapConfig(window=0.05, regions=2, graspability_weight=0.8)
+    ref = entanglement_map(frame, ecfg)
+    regions = select_regions(frame, ref, ecfg)
+    roi = np.zeros(frame.shape, bool)
+    roi[:, :320] = True
+    grasps, r = detect_emap_grasps(frame, grip, fcfg, ecfg, roi=roi)
+    assert r.tangled and r.windows.tolist() == ref.windows.tolist()
+    assert r.regions.tolist() == regions.tolist()
+    inside = np.zeros(frame.shape, bool)
+    for x0, y0, x1, y1 in regions:
+        inside[y0:y1, x0:x1] = True
+    expect = rank_grasps(detect_grasps(frame, grip, fcfg, mask=inside & roi), r.emap, 0.8)
+    assert grasps and same(grasps, expect)
+    # no grasp in the regions (the roi excludes them): FGE over the roi
+    roi = ~inside
+    grasps, r = detect_emap_grasps(frame, grip, fcfg, ecfg, roi=roi)
+    expect = rank_grasps(detect_grasps(frame, grip, fcfg, mask=roi), r.emap, 0.8)
+    assert grasps and same(grasps, expect)

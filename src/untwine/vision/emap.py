@@ -151,6 +151,17 @@ def _positions(size: int, win: int, step: int) -> np.ndarray:
     return np.rint(np.linspace(0, span, count)).astype(np.int64)
 
 
+def _holds(boxes: np.ndarray, midpoints: np.ndarray) -> np.ndarray:
+    """(K, n) bool: box k (x0, y0, x1, y1; x1/y1 exclusive) holds segment i's midpoint.
+
+    A midpoint at (u, v) lies in pixel (round-half-up u, v): pixel x covers
+    [x - 0.5, x + 0.5), so the box's pixels cover [x0 - 0.5, x1 - 0.5).
+    """
+    b = boxes.astype(np.float64)[:, None, :] - 0.5
+    u, v = midpoints[None, :, 0], midpoints[None, :, 1]
+    return (u >= b[..., 0]) & (u < b[..., 2]) & (v >= b[..., 1]) & (v < b[..., 3])
+
+
 def _interp_matrix(centres: np.ndarray, size: int) -> np.ndarray:
     """(size, k) weights interpolating values at ``centres`` linearly to 0..size-1."""
     k = len(centres)
@@ -233,11 +244,9 @@ def entanglement_map(hmap: DepthFrame, config: EmapConfig | None = None) -> Emap
     xs = _positions(cols, win, step)
     ys = _positions(rows, win, step)
     wx, wy = min(win, cols), min(win, rows)
-    mid = segs.midpoints.astype(np.float64) if len(segs) else np.zeros((0, 2))
-    in_x = (mid[None, :, 0] >= xs[:, None] - 0.5) & (mid[None, :, 0] < xs[:, None] + wx - 0.5)
-    in_y = (mid[None, :, 1] >= ys[:, None] - 0.5) & (mid[None, :, 1] < ys[:, None] + wy - 0.5)
-    members = (in_y[:, None, :] & in_x[None, :, :]).reshape(len(ys) * len(xs), -1)
-    w_s, d_s, has = _window_stats(abs_t, members, ZERO_GLI)
+    bx, by = np.meshgrid(xs, ys)
+    boxes = np.stack([bx.ravel(), by.ravel(), bx.ravel() + wx, by.ravel() + wy], axis=1)
+    w_s, d_s, has = _window_stats(abs_t, _holds(boxes, segs.midpoints), ZERO_GLI)
 
     mean_d = float(d_s[has].mean()) if has.any() else 0.0
     sigma_w, sigma_d, sigma_c = emap_weights(mean_d, topo.density, cfg)
@@ -253,9 +262,6 @@ def entanglement_map(hmap: DepthFrame, config: EmapConfig | None = None) -> Emap
         emap += np.float32(sigma_c) * topo.centre_mask
     emap = np.clip(emap, 0.0, 1.0, out=emap).astype(np.float32, copy=False)
     t3 = time.perf_counter()
-
-    bx, by = np.meshgrid(xs, ys)
-    boxes = np.stack([bx.ravel(), by.ravel(), bx.ravel() + wx, by.ravel() + wy], axis=1)
     return EmapResult(
         emap=emap,
         writhe_grid=w_n.astype(np.float32),
@@ -325,19 +331,7 @@ def select_regions(
 
     n_obj = box_sum(ii_o)
     area = (x1 - x0) * (y1 - y0)
-    mid = result.segments.midpoints
-    n_seg = (
-        np.array(
-            [
-                np.count_nonzero(
-                    (mid[:, 0] >= bx0) & (mid[:, 0] < bx1) & (mid[:, 1] >= by0) & (mid[:, 1] < by1)
-                )
-                for bx0, by0, bx1, by1 in b
-            ]
-        )
-        if len(mid)
-        else np.zeros(len(b), dtype=np.int64)
-    )
+    n_seg = _holds(b, result.segments.midpoints).sum(axis=1)
     ok = (n_obj >= np.maximum(cfg.min_object_fraction * area, 1)) & (n_seg >= cfg.min_segments)
     mean_e = box_sum(ii_e) / np.maximum(n_obj, 1)
     cost = np.where(ok, mean_e + cfg.region_object_weight * (1.0 - n_obj / area), np.inf)
