@@ -355,6 +355,25 @@ def test_closed_loops_and_self_crossings_reach_the_vertical_annotation() -> None
     assert recog_tangle([twist], config=SupervisorConfig(include_self=True)).rule != "a"
 
 
+def test_plan_pull_annotates_the_vertical_view_with_its_settings() -> None:
+    """Called without a vertical annotation, plan_pull makes one that honours the
+    closed loops and ``include_self`` (it ranks the candidates by it)."""
+    loop = ring((0, 0, 0.003), "z")
+    over = rod((0.02, -0.004, 0.010), (0.05, -0.004, 0.010))
+    plan = plan_pull([loop, over], [True, False], [0, 1])
+    assert plan is not None and plan.vertical is not None and plan.vertical.minus[0] == 1
+    assert plan.vertical.to_dict() == annotate([loop, over], [True, False]).to_dict()
+    twist = np.array(
+        [[-0.03, -0.03, 0.003], [0.03, 0.03, 0.003], [0.03, -0.03, 0.008], [-0.03, 0.03, 0.008]]
+    )
+    far = rod((0.1, 0.1, 0.004), (0.15, 0.1, 0.004))
+    cfg = SupervisorConfig(include_self=True)
+    plan = plan_pull([twist, far], None, [0, 1], config=cfg)
+    assert plan is not None and plan.candidates == [1] and plan.vertical is not None
+    assert plan.vertical.minus[0] == 1
+    assert plan.vertical.to_dict() == annotate([twist, far], include_self=True).to_dict()
+
+
 def test_supervisor_config_bounds() -> None:
     for ok in (
         dict(n_directions=1),
