@@ -41,6 +41,8 @@ MODULES: dict[str, list[str]] = {
     "vision/topology.py": ["tests/test_topology.py"],
     "vision/emap.py": ["tests/test_emap.py"],
     "oracle/crossings.py": ["tests/test_crossings.py", "tests/test_oracle.py"],
+    "vision/refine.py": ["tests/test_refine.py"],
+    "sim/primitives/helix.py": ["tests/test_helix.py"],
 }
 """Module (under src/untwine) -> the tests that run against its mutants."""
 
