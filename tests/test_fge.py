@@ -252,3 +252,84 @@ def test_prefer_high_ranks_a_part_on_a_plinth_before_the_same_part_on_the_floor(
     low = [g for g in flat if g.height < 0.010]
     high = [g for g in flat if g.height > 0.020]
     assert low and high and low[0].score == pytest.approx(high[0].score, abs=1e-6)
+
+
+# ------------------------------------------------- templates and opening, exactly
+def test_rect_mask_is_closed_on_its_bounds() -> None:
+    # yaw 0: closing along +u, jaw along +v; 2 x 2 px around u = 2: u in 1..3, v in -1..1
+    m = fge.rect_mask(0.0, 2.0, 2.0, 2.0, 4)
+    dv, du = np.nonzero(m)
+    assert sorted(set((du - 4).tolist())) == [1, 2, 3]
+    assert sorted(set((dv - 4).tolist())) == [-1, 0, 1] and m.sum() == 9
+    # yaw 90 degrees: closing along -v, the jaw along +u
+    m = fge.rect_mask(np.pi / 2, 2.0, 2.0, 0.0, 4)
+    dv, du = np.nonzero(m)
+    assert (du - 4).tolist() == [0, 0, 0] and sorted((dv - 4).tolist()) == [-3, -2, -1]
+
+
+@pytest.mark.parametrize(
+    ("opening", "thickness", "width"), [(45.0, 6.0, 10.0), (20.0, 20.0, 1.0), (9.0, 1.0, 30.0)]
+)
+def test_footprint_holds_every_pixel_the_open_hand_touches(
+    opening: float, thickness: float, width: float
+) -> None:
+    """The kernel of pixels a missing pixel must not touch: every pixel that the opening
+    or a finger overlaps is in it, and none whose centre is farther than 0.75 px."""
+    from types import SimpleNamespace
+
+    g = fge._PixelGripper(opening, thickness, width, 0.02, (opening + thickness) / 2)
+    sub = np.linspace(-0.5, 0.5, 9)
+    for yaw in fge._yaws(8):
+        small = fge._Sweep._footprint(SimpleNamespace(g=g), float(yaw))  # type: ignore[arg-type]
+        k = small.shape[0] // 2
+        r = int(opening + thickness + width) + 4  # a frame around any hand
+        kernel = np.zeros((2 * r + 1, 2 * r + 1), np.uint8)
+        kernel[r - k : r + k + 1, r - k : r + k + 1] = small
+        closing, jaw = fge._axes(float(yaw))
+        d = np.arange(-r, r + 1, dtype=np.float64)
+        du, dv = np.meshgrid(d, d)
+
+        def near(pad: float, du=du, dv=dv) -> np.ndarray:
+            """Pixels with a point within ``pad`` (per axis) of the opening or a finger."""
+            a = du * closing[0] + dv * closing[1]
+            b = du * jaw[0] + dv * jaw[1]
+            across = np.abs(b) <= width / 2 + pad
+            hand = np.abs(a) <= opening / 2 + pad
+            for c in (-g.finger_centre, g.finger_centre):
+                hand |= np.abs(a - c) <= thickness / 2 + pad
+            return hand & across
+
+        touched = np.zeros(kernel.shape, bool)
+        for su in sub:
+            for sv in sub:
+                touched |= near(0.0, du + su, dv + sv)
+        assert not (touched & (kernel == 0)).any(), yaw
+        assert not ((kernel > 0) & ~near(0.75)).any(), yaw
+
+
+def test_opening_spans_the_material_between_the_jaws() -> None:
+    """Jaws 45 px apart, 10 px wide, closing along +u at (row 30, col 40): the opening
+    is twice the farthest material from the centre, plus a pixel and two margins."""
+    g = fge._PixelGripper.of(GripperModel(), 0.001)
+    cfg = fge.FGEConfig()
+
+    def opening(cols: slice, rows: slice = slice(None)) -> float:
+        h = np.zeros((60, 80), np.float32)
+        h[rows, cols] = 0.01
+        return fge._opening(h, 30, 40, 0.0, 0.0, g, 0.001, cfg, 0.1)
+
+    def width(reach: int) -> float:
+        return 2 * reach * 0.001 + 0.001 + 2 * cfg.width_margin
+
+    assert opening(slice(37, 44)) == pytest.approx(width(3))  # 7 px centred
+    assert opening(slice(35, 42)) == pytest.approx(width(5))  # off centre: the far edge
+    assert opening(slice(45, 46)) == pytest.approx(width(5))  # a 1 px strip
+    assert opening(slice(19, 20)) == pytest.approx(width(21))  # by the left finger
+    assert opening(slice(59, 60)) == pytest.approx(width(19))
+    # material beyond the jaws does not count: nothing between them, the full opening
+    for beyond in (slice(10, 17), slice(63, 70)):
+        assert opening(beyond) == 0.1
+    # anywhere across the finger width counts
+    for rows in (slice(25, 27), slice(33, 36), slice(34, 35), slice(31, 32)):
+        assert opening(slice(37, 44), rows) == pytest.approx(width(3)), rows
+    assert opening(slice(0, 0)) == 0.1

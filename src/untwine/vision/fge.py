@@ -601,8 +601,10 @@ def _opening(
 ) -> float:
     """Opening needed: the material between the jaws plus a margin on each side (metres)."""
     closing, jaw = _axes(yaw)
+    # half-pixel steps across the jaw too: whole steps from a half-pixel offset (an even
+    # finger width) round to every other row, as np.rint rounds ties to even
     t = np.arange(-g.opening / 2, g.opening / 2 + 0.5, 0.5)
-    s = np.arange(-(g.width - 1) / 2, (g.width - 1) / 2 + 0.5, 1.0)
+    s = np.arange(-(g.width - 1) / 2, (g.width - 1) / 2 + 0.25, 0.5)
     tt, ss = np.meshgrid(t, s)
     u = np.rint(col + tt * closing[0] + ss * jaw[0]).astype(int)
     v = np.rint(row + tt * closing[1] + ss * jaw[1]).astype(int)
