@@ -267,6 +267,17 @@ def test_rect_mask_is_closed_on_its_bounds() -> None:
     assert (du - 4).tolist() == [0, 0, 0] and sorted((dv - 4).tolist()) == [-3, -2, -1]
 
 
+def _near_hand(du, dv, yaw: float, g, pad: float) -> np.ndarray:
+    """Offsets (du, dv) within ``pad`` px (per axis) of the opening or a finger rectangle."""
+    closing, jaw = fge._axes(yaw)
+    a = du * closing[0] + dv * closing[1]
+    b = du * jaw[0] + dv * jaw[1]
+    hand = np.abs(a) <= g.opening / 2 + pad
+    for c in (-g.finger_centre, g.finger_centre):
+        hand |= np.abs(a - c) <= g.thickness / 2 + pad
+    return hand & (np.abs(b) <= g.width / 2 + pad)
+
+
 @pytest.mark.parametrize(
     ("opening", "thickness", "width"), [(45.0, 6.0, 10.0), (20.0, 20.0, 1.0), (9.0, 1.0, 30.0)]
 )
@@ -278,33 +289,21 @@ def test_footprint_holds_every_pixel_the_open_hand_touches(
     from types import SimpleNamespace
 
     g = fge._PixelGripper(opening, thickness, width, 0.02, (opening + thickness) / 2)
+    r = int(opening + thickness + width) + 4  # a frame around any hand
+    d = np.arange(-r, r + 1, dtype=np.float64)
+    du, dv = np.meshgrid(d, d)
     sub = np.linspace(-0.5, 0.5, 9)
-    for yaw in fge._yaws(8):
-        small = fge._Sweep._footprint(SimpleNamespace(g=g), float(yaw))  # type: ignore[arg-type]
+    for yaw in map(float, fge._yaws(8)):
+        small = fge._Sweep._footprint(SimpleNamespace(g=g), yaw)  # type: ignore[arg-type]
         k = small.shape[0] // 2
-        r = int(opening + thickness + width) + 4  # a frame around any hand
         kernel = np.zeros((2 * r + 1, 2 * r + 1), np.uint8)
         kernel[r - k : r + k + 1, r - k : r + k + 1] = small
-        closing, jaw = fge._axes(float(yaw))
-        d = np.arange(-r, r + 1, dtype=np.float64)
-        du, dv = np.meshgrid(d, d)
-
-        def near(pad: float, du=du, dv=dv) -> np.ndarray:
-            """Pixels with a point within ``pad`` (per axis) of the opening or a finger."""
-            a = du * closing[0] + dv * closing[1]
-            b = du * jaw[0] + dv * jaw[1]
-            across = np.abs(b) <= width / 2 + pad
-            hand = np.abs(a) <= opening / 2 + pad
-            for c in (-g.finger_centre, g.finger_centre):
-                hand |= np.abs(a - c) <= thickness / 2 + pad
-            return hand & across
-
         touched = np.zeros(kernel.shape, bool)
         for su in sub:
             for sv in sub:
-                touched |= near(0.0, du + su, dv + sv)
+                touched |= _near_hand(du + su, dv + sv, yaw, g, 0.0)
         assert not (touched & (kernel == 0)).any(), yaw
-        assert not ((kernel > 0) & ~near(0.75)).any(), yaw
+        assert not ((kernel > 0) & ~_near_hand(du, dv, yaw, g, 0.75)).any(), yaw
 
 
 def test_opening_spans_the_material_between_the_jaws() -> None:
