@@ -64,12 +64,6 @@ def spin_yaws(yaw0: float, theta_s: float, n: int) -> np.ndarray:
     return np.concatenate([out, out[-2::-1]])
 
 
-def ellipse_length(spec: HelixSpec, theta: float, n: int = 400) -> float:
-    """Length of ``theta`` rad of the helix (numerically)."""
-    p = helix_path(spec, (0.0, 0.0), 0.0, theta, n)
-    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
-
-
 def helix_and_spin(
     cell: SimCell, trace: Trace, spec: HelixSpec, theta_h: float, theta_s: float
 ) -> dict:
