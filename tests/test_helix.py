@@ -91,3 +91,94 @@ def test_the_gripper_follows_the_helix_and_spins() -> None:
     cell.step(100)
     assert abs(cell.data.qpos[cell.idx.arm_qpos[3]]) < 0.05
     assert trace.modelled > 2 * math.pi * 0.16 / spec.speed  # at least the ellipse's length
+
+
+# ------------------------------------------------------------ the waypoints, exactly
+def test_start_angle_of_a_point_on_the_ellipse() -> None:
+    spec = HelixSpec(c=(0.01, -0.02))
+    centre = (0.3, 0.1)
+    for phi in (-2.5, -0.4, 0.0, 1.0, 3.0):
+        x = 0.3 + 0.01 + spec.r_x * math.cos(phi)
+        y = 0.1 - 0.02 + spec.r_y * math.sin(phi)
+        assert start_angle(spec, centre, x, y) == pytest.approx(phi)
+    assert start_angle(spec, centre, 0.31, 0.08) == 0.0  # at the centre itself
+
+
+def test_spin_yaws_by_hand() -> None:
+    np.testing.assert_allclose(
+        spin_yaws(0.3, 1.0, 4), [0.3, 0.55, 0.8, 1.05, 1.3, 1.05, 0.8, 0.55, 0.3]
+    )
+
+
+def _recorded(monkeypatch: pytest.MonkeyPatch, start: list[float]) -> list:
+    """Stand-ins for the simulation: the targets follow each segment's waypoint."""
+    from untwine.sim.primitives import helix
+
+    q = np.array(start)
+    segments: list = []
+
+    def run_segment(cell, trace, wp, smooth=True) -> None:
+        nonlocal q
+        segments.append((wp, smooth))
+        q = np.array([wp.x, wp.y, wp.z, wp.yaw, wp.close])
+
+    monkeypatch.setattr(helix, "run_segment", run_segment)
+    monkeypatch.setattr(helix, "targets", lambda cell: q.copy())
+    return segments
+
+
+def test_helix_and_spin_waypoints(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Rise to h0, out to the ellipse at 0.3 m/s, along it at ``speed`` (one linear
+    segment per 0.05 rad), then spin out and back in eight steps each way."""
+    from types import SimpleNamespace
+
+    from untwine.sim.world import CellConfig
+
+    cfg = CellConfig()
+    cell = SimpleNamespace(cfg=cfg)
+    spec = HelixSpec(c=(0.01, -0.02), speed=0.2, spin_speed=2.0)
+    centre = cfg.bin("main").center
+    segments = _recorded(monkeypatch, [0.05, -0.1, 0.04, 0.3, 0.7])
+    info = helix_and_spin(cell, None, spec, math.pi, math.pi / 2)  # type: ignore[arg-type]
+    wps = [(w.x, w.y, w.z, w.yaw, w.close, w.duration) for w, _ in segments]
+    assert wps[0] == pytest.approx((0.05, -0.1, 0.32, 0.3, 0.7, 0.28 / cfg.gripper.vspeed))
+    path = helix_path(spec, centre, start_angle(spec, centre, 0.05, -0.1), math.pi, 62)
+    reach = math.hypot(path[0, 0] - 0.05, path[0, 1] + 0.1)
+    assert wps[1] == pytest.approx((*path[0], 0.3, 0.7, reach / 0.3))
+    steps = np.linalg.norm(np.diff(path, axis=0), axis=1) / 0.2
+    assert len(wps) == 2 + 62 + 16
+    for k in range(62):
+        assert wps[2 + k] == pytest.approx((*path[k + 1], 0.3, 0.7, steps[k]))
+    assert info == {"theta_h": math.pi, "theta_s": math.pi / 2, "helix_end": list(path[-1])}
+    yaws = spin_yaws(0.3, math.pi / 2, 8)[1:]
+    for k, yaw in enumerate(yaws):
+        assert wps[64 + k] == pytest.approx((*path[-1], yaw, 0.7, math.pi / 2 / 8 / 2.0))
+    assert [s for _, s in segments] == [True, True] + [False] * 78
+    # no helix, no spin: only the rise
+    segments.clear()
+    info = helix_and_spin(cell, None, spec, 0.0, 0.0)  # type: ignore[arg-type]
+    assert len(segments) == 1 and info == {"theta_h": 0.0, "theta_s": 0.0}
+    # a short helix still takes eight segments
+    segments.clear()
+    helix_and_spin(cell, None, spec, 0.1, 0.0)  # type: ignore[arg-type]
+    assert len(segments) == 2 + 8
+
+
+def test_harness_action_runs_its_table_entry(monkeypatch: pytest.MonkeyPatch) -> None:
+    from types import SimpleNamespace
+
+    from untwine.sim.primitives import helix
+    from untwine.sim.world import CellConfig
+
+    calls: list = []
+    monkeypatch.setattr(
+        helix, "helix_and_spin", lambda cell, trace, spec, th, ts: calls.append((spec, th, ts))
+    )
+    monkeypatch.setattr(
+        helix.grasp, "jaw_grasp", lambda cell, a, trace, after_grasp: after_grasp(cell, trace)
+    )
+    cell = SimpleNamespace(cfg=CellConfig())
+    for kind, spec in HARNESS_ACTIONS.items():
+        calls.clear()
+        helix.harness_action(cell, Action(kind=kind, x=0, y=0, z=0, yaw=0), None)  # type: ignore[arg-type]
+        assert calls == [(cell.cfg.helix, spec.theta_h, spec.theta_s)]
