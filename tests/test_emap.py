@@ -388,13 +388,14 @@ def test_eq_2_4_weights_follow_the_config() -> None:
 
 
 # ------------------------------------------------------------ the map, exactly
-def test_window_grids_match_a_window_by_window_computation() -> None:
+@pytest.mark.parametrize(("window", "stride"), [(0.0205, 0.0025), (0.0405, 0.005)])
+def test_window_grids_match_a_window_by_window_computation(window: float, stride: float) -> None:
     """W_s and D_s per window from the segments whose midpoint pixel lies in it,
     normalised; the weights from their mean density; E at each window's centre."""
     frame = pile_in_corner()
-    # odd windows (41 px) centre on a pixel; a 5 px stride puts many window edges
-    # next to segment midpoints
-    cfg = EmapConfig(window=0.0205, stride=0.0025, sigma_w=0.6, sigma_d=0.3, sigma_c=0.1)
+    # odd windows (41, 81 px) centre on a pixel; 5 and 10 px strides put many window
+    # edges next to segment midpoints
+    cfg = EmapConfig(window=window, stride=stride, sigma_w=0.6, sigma_d=0.3, sigma_c=0.1)
     r = entanglement_map(frame, cfg)
     assert r.writhe_grid.dtype == np.float32 and r.density_grid.dtype == np.float32
     pix = np.floor(r.segments.midpoints.astype(np.float64) + 0.5)
@@ -412,8 +413,11 @@ def test_window_grids_match_a_window_by_window_computation() -> None:
     np.testing.assert_allclose(r.writhe_grid.ravel(), w_ref / w_ref.max(), atol=1e-6)
     np.testing.assert_allclose(r.density_grid.ravel(), d_ref / d_ref.max(), atol=1e-6)
     assert r.weights == pytest.approx(emap_weights(d_ref[has].mean(), r.topology.density, cfg))
-    cx = r.windows[:, 0] + 20
-    cy = r.windows[:, 1] + 20
+    if window > 0.04:  # here the windows are denser than the image: eq. 2.4 shifts weight
+        assert r.weights[1] > 0.3
+    half = (r.windows[0, 2] - r.windows[0, 0]) // 2
+    cx = r.windows[:, 0] + half
+    cy = r.windows[:, 1] + half
     sw, sd, sc = r.weights
     expect = sw * r.writhe_grid.ravel() + sd * r.density_grid.ravel()
     expect = np.clip(expect + sc * r.topology.centre_mask[cy, cx], 0, 1)
@@ -464,10 +468,10 @@ def test_segment_settings_reach_the_detector(monkeypatch: pytest.MonkeyPatch) ->
 
 
 class _Clock:
-    """perf_counter stand-in: 10, 11, 13, 17, ... (each step twice the last)."""
+    """perf_counter stand-in: 10, 12, 16, 24, ... (each step twice the last)."""
 
     def __init__(self) -> None:
-        self.t, self.step = 10.0, 1.0
+        self.t, self.step = 10.0, 2.0
 
     def perf_counter(self) -> float:
         t = self.t
@@ -483,20 +487,20 @@ def test_stage_timings_in_milliseconds(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(emap_module, "time", _Clock())
     r = entanglement_map(pile_in_corner())
     assert r.timing_ms == {
-        "segments": 1000.0,
-        "writhe_matrix": 2000.0,
-        "windows": 4000.0,
-        "emap": 7000.0,
+        "segments": 2000.0,
+        "writhe_matrix": 4000.0,
+        "windows": 8000.0,
+        "emap": 14000.0,
     }
     monkeypatch.setattr(emap_module, "time", _Clock())
     _, r = emap_module.detect_emap_grasps(separated())
-    # map stages at 10..17, the grasp stage from 25 to 41
+    # map stages at 10..24, the grasp stage from 40 to 72
     assert r.timing_ms == {
-        "segments": 1000.0,
-        "writhe_matrix": 2000.0,
-        "windows": 4000.0,
-        "emap": 7000.0,
-        "grasps": 16000.0,
+        "segments": 2000.0,
+        "writhe_matrix": 4000.0,
+        "windows": 8000.0,
+        "emap": 14000.0,
+        "grasps": 32000.0,
     }
 
 
@@ -668,7 +672,7 @@ def test_detect_emap_grasps_passes_its_settings_on() -> None:
     from untwine.vision.grasp import GripperModel
 
     grip = GripperModel(max_opening=0.03, finger_width=0.008)
-    fcfg = FGEConfig(n_orientations=4, top_k=3)
+    fcfg = FGEConfig(n_orientations=4, top_k=3, width_margin=0.007)
 
     def same(x: list[Grasp], y: list[Grasp]) -> bool:
         return [g.to_dict() for g in x] == [g.to_dict() for g in y]
@@ -696,8 +700,9 @@ def test_detect_emap_grasps_passes_its_settings_on() -> None:
         inside[y0:y1, x0:x1] = True
     expect = rank_grasps(detect_grasps(frame, grip, fcfg, mask=inside & roi), r.emap, 0.8)
     assert grasps and same(grasps, expect)
-    # no grasp in the regions (the roi excludes them): FGE over the roi
+    # no grasp in the regions (the roi, the pile's side, excludes them): FGE over the roi
     roi = ~inside
+    roi[:, 200:] = False
     grasps, r = detect_emap_grasps(frame, grip, fcfg, ecfg, roi=roi)
     expect = rank_grasps(detect_grasps(frame, grip, fcfg, mask=roi), r.emap, 0.8)
-    assert grasps and same(grasps, expect)
+    assert grasps and same(grasps, expect) and all(g.u < 200 for g in grasps)
