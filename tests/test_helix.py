@@ -101,7 +101,14 @@ def test_start_angle_of_a_point_on_the_ellipse() -> None:
         x = 0.3 + 0.01 + spec.r_x * math.cos(phi)
         y = 0.1 - 0.02 + spec.r_y * math.sin(phi)
         assert start_angle(spec, centre, x, y) == pytest.approx(phi)
-    assert start_angle(spec, centre, 0.31, 0.08) == 0.0  # at the centre itself
+    # straight left of and above the centre; at (within a nanometre of) the centre: 0
+    assert start_angle(spec, centre, 0.2, 0.08) == pytest.approx(math.pi)
+    assert start_angle(spec, centre, 0.31, 0.5) == pytest.approx(math.pi / 2)
+    assert start_angle(spec, centre, 0.31, 0.08) == 0.0
+    assert start_angle(spec, centre, 0.31 - 1e-12, 0.08) == 0.0
+    # the helix starts there, about the offset centre
+    p = helix_path(spec, centre, math.pi / 2, 0.0, 1)
+    assert p[0] == pytest.approx([0.31, 0.08 + spec.r_y, spec.h0])
 
 
 def test_spin_yaws_by_hand() -> None:
@@ -158,6 +165,10 @@ def test_helix_and_spin_waypoints(monkeypatch: pytest.MonkeyPatch) -> None:
     segments.clear()
     info = helix_and_spin(cell, None, spec, 0.0, 0.0)  # type: ignore[arg-type]
     assert len(segments) == 1 and info == {"theta_h": 0.0, "theta_s": 0.0}
+    # a spin of less than a radian is a spin too
+    segments.clear()
+    helix_and_spin(cell, None, spec, 0.0, 0.5)  # type: ignore[arg-type]
+    assert len(segments) == 1 + 16
     # a short helix still takes eight segments
     segments.clear()
     helix_and_spin(cell, None, spec, 0.1, 0.0)  # type: ignore[arg-type]
@@ -171,14 +182,23 @@ def test_harness_action_runs_its_table_entry(monkeypatch: pytest.MonkeyPatch) ->
     from untwine.sim.world import CellConfig
 
     calls: list = []
-    monkeypatch.setattr(
-        helix, "helix_and_spin", lambda cell, trace, spec, th, ts: calls.append((spec, th, ts))
-    )
-    monkeypatch.setattr(
-        helix.grasp, "jaw_grasp", lambda cell, a, trace, after_grasp: after_grasp(cell, trace)
-    )
-    cell = SimpleNamespace(cfg=CellConfig())
+
+    def jaw_grasp(cell, a, trace, after_grasp):
+        calls.append(("grasp", cell, a, trace))
+        return after_grasp(cell, trace)
+
+    def helix_and_spin(cell, trace, spec, theta_h, theta_s):
+        calls.append(("helix", cell, trace, spec, theta_h, theta_s))
+        return {"done": True}
+
+    monkeypatch.setattr(helix, "helix_and_spin", helix_and_spin)
+    monkeypatch.setattr(helix.grasp, "jaw_grasp", jaw_grasp)
+    cell, trace = SimpleNamespace(cfg=CellConfig()), object()
     for kind, spec in HARNESS_ACTIONS.items():
         calls.clear()
-        helix.harness_action(cell, Action(kind=kind, x=0, y=0, z=0, yaw=0), None)  # type: ignore[arg-type]
-        assert calls == [(cell.cfg.helix, spec.theta_h, spec.theta_s)]
+        a = Action(kind=kind, x=0, y=0, z=0, yaw=0)
+        assert helix.harness_action(cell, a, trace) == {"done": True}  # type: ignore[arg-type]
+        assert calls == [
+            ("grasp", cell, a, trace),
+            ("helix", cell, trace, cell.cfg.helix, spec.theta_h, spec.theta_s),
+        ]
