@@ -43,6 +43,8 @@ MODULES: dict[str, list[str]] = {
     "oracle/crossings.py": ["tests/test_crossings.py", "tests/test_oracle.py"],
     "vision/refine.py": ["tests/test_refine.py"],
     "sim/primitives/helix.py": ["tests/test_helix.py"],
+    "learn/asp.py": ["tests/test_asp.py"],
+    "policies/closed_loop.py": ["tests/test_closed_loop.py"],
 }
 """Module (under src/untwine) -> the tests that run against its mutants."""
 
