@@ -133,3 +133,98 @@ def test_params_are_checked() -> None:
         LoopParams(f_stop=1.0, f_fail=2.0)
     with pytest.raises(UntwineError, match="joint limits"):
         LoopParams(swing=(3.0, 0.0, 0.0))
+
+
+# ------------------------------------------------------------------ exact behaviour
+def test_sensor_samples_and_holds_on_the_trace_clock() -> None:
+    t = np.array([5.0, 5.02, 5.02, 5.06, 5.1])  # starts late, a repeated time is fine
+    fz = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    ts, f = sensor_fz(t, fz, rate_hz=20.0, width=1)
+    assert ts.tolist() == pytest.approx([5.0, 5.05, 5.1])  # both ends included
+    assert f.tolist() == [1.0, 3.0, 5.0]  # the latest sample at or before each tick
+
+
+def test_sensor_median_window_is_exactly_width() -> None:
+    t = np.arange(6) / 20.0
+    fz = np.array([0.0, 9.0, 9.0, 0.0, 0.0, 0.0])
+    _, f = sensor_fz(t, fz, width=3)
+    assert f.tolist() == [0.0, 4.5, 9.0, 9.0, 0.0, 0.0]
+
+
+@pytest.mark.parametrize(("rate", "width"), [(0.0, 11), (-1.0, 11), (20.0, 0)])
+def test_sensor_settings_are_checked(rate: float, width: int) -> None:
+    with pytest.raises(UntwineError, match="^the sensor rate and the filter width must be "):
+        sensor_fz(np.zeros(2), np.zeros(2), rate_hz=rate, width=width)
+    assert sensor_fz(np.array([0.0, 0.5]), np.ones(2), rate_hz=0.5, width=1)[1].size == 1
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"f_fail": 0.0},
+        {"f_fail": 3.0},
+        {"omega": 0.0},
+        {"repeats": 0},
+        {"d_f": 0.0},
+        {"d_theta": 0.0},
+        {"swing": (0.1, 0.2)},
+        {"swing": (-0.1, 0.0, 0.0)},
+    ],
+)
+def test_each_bad_setting_is_refused(kw: dict) -> None:
+    with pytest.raises(UntwineError):
+        LoopParams(**kw)
+
+
+def test_settings_at_their_bounds_are_fine() -> None:
+    p = LoopParams(omega=0.5, repeats=1, d_f=0.01, d_theta=0.01, swing=(0.0, 0.0, 0.0))
+    assert p.repeats == 1
+    LoopParams(swing=LoopParams().swing_limit)
+    with pytest.raises(UntwineError, match="^swing speed, repeats and tuning steps must be"):
+        LoopParams(omega=0.0)
+
+
+def test_lift_check_edges() -> None:
+    flat = np.full(200, P.f_stop)
+    t = np.arange(200) / 100.0
+    assert lift_check(t, flat, P)[0] == "ok"  # at F_stop is not above it
+    assert lift_check(np.array([0.0]), np.array([0.1]), P) == ("regrasp", None)
+    assert lift_check(np.array([0.0]), np.array([1.0]), P) == ("ok", None)
+    assert lift_check(t, np.full(200, 1.0), P) == ("ok", None)  # flat but loaded: one harness
+    assert lift_check(t, 0.25 * t / 2.0, P) == ("ok", None)  # light but rising
+    late = t + 10.0  # the lift starts at t = 10 s: the fit is from its start
+    assert lift_check(late, np.full(200, 0.29), P) == ("regrasp", None)
+    assert lift_check(late, np.full(200, 0.31), P) == ("ok", None)
+
+
+def test_transport_check_edges() -> None:
+    t = np.arange(100) / 20.0
+    at_stop = np.where(t < 2.0, P.f_stop, W)  # touches F_stop, never above it
+    assert transport_check(t, at_stop, P)[0] == "finish"
+    assert transport_check(t, np.full(100, P.f_fail), P)[0] == "retry"  # F_fail is not below
+    assert transport_check(np.zeros(0), np.zeros(0), P) == ("retry", None)
+    assert transport_check(np.array([0.0]), np.array([W]), P) == ("finish", pytest.approx(W))
+    # the last filtered reading decides: two harnesses until the second last, one at the end
+    fz = np.r_[np.full(94, 2 * W), np.full(6, W)]
+    got, final = transport_check(t, fz, P)
+    assert (got, final) == ("finish", pytest.approx(W))
+
+
+def test_f_fail_by_hand() -> None:
+    # sorted [0.9, 1.0, 1.1]: flattest at 0.9; within 0.18 of it 0.9 and 1.0 (median 0.95,
+    # deviations 0.05): 0.9 + 3 x 0.05
+    assert f_fail_from([1.1, 0.9, 1.0]) == pytest.approx(1.05)
+    # a tight cluster and two heavier loads: 1.0 + 5 % (no spread)
+    assert f_fail_from([1.0] * 5 + [2.0, 2.0]) == pytest.approx(1.05)
+    assert f_fail_from([1.0, float("nan"), 1.0]) is None
+
+
+def test_tune_edges() -> None:
+    # F_stop - dF equal to F_fail: it stays (F_stop must stay above F_fail)
+    tuning = Tuning(LoopParams(f_stop=1.5, f_fail=1.25, d_f=0.25))
+    assert tune(tuning, False, True, None, False).f_stop == 1.5
+    # an F_fail estimate (1.05 N) not below F_stop - dF (1.05 N) is not taken
+    tuning = Tuning(LoopParams(f_stop=1.2, f_fail=0.5, d_f=0.15))
+    for _ in range(3):
+        p = tune(tuning, False, False, 1.0, False)
+    assert p.f_fail == 0.5

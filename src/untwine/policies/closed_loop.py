@@ -86,6 +86,8 @@ class LoopParams:
     """N: ... and stays below this (the author's code: intercept < 0.3)."""
 
     def __post_init__(self) -> None:
+        if len(self.swing) != 3 or len(self.swing_limit) != 3:
+            raise UntwineError("a swing has three joint angles (theta_3, theta_4, theta_5)")
         if not (0 < self.f_fail < self.f_stop):
             raise UntwineError(f"need 0 < F_fail < F_stop, got {self.f_fail}, {self.f_stop}")
         if self.omega <= 0 or self.repeats < 1 or self.d_f <= 0 or self.d_theta <= 0:

@@ -87,6 +87,12 @@ class GripperSpec:
     model: GripperModel = field(default_factory=GripperModel)
     finger_length: float = 0.045
     grip_force: float = 20.0  # N per finger (force limit of the finger actuators)
+    coupled: bool = False
+    """Both fingers on one drive, as a real parallel gripper's (finger b follows finger a
+    through a joint equality, one actuator of twice the force limit squeezes): a sideways
+    load on the held object meets the mechanism, not the grip force. False: each finger
+    has its own force-limited actuator, and a sideways load larger than the grip pushes
+    both fingers over together."""
     pad_friction: float = 1.0
     pad_torsion: float = 0.03  # m, torsional friction length of the finger pads
     close_time: float = 0.30  # s, closing target ramp
@@ -690,11 +696,24 @@ def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
         a = spec.add_actuator(
             name=f"act_finger_{side}", target=f"finger_{side}", trntype=mujoco.mjtTrn.mjTRN_JOINT
         )
-        a.set_to_position(kp=1500.0)
+        driven = not gr.coupled or side == "a"
+        a.set_to_position(kp=1500.0 if driven else 0.0)
         a.forcelimited = True
-        a.forcerange = [-gr.grip_force, gr.grip_force]
+        # coupled: the drive's force splits between the two pads (pad force = u / 2)
+        f_max = (2.0 * gr.grip_force if gr.coupled else gr.grip_force) if driven else 1e-9
+        a.forcerange = [-f_max, f_max]
         a.ctrllimited = True
         a.ctrlrange = [0.0, half_open + 0.05]
+    if gr.coupled:
+        couple = spec.add_equality(
+            name="finger_coupling",
+            type=mujoco.mjtEq.mjEQ_JOINT,
+            objtype=mujoco.mjtObj.mjOBJ_JOINT,
+            name1="finger_b",
+            name2="finger_a",
+        )
+        couple.data = np.r_[[0.0, 1.0, 0.0, 0.0, 0.0], np.zeros(len(couple.data) - 5)]
+        couple.solref = [0.004, 1.0]
     spec.add_sensor(
         name="ft_force",
         type=mujoco.mjtSensor.mjSENS_FORCE,
