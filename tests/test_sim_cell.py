@@ -299,3 +299,24 @@ def test_a_part_dropped_into_the_buffer_lands_on_its_floor(shape: str) -> None:
         assert 0.0 < lowest < 0.01  # the skeleton lies one rod radius above the floor
     finally:
         cell.close()
+
+
+def test_coupled_fingers_move_as_one() -> None:
+    """GripperSpec.coupled: one drive, finger b follows finger a (a joint equality)."""
+    import dataclasses
+
+    from untwine.sim.world import CellConfig
+
+    base = CellConfig()
+    cfg = dataclasses.replace(base, gripper=dataclasses.replace(base.gripper, coupled=True))
+    cell = SimCell(cfg)
+    cell.reset_empty(["u_bolt"])
+    m, d, idx = cell.model, cell.data, cell.idx
+    a, b = idx.finger_act
+    assert m.actuator_forcerange[a][1] == pytest.approx(2 * cfg.gripper.grip_force)
+    assert m.actuator_forcerange[b][1] < 1e-6  # finger b has no drive of its own
+    d.ctrl[a] = d.ctrl[b] = 0.02
+    cell.step(300)
+    qa, qb = d.qpos[idx.finger_qpos[0]], d.qpos[idx.finger_qpos[1]]
+    assert qa > 0.005 and qb == pytest.approx(qa, abs=2e-4)
+    cell.close()
