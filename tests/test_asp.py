@@ -354,3 +354,148 @@ def test_split_scenes_is_disjoint_and_seeded():
     assert split_scenes(10, 0.2, 0) == (tr, va)
     with pytest.raises(UntwineError, match="at least 2 scenes"):
         split_scenes(1, 0.2, 0)
+
+
+# ------------------------------------------------------------------ exact behaviour (mutants)
+def test_predicted_action_honours_the_threshold_and_any_row_type() -> None:
+    row = [0, 0, 0, 1, 1, 1, 1]  # ints, a list
+    assert predicted_action(row) == "a_f"
+    assert predicted_action(np.array([0.1, 0.4, 0.45, 0.6, 0.7, 0.8, 0.9]), p_thld=0.4) == "a_h"
+
+
+def test_initial_selection_rules_by_hand() -> None:
+    truth = {(0, 0): {"a_dl": False, "a_h": False, "a_hs": True, "a_f": True}}
+    samples = [
+        AspSample(0, 0, "a_dl", False),  # simpler than the optimum, failed: in
+        AspSample(0, 0, "a_h", False),  # in
+        AspSample(0, 0, "a_hs", True),  # the optimum itself: in
+        AspSample(0, 0, "a_f", True),  # redundant success: out
+        AspSample(0, 0, "a_hs", False),  # a failure at the optimum's complexity: out
+        AspSample(1, 0, "a_tfs", False),  # nothing succeeded there: any failure is in
+    ]
+    truth[(1, 0)] = {"a_tfs": False}
+    chosen = initial_selection(samples, 1, np.random.default_rng(0), truth)
+    assert chosen == [0, 1, 2, 5]
+    # without the full labels: balanced by action only, one each
+    assert len(initial_selection(samples, 1, np.random.default_rng(0))) == 5
+
+
+def test_initial_selection_splits_successes_and_failures() -> None:
+    samples = [AspSample(k, 0, "a_f", k % 2 == 0) for k in range(10)]
+    chosen = initial_selection(samples, 4, np.random.default_rng(1))
+    assert len(chosen) == 4 and sum(samples[i].success for i in chosen) == 2
+    few = [AspSample(0, 0, "a_f", True)] + [AspSample(k, 0, "a_f", False) for k in range(1, 9)]
+    got = initial_selection(few, 4, np.random.default_rng(1))
+    assert len(got) == 4 and sum(few[i].success for i in got) == 1  # the rest from failures
+
+
+def _one_per_round(samples):
+    """A stand-in whose prediction makes exactly the given samples logical."""
+    return lambda ids: [ACTIONS[0] if samples[i].success else ACTIONS[-1] for i in ids]
+
+
+def test_active_learning_defaults_and_bounds() -> None:
+    samples = [AspSample(k, 0, "a_f", True) for k in range(40)]  # all success-logical
+    fits = []
+    rounds = active_learning(
+        samples,
+        [0],
+        lambda t, r: fits.append(len(t)) or {"val_loss": 1.0 / (1 + r)},
+        _one_per_round(samples),
+        0.01,  # one a round: ceil(0.01 * pool)
+        seed=0,
+    )
+    assert len(rounds) == 11 and fits == list(range(1, 12))  # max_rounds = 10 by default
+    assert [r.moved for r in rounds] == [0] + [1] * 10
+    assert rounds[0].pool == 39 and rounds[0].moved_success == rounds[0].moved_failure == 0
+    only = active_learning(samples, [0], lambda t, r: {}, _one_per_round(samples), 1.0, 0,
+                           max_rounds=0)  # fmt: skip
+    assert len(only) == 1  # no val_loss is fine (infinite)
+    everything = active_learning(samples, [0], lambda t, r: {}, _one_per_round(samples), 1.0, 0)
+    assert [r.moved for r in everything] == [0, 39]  # ratio 1: the whole pool at once
+
+
+@pytest.mark.parametrize(
+    ("kw", "message"),
+    [
+        ({"ratio": 1.5}, "^the transfer ratio must be in"),
+        ({"max_rounds": -1}, "^max_rounds must be >= 0 and patience >= 1$"),
+        ({"patience": 0}, "^max_rounds must be >= 0 and patience >= 1$"),
+        ({"initial": [3]}, "^an initial training index is not a sample$"),
+        ({"initial": []}, "^active learning needs an initial training set$"),
+    ],
+)
+def test_active_learning_errors(kw: dict, message: str) -> None:
+    samples = [AspSample(k, 0, "a_f", True) for k in range(3)]
+    args = {"initial": [0], "ratio": 0.5, **kw}
+    with pytest.raises(UntwineError, match=message):
+        active_learning(samples, args.pop("initial"), lambda t, r: {}, lambda i: [],
+                        args.pop("ratio"), seed=0, **args)  # fmt: skip
+
+
+def test_active_learning_patience_counts_rounds_without_a_better_loss() -> None:
+    samples = [AspSample(k, 0, "a_f", True) for k in range(40)]
+    losses = [1.0, 0.5, 0.6, 0.7, 0.4, 0.3, 0.35, 0.36, 0.37]
+
+    def run(patience: int) -> list[int]:
+        it = iter(losses)
+        rounds = active_learning(samples, [0], lambda t, r: {"val_loss": next(it)},
+                                 _one_per_round(samples), 0.01, 0, patience=patience)  # fmt: skip
+        return [r.round for r in rounds]
+
+    assert run(1) == [0, 1, 2]
+    assert run(2) == [0, 1, 2, 3]
+    assert run(3) == [0, 1, 2, 3, 4, 5, 6, 7, 8]
+
+
+def test_active_learning_resumed_after_patience_ran_out_does_nothing() -> None:
+    from untwine.learn.asp import Round
+
+    samples = [AspSample(k, 0, "a_f", True) for k in range(10)]
+    done = [Round(0, 1, 9, 0, 0, 0, {"val_loss": 0.5}), Round(1, 2, 8, 1, 1, 0, {"val_loss": 0.9})]
+    calls = []
+    out = active_learning(samples, [0, 1], lambda t, r: calls.append(r) or {}, lambda i: [],
+                          0.5, 0, done=done)  # fmt: skip
+    assert out == done and calls == []
+
+    # one round done and no worse loss yet: it goes on from round 2
+    def fit(t: list[int], r: int) -> dict:
+        calls.append(r)
+        return {"val_loss": 0.1}
+
+    more = active_learning(samples, [0, 1], fit, _one_per_round(samples), 0.5, 0, max_rounds=2,
+                           done=done[:1])  # fmt: skip
+    assert [r.round for r in more] == [0, 1, 2] and calls == [1, 2]
+
+
+def test_active_learning_hands_the_training_set_to_on_round() -> None:
+    samples = [AspSample(k, 0, "a_f", True) for k in range(6)]
+    seen = []
+    active_learning(samples, [2], lambda t, r: {}, _one_per_round(samples), 0.5, 0,
+                    max_rounds=1, on_round=lambda rnd, t: seen.append((rnd.round, t)))  # fmt: skip
+    assert seen[0] == (0, [2]) and seen[1][0] == 1 and len(seen[1][1]) == 1 + 3
+
+
+def test_active_learning_order_depends_on_the_seed() -> None:
+    samples = [AspSample(k, 0, "a_f", True) for k in range(30)]
+
+    def moved(seed: int) -> list[int]:
+        got = []
+        active_learning(samples, [0], lambda t, r: got.append(sorted(t)) or {},
+                        _one_per_round(samples), 0.1, seed, max_rounds=1)  # fmt: skip
+        return got[-1]
+
+    assert moved(1) == moved(1) and moved(1) != moved(2)
+
+
+def test_logical_ratios_by_hand() -> None:
+    s = [
+        AspSample(0, 0, "a_f", True),  # predicted a_h: success-logical
+        AspSample(0, 0, "a_f", True),  # predicted a_tfs: not
+        AspSample(0, 0, "a_h", False),  # predicted a_f: failure-logical
+        AspSample(0, 0, "a_h", False),  # predicted a_dl: not
+        AspSample(0, 0, "a_h", False),  # predicted a_tf: failure-logical
+    ]
+    assert logical_ratios(s, ["a_h", "a_tfs", "a_f", "a_dl", "a_tf"]) == (0.5, 2 / 3)
+    with pytest.raises(ValueError):
+        logical_ratios(s, ["a_h"])  # one prediction per sample
