@@ -284,3 +284,27 @@ def test_actions_options_need_the_actions_task(capsys) -> None:  # noqa: ANN001
     assert "--piles is for --task actions" in capsys.readouterr().err
     assert main(["bench", "--task", "actions"]) == 2
     assert "needs --out" in capsys.readouterr().err
+
+
+def test_lifted_alone_counts_one_weight_at_the_top() -> None:
+    w = 1.0
+    pile = {"pile": {"shape": "harness_74"}, "attempts": []}
+    for fz, goal in ((1.1, []), (0.8, [0]), (2.0, [0, 1]), (None, []), (0.7, [])):
+        pile["attempts"].append(
+            {
+                "action": "a_dl",
+                "valid": True,
+                "success": len(goal) == 1,
+                "goal": goal,
+                "outside": [],
+                "modelled_s": 1.0,
+                "wall_s": 1.0,
+                "cpu_s": 1.0,
+                "peak_fz": 1.0,
+                "fz_lifted": fz,
+            }  # fmt: skip
+        )
+    (row,) = table_4_1([pile], ["a_dl"], weight=w)["rows"]
+    assert row["lifted_alone"] == 2 and row["successes"] == 1
+    (row,) = table_4_1([pile], ["a_dl"])["rows"]  # the shape's weight, 1.09 N: 0.82-1.36 N
+    assert row["lifted_alone"] == 1

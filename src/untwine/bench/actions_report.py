@@ -24,6 +24,7 @@ from rich.table import Table
 
 from untwine.bench.thesis import DIRECT_LIFT_RANGE, TABLE_4_1, TABLE_4_1_PILES
 from untwine.cell import HARNESS_ACTIONS
+from untwine.errors import UntwineError
 from untwine.files import atomic_write, check_folder, save_figure, write_json_atomic
 
 COLUMNS = (
@@ -34,6 +35,7 @@ COLUMNS = (
     "modelled s (thesis)",
     "goal 0 / 1 / >1",
     "outside",
+    "lifted alone",
     "invalid",
     "wall s",
     "CPU s",
@@ -71,8 +73,32 @@ def _mean(xs: list[float]) -> float | None:
     return statistics.fmean(xs) if xs else None
 
 
-def table_4_1(piles: list[dict[str, Any]], actions: list[str]) -> dict[str, Any]:
-    """The report's figures from the finished piles (:func:`untwine.bench.actions.summary`)."""
+LIFTED_ALONE = 0.25
+"""An attempt lifted one harness alone when the wrist read its weight within this share
+at the top of the lift (``fz_lifted``): the separation the action achieved, measured by
+the F/T sensor, whether or not the harness then landed inside the goal bin."""
+
+
+def harness_weight(piles: list[dict[str, Any]]) -> float | None:
+    """N: the weight of the piles' harness (None for no piles or an unknown shape)."""
+    from untwine.sim.harness import HarnessSpec
+    from untwine.sim.parts import expand_parts
+
+    if not piles:
+        return None
+    try:
+        spec = expand_parts([f"{piles[0]['pile']['shape']}:1"])[0]
+    except (UntwineError, KeyError):
+        return None
+    return float(spec.mass) * 9.81 if isinstance(spec, HarnessSpec) else None
+
+
+def table_4_1(
+    piles: list[dict[str, Any]], actions: list[str], weight: float | None = None
+) -> dict[str, Any]:
+    """The report's figures from the finished piles (:func:`untwine.bench.actions.summary`);
+    ``weight`` (N, one harness; default: from the piles' shape) for ``lifted_alone``."""
+    weight = weight if weight is not None else harness_weight(piles)
     rows = []
     for kind in actions:
         tried = [a for p in piles for a in p["attempts"] if a["action"] == kind]
@@ -92,6 +118,14 @@ def table_4_1(piles: list[dict[str, Any]], actions: list[str]) -> dict[str, Any]
                 "goal_1": sum(1 for g in goal if g == 1),
                 "goal_many": sum(1 for g in goal if g > 1),
                 "outside": sum(1 for a in valid if a["outside"]),
+                "lifted_alone": None
+                if weight is None
+                else sum(
+                    1
+                    for a in valid
+                    if a.get("fz_lifted") is not None
+                    and abs(a["fz_lifted"] - weight) <= LIFTED_ALONE * weight
+                ),
                 "modelled_s": _mean([a["modelled_s"] for a in valid]),
                 "wall_s": _mean([a["wall_s"] for a in tried]),
                 "cpu_s": _mean([a["cpu_s"] for a in tried]),
@@ -158,6 +192,7 @@ def cells(r: dict[str, Any]) -> list[str]:
         f"{_f(r['modelled_s'])} ({r['thesis_time_s']:g})",
         f"{r['goal_0']} / {r['goal_1']} / {r['goal_many']}",
         str(r["outside"]),
+        "-" if r.get("lifted_alone") is None else str(r["lifted_alone"]),
         str(r["invalid"]),
         _f(r["wall_s"], 0),
         _f(r["cpu_s"], 0),
@@ -267,7 +302,10 @@ def write_report(by_shape: dict[str, dict[str, Any]], config: dict[str, Any], fo
         f"include its slower lift to 0.8 m). The thesis's direct lift succeeded {lo:.0f}-"
         f"{hi:.0f} % in its real bins (tables 4.1 and 4.4). Goal 0 / 1 / >1: attempts that "
         "put no, one, several harnesses in the goal bin; outside: attempts that left a harness "
-        "outside both bins (dragged out, or draped over a wall); invalid: attempts lost to "
+        "outside both bins (dragged out, or draped over a wall); lifted alone: attempts whose "
+        f"wrist read one harness's weight (within {100 * LIFTED_ALONE:.0f} %) at the top of "
+        "the lift, i.e. the action separated one harness, wherever it then landed; invalid: "
+        "attempts lost to "
         "a physics failure (not counted; the pile's other actions went on). Wall and CPU s: per "
         "attempt, simulation and pictures.\n",
     ]
