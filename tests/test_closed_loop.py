@@ -168,12 +168,15 @@ def test_sensor_settings_are_checked(rate: float, width: int) -> None:
         {"d_f": 0.0},
         {"d_theta": 0.0},
         {"swing": (0.1, 0.2)},
+        {"swing_limit": (1.0, 1.0)},
         {"swing": (-0.1, 0.0, 0.0)},
     ],
 )
 def test_each_bad_setting_is_refused(kw: dict) -> None:
     with pytest.raises(UntwineError):
         LoopParams(**kw)
+    with pytest.raises(UntwineError, match=r"^a swing has three joint angles \(theta_3"):
+        LoopParams(swing=(0.1,))
 
 
 def test_settings_at_their_bounds_are_fine() -> None:
@@ -217,6 +220,8 @@ def test_f_fail_by_hand() -> None:
     # a tight cluster and two heavier loads: 1.0 + 5 % (no spread)
     assert f_fail_from([1.0] * 5 + [2.0, 2.0]) == pytest.approx(1.05)
     assert f_fail_from([1.0, float("nan"), 1.0]) is None
+    # the flattest run need not come first: sorted [0.5, 1 x 5, 1.6] is flattest at 1.0
+    assert f_fail_from([1.6, 1.0, 0.5, 1.0, 1.0, 1.0, 1.0]) == pytest.approx(1.05)
 
 
 def test_tune_edges() -> None:
