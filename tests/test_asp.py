@@ -499,3 +499,23 @@ def test_logical_ratios_by_hand() -> None:
     assert logical_ratios(s, ["a_h", "a_tfs", "a_f", "a_dl", "a_tf"]) == (0.5, 2 / 3)
     with pytest.raises(ValueError):
         logical_ratios(s, ["a_h"])  # one prediction per sample
+
+
+def test_inference_ties_by_fge_then_score_and_the_fallback_reports_its_score() -> None:
+    p = np.full((2, 7), 0.1)
+    p[0, 2], p[1, 2] = 0.6, 0.9  # same complexity, same FGE score: the surer pair
+    c = action_grasp_inference(p, np.array([0.5, 0.5]))
+    assert (c.grasp, c.action, c.score) == (1, "a_hs", pytest.approx(0.9))
+    low = np.full((2, 7), 0.2)
+    low[1, 6] = 0.4
+    c = action_grasp_inference(low, np.array([0.1, 0.9]))
+    assert c.fallback and c.grasp == 1 and c.score == pytest.approx(0.4)
+    with pytest.raises(UntwineError, match=r"^unknown action 'a_x'; known: a_dl, a_h, "):
+        from untwine.learn.asp import action_index
+
+        action_index("a_x")
+
+
+def test_logical_ratios_count_hits_not_misses() -> None:
+    s = [AspSample(0, 0, "a_f", True)] * 3
+    assert logical_ratios(s, ["a_h", "a_dl", "a_tfs"])[0] == pytest.approx(2 / 3)
