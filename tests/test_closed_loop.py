@@ -10,13 +10,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from untwine.cell import sensor_fz
 from untwine.errors import UntwineError
 from untwine.policies.closed_loop import (
     LoopParams,
     Tuning,
     f_fail_from,
     lift_check,
-    sensor_fz,
     transport_check,
     tune,
 )

@@ -149,7 +149,7 @@ def _trace(*levels: float, n: int = 60, noise: float = 0.02, seed: int = 0) -> n
         (_trace(W), False),  # one harness
         (_trace(2 * W), True),  # two harnesses hang on
         (_trace(2 * W, W, W), False),  # a snag that lets go during the hold
-        (_trace(W, W, 2 * W), True),  # ... or catches late
+        (_trace(W, 2 * W, 2 * W), True),  # ... or catches during it (the sensor lags 0.25 s)
         (np.r_[_trace(W), [40.0]], False),  # one spike is not a load
         (np.array([]), False),
         (np.array([np.nan, np.nan]), False),
@@ -158,7 +158,8 @@ def _trace(*levels: float, n: int = 60, noise: float = 0.02, seed: int = 0) -> n
 def test_needs_recovery_on_hand_made_traces(fz: np.ndarray, recover: bool) -> None:
     from untwine.cell import needs_recovery
 
-    assert needs_recovery(fz, 1.5 * W) is recover
+    t = np.arange(fz.size) * 0.02  # a 1.2 s hold sampled at 50 Hz
+    assert needs_recovery(t, fz, 1.5 * W) is recover
 
 
 def test_place_limit_round_trips_and_is_checked() -> None:

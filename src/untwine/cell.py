@@ -240,30 +240,50 @@ class Outcome:
         return d
 
 
-RECOVERY_FILTER = 11
-"""Samples of the median filter over F_z before the recovery test (the thesis author's
-closed loop filtered its 20 Hz readings with a width of 11)."""
+SENSOR_HZ = 20.0
+"""How often the thesis's closed loop read its F/T sensor."""
+FILTER_WIDTH = 11
+"""Median filter width over the readings (the thesis author's closed loop)."""
 
 
-def needs_recovery(fz: np.ndarray, limit: float, filter_width: int = RECOVERY_FILTER) -> bool:
+def sensor_fz(
+    t: np.ndarray, fz: np.ndarray, rate_hz: float = SENSOR_HZ, width: int = FILTER_WIDTH
+) -> tuple[np.ndarray, np.ndarray]:
+    """(times, filtered F_z) as the sensor reads a trace: the latest sample at every
+    ``1 / rate_hz`` s, then a causal median over the last ``width`` readings."""
+    t = np.asarray(t, dtype=np.float64).ravel()
+    fz = np.asarray(fz, dtype=np.float64).ravel()
+    if t.shape != fz.shape:
+        raise UntwineError(f"a force trace needs one time per reading: {t.size} vs {fz.size}")
+    if rate_hz <= 0 or width < 1:
+        raise UntwineError("the sensor rate and the filter width must be positive")
+    ok = np.isfinite(t) & np.isfinite(fz)
+    t, fz = t[ok], fz[ok]
+    if t.size == 0:
+        return np.zeros(0), np.zeros(0)
+    if np.any(np.diff(t) < 0):
+        raise UntwineError("a force trace's times must not go backwards")
+    ticks = np.arange(t[0], t[-1] + 1e-9, 1.0 / rate_hz)
+    idx = np.searchsorted(t, ticks, side="right") - 1
+    raw = fz[idx]
+    out = np.array([np.median(raw[max(0, i - width + 1) : i + 1]) for i in range(raw.size)])
+    return ticks, out
+
+
+def needs_recovery(t: np.ndarray, fz: np.ndarray, limit: float) -> bool:
     """Force recovery's test (thesis 4.4.4) on the wrist F_z (N, upwards load positive)
     measured while the lifted load is held still: True when the load still weighs more
     than ``limit``, i.e. more than one harness hangs from the gripper.
 
-    The readings are median-filtered (one spike is not a load) and the last third of the
-    hold decides: a snag that lets go during the hold (a second harness sliding off) ends
+    The trace is read as the sensor reads it (:func:`sensor_fz`: 20 Hz, a median over
+    the last 11 readings, so one spike is not a load) and the last third of the hold
+    decides: a snag that lets go during the hold (a second harness sliding off) ends
     light and passes, a second harness that stays hooked does not.
     """
-    f = np.asarray(fz, dtype=np.float64).ravel()
-    f = f[np.isfinite(f)]
+    _, f = sensor_fz(t, fz)
     if f.size == 0:
         return False
-    w = max(1, min(int(filter_width), f.size))
-    pad = np.pad(f, (w // 2, w - 1 - w // 2), mode="edge")
-    windows = np.lib.stride_tricks.sliding_window_view(pad, w)
-    smooth = np.median(windows, axis=1)
-    tail = smooth[-max(1, smooth.size // 3) :]
-    return bool(np.median(tail) > limit)
+    return bool(np.median(f[-max(1, f.size // 3) :]) > limit)
 
 
 def failure_label(n_transported: int) -> str | None:

@@ -5,8 +5,9 @@ Everything here is decided from the force/torque trace a sensor gives (time and
 F_z, the upward load on the wrist in newtons), never from the simulator's state,
 so the same code runs on a real cell:
 
-* :func:`sensor_fz`: a trace as the thesis's sensor read it, sampled at 20 Hz and
-  median-filtered over the last 11 samples (online: each reading sees only the past);
+* :func:`untwine.cell.sensor_fz` (the seam's, shared with force recovery): a trace as
+  the thesis's sensor read it, sampled at 20 Hz and median-filtered over the last 11
+  samples (online: each reading sees only the past);
 * :func:`lift_check`: during a lift, ``stop`` when F_z exceeds F_stop (a snag:
   stop and swing), ``regrasp`` when F_z stays flat (the gripper holds the end of
   a harness too long to load it: regrasp at its middle), else ``ok``;
@@ -31,36 +32,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from untwine.cell import sensor_fz
 from untwine.errors import UntwineError
-
-SENSOR_HZ = 20.0
-"""How often the thesis's closed loop read its F/T sensor."""
-FILTER_WIDTH = 11
-"""Median filter width over the readings (the thesis author's closed loop)."""
-
-
-def sensor_fz(
-    t: np.ndarray, fz: np.ndarray, rate_hz: float = SENSOR_HZ, width: int = FILTER_WIDTH
-) -> tuple[np.ndarray, np.ndarray]:
-    """(times, filtered F_z) as the sensor reads a trace: the latest sample at every
-    ``1 / rate_hz`` s, then a causal median over the last ``width`` readings."""
-    t = np.asarray(t, dtype=np.float64).ravel()
-    fz = np.asarray(fz, dtype=np.float64).ravel()
-    if t.shape != fz.shape:
-        raise UntwineError(f"a force trace needs one time per reading: {t.size} vs {fz.size}")
-    if rate_hz <= 0 or width < 1:
-        raise UntwineError("the sensor rate and the filter width must be positive")
-    ok = np.isfinite(t) & np.isfinite(fz)
-    t, fz = t[ok], fz[ok]
-    if t.size == 0:
-        return np.zeros(0), np.zeros(0)
-    if np.any(np.diff(t) < 0):
-        raise UntwineError("a force trace's times must not go backwards")
-    ticks = np.arange(t[0], t[-1] + 1e-9, 1.0 / rate_hz)
-    idx = np.searchsorted(t, ticks, side="right") - 1
-    raw = fz[idx]
-    out = np.array([np.median(raw[max(0, i - width + 1) : i + 1]) for i in range(raw.size)])
-    return ticks, out
 
 
 @dataclass(frozen=True)

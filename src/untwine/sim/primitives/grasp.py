@@ -156,16 +156,18 @@ def _grip_and_carry(
     run_segment(
         cell, trace, Waypoint(x, y, z_lift, yaw, squeeze, abs(z_lift - z_grasp) / gr.vspeed)
     )
-    held_fz = None
+    held = None
     if gr.lift_hold > 0:
         n0 = len(trace.force)
         hold(cell, trace, gr.lift_hold)
-        held_fz = trace.force_array()[n0:, 3]
-        rows = held_fz[len(held_fz) // 2 :]
+        held = trace.force_array()[n0:]
+        rows = held[len(held) // 2 :, 3]
         info["fz_lifted"] = float(rows.mean()) if len(rows) else float("nan")
     dest = cell.cfg.bin("buffer" if a.kind == "drop" else "goal")
     if a.place_limit is not None:  # force recovery (thesis 4.4.4), on the measured trace
-        info["recovered"] = held_fz is not None and needs_recovery(held_fz, a.place_limit)
+        info["recovered"] = held is not None and needs_recovery(
+            held[:, 0], held[:, 3], a.place_limit
+        )
         if info["recovered"]:
             dest = b  # several harnesses hang on: back into the bin they came from
     carry = math.hypot(dest.center[0] - x, dest.center[1] - y)
