@@ -120,8 +120,24 @@ def _check_options(args: argparse.Namespace) -> None:
         raise UntwineError(f"{opt} does not apply to {args.kind}")
 
 
-def run_train_aspnet(args: argparse.Namespace) -> int:
+def _check_inputs(out: str, data: list[str], resume: bool, collect: str) -> None:
+    """One line, before torch loads, for an output folder that cannot be, a ``--resume``
+    with nothing to continue, or a dataset folder that does not exist (``collect``: the
+    command that makes one)."""
     from untwine.files import check_folder
+
+    check_folder(out)
+    if resume and not (Path(out) / "last.safetensors").exists():
+        raise UntwineError(
+            f"--resume: no checkpoint {Path(out) / 'last.safetensors'} to continue "
+            "(drop --resume to start)"
+        )
+    for folder in data:
+        if not Path(folder).is_dir():
+            raise UntwineError(f"{folder}: no such dataset folder (make one with `{collect}`)")
+
+
+def run_train_aspnet(args: argparse.Namespace) -> int:
     from untwine.learn.asp_train import AspConfig
 
     base = AspConfig()
@@ -147,17 +163,7 @@ def run_train_aspnet(args: argparse.Namespace) -> int:
         patience=args.patience or base.patience,
     )
     cfg.check()
-    check_folder(cfg.out)
-    if args.resume and not (Path(cfg.out) / "last.safetensors").exists():
-        raise UntwineError(
-            f"--resume: no checkpoint {Path(cfg.out) / 'last.safetensors'} to continue "
-            "(drop --resume to start)"
-        )
-    for folder in args.data:
-        if not Path(folder).is_dir():
-            raise UntwineError(
-                f"{folder}: no such dataset folder (make one with `untwine collect --task harness`)"
-            )
+    _check_inputs(cfg.out, args.data, args.resume, "untwine collect --task harness")
     from untwine.learn.asp_train import train_aspnet
 
     result = train_aspnet(cfg, resume=args.resume)
@@ -182,7 +188,6 @@ def _pct(x: float | None) -> str:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from untwine.files import check_folder
     from untwine.learn.config import TrainConfig
 
     _check_options(args)
@@ -207,17 +212,7 @@ def run_train(args: argparse.Namespace) -> int:
         labels=args.labels or base.labels,
     )
     cfg.check()  # before torch loads (seconds): bad settings fail at once
-    check_folder(cfg.out)
-    if args.resume and not (Path(cfg.out) / "last.safetensors").exists():
-        raise UntwineError(
-            f"--resume: no checkpoint {Path(cfg.out) / 'last.safetensors'} to continue "
-            "(drop --resume to start)"
-        )
-    for folder in args.data:
-        if not Path(folder).is_dir():
-            raise UntwineError(
-                f"{folder}: no such dataset folder (make one with `untwine collect`)"
-            )
+    _check_inputs(cfg.out, args.data, args.resume, "untwine collect")
     from untwine.learn.train import epoch_rank, train
 
     result = train(cfg, resume=args.resume)
