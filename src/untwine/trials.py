@@ -14,6 +14,7 @@ happened in one way:
   record (success is exactly one harness in the goal bin; where every harness
   went, modelled time, peak wrist force; a physics failure makes it invalid),
   with an optional strip of side-view frames;
+* :class:`PileRun`: the plan of a run over piles (configuration, work, finished);
 * :func:`read_log` / :func:`write_log`: a pile's JSON-lines log, rewritten whole
   and atomically after every trial (a kill loses at most the trial in flight).
 """
@@ -38,6 +39,26 @@ DEFAULT_HARNESSES = (10, 15)
 """Harnesses per pile (thesis 4.4.2: 10-15 in the bin), the count drawn from the seed."""
 FRAMES_PER_ACTION = 6
 FRAME_SIZE = (240, 320)  # height, width of one frame of a picture strip
+
+
+@dataclass
+class PileRun:
+    """A run over piles (the actions bench, the harness collector): its resolved
+    configuration (with ``out``), the units of work (each with a ``key``) and the finished
+    ones by key, as :func:`untwine.runs.execute` works a plan."""
+
+    config: dict[str, Any]
+    specs: list[Any]
+    episodes: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    """Finished units by key (what the worker returned, or what the logs hold)."""
+
+    @property
+    def missing(self) -> list[Any]:
+        return [s for s in self.specs if s.key not in self.episodes]
+
+    @property
+    def out(self) -> Path:
+        return Path(self.config["out"])
 
 
 @dataclass(frozen=True)

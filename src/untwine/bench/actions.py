@@ -38,6 +38,7 @@ from untwine.errors import UntwineError
 from untwine.files import check_folder, read_json_file, write_json_atomic
 from untwine.trials import (
     DEFAULT_HARNESSES,
+    PileRun,
     PileSpec,
     attempt,
     open_pile,
@@ -73,25 +74,7 @@ class ActionsConfig:
 
 
 # ------------------------------------------------------------------ the plan
-@dataclass
-class ActionsRun:
-    """The resolved configuration, the piles to work and the finished ones."""
-
-    config: dict[str, Any]
-    specs: list[PileSpec]
-    episodes: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
-    """Finished piles by key (what :func:`run_pile` returned or the log holds)."""
-
-    @property
-    def missing(self) -> list[PileSpec]:
-        return [s for s in self.specs if s.key not in self.episodes]
-
-    @property
-    def out(self) -> Path:
-        return Path(self.config["out"])
-
-
-def plan_actions(cfg: ActionsConfig, workers: int = 1, backend: str = "local") -> ActionsRun:
+def plan_actions(cfg: ActionsConfig, workers: int = 1, backend: str = "local") -> PileRun:
     """Check everything, then the piles of the run; finished piles are read from ``cfg.out``.
 
     Fails with one line (before any work) on a rigid shape, an unknown policy or action,
@@ -163,7 +146,7 @@ def plan_actions(cfg: ActionsConfig, workers: int = 1, backend: str = "local") -
                     frames=str(out.absolute() / "report" / "frames") if i < cfg.frames else None,
                 )
             )
-    run = ActionsRun(config, specs)
+    run = PileRun(config, specs)
     for s in specs:
         log = read_log(s.log_path)
         if log is not None and finished(log, s):
@@ -274,7 +257,7 @@ def _tangle(cell: Any) -> dict[str, Any]:
     }
 
 
-def save_config(run: ActionsRun) -> None:
+def save_config(run: PileRun) -> None:
     write_json_atomic(run.out / "config.json", run.config)
 
 

@@ -33,6 +33,7 @@ import numpy as np
 
 from untwine.errors import UntwineError
 from untwine.files import check_folder, read_json_file, write_json_atomic
+from untwine.trials import PileRun
 
 FORMAT = "untwine-harness-collection-1"
 PLAN_KEYS = ("seed", "harnesses", "grasps", "spacing", "protocol")
@@ -75,22 +76,7 @@ class TrialSpec:
         return Path(self.out) / f"{self.pile.name}.npz"
 
 
-@dataclass
-class HarnessCollection:
-    config: dict[str, Any]
-    specs: list[TrialSpec]
-    episodes: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
-
-    @property
-    def missing(self) -> list[TrialSpec]:
-        return [s for s in self.specs if s.key not in self.episodes]
-
-    @property
-    def out(self) -> Path:
-        return Path(self.config["out"])
-
-
-def plan_harness_collection(cfg: HarnessCollectConfig) -> HarnessCollection:
+def plan_harness_collection(cfg: HarnessCollectConfig) -> PileRun:
     """Check everything (one line per problem, before any work), then the piles."""
     from untwine.episode import bin_seed
     from untwine.learn.asp_data import PROTOCOLS
@@ -159,7 +145,7 @@ def plan_harness_collection(cfg: HarnessCollectConfig) -> HarnessCollection:
             specs.append(
                 TrialSpec(pile, str(out.absolute()), config["grasps"], cfg.spacing, cfg.protocol)
             )
-    col = HarnessCollection(config, specs)
+    col = PileRun(config, specs)
     for s in specs:
         if s.shard_path.exists():
             col.episodes[s.key] = {"key": s.key, "done": True}
