@@ -63,6 +63,10 @@ class SimCell:
         self.timing: dict[str, float] = {}
         self.frame_callback: Callable[[SimCell], None] | None = None
         self.frame_every = 17  # steps between frame_callback calls (about 30 fps)
+        self.pinch_ties: dict[int, int] = {}
+        """Active pinch ties (equality id -> harness), ``GripperSpec.pinch``."""
+        self.pinch_slipped: list[tuple[float, int]] = []
+        """(time, harness) of each pinch that slipped since the last reset or state load."""
 
     # ------------------------------------------------------------- building
     def _build(self, shapes: list[PartModel]) -> None:
@@ -93,6 +97,8 @@ class SimCell:
         """Back to the model's initial state with the gripper parked; the cell is valid."""
         assert self.model is not None and self.data is not None
         mujoco.mj_resetData(self.model, self.data)
+        self.pinch_ties.clear()
+        self.pinch_slipped.clear()
         self.valid = True
         motion.park_gripper(self)
 
@@ -171,6 +177,8 @@ class SimCell:
         # an action would depend on the actions before it). Resetting first wakes every
         # tree, as in a fresh cell.
         mujoco.mj_resetData(self.model, self.data)
+        self.pinch_ties.clear()
+        self.pinch_slipped.clear()
         mujoco.mj_setState(self.model, self.data, s, STATE_SPEC)
         mujoco.mj_forward(self.model, self.data)
         self.valid = True
@@ -199,6 +207,9 @@ class SimCell:
         bad_before = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
         for k in range(n):
             mujoco.mj_step(m, d)
+            if self.pinch_ties:
+                for i in motion.pinch_slips(self):
+                    self.pinch_slipped.append((float(d.time), i))
             if (
                 self.frame_callback is not None
                 and int(round(d.time / m.opt.timestep)) % self.frame_every == 0

@@ -27,6 +27,8 @@ from untwine.vision.grasp import GripperModel
 # collision bits
 _PART, _BIN, _GRIPPER = 1, 2, 4
 GRIPPER_GROUP = 3  # geom group hidden from the depth camera
+N_PINCH = 4
+"""Pinch ties in a harness model: the two ends of the pinched edge, for up to two cables."""
 LID_PARKED_Z = -0.6  # m, where the harness bin's lid waits (below the ground)
 PART_GROUP = 1
 
@@ -114,6 +116,14 @@ class GripperSpec:
     # hold_assist welds a part pinched by both pads to the hand until the jaws open; with the
     # pads above, friction alone holds every catalog shape, so it is off by default
     hold_assist: bool = False
+    pinch: bool = False
+    """Harness pinch: when both pads pinch a harness cable, the cable's edge between them is
+    tied to the hand (two ``connect`` equalities, at the pose it has in the jaws) until the
+    load along the pads' plane exceeds what they can hold by friction, ``2 pad_friction
+    grip_force``; then the tie lets go and the cable slips (friction alone from there).
+    Along the closing axis the jaws' mechanism holds it, as a real gripper's drive does:
+    with two independent force-limited fingers a 4 N sideways drag pushed both over
+    together and the cable left the jaws in the helix (see docs/harness.md)."""
     speed: float = 0.5  # m/s, horizontal
     vspeed: float = 0.25  # m/s, vertical
     yaw_speed: float = 3.0  # rad/s
@@ -312,6 +322,7 @@ class CellConfig:
                 # 20 N pressed the 1.6 g rod vertices 3 mm into the pads; 10 N: 1.7 mm
                 grip_force=10.0,
                 hold_impratio=10.0,
+                pinch=True,
                 extra_depth=0.016,
                 # open 8 cm above the goal floor, inside it: opened at the rim, 1.2 m
                 # harnesses ended across it (harness_120 5/10 -> 6/10 with lift_hold 1.2)
@@ -361,6 +372,8 @@ class ModelIndex:
     """Flex id -> part index."""
     hand_geoms: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
     """Geoms of the hand and fingers (below the wrist sensor)."""
+    pinches: list[int] = field(default_factory=list)
+    """The pinch ties' equality ids (``GripperSpec.pinch``; empty without harnesses)."""
 
     def part_linear_dofs(self) -> np.ndarray:
         """Indices into ``qvel`` of the parts' linear velocities (x, y, z of each rigid
@@ -455,6 +468,18 @@ def build_spec(cfg: CellConfig, shapes: list[PartModel]) -> mujoco.MjSpec:
         _add_part_geoms(body, i, shape, cfg)
 
     _add_gripper(spec, cfg)
+
+    if any_harness and cfg.gripper.pinch:
+        for k in range(N_PINCH):  # the cable end of each tie is set when it engages
+            tie = spec.add_equality(
+                name=f"pinch{k}",
+                type=mujoco.mjtEq.mjEQ_CONNECT,
+                objtype=mujoco.mjtObj.mjOBJ_BODY,
+                name1="hand",
+                name2="world",
+                active=False,
+            )
+            tie.solref = [0.005, 1.0]
 
     lifter = wb.add_body(name="lifter", mocap=True, pos=[0.0, 0.0, 1.5])
     lifter.add_site(name="lifter_site", size=[0.002, 0, 0], group=GRIPPER_GROUP)
@@ -792,6 +817,9 @@ def index_model(model: mujoco.MjModel, cfg: CellConfig, shapes: list[PartModel])
         fingertip_offset=0.0,
         harnesses=harnesses,
         flex_part=flex_part,
+        pinches=[eqid(f"pinch{k}") for k in range(N_PINCH)]
+        if harnesses and cfg.gripper.pinch
+        else [],
         hand_geoms=np.array(
             [g for g in range(model.ngeom) if _below(model, int(model.geom_bodyid[g]), hand)],
             dtype=np.int32,

@@ -21,6 +21,7 @@ from untwine.sim.primitives.motion import (
     approach_time,
     clip_to_workspace,
     engage_hold,
+    engage_pinch,
     gripping,
     hold,
     park_gripper,
@@ -135,6 +136,8 @@ def _grip_and_carry(
     if gr.hold_assist:
         for i in held:
             engage_hold(cell, i)
+    if gr.pinch:
+        info["pinch_tied"] = engage_pinch(cell, held)
     if a.kind == "pull":
         ang = a.pull_angle
         dx, dy = math.cos(ang), math.sin(ang)
@@ -193,6 +196,7 @@ def _grip_and_carry(
         lower = Waypoint(cx, cy, z_open, yaw, squeeze, (z_lift - z_open) / gr.vspeed)
         if run_segment(cell, trace, lower, until=touch):
             lay_down(cell, trace, dest, z_open, yaw, squeeze)
+    info["pinch_slipped"] = [[round(t, 3), i] for t, i in cell.pinch_slipped]
     release_holds(cell)
     run_segment(cell, trace, Waypoint(*targets(cell)[:2], z_open, yaw, 0.0, 0.12))
     return info

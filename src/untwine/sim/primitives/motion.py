@@ -233,11 +233,93 @@ def engage_hold(cell: SimCell, i: int) -> None:
 
 
 def release_holds(cell: SimCell) -> None:
+    """Let go of every hold-assist weld and pinch tie (the jaws open)."""
     d, idx = cell.data, cell.idx
     assert d is not None and idx is not None
     for eq in idx.holds:
         if eq >= 0:
             d.eq_active[eq] = 0
+    for eq in idx.pinches:
+        d.eq_active[eq] = 0
+    cell.pinch_ties.clear()
+
+
+PALM_HEIGHT = 0.02
+"""m from the wrist flange (the hand body's origin) down to the top of the finger pads."""
+
+
+def _axis_distance(a: np.ndarray, b: np.ndarray, z_lo: float, z_hi: float) -> float:
+    """Distance from the segment a-b (hand frame) to the jaws' centre line x = y = 0 between
+    heights z_lo and z_hi (sampled along the segment)."""
+    t = np.linspace(0.0, 1.0, 9)[:, None]
+    p = a + (b - a) * t
+    dz = np.maximum(np.maximum(z_lo - p[:, 2], p[:, 2] - z_hi), 0.0)
+    return float(np.min(np.hypot(np.hypot(p[:, 0], p[:, 1]), dz)))
+
+
+def engage_pinch(cell: SimCell, parts: Sequence[int]) -> list[int]:
+    """Tie the cable edge between the pads of each pinched harness in ``parts`` to the hand
+    (``GripperSpec.pinch``); returns the harnesses tied."""
+    m, d, idx = cell.model, cell.data, cell.idx
+    assert m is not None and d is not None and idx is not None
+    gr = cell.cfg.gripper
+    if not idx.pinches:
+        return []
+    h = idx.hand_body
+    R = d.xmat[h].reshape(3, 3)
+    z_lo, z_hi = -(PALM_HEIGHT + gr.finger_length), -PALM_HEIGHT
+    cell.pinch_slipped.clear()
+    slots = [eq for eq in idx.pinches if not d.eq_active[eq]]
+    tied: list[int] = []
+    for i in parts:
+        hi = idx.harnesses.get(i)
+        if hi is None or len(slots) < 2:
+            continue
+        best: tuple[float, int, int, np.ndarray, np.ndarray] | None = None
+        for bodies in hi.cable_bodies:
+            P = (d.xpos[bodies] - d.xpos[h]) @ R  # vertices in the hand frame
+            for e in range(len(bodies) - 1):
+                dist = _axis_distance(P[e], P[e + 1], z_lo, z_hi)
+                if best is None or dist < best[0]:
+                    best = (dist, int(bodies[e]), int(bodies[e + 1]), P[e], P[e + 1])
+        if best is None or best[0] > 0.5 * gr.model.finger_width + 2.0 * hi.spec.radius:
+            continue
+        for body, local in ((best[1], best[3]), (best[2], best[4])):
+            eq = slots.pop(0)
+            m.eq_obj2id[eq] = body
+            m.eq_data[eq, :] = 0.0
+            m.eq_data[eq, 0:3] = local  # on the hand (body 1); the vertex itself on body 2
+            d.eq_active[eq] = 1
+            cell.pinch_ties[eq] = i
+        tied.append(i)
+    return tied
+
+
+def pinch_slips(cell: SimCell) -> list[int]:
+    """Release the ties of every harness whose load along the pads' plane exceeds their
+    friction limit (``2 pad_friction grip_force``); returns the harnesses that slipped.
+    The cell calls this after every step while a tie holds."""
+    d, idx = cell.data, cell.idx
+    assert d is not None and idx is not None
+    gr = cell.cfg.gripper
+    n = d.nefc
+    rows = np.flatnonzero(d.efc_type[:n] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+    load: dict[int, np.ndarray] = {}
+    for eq, i in cell.pinch_ties.items():
+        r = rows[d.efc_id[rows] == eq]
+        if len(r) == 3:
+            load[i] = load.get(i, np.zeros(3)) + d.efc_force[r]
+    R = d.xmat[idx.hand_body].reshape(3, 3)
+    limit = 2.0 * gr.pad_friction * gr.grip_force
+    slipped = []
+    for i, f in load.items():
+        fh = R.T @ f  # hand frame: x is the closing axis, the mechanism takes it
+        if math.hypot(fh[1], fh[2]) > limit:
+            slipped.append(i)
+    for eq in [eq for eq, i in cell.pinch_ties.items() if i in slipped]:
+        d.eq_active[eq] = 0
+        del cell.pinch_ties[eq]
+    return slipped
 
 
 # ------------------------------------------------------------------- geometry
