@@ -400,7 +400,12 @@ class SimCell:
         R = site_R.reshape(3, 3)
         g = -m.opt.gravity  # upward vector, magnitude g
         tare = R.T @ (idx.hand_mass * g)
-        # hand centre of mass torque about the site is ~0 (symmetric hand), no torque tare
+        # the hand's centre of mass lies on the tool axis below the site: upright its
+        # weight has no torque about the site; a tilted wrist (J3, J4) holds up that torque
+        if idx.wrist_qpos:
+            site = d.site_xpos[int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ft_site"))]
+            com = R.T @ (d.subtree_com[idx.hand_body] - site)
+            t = t - np.cross(com, tare)
         if m.nflex:
             df, dt = self._flex_load(R)
             f, t = f + df, t + dt

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from untwine.sim.arm import SUPPORT_TOOL, SupportSpec, WristSpec
 from untwine.sim.harness import HarnessSpec
 from untwine.sim.harness_model import HarnessIndex, add_harness, index_harness
 from untwine.sim.part_geoms import check_collision, segment_boxes
@@ -149,6 +150,9 @@ class GripperSpec:
     lift_hold: float = 0.0
     """s to hold still at the top of a pick's lift before carrying (0: carry at once); the
     mean wrist F_z over its second half is reported as ``Outcome.info["fz_lifted"]``."""
+    wrist: WristSpec | None = None
+    """The main arm's wrist joints J3, J4 above the yaw (:mod:`untwine.sim.arm`; the swing
+    drives them). None: the yaw hinge sits on the carriage, as in the rigid-part cell."""
 
 
 @dataclass(frozen=True)
@@ -280,6 +284,8 @@ class CellConfig:
     collision: str = "capsule"
     """Collision model of the rigid parts: ``capsule`` or ``cuboid`` (the thesis's,
     :mod:`untwine.sim.part_geoms`)."""
+    support: SupportSpec | None = None
+    """The support arm for regrasping (harness cell only; None: no second arm)."""
 
     def with_settings(self, collision: str | None = None, physics: str | None = None) -> CellConfig:
         """This configuration with a collision model and a physics preset (None: keep)."""
@@ -327,8 +333,10 @@ class CellConfig:
                 # open 8 cm above the goal floor, inside it: opened at the rim, 1.2 m
                 # harnesses ended across it (harness_120 5/10 -> 6/10 with lift_hold 1.2)
                 release_clearance=-0.12,
+                wrist=WristSpec(),
             ),
             settle_time=6.0,
+            support=SupportSpec(),
         )
 
     def bin(self, name: str) -> BinSpec:
@@ -338,6 +346,21 @@ class CellConfig:
         from untwine.errors import UntwineError
 
         raise UntwineError(f"unknown bin {name!r}; known: {', '.join(b.name for b in self.bins)}")
+
+
+@dataclass
+class SupportIndex:
+    """Ids of the support arm: joints x, y, z, yaw, its fingers, pads and hand body."""
+
+    qpos: list[int]
+    dofs: list[int]
+    act: list[int]
+    finger_qpos: list[int]
+    finger_dofs: list[int]
+    finger_act: list[int]
+    pads: tuple[int, int]
+    hand_body: int
+    hand_geoms: np.ndarray
 
 
 @dataclass
@@ -374,6 +397,23 @@ class ModelIndex:
     """Geoms of the hand and fingers (below the wrist sensor)."""
     pinches: list[int] = field(default_factory=list)
     """The pinch ties' equality ids (``GripperSpec.pinch``; empty without harnesses)."""
+    wrist_qpos: list[int] = field(default_factory=list)
+    """J3, J4 of the main arm's wrist (``GripperSpec.wrist``; empty without)."""
+    wrist_dofs: list[int] = field(default_factory=list)
+    wrist_act: list[int] = field(default_factory=list)
+    support: SupportIndex | None = None
+    """The support arm's ids (``CellConfig.support``; None without)."""
+
+    def main_qpos(self) -> list[int]:
+        """``qpos`` addresses of the main arm's joints in chain order (x, y, z, J3, J4,
+        yaw; x, y, z, yaw without a wrist)."""
+        return [*self.arm_qpos[:3], *self.wrist_qpos, self.arm_qpos[3]]
+
+    def main_dofs(self) -> list[int]:
+        return [*self.arm_dofs[:3], *self.wrist_dofs, self.arm_dofs[3]]
+
+    def main_act(self) -> list[int]:
+        return [*self.arm_act[:3], *self.wrist_act, self.arm_act[3]]
 
     def part_linear_dofs(self) -> np.ndarray:
         """Indices into ``qvel`` of the parts' linear velocities (x, y, z of each rigid
@@ -636,7 +676,6 @@ def _add_bin(
 
 def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
     gr = cfg.gripper
-    gm = gr.model
     hx, hy, hz = gr.home
     mount = spec.worldbody.add_body(name="carriage", pos=[0, 0, 0], gravcomp=1.0)
     mount.sleep = mujoco.mjtSleepPolicy.mjSLEEP_NEVER
@@ -656,25 +695,167 @@ def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
         ("arm_z", mujoco.mjtJoint.mjJNT_SLIDE, [0, 0, 1], (zr[0], zr[1] + 0.1), hz),
         ("arm_yaw", mujoco.mjtJoint.mjJNT_HINGE, [0, 0, 1], (-2 * math.pi, 2 * math.pi), 0.0),
     ]
-    for name, jtype, axis, rng, _ in joints:
+    palm_h = 0.02
+    wrist = gr.wrist
+    if wrist is None:
+        for name, jtype, axis, rng, _ in joints:
+            j = mount.add_joint(name=name, type=jtype, axis=axis, range=list(rng), limited=True)
+            if jtype == mujoco.mjtJoint.mjJNT_SLIDE:
+                j.armature, j.damping = 1.0, [300.0, 0, 0]
+            else:
+                j.armature, j.damping = 0.02, [4.0, 0, 0]
+        for name, jtype, *_ in joints:
+            a = spec.add_actuator(
+                name=f"act_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT
+            )
+            slide = jtype == mujoco.mjtJoint.mjJNT_SLIDE
+            a.set_to_position(kp=20000.0 if slide else 60.0)
+            a.forcelimited = True
+            a.forcerange = [-300.0, 300.0] if slide else [-20.0, 20.0]
+        hand_parent, hand_z = mount, gr.finger_length + palm_h
+    else:
+        hand_parent = _add_wrist(spec, mount, joints, wrist)
+        hand_z = gr.finger_length + palm_h - wrist.pivot
+
+    # hand: palm above the fingers, F/T site at the flange between the arm and the hand
+    hand = hand_parent.add_body(name="hand", pos=[0, 0, hand_z], gravcomp=1.0)
+    hand.add_site(name="ft_site", pos=[0, 0, 0], size=[0.005, 0, 0], group=GRIPPER_GROUP)
+    if wrist is not None or cfg.support is not None:  # the tool centre, for kinematics
+        hand.add_site(
+            name="tool",
+            pos=[0, 0, -(gr.finger_length + palm_h)],
+            size=[0.003, 0, 0],
+            group=GRIPPER_GROUP,
+        )
+    _add_jaws(spec, hand, "", gr.grip_force, gr)
+    spec.add_sensor(
+        name="ft_force",
+        type=mujoco.mjtSensor.mjSENS_FORCE,
+        objtype=mujoco.mjtObj.mjOBJ_SITE,
+        objname="ft_site",
+    )
+    spec.add_sensor(
+        name="ft_torque",
+        type=mujoco.mjtSensor.mjSENS_TORQUE,
+        objtype=mujoco.mjtObj.mjOBJ_SITE,
+        objname="ft_site",
+    )
+    if cfg.support is not None:
+        _add_support(spec, cfg.support, gr)
+
+
+def _add_wrist(
+    spec: mujoco.MjSpec, mount: mujoco.MjsBody, joints: list, wrist: WristSpec
+) -> mujoco.MjsBody:
+    """The main arm's slides on ``mount`` and the wrist J3, J4, yaw below them, pivoting
+    ``wrist.pivot`` above the fingertips; returns the body the hand hangs from."""
+    for name, jtype, axis, rng, _ in joints[:3]:
         j = mount.add_joint(name=name, type=jtype, axis=axis, range=list(rng), limited=True)
-        if jtype == mujoco.mjtJoint.mjJNT_SLIDE:
-            j.armature, j.damping = 1.0, [300.0, 0, 0]
-        else:
+        j.armature, j.damping = 1.0, [300.0, 0, 0]
+    parent = mount
+    for k, (name, axis, lim) in enumerate(
+        (
+            ("arm_j3", [1, 0, 0], wrist.j3),
+            ("arm_j4", [0, 1, 0], wrist.j4),
+            ("arm_yaw", [0, 0, 1], wrist.yaw),
+        )
+    ):
+        body = parent.add_body(name=f"wrist_{k + 3}", pos=[0, 0, wrist.pivot if k == 0 else 0.0])
+        body.gravcomp = 1.0
+        body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[0.012, 0, 0],
+            contype=0,
+            conaffinity=0,
+            group=GRIPPER_GROUP,
+            mass=0.05,
+        )
+        j = body.add_joint(
+            name=name,
+            type=mujoco.mjtJoint.mjJNT_HINGE,
+            axis=axis,
+            range=[lim.lower, lim.upper],
+            limited=True,
+        )
+        if name == "arm_yaw":  # as the rigid cell's yaw on its carriage
             j.armature, j.damping = 0.02, [4.0, 0, 0]
-    for name, jtype, *_ in joints:
+        else:
+            j.armature, j.damping = wrist.armature, [wrist.damping, 0, 0]
+        parent = body
+    for name, *_ in joints[:3]:
         a = spec.add_actuator(name=f"act_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        slide = jtype == mujoco.mjtJoint.mjJNT_SLIDE
-        a.set_to_position(kp=20000.0 if slide else 60.0)
+        a.set_to_position(kp=20000.0)
+        a.forcelimited = True
+        a.forcerange = [-300.0, 300.0]
+    for name in ("arm_j3", "arm_j4", "arm_yaw"):
+        a = spec.add_actuator(name=f"act_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        yaw = name == "arm_yaw"
+        a.set_to_position(kp=60.0 if yaw else wrist.kp)
+        a.forcelimited = True
+        a.forcerange = [-20.0, 20.0] if yaw else [-wrist.torque, wrist.torque]
+    return parent
+
+
+def _add_support(spec: mujoco.MjSpec, sup: SupportSpec, gr: GripperSpec) -> None:
+    """The support arm: a carriage parked at ``sup.park`` (its joints hold absolute
+    positions: each slide's reference is the park coordinate) with a yaw hinge through its
+    fingertip centre and a sideways parallel gripper (``arm.SUPPORT_TOOL``)."""
+    palm_h = 0.02
+    mount = spec.worldbody.add_body(name="sup_carriage", pos=list(sup.park), gravcomp=1.0)
+    mount.sleep = mujoco.mjtSleepPolicy.mjSLEEP_NEVER
+    mount.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.01, 0.01, 0.01],
+        pos=[0.12, 0, 0],
+        contype=0,
+        conaffinity=0,
+        group=GRIPPER_GROUP,
+        mass=0.5,
+    )
+    for (lo, hi), name, axis, ref in zip(
+        sup.workspace, ("sup_x", "sup_y", "sup_z"), np.eye(3), sup.park, strict=True
+    ):
+        j = mount.add_joint(
+            name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=list(axis), range=[lo, hi]
+        )
+        j.limited, j.ref = True, float(ref)
+        j.armature, j.damping = 1.0, [300.0, 0, 0]
+    j = mount.add_joint(
+        name="sup_yaw", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1], range=[-math.pi, math.pi]
+    )
+    j.limited = True
+    j.armature, j.damping = 0.02, [4.0, 0, 0]
+    for name in ("sup_x", "sup_y", "sup_z", "sup_yaw"):
+        a = spec.add_actuator(name=f"act_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        slide = name != "sup_yaw"
+        a.set_to_position(kp=sup.kp if slide else 60.0)
         a.forcelimited = True
         a.forcerange = [-300.0, 300.0] if slide else [-20.0, 20.0]
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, SUPPORT_TOOL.ravel())
+    hand = mount.add_body(
+        name="sup_hand",
+        pos=list(SUPPORT_TOOL @ np.array([0.0, 0.0, gr.finger_length + palm_h])),
+        quat=list(quat),
+        gravcomp=1.0,
+    )
+    hand.add_site(
+        name="sup_tool",
+        pos=[0, 0, -(gr.finger_length + palm_h)],
+        size=[0.003, 0, 0],
+        group=GRIPPER_GROUP,
+    )
+    _add_jaws(spec, hand, "sup_", sup.grip_force, gr)
 
-    # hand: palm above the fingers, F/T site at the flange between carriage and hand
+
+def _add_jaws(
+    spec: mujoco.MjSpec, hand: mujoco.MjsBody, prefix: str, grip_force: float, gr: GripperSpec
+) -> None:
+    """A palm and two force-limited fingers on ``hand`` (names prefixed by ``prefix``)."""
+    gm = gr.model
     palm_h = 0.02
-    hand = mount.add_body(name="hand", pos=[0, 0, gr.finger_length + palm_h], gravcomp=1.0)
-    hand.add_site(name="ft_site", pos=[0, 0, 0], size=[0.005, 0, 0], group=GRIPPER_GROUP)
     palm = hand.add_geom(
-        name="palm",
+        name=f"{prefix}palm",
         type=mujoco.mjtGeom.mjGEOM_BOX,
         size=[0.5 * gm.footprint + 0.004, 0.012, palm_h / 2],
         pos=[0, 0, -palm_h / 2],
@@ -686,12 +867,12 @@ def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
     half_open = 0.5 * gm.max_opening
     for side, sign in (("a", 1.0), ("b", -1.0)):
         f = hand.add_body(
-            name=f"finger_{side}",
+            name=f"{prefix}finger_{side}",
             gravcomp=1.0,
             pos=[sign * (half_open + 0.5 * gm.finger_thickness), 0, -palm_h - gr.finger_length / 2],
         )
         j = f.add_joint(
-            name=f"finger_{side}",
+            name=f"{prefix}finger_{side}",
             type=mujoco.mjtJoint.mjJNT_SLIDE,
             axis=[-sign, 0, 0],
             range=[0.0, half_open - 0.0005],
@@ -699,12 +880,12 @@ def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
         )
         # heavy damping keeps the closing speed low (about 0.15 m/s at the force limit):
         # a fast finger tunnels through a 6 mm rod in one 2 ms step
-        j.damping = [gr.grip_force / 0.15, 0, 0]
+        j.damping = [grip_force / 0.15, 0, 0]
         j.armature = 0.05
         j.solref_limit = [0.004, 1.0]
         j.solimp_limit = [0.99, 0.999, 0.001, 0.5, 2.0]
         pad = f.add_geom(
-            name=f"pad_{side}",
+            name=f"{prefix}pad_{side}",
             type=mujoco.mjtGeom.mjGEOM_BOX,
             size=[0.5 * gm.finger_thickness, 0.5 * gm.finger_width, gr.finger_length / 2],
             rgba=[0.8, 0.3, 0.2, 1],
@@ -719,38 +900,28 @@ def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
         pad.solref = list(gr.pad_solref)
         pad.solmix = 1000.0
         a = spec.add_actuator(
-            name=f"act_finger_{side}", target=f"finger_{side}", trntype=mujoco.mjtTrn.mjTRN_JOINT
+            name=f"act_{prefix}finger_{side}",
+            target=f"{prefix}finger_{side}",
+            trntype=mujoco.mjtTrn.mjTRN_JOINT,
         )
         driven = not gr.coupled or side == "a"
         a.set_to_position(kp=1500.0 if driven else 0.0)
         a.forcelimited = True
         # coupled: the drive's force splits between the two pads (pad force = u / 2)
-        f_max = (2.0 * gr.grip_force if gr.coupled else gr.grip_force) if driven else 1e-9
+        f_max = (2.0 * grip_force if gr.coupled else grip_force) if driven else 1e-9
         a.forcerange = [-f_max, f_max]
         a.ctrllimited = True
         a.ctrlrange = [0.0, half_open + 0.05]
     if gr.coupled:
         couple = spec.add_equality(
-            name="finger_coupling",
+            name=f"{prefix}finger_coupling",
             type=mujoco.mjtEq.mjEQ_JOINT,
             objtype=mujoco.mjtObj.mjOBJ_JOINT,
-            name1="finger_b",
-            name2="finger_a",
+            name1=f"{prefix}finger_b",
+            name2=f"{prefix}finger_a",
         )
         couple.data = np.r_[[0.0, 1.0, 0.0, 0.0, 0.0], np.zeros(len(couple.data) - 5)]
         couple.solref = [0.004, 1.0]
-    spec.add_sensor(
-        name="ft_force",
-        type=mujoco.mjtSensor.mjSENS_FORCE,
-        objtype=mujoco.mjtObj.mjOBJ_SITE,
-        objname="ft_site",
-    )
-    spec.add_sensor(
-        name="ft_torque",
-        type=mujoco.mjtSensor.mjSENS_TORQUE,
-        objtype=mujoco.mjtObj.mjOBJ_SITE,
-        objname="ft_site",
-    )
 
 
 def index_model(model: mujoco.MjModel, cfg: CellConfig, shapes: list[PartModel]) -> ModelIndex:
@@ -775,6 +946,7 @@ def index_model(model: mujoco.MjModel, cfg: CellConfig, shapes: list[PartModel])
     ]
     part_j = [-1 if i in harnesses else jid(f"part{i}_free") for i in range(n_parts)]
     arm_j = [jid(n) for n in ("arm_x", "arm_y", "arm_z", "arm_yaw")]
+    wrist_j = [jid(n) for n in ("arm_j3", "arm_j4")] if cfg.gripper.wrist is not None else []
     fin_j = [jid("finger_a"), jid("finger_b")]
     geom_part = np.full(model.ngeom, -1, dtype=np.int32)
     body_to_part = {b: i for i, b in enumerate(part_bodies) if i not in harnesses}
@@ -820,6 +992,39 @@ def index_model(model: mujoco.MjModel, cfg: CellConfig, shapes: list[PartModel])
         pinches=[eqid(f"pinch{k}") for k in range(N_PINCH)]
         if harnesses and cfg.gripper.pinch
         else [],
+        hand_geoms=np.array(
+            [g for g in range(model.ngeom) if _below(model, int(model.geom_bodyid[g]), hand)],
+            dtype=np.int32,
+        ),
+        wrist_qpos=[int(model.jnt_qposadr[j]) for j in wrist_j],
+        wrist_dofs=[int(model.jnt_dofadr[j]) for j in wrist_j],
+        wrist_act=[aid(f"act_{n}") for n in ("arm_j3", "arm_j4")] if wrist_j else [],
+        support=_index_support(model) if cfg.support is not None else None,
+    )
+
+
+def _index_support(model: mujoco.MjModel) -> SupportIndex:
+    def jid(name: str) -> int:
+        return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name))
+
+    def aid(name: str) -> int:
+        return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name))
+
+    arm = [jid(n) for n in ("sup_x", "sup_y", "sup_z", "sup_yaw")]
+    fin = [jid("sup_finger_a"), jid("sup_finger_b")]
+    hand = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "sup_hand"))
+    return SupportIndex(
+        qpos=[int(model.jnt_qposadr[j]) for j in arm],
+        dofs=[int(model.jnt_dofadr[j]) for j in arm],
+        act=[aid(f"act_{n}") for n in ("sup_x", "sup_y", "sup_z", "sup_yaw")],
+        finger_qpos=[int(model.jnt_qposadr[j]) for j in fin],
+        finger_dofs=[int(model.jnt_dofadr[j]) for j in fin],
+        finger_act=[aid("act_sup_finger_a"), aid("act_sup_finger_b")],
+        pads=(
+            int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "sup_pad_a")),
+            int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "sup_pad_b")),
+        ),
+        hand_body=hand,
         hand_geoms=np.array(
             [g for g in range(model.ngeom) if _below(model, int(model.geom_bodyid[g]), hand)],
             dtype=np.int32,

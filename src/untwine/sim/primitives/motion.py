@@ -71,13 +71,16 @@ def finger_max(cfg: CellConfig) -> float:
 
 
 def set_arm(cell: SimCell, q: Sequence[float], close: float) -> None:
-    """Teleport the gripper (free air only) to (x, y, z, yaw) ``q`` and hold it there."""
+    """Teleport the gripper (free air only) to (x, y, z, yaw) ``q`` and hold it there (a
+    wrist's J3, J4 straight: the fingertips at (x, y, z))."""
     d, idx = cell.data, cell.idx
     assert d is not None and idx is not None
     for k in range(4):
         d.qpos[idx.arm_qpos[k]] = q[k]
         d.qvel[idx.arm_dofs[k]] = 0.0
         d.ctrl[idx.arm_act[k]] = q[k]
+    for qa, da, aa in zip(idx.wrist_qpos, idx.wrist_dofs, idx.wrist_act, strict=True):
+        d.qpos[qa], d.qvel[da], d.ctrl[aa] = 0.0, 0.0, 0.0
     for k in range(2):
         d.qpos[idx.finger_qpos[k]] = min(close, finger_max(cell.cfg))
         d.qvel[idx.finger_dofs[k]] = 0.0
@@ -88,6 +91,20 @@ def park_gripper(cell: SimCell) -> None:
     """Teleport the open gripper to its home pose."""
     hx, hy, hz = cell.cfg.gripper.home
     set_arm(cell, (hx, hy, hz, 0.0), 0.0)
+    park_support(cell)
+
+
+def park_support(cell: SimCell) -> None:
+    """Teleport the support arm (if the cell has one) open to its park pose."""
+    d, idx, sup = cell.data, cell.idx, cell.cfg.support
+    assert d is not None and idx is not None
+    if idx.support is None or sup is None:
+        return
+    s = idx.support
+    for qa, da, aa, v in zip(s.qpos, s.dofs, s.act, (*sup.park, 0.0), strict=True):
+        d.qpos[qa], d.qvel[da], d.ctrl[aa] = v, 0.0, v
+    for qa, da, aa in zip(s.finger_qpos, s.finger_dofs, s.finger_act, strict=True):
+        d.qpos[qa], d.qvel[da], d.ctrl[aa] = 0.0, 0.0, 0.0
 
 
 def approach_time(cfg: CellConfig, x: float, y: float, z: float, yaw: float) -> float:
