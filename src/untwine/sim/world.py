@@ -361,6 +361,8 @@ class SupportIndex:
     pads: tuple[int, int]
     hand_body: int
     hand_geoms: np.ndarray
+    pinches: list[int] = field(default_factory=list)
+    """The support gripper's two pinch ties (harness cells with ``GripperSpec.pinch``)."""
 
 
 @dataclass
@@ -520,6 +522,17 @@ def build_spec(cfg: CellConfig, shapes: list[PartModel]) -> mujoco.MjSpec:
                 active=False,
             )
             tie.solref = [0.005, 1.0]
+        if cfg.support is not None:  # the support gripper's two ties (one cable)
+            for k in range(2):
+                tie = spec.add_equality(
+                    name=f"sup_pinch{k}",
+                    type=mujoco.mjtEq.mjEQ_CONNECT,
+                    objtype=mujoco.mjtObj.mjOBJ_BODY,
+                    name1="sup_hand",
+                    name2="world",
+                    active=False,
+                )
+                tie.solref = [0.005, 1.0]
 
     lifter = wb.add_body(name="lifter", mocap=True, pos=[0.0, 0.0, 1.5])
     lifter.add_site(name="lifter_site", size=[0.002, 0, 0], group=GRIPPER_GROUP)
@@ -999,11 +1012,13 @@ def index_model(model: mujoco.MjModel, cfg: CellConfig, shapes: list[PartModel])
         wrist_qpos=[int(model.jnt_qposadr[j]) for j in wrist_j],
         wrist_dofs=[int(model.jnt_dofadr[j]) for j in wrist_j],
         wrist_act=[aid(f"act_{n}") for n in ("arm_j3", "arm_j4")] if wrist_j else [],
-        support=_index_support(model) if cfg.support is not None else None,
+        support=_index_support(model, bool(harnesses) and cfg.gripper.pinch)
+        if cfg.support is not None
+        else None,
     )
 
 
-def _index_support(model: mujoco.MjModel) -> SupportIndex:
+def _index_support(model: mujoco.MjModel, pinch: bool) -> SupportIndex:
     def jid(name: str) -> int:
         return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name))
 
@@ -1029,6 +1044,12 @@ def _index_support(model: mujoco.MjModel) -> SupportIndex:
             [g for g in range(model.ngeom) if _below(model, int(model.geom_bodyid[g]), hand)],
             dtype=np.int32,
         ),
+        pinches=[
+            int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"sup_pinch{k}"))
+            for k in range(2)
+        ]
+        if pinch
+        else [],
     )
 
 

@@ -1,0 +1,97 @@
+"""The regrasp primitive (thesis 5.2.1) with the support arm: an isolated harness_120
+picked at its end is handed over and taken back nearer its middle."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from untwine.cell import Action
+from untwine.errors import UntwineError
+from untwine.sim.cell import SimCell
+from untwine.sim.harness import get_harness
+from untwine.sim.primitives import grasp, joints, motion
+from untwine.sim.primitives.regrasp import Regrasp, grasp_on_cable, regrasp
+
+
+def _end_grasp(cell: SimCell, vertex: int = 3) -> Action:
+    """A jaw grasp across the trunk at ``vertex`` (9 cm from its connector end)."""
+    trunk = cell.part_skeletons()[0].astype(np.float64)
+    t, p = trunk[vertex + 1] - trunk[vertex - 1], trunk[vertex]
+    yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)
+    return Action(
+        kind="a_dl", x=float(p[0]), y=float(p[1]), z=float(p[2]) + 0.005, yaw=yaw, width=0.03
+    )
+
+
+def _run(spec: Regrasp) -> tuple[SimCell, dict, dict, np.ndarray]:
+    cell = SimCell()
+    cell.reset("harness_120:1", seed=0)
+    res: dict = {}
+    seen: list[np.ndarray] = []
+
+    def grab(c: SimCell) -> None:
+        seen.append(np.r_[c.data.qpos[c.idx.main_qpos()], c.data.qpos[c.idx.support.qpos]])
+
+    def after(c: SimCell, tr: motion.Trace) -> dict:
+        res["before"] = grasp_on_cable(c, 0)
+        c.frame_callback, c.frame_every = grab, 5
+        out = regrasp(c, tr, spec)
+        c.frame_callback = None
+        res["after"] = grasp_on_cable(c, 0)
+        res["main_end"] = joints.main_joints(c)
+        res["support_end"] = c.data.qpos[c.idx.support.qpos].copy()
+        return out
+
+    info = grasp.jaw_grasp(cell, _end_grasp(cell), motion.Trace.start(cell), after_grasp=after)
+    return cell, info["regrasp"], res, np.array(seen)
+
+
+@pytest.mark.slow
+def test_regrasp_moves_the_grasp_from_the_end_towards_the_middle() -> None:
+    """With the thesis's offsets (0.03, 0.15, 0.08 m) the grasp moves about 0.28 m along the
+    trunk, from 0.51 m to 0.22 m from its middle; the wrist reads the harness's weight
+    before and after (3 %); the spin's torques choose the pose with the cable's weight on
+    the support's side (+x); every joint stays in range; the support ends parked and the
+    main wrist straight."""
+    cell, info, res, seen = _run(Regrasp())
+    weight = get_harness("harness_120").mass * 9.81
+    assert info["ok"] and info["support_tied"] == [0] and info["pinch_tied"] == [0]
+    assert res["before"]["cable"] == 0 and res["before"]["to_middle"] > 0.45
+    assert res["after"]["cable"] == 0
+    assert res["after"]["to_middle"] < res["before"]["to_middle"] - 0.2
+    assert info["fz"] == pytest.approx(weight, rel=0.03)
+    assert info["fz_after"] == pytest.approx(weight, rel=0.03)
+    # the torque decision: the smaller world T_y is the pose with the cable towards +x
+    assert min(info["torque_y"]) < 0 < max(info["torque_y"])
+    assert info["long_dx"] > 0.0
+    # joint ranges (the generator checks its targets; the servos stay inside them)
+    gr, sup = cell.cfg.gripper, cell.cfg.support
+    main = joints.main_limits(cell)
+    for j, lim in enumerate((*main, *sup.limits())):
+        assert lim.lower - 1e-3 <= seen[:, j].min() and seen[:, j].max() <= lim.upper + 1e-3
+    assert seen[:, 4].min() < -1.5  # the main wrist turned sideways (theta_4 = -pi/2)
+    # end poses: the support parked, the main wrist straight under its carriage
+    assert np.allclose(res["support_end"], [*sup.park, 0.0], atol=1e-9)
+    assert np.abs(res["main_end"][3:5]).max() < 0.01
+    assert gr.wrist is not None
+
+
+@pytest.mark.slow
+def test_a_longer_slide_takes_the_harness_at_its_middle() -> None:
+    """Sliding 0.40 m down the cable before closing, the support hands the harness back
+    within 0.1 m (along the cables) of the trunk's middle."""
+    _, info, res, _ = _run(Regrasp(slide=0.40))
+    assert info["ok"]
+    assert res["after"]["to_middle"] < 0.1
+
+
+def test_regrasp_needs_its_arms_and_sane_offsets() -> None:
+    with pytest.raises(UntwineError, match="2 cm"):
+        Regrasp(below_main=0.0)
+    with pytest.raises(UntwineError, match="slide"):
+        Regrasp(slide=-1.0)
+    cell = SimCell()
+    cell.reset_empty(["u_bolt:1"])
+    with pytest.raises(UntwineError, match="support arm"):
+        regrasp(cell, motion.Trace.start(cell))
