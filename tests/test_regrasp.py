@@ -14,8 +14,9 @@ from untwine.sim.primitives import grasp, joints, motion
 from untwine.sim.primitives.regrasp import Regrasp, grasp_on_cable, regrasp
 
 
-def _end_grasp(cell: SimCell, vertex: int = 3) -> Action:
-    """A jaw grasp across the trunk at ``vertex`` (9 cm from its connector end)."""
+def _end_grasp(cell: SimCell, vertex: int = 4) -> Action:
+    """A jaw grasp across the trunk at ``vertex`` (12 cm from its connector end; at 9 cm
+    the jaws closed on the end connector too, with wrist readings above 100 N)."""
     trunk = cell.part_skeletons()[0].astype(np.float64)
     t, p = trunk[vertex + 1] - trunk[vertex - 1], trunk[vertex]
     yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)
@@ -24,7 +25,7 @@ def _end_grasp(cell: SimCell, vertex: int = 3) -> Action:
     )
 
 
-def _run(spec: Regrasp) -> tuple[SimCell, dict, dict, np.ndarray]:
+def _run(spec: Regrasp, vertex: int = 4) -> tuple[SimCell, dict, dict, np.ndarray]:
     cell = SimCell()
     cell.reset("harness_120:1", seed=0)
     res: dict = {}
@@ -43,14 +44,15 @@ def _run(spec: Regrasp) -> tuple[SimCell, dict, dict, np.ndarray]:
         res["support_end"] = c.data.qpos[c.idx.support.qpos].copy()
         return out
 
-    info = grasp.jaw_grasp(cell, _end_grasp(cell), motion.Trace.start(cell), after_grasp=after)
+    action = _end_grasp(cell, vertex)
+    info = grasp.jaw_grasp(cell, action, motion.Trace.start(cell), after_grasp=after)
     return cell, info["regrasp"], res, np.array(seen)
 
 
 @pytest.mark.slow
 def test_regrasp_moves_the_grasp_from_the_end_towards_the_middle() -> None:
-    """With the thesis's offsets (0.03, 0.15, 0.08 m) the grasp moves about 0.28 m along the
-    trunk, from 0.51 m to 0.22 m from its middle; the wrist reads the harness's weight
+    """With the thesis's offsets (0.03, 0.15, 0.08 m) the grasp moves about 0.29 m along the
+    trunk, from 0.48 m to 0.19 m from its middle; the wrist reads the harness's weight
     before and after (3 %); the spin's torques choose the pose with the cable's weight on
     the support's side (+x); every joint stays in range; the support ends parked and the
     main wrist straight."""
@@ -58,6 +60,7 @@ def test_regrasp_moves_the_grasp_from_the_end_towards_the_middle() -> None:
     weight = get_harness("harness_120").mass * 9.81
     assert info["ok"] and info["support_tied"] == [0] and info["pinch_tied"] == [0]
     assert res["before"]["cable"] == 0 and res["before"]["to_middle"] > 0.45
+    assert info["support_tries"] == 1 and info["main_tries"] == 1
     assert res["after"]["cable"] == 0
     assert res["after"]["to_middle"] < res["before"]["to_middle"] - 0.2
     assert info["fz"] == pytest.approx(weight, rel=0.03)
@@ -84,6 +87,20 @@ def test_a_longer_slide_takes_the_harness_at_its_middle() -> None:
     _, info, res, _ = _run(Regrasp(slide=0.40))
     assert info["ok"]
     assert res["after"]["to_middle"] < 0.1
+
+
+@pytest.mark.slow
+def test_when_the_support_misses_the_main_arm_keeps_the_harness() -> None:
+    """Held 15 cm from its end, harness_120 curls away from the vertical below the jaws (18
+    cm down its trunk hung 5.8 cm towards -x, away from the support; 0.55 m down the
+    support, sliding 0.40 m, finds nothing): the support closes on nothing three times
+    (its finger positions tell), gives up, and the main arm still holds the harness
+    (failure mode C of the thesis, without a drop)."""
+    _, info, res, _ = _run(Regrasp(slide=0.40), vertex=5)
+    weight = get_harness("harness_120").mass * 9.81
+    assert not info["ok"] and info["support_tries"] == 3 and info["support_held"] == []
+    assert info["held_after"] == [0] and info["fz_after"] == pytest.approx(weight, rel=0.03)
+    assert res["after"]["s"] == pytest.approx(res["before"]["s"], abs=0.03)
 
 
 def test_regrasp_needs_its_arms_and_sane_offsets() -> None:

@@ -41,6 +41,7 @@ import numpy as np
 from untwine.errors import UntwineError
 from untwine.sim.arm import main_carriage_for
 from untwine.sim.harness_model import vertex_positions
+from untwine.sim.primitives import joints
 from untwine.sim.primitives.joints import (
     hold_still,
     main_targets,
@@ -65,15 +66,17 @@ if TYPE_CHECKING:
 class Regrasp:
     """Regrasp parameters (m, s): see the module docstring."""
 
-    pose: tuple[float, float, float] = (0.06, 0.0, 1.5)
+    pose: tuple[float, float, float] = (0.10, 0.0, 1.5)
     below_main: float = 0.03
     slide: float = 0.15
     pull: float = 0.15
     below_support: float = 0.08
     settle: float = 1.5
     """s the load hangs still before each torque reading (the mean of its last third)."""
-    depth_in_jaws: float = 0.02
-    """m of the cable's line inside the jaws (from the fingertips) when they close."""
+    search: tuple[float, ...] = (0.0, -0.045, -0.09)
+    """m along x of each try of a gripper that closed on nothing (its finger positions
+    tell): the support moves its fingertips this far along -x, the main arm along +x, and
+    sweeps in again (its palm pushes a cable in its way into the jaws)."""
     approach: float = 0.12
     """m off the cable's line where each gripper turns and waits (the main arm's
     sideways carriage sits 0.12 m further back: within its x range from ``pose``)."""
@@ -213,18 +216,39 @@ def regrasp(cell: SimCell, trace: Trace, spec: Regrasp | None = None) -> dict:
     info["lever"] = lever
     x_c = x_r + lever  # the cable's vertical line below the jaws
 
-    # 3. the support comes in below the main jaws, slides down, closes
+    # 3. the support comes in below the main jaws, slides down, closes; when its fingers
+    # close on nothing it feels farther along -x at that depth (its palm sweeps the way)
     sup_yaw = 0.0
     z_s = z_r - spec.below_main
-    far = [x_c - spec.depth_in_jaws + spec.approach, y_r, z_s, sup_yaw]
-    _teleport_support(cell, trace, far)
-    move_support(cell, trace, [x_c - spec.depth_in_jaws, y_r, z_s, sup_yaw], close=0.0)
+    x_s = x_c - 0.02  # the support's fingertips: the cable's line 2 cm inside its jaws
+    _teleport_support(cell, trace, [x_s + spec.approach, y_r, z_s, sup_yaw])
+    move_support(cell, trace, [x_s, y_r, z_s, sup_yaw], close=0.0)
     z_s -= spec.slide
-    move_support(cell, trace, [x_c - spec.depth_in_jaws, y_r, z_s, sup_yaw], close=0.0)
-    _set_support_fingers(cell, squeeze)
-    hold_still(cell, trace, gr.close_time + 0.1)
+    move_support(cell, trace, [x_s, y_r, z_s, sup_yaw], close=0.0)
+    tries = 0
+    for k, dx in enumerate(spec.search):
+        if k:  # back out along +x, then sweep in again to the next depth in x
+            s_now = support_targets(cell)
+            far = max(s_now[0], x_s + dx) + spec.approach
+            move_support(cell, trace, [far, y_r, z_s, sup_yaw], close=0.0)
+            move_support(cell, trace, [x_s + dx, y_r, z_s, sup_yaw], close=0.0)
+        tries += 1
+        _set_support_fingers(cell, squeeze)
+        hold_still(cell, trace, gr.close_time + 0.1)
+        if not _closed_on_nothing(cell, idx.support.finger_qpos):
+            x_s += dx
+            break
+        _set_support_fingers(cell, 0.0)
+        hold_still(cell, trace, 0.3)
+    info["support_tries"] = tries
     info["support_held"] = support_pinched(cell)
     info["support_tied"] = [i for i in info["support_held"][:1] if tie_support(cell, i)]
+    if not info["support_held"]:  # the main arm keeps the harness (failure mode C)
+        _set_support_fingers(cell, 0.0)
+        hold_still(cell, trace, 0.3)
+        _retreat_support(cell, trace, spec)
+        move_main(cell, trace, [x_r, y_r, z_r, 0.0, 0.0, yaw])
+        return _done(cell, trace, spec, info, held)
 
     # 4. the main gripper lets go and backs off; the support pulls up
     release_holds(cell)
@@ -233,36 +257,68 @@ def regrasp(cell: SimCell, trace: Trace, spec: Regrasp | None = None) -> dict:
     q = main_targets(cell)
     move_main(cell, trace, [q[0] - spec.approach, q[1], q[2] + 0.03, 0.0, 0.0, yaw])
     z_s += spec.pull
-    move_support(cell, trace, [x_c - spec.depth_in_jaws, y_r, z_s, sup_yaw])
+    move_support(cell, trace, [x_s, y_r, z_s, sup_yaw])
     hold_still(cell, trace, 0.5)
 
-    # 5. the main arm turns its jaws sideways and grasps below the support
+    # 5. the main arm turns its jaws sideways and grasps below the support, feeling
+    # farther along +x when its fingers close on nothing (its palm sweeping the way)
     t4, t5 = -math.pi / 2, math.pi / 2
     z_m = z_s - spec.below_support
-    tip_wait = [x_c + spec.depth_in_jaws - spec.approach, y_r, z_m]
-    tip_grasp = [x_c + spec.depth_in_jaws, y_r, z_m]
-    move_main(cell, trace, [*main_carriage_for(tip_wait, 0.0, t4, pivot), 0.0, t4, t5])
-    move_main(cell, trace, [*main_carriage_for(tip_grasp, 0.0, t4, pivot), 0.0, t4, t5])
-    _set_main_fingers(cell, squeeze)
-    hold_still(cell, trace, gr.close_time + 0.1)
+    x_m = x_s + gr.finger_length + 0.005  # past the support's palm
+    tries = 0
+    for k, dx in enumerate(spec.search):
+        # the sideways carriage sits a pivot behind the fingertips: keep it in its range
+        x_lo = joints.main_limits(cell)[0].lower + pivot + 1e-3
+        tip_wait = [max(min(x_m, x_m - dx) - spec.approach, x_lo), y_r, z_m]
+        tip_grasp = [x_m - dx, y_r, z_m]
+        if k:
+            _set_main_fingers(cell, 0.0)
+            hold_still(cell, trace, 0.3)
+        move_main(cell, trace, [*main_carriage_for(tip_wait, 0.0, t4, pivot), 0.0, t4, t5])
+        move_main(cell, trace, [*main_carriage_for(tip_grasp, 0.0, t4, pivot), 0.0, t4, t5])
+        tries += 1
+        _set_main_fingers(cell, squeeze)
+        hold_still(cell, trace, gr.close_time + 0.1)
+        if not _closed_on_nothing(cell, idx.finger_qpos):
+            break
+    info["main_tries"] = tries
     main_held = pinched_parts(cell)
     info["main_held"] = main_held
     if gr.pinch:
         info["pinch_tied"] = engage_pinch(cell, main_held)
 
-    # 6. the support lets go and goes home; the main arm straightens its wrist
+    # 6. the support lets go and goes home (if the main arm missed, the harness falls
+    # back into the bin below); the main arm straightens its wrist
     untie_support(cell)
     _set_support_fingers(cell, 0.0)
     hold_still(cell, trace, 0.3)
+    _retreat_support(cell, trace, spec)
+    tip = np.array(tip_grasp)
+    move_main(cell, trace, [tip[0], tip[1], tip[2] + 0.05, 0.0, 0.0, t5])
+    return _done(cell, trace, spec, info, held)
+
+
+def _closed_on_nothing(cell: SimCell, finger_qpos: list[int]) -> bool:
+    """Whether a gripper's fingers closed to less than a cable radius apart (what a real
+    gripper knows from its finger positions)."""
+    d, idx = cell.data, cell.idx
+    assert d is not None and idx is not None
+    gap = cell.cfg.gripper.model.max_opening - float(d.qpos[finger_qpos].sum())
+    radius = min((h.spec.radius for h in idx.harnesses.values()), default=0.002)
+    return gap < radius
+
+
+def _retreat_support(cell: SimCell, trace: Trace, spec: Regrasp) -> None:
     s = support_targets(cell)
     move_support(cell, trace, [s[0] + spec.approach, s[1], s[2], s[3]], close=0.0)
     _park_support_timed(cell, trace)
-    tip = np.array(tip_grasp)
-    move_main(cell, trace, [tip[0], tip[1], tip[2] + 0.05, 0.0, 0.0, t5])
+
+
+def _done(cell: SimCell, trace: Trace, spec: Regrasp, info: dict, held: list[int]) -> dict:
     t_end = world_torque(cell, trace, spec.settle)
     info["fz_after"] = float(t_end[3])
     info["held_after"] = pinched_parts(cell)
-    info["ok"] = bool(held and set(held) <= set(info["held_after"]))
+    info["ok"] = bool(held and set(held) <= set(info["held_after"]) and "main_held" in info)
     return {"regrasp": info}
 
 

@@ -1,0 +1,177 @@
+"""One picking attempt of thesis algorithm 3 in the simulated cell: lift with F_z
+monitoring, stop and swing on a snag, regrasp when the lift loads nothing (or after two
+failed transports), the two-way spin, transport with monitoring, retry with a larger
+swing.
+
+The decisions are not made here: they come from a :class:`LoopDecisions` (the functions
+of :mod:`untwine.policies.closed_loop` fit it; ``sim`` sits below ``policies`` and never
+imports it), read on the wrist's trace alone, as on the robot. This module only moves the
+arms between the decisions (:mod:`~untwine.sim.primitives.swing`,
+:mod:`~untwine.sim.primitives.regrasp`).
+
+:func:`closed_loop_grasp` runs it as the motion between a jaw grasp's closing and its
+carry (``grasp.jaw_grasp(..., after_grasp=...)``): when the loop ends, the gripper is over
+the goal bin at the lift height and the pick lowers the load and opens as usual.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+from untwine.cell import Action
+from untwine.sim.primitives import grasp
+from untwine.sim.primitives.motion import Trace, Waypoint, run_segment, targets
+from untwine.sim.primitives.regrasp import Regrasp, regrasp
+from untwine.sim.primitives.swing import SPIN_HAT, Swing, spin_swing, swing
+
+if TYPE_CHECKING:
+    from untwine.sim.cell import SimCell
+
+
+class LoopDecisions(Protocol):
+    """Algorithm 3's tests on a trace (times s, F_z N)."""
+
+    def lift(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
+        """``stop`` | ``regrasp`` | ``ok`` (and the time of a stop)."""
+        ...
+
+    def transport(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
+        """``finish`` | ``retry`` (and the final filtered F_z)."""
+        ...
+
+
+@dataclass(frozen=True)
+class LoopMotion:
+    """The motions of an attempt: the swing after a stop (its angles grow by ``d_theta``
+    up to ``swing_limit`` after each failed transport), the spin before transport, the
+    regrasp, and how often each may happen."""
+
+    swing: Swing = field(default_factory=Swing)
+    d_theta: float = math.pi / 18
+    swing_limit: tuple[float, float, float] = (math.pi / 2, math.pi / 2, math.pi)
+    spin: Swing = SPIN_HAT
+    regrasp: Regrasp = field(default_factory=Regrasp)
+    max_stops: int = 3
+    max_transports: int = 3
+    check_every: float = 0.05
+    """s between two online checks of the trace while moving (the sensor's 20 Hz)."""
+    transport_hold: float = 1.0
+    """s held over the goal before the check (the reading before release)."""
+
+
+def _checker(
+    cell: SimCell, trace: Trace, test: Callable[[np.ndarray, np.ndarray], bool], every: float
+) -> Callable[[], bool]:
+    """An ``until`` for a segment: ``test`` on the trace since now, at most every
+    ``every`` s of simulated time."""
+    assert cell.data is not None
+    n0 = len(trace.force)
+    last = [float(cell.data.time)]
+
+    def until() -> bool:
+        now = float(cell.data.time)
+        if now - last[0] < every:
+            return False
+        last[0] = now
+        rows = trace.force_array()[n0:]
+        return bool(len(rows) >= 2 and test(rows[:, 0], rows[:, 3]))
+
+    return until
+
+
+def _recent_fz(trace: Trace, n: int = 12) -> float:
+    """Mean F_z of the last ``n`` recorded rows (about 0.1 s), for the log."""
+    rows = trace.force_array()[-n:]
+    return float(rows[:, 3].mean()) if len(rows) else float("nan")
+
+
+def closed_loop(cell: SimCell, trace: Trace, decide: LoopDecisions, plan: LoopMotion) -> dict:
+    """Algorithm 3 from a closed grasp in the main bin to the goal bin (see the module)."""
+    gr = cell.cfg.gripper
+    rim = cell.cfg.bin("main").inner[2]
+    z_lift = grasp.lift_height(cell, rim)
+    log: list[dict] = []
+    theta = plan.swing.theta
+
+    # lift with monitoring; stop and swing on a snag, then lift on
+    verdict = "ok"
+    for _ in range(plan.max_stops + 1):
+        x, y, z, yaw, close = (float(v) for v in targets(cell))
+        n0 = len(trace.force)
+        until = _checker(cell, trace, lambda t, f: decide.lift(t, f)[0] == "stop", plan.check_every)
+        wp = Waypoint(x, y, z_lift, yaw, close, max(abs(z_lift - z) / gr.vspeed, 0.05))
+        stopped = run_segment(cell, trace, wp, until=until)
+        rows = trace.force_array()[n0:]
+        verdict = decide.lift(rows[:, 0], rows[:, 3])[0] if len(rows) >= 2 else "ok"
+        if not stopped:
+            break
+        log.append({"step": "stop", "z": float(targets(cell)[2]), "fz": _recent_fz(trace)})
+        info = swing(cell, trace, replace(plan.swing, theta=theta))
+        log.append({"step": "swing", **info["swing"], "fz": _recent_fz(trace)})
+    log.append({"step": "lifted", "verdict": verdict})
+
+    regrasped = False
+    n_transport = 0
+    final: float | None = None
+    result = "retry"
+    while n_transport < plan.max_transports:
+        if not regrasped and (verdict == "regrasp" or n_transport >= 2):
+            info = regrasp(cell, trace, plan.regrasp)["regrasp"]
+            log.append({"step": "regrasp", "ok": info["ok"], "fz_after": info["fz_after"]})
+            regrasped = True
+            x, y, z, yaw, close = (float(v) for v in targets(cell))
+            if z < z_lift:
+                run_segment(cell, trace, Waypoint(x, y, z_lift, yaw, close, (z_lift - z) / 0.5))
+        log.append({"step": "spin", **spin_swing(cell, trace, plan.spin)["spin"]})
+        # transport with monitoring, hold over the goal, check
+        dest = cell.cfg.bin("goal")
+        x, y, z, yaw, close = (float(v) for v in targets(cell))
+        n0 = len(trace.force)
+        dist = math.hypot(dest.center[0] - x, dest.center[1] - y)
+        wp = Waypoint(dest.center[0], dest.center[1], z, yaw, close, grasp.carry_time(cell, dist))
+        run_segment(cell, trace, wp)
+        t_goal = len(trace.force)
+        run_segment(cell, trace, Waypoint(*targets(cell)[:4], close, plan.transport_hold))
+        rows = trace.force_array()[n0:]
+        result, final = decide.transport(rows[:, 0], rows[:, 3])
+        n_transport += 1
+        log.append(
+            {
+                "step": "transport",
+                "result": result,
+                "final_fz": final,
+                "samples": int(t_goal - n0),
+            }
+        )
+        if result == "finish":
+            break
+        # retry: back over the main bin, a larger swing, and again
+        theta = tuple(  # type: ignore[assignment]
+            min(a + plan.d_theta, lim) for a, lim in zip(theta, plan.swing_limit, strict=True)
+        )
+        b = cell.cfg.bin("main")
+        x, y, z, yaw, close = (float(v) for v in targets(cell))
+        back = math.hypot(b.center[0] - x, b.center[1] - y)
+        wp = Waypoint(b.center[0], b.center[1], z, yaw, close, grasp.carry_time(cell, back))
+        run_segment(cell, trace, wp)
+        info = swing(cell, trace, replace(plan.swing, theta=theta))
+        log.append({"step": "swing", **info["swing"]})
+    return {"closed_loop": {"log": log, "result": result, "final_fz": final}}
+
+
+def closed_loop_grasp(
+    cell: SimCell, a: Action, trace: Trace, decide: LoopDecisions, plan: LoopMotion | None = None
+) -> dict:
+    """A jaw grasp at ``a`` whose lift and transport are algorithm 3's (then lowered into
+    the goal bin and released as a pick does)."""
+    motion = plan or LoopMotion()
+
+    def after_grasp(c: SimCell, tr: Trace) -> dict:
+        return closed_loop(c, tr, decide, motion)
+
+    return grasp.jaw_grasp(cell, a, trace, after_grasp=after_grasp)
