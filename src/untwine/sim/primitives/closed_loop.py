@@ -25,7 +25,7 @@ import numpy as np
 
 from untwine.cell import Action
 from untwine.sim.primitives import grasp
-from untwine.sim.primitives.motion import Trace, Waypoint, run_segment, targets
+from untwine.sim.primitives.motion import Trace, Waypoint, hold, run_segment, targets
 from untwine.sim.primitives.regrasp import Regrasp, regrasp
 from untwine.sim.primitives.swing import SPIN_HAT, Swing, spin_swing, swing
 
@@ -62,6 +62,9 @@ class LoopMotion:
     """s between two online checks of the trace while moving (the sensor's 20 Hz)."""
     transport_hold: float = 1.0
     """s held over the goal before the check (the reading before release)."""
+    swing_hold: float = 1.0
+    """s held still after a swing before the lift goes on: the load swinging from it
+    would read as a snag at once."""
 
 
 def _checker(
@@ -112,6 +115,7 @@ def closed_loop(cell: SimCell, trace: Trace, decide: LoopDecisions, plan: LoopMo
             break
         log.append({"step": "stop", "z": float(targets(cell)[2]), "fz": _recent_fz(trace)})
         info = swing(cell, trace, replace(plan.swing, theta=theta))
+        hold(cell, trace, plan.swing_hold)
         log.append({"step": "swing", **info["swing"], "fz": _recent_fz(trace)})
     log.append({"step": "lifted", "verdict": verdict})
 

@@ -1,0 +1,77 @@
+"""One attempt of algorithm 3 in the simulated cell (``sim.primitives.closed_loop``) driven
+by the decisions of ``policies.closed_loop``."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from untwine.cell import Action
+from untwine.policies.closed_loop import LoopParams, lift_check, transport_check
+from untwine.sim import scene
+from untwine.sim.cell import SimCell
+from untwine.sim.harness import get_harness
+from untwine.sim.primitives import motion
+from untwine.sim.primitives.closed_loop import closed_loop_grasp
+
+
+class Decisions:
+    """Algorithm 3's tests of ``policies.closed_loop`` with fixed parameters (``regrasp``:
+    a lift that did not stop always asks for a regrasp)."""
+
+    def __init__(self, params: LoopParams, regrasp: bool = False) -> None:
+        self.params, self.regrasp = params, regrasp
+
+    def lift(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
+        verdict = lift_check(t, fz, self.params)
+        return ("regrasp", None) if self.regrasp and verdict[0] != "stop" else verdict
+
+    def transport(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
+        return transport_check(t, fz, self.params)
+
+
+def _across(cell: SimCell, k: int) -> Action:
+    trunk = cell.part_skeletons()[0].astype(np.float64)
+    t, p = trunk[k + 1] - trunk[k - 1], trunk[k]
+    yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)
+    return Action(
+        kind="a_dl", x=float(p[0]), y=float(p[1]), z=float(p[2]) + 0.005, yaw=yaw, width=0.03
+    )
+
+
+@pytest.mark.slow
+def test_the_loop_stops_swings_and_transports_one_of_a_hooked_pair() -> None:
+    """The hooked pair, thresholds at 1.5 and 1.3 harness weights (F_stop, F_fail; the
+    thesis's 3 N and 1 N are for its lighter harness): the lift stops on the second
+    harness and swings; the transport ends with one harness's weight (finish), the first
+    harness in the goal bin and the second not."""
+    cell = SimCell()
+    cell.reset_empty(["harness_74:2"])
+    info = scene.hook_pair(cell)
+    w = get_harness("harness_74").mass * 9.81
+    decide = Decisions(LoopParams(f_stop=1.5 * w, f_fail=1.3 * w))
+    trace = motion.Trace.start(cell)
+    out = closed_loop_grasp(cell, _across(cell, info["grasp_vertex"]), trace, decide)
+    loop = out["closed_loop"]
+    steps = [e["step"] for e in loop["log"]]
+    assert steps[:2] == ["stop", "swing"] and loop["log"][0]["fz"] > 1.5 * w
+    assert "spin" in steps and steps[-1] == "transport"
+    assert loop["result"] == "finish" and loop["final_fz"] == pytest.approx(w, rel=0.1)
+    locations = cell.part_locations()
+    assert locations[0] == "goal" and locations[1] != "goal"
+
+
+@pytest.mark.slow
+def test_a_flat_lift_regrasps_before_the_transport() -> None:
+    """harness_120 picked 15 cm from its end with a lift that asks for a regrasp: the loop
+    regrasps (the main arm holds it after), spins and transports it to the goal bin."""
+    cell = SimCell()
+    cell.reset("harness_120:1", seed=0)
+    w = get_harness("harness_120").mass * 9.81
+    decide = Decisions(LoopParams(f_stop=1.5 * w, f_fail=1.3 * w), regrasp=True)
+    out = closed_loop_grasp(cell, _across(cell, 5), motion.Trace.start(cell), decide)
+    loop = out["closed_loop"]
+    steps = [e["step"] for e in loop["log"]]
+    assert steps == ["lifted", "regrasp", "spin", "transport"]
+    assert loop["log"][1]["ok"] and loop["result"] == "finish"
+    assert cell.part_locations() == ["goal"]
