@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from untwine.cell import Action
 from untwine.errors import PhysicsError, UntwineError
 from untwine.sim import scene
 from untwine.sim.cell import SimCell
@@ -215,6 +216,43 @@ def test_isolated_harness_is_picked_and_weighs_its_weight() -> None:
     assert out.force.shape[1] == 7 and out.force[:, 3].max() > 0.9 * weight
 
 
+def _across_middle(cell: SimCell) -> Action:
+    trunk = cell.part_skeletons()[0].astype(np.float64)
+    k = len(trunk) // 2
+    t = trunk[k + 1] - trunk[k - 1]
+    p = trunk[k]
+    yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)  # close across the cable
+    return Action(kind="pick", x=float(p[0]), y=float(p[1]), z=float(p[2]), yaw=yaw, width=0.03)
+
+
+def test_the_pinch_ties_the_cable_between_the_pads_and_slips_past_its_friction_limit() -> None:
+    """With a 10 N grip the pinch holds a harness_45 (0.64 N) all the way: tied at the grasp,
+    never slipped. With a grip whose friction limit (2 mu F) is below the weight the tie lets
+    go in the lift, and the harness stays behind."""
+    import dataclasses
+
+    from untwine.sim.world import CellConfig
+
+    def run(grip: float) -> tuple[dict, list[int]]:
+        cfg = CellConfig.for_harnesses()
+        cfg = dataclasses.replace(cfg, gripper=dataclasses.replace(cfg.gripper, grip_force=grip))
+        cell = SimCell(cfg)
+        cell.reset_empty(["harness_45:1"])
+        scene.set_part_pose(cell, 0, (0.0, 0.0, 0.03))
+        cell.settle(1.0)
+        assert cell.idx is not None and len(cell.idx.pinches) == 4
+        out = cell.execute(_across_middle(cell))
+        assert not cell.pinch_ties  # the jaws opened: every tie let go
+        return out.info, out.transported
+
+    info, moved = run(10.0)
+    assert info["pinch_tied"] == [0] and info["pinch_slipped"] == [] and moved == [0]
+    weight = get_harness("harness_45").mass * 9.81
+    info, moved = run(0.2 * weight)  # limit 0.4 weights
+    assert info["pinch_tied"] == [0] and [i for _, i in info["pinch_slipped"]] == [0]
+    assert info["fz_lifted"] < 0.5 * weight and moved == []
+
+
 def test_cli_bad_harness_file_exits_2_with_one_line(tmp_path, capsys) -> None:
     from untwine.cli import main
 
@@ -340,6 +378,29 @@ def test_a_direct_lift_brings_the_hooked_pair_up_together() -> None:
     weight = get_harness("harness_74").mass * 9.81
     assert out.info["fz_lifted"] == pytest.approx(2 * weight, rel=0.10)
     assert sorted(out.moved) == [0, 1]
+
+
+@pytest.mark.slow
+def test_two_full_turns_and_a_spin_unhook_the_pair() -> None:
+    """a_tfs at the same grasp shakes the hooked harness off: one weight at the top, the
+    grasped harness in the goal bin and the other still in the main bin (with independent
+    force-limited fingers and no pinch the helix's drag pushed both fingers over and the
+    grasp was lost, see docs/harness.md)."""
+    cell = SimCell()
+    cell.reset_empty(["harness_74:2"])
+    info = scene.hook_pair(cell)
+    trunk = cell.part_skeletons()[0].astype(np.float64)
+    k = info["grasp_vertex"]
+    t, p = trunk[k + 1] - trunk[k - 1], trunk[k]
+    yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)
+    out = cell.execute(
+        Action(
+            kind="a_tfs", x=float(p[0]), y=float(p[1]), z=float(p[2]) + 0.005, yaw=yaw, width=0.03
+        )
+    )
+    weight = get_harness("harness_74").mass * 9.81
+    assert out.info["fz_lifted"] == pytest.approx(weight, rel=0.10)
+    assert out.transported == [0] and cell.part_locations() == ["goal", "main"]
 
 
 @pytest.mark.slow
