@@ -380,7 +380,7 @@ class SimCell:
         assert self.data is not None and self.idx is not None
         pts = np.vstack(vertex_positions(self.data, self.idx.harnesses[i]))
         for b in self.cfg.bins:
-            if float(np.mean(b.contains(pts, margin=0.005))) >= HARNESS_IN_BIN:
+            if float(np.mean(b.holds(pts, margin=0.005))) >= HARNESS_IN_BIN:
                 return b.name
         return "outside"
 

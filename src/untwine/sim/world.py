@@ -27,6 +27,8 @@ from untwine.vision.grasp import GripperModel
 # collision bits
 _PART, _BIN, _GRIPPER = 1, 2, 4
 GRIPPER_GROUP = 3  # geom group hidden from the depth camera
+HELD_ABOVE_RIM = 0.10
+"""m above a bin's rim up to which a point over its floor still counts as in it (``holds``)."""
 N_PINCH = 4
 """Pinch ties in a harness model: the two ends of the pinched edge, for up to two cables."""
 LID_PARKED_Z = -0.6  # m, where the harness bin's lid waits (below the ground)
@@ -56,6 +58,18 @@ class BinSpec:
             & (np.abs(p[:, 1] - self.center[1]) <= hy)
             & (p[:, 2] >= -0.02)
             & (p[:, 2] <= self.inner[2] + margin)
+        )
+
+    def holds(self, p: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Which points (N, 3) lie over the bin's floor, up to ``HELD_ABOVE_RIM`` above its rim:
+        a cable loop standing a little above the rim of the bin it lies in is in that bin."""
+        p = np.atleast_2d(p)
+        hx, hy = 0.5 * self.inner[0] + margin, 0.5 * self.inner[1] + margin
+        return (
+            (np.abs(p[:, 0] - self.center[0]) <= hx)
+            & (np.abs(p[:, 1] - self.center[1]) <= hy)
+            & (p[:, 2] >= -0.02)
+            & (p[:, 2] <= self.inner[2] + HELD_ABOVE_RIM)
         )
 
 
@@ -257,14 +271,22 @@ sec. 4.4.2 (r_x = 0.10 m, r_y = 0.225 m about the bin centre) fits inside with a
 finger's clearance, and a 74 cm harness lies in it with one bend."""
 
 
+HARNESS_GOAL_BIN = (0.60, 0.80, 0.20)
+"""Inner size of the harness cell's goal bin (m), larger than the parts bin: a stiff curled
+harness lowered into a 0.40 x 0.56 m bin stood in arches over its rim (harness_120's flat
+rest shape alone needs 0.445 x 0.52 m), and a placement that fails for want of room says
+nothing about the action that separated the harness. The thesis gives no bin sizes."""
+
+
 def harness_bins() -> tuple[BinSpec, ...]:
     sx, sy, _ = HARNESS_BIN
     gap = sy + 0.10
+    goal = 0.5 * sy + 0.10 + 0.5 * HARNESS_GOAL_BIN[1]
     # 3 cm walls: a rod tumbled against a 1 cm wall can pass through it
     return (
         BinSpec("main", (0.0, 0.0), HARNESS_BIN, wall=0.03),
         BinSpec("buffer", (0.0, gap), HARNESS_BIN, wall=0.03),
-        BinSpec("goal", (0.0, -gap), HARNESS_BIN, wall=0.03),
+        BinSpec("goal", (0.0, -goal), HARNESS_GOAL_BIN, wall=0.03),
     )
 
 
