@@ -30,7 +30,8 @@ GRIPPER_GROUP = 3  # geom group hidden from the depth camera
 HELD_ABOVE_RIM = 0.10
 """m above a bin's rim up to which a point over its floor still counts as in it (``holds``)."""
 N_PINCH = 4
-"""Pinch ties in a harness model: the two ends of the pinched edge, for up to two cables."""
+"""Pinch ties in a harness model: the two ends of the pinched edge, for up to two cables
+(and one weld, ``pinch_weld``, for a pinched connector or junction)."""
 LID_PARKED_Z = -0.6  # m, where the harness bin's lid waits (below the ground)
 PART_GROUP = 1
 
@@ -396,6 +397,8 @@ class ModelIndex:
     """Geoms of the hand and fingers (below the wrist sensor)."""
     pinches: list[int] = field(default_factory=list)
     """The pinch ties' equality ids (``GripperSpec.pinch``; empty without harnesses)."""
+    pinch_weld: int = -1
+    """The pinch's weld for a connector or junction between the pads (-1: none)."""
 
     def part_linear_dofs(self) -> np.ndarray:
         """Indices into ``qvel`` of the parts' linear velocities (x, y, z of each rigid
@@ -502,6 +505,19 @@ def build_spec(cfg: CellConfig, shapes: list[PartModel]) -> mujoco.MjSpec:
                 active=False,
             )
             tie.solref = [0.005, 1.0]
+        grip = spec.add_equality(  # a pinched connector or junction: welded to the hand
+            name="pinch_weld",
+            type=mujoco.mjtEq.mjEQ_WELD,
+            objtype=mujoco.mjtObj.mjOBJ_BODY,
+            name1="hand",
+            name2="world",
+            active=False,
+        )
+        wdata = np.zeros(len(grip.data))
+        wdata[6] = 1.0
+        wdata[10] = 1.0
+        grip.data = wdata
+        grip.solref = [0.005, 1.0]
 
     lifter = wb.add_body(name="lifter", mocap=True, pos=[0.0, 0.0, 1.5])
     lifter.add_site(name="lifter_site", size=[0.002, 0, 0], group=GRIPPER_GROUP)
@@ -842,6 +858,7 @@ def index_model(model: mujoco.MjModel, cfg: CellConfig, shapes: list[PartModel])
         pinches=[eqid(f"pinch{k}") for k in range(N_PINCH)]
         if harnesses and cfg.gripper.pinch
         else [],
+        pinch_weld=eqid("pinch_weld") if harnesses and cfg.gripper.pinch else -1,
         hand_geoms=np.array(
             [g for g in range(model.ngeom) if _below(model, int(model.geom_bodyid[g]), hand)],
             dtype=np.int32,

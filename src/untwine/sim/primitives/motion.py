@@ -217,19 +217,9 @@ def pinched_parts(cell: SimCell) -> list[int]:
 
 def engage_hold(cell: SimCell, i: int) -> None:
     """Weld part ``i`` to the hand in its current relative pose (the hold assist)."""
-    m, d, idx = cell.model, cell.data, cell.idx
-    assert m is not None and d is not None and idx is not None
-    h, b, eq = idx.hand_body, idx.part_bodies[i], idx.holds[i]
-    R1 = d.xmat[h].reshape(3, 3)
-    q1i = np.zeros(4)
-    mujoco.mju_negQuat(q1i, d.xquat[h])
-    rq = np.zeros(4)
-    mujoco.mju_mulQuat(rq, q1i, d.xquat[b])
-    m.eq_data[eq, :] = 0.0
-    m.eq_data[eq, 3:6] = R1.T @ (d.xpos[b] - d.xpos[h])
-    m.eq_data[eq, 6:10] = rq
-    m.eq_data[eq, 10] = 1.0
-    d.eq_active[eq] = 1
+    idx = cell.idx
+    assert idx is not None
+    _weld_to_hand(cell, idx.holds[i], idx.part_bodies[i])
 
 
 def release_holds(cell: SimCell) -> None:
@@ -241,6 +231,8 @@ def release_holds(cell: SimCell) -> None:
             d.eq_active[eq] = 0
     for eq in idx.pinches:
         d.eq_active[eq] = 0
+    if idx.pinch_weld >= 0:
+        d.eq_active[idx.pinch_weld] = 0
     cell.pinch_ties.clear()
 
 
@@ -271,9 +263,18 @@ def engage_pinch(cell: SimCell, parts: Sequence[int]) -> list[int]:
     cell.pinch_slipped.clear()
     slots = [eq for eq in idx.pinches if not d.eq_active[eq]]
     tied: list[int] = []
+    rigid, cables = _face_pinches(cell)
     for i in parts:
         hi = idx.harnesses.get(i)
         if hi is None or len(slots) < 2:
+            continue
+        box = [int(b) for b in hi.rigid_bodies if int(b) in rigid]
+        if box and idx.pinch_weld >= 0 and not d.eq_active[idx.pinch_weld]:
+            _weld_to_hand(cell, idx.pinch_weld, box[0])  # a connector (or junction) in the jaws
+            cell.pinch_ties[idx.pinch_weld] = i
+            tied.append(i)
+            continue
+        if i not in cables:  # no cable of it between the pads' faces
             continue
         best: tuple[float, int, int, np.ndarray, np.ndarray] | None = None
         for bodies in hi.cable_bodies:
@@ -295,6 +296,55 @@ def engage_pinch(cell: SimCell, parts: Sequence[int]) -> list[int]:
     return tied
 
 
+FACE_NORMAL = 0.7
+"""A pad contact is on the pad's inner face when its normal is within 45 degrees of the
+closing axis (a pad resting on top of a cable or connector does not pinch it)."""
+
+
+def _face_pinches(cell: SimCell) -> tuple[set[int], set[int]]:
+    """What both finger pads touch with their inner faces right now: (rigid bodies, harness
+    parts by their cables)."""
+    m, d, idx = cell.model, cell.data, cell.idx
+    assert m is not None and d is not None and idx is not None
+    axis = d.xmat[idx.hand_body].reshape(3, 3)[:, 0]
+    bodies: list[set[int]] = [set(), set()]
+    cables: list[set[int]] = [set(), set()]
+    for k in range(d.ncon):
+        c = d.contact[k]
+        g = (int(c.geom[0]), int(c.geom[1]))
+        for pad in (0, 1):
+            if idx.pads[pad] not in g:
+                continue
+            if abs(float(np.dot(c.frame[:3], axis))) < FACE_NORMAL:
+                continue
+            side = 1 if g[0] == idx.pads[pad] else 0  # the other object's side
+            if c.flex[side] >= 0:
+                part = int(idx.flex_part[int(c.flex[side])])
+                if part >= 0:
+                    cables[pad].add(part)
+            elif g[side] >= 0:
+                bodies[pad].add(int(m.geom_bodyid[g[side]]))
+    return bodies[0] & bodies[1], cables[0] & cables[1]
+
+
+def _weld_to_hand(cell: SimCell, eq: int, body: int) -> None:
+    """Weld ``body`` to the hand where it is now (equality ``eq``, the hand its body 1)."""
+    m, d, idx = cell.model, cell.data, cell.idx
+    assert m is not None and d is not None and idx is not None
+    h = idx.hand_body
+    R1 = d.xmat[h].reshape(3, 3)
+    q1i = np.zeros(4)
+    mujoco.mju_negQuat(q1i, d.xquat[h])
+    rq = np.zeros(4)
+    mujoco.mju_mulQuat(rq, q1i, d.xquat[body])
+    m.eq_obj2id[eq] = body
+    m.eq_data[eq, :] = 0.0
+    m.eq_data[eq, 3:6] = R1.T @ (d.xpos[body] - d.xpos[h])
+    m.eq_data[eq, 6:10] = rq
+    m.eq_data[eq, 10] = 1.0
+    d.eq_active[eq] = 1
+
+
 def pinch_slips(cell: SimCell) -> list[int]:
     """Release the ties of every harness whose load along the pads' plane exceeds their
     friction limit (``2 pad_friction grip_force``); returns the harnesses that slipped.
@@ -307,8 +357,8 @@ def pinch_slips(cell: SimCell) -> list[int]:
     load: dict[int, np.ndarray] = {}
     for eq, i in cell.pinch_ties.items():
         r = rows[d.efc_id[rows] == eq]
-        if len(r) == 3:
-            load[i] = load.get(i, np.zeros(3)) + d.efc_force[r]
+        if len(r) >= 3:  # a tie's 3 rows, or a weld's 6 (force first, then torque)
+            load[i] = load.get(i, np.zeros(3)) + d.efc_force[r[:3]]
     R = d.xmat[idx.hand_body].reshape(3, 3)
     limit = 2.0 * gr.pad_friction * gr.grip_force
     slipped = []
