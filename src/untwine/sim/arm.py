@@ -123,7 +123,7 @@ class SupportSpec:
     its slides' ranges; its gripper is the main gripper's geometry with ``grip_force`` N per
     finger."""
 
-    park: tuple[float, float, float] = (0.62, 0.0, 0.40)
+    park: tuple[float, float, float] = (0.66, 0.0, 0.40)
     workspace: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] = (
         (-0.30, 0.75),
         (-0.70, 0.70),
