@@ -75,3 +75,27 @@ def test_a_flat_lift_regrasps_before_the_transport() -> None:
     assert steps == ["lifted", "regrasp", "spin", "transport"]
     assert loop["log"][1]["ok"] and loop["result"] == "finish"
     assert cell.part_locations() == ["goal"]
+
+
+def test_a_loop_action_runs_algorithm_3_in_the_cell() -> None:
+    """Through the seam: ``execute`` of a ``loop`` action runs the loop with the thresholds
+    the action carries (decisions on the wrist trace) and reports its log and its counts
+    of primitives; one harness in the bin is lifted without a stop and transported."""
+    cell = SimCell()
+    cell.reset("harness_74:1", seed=0)
+    w = get_harness("harness_74").mass * 9.81
+    a = _across(cell, 6)
+    loop = LoopParams(f_stop=1.5 * w, f_fail=1.3 * w)
+    out = cell.execute(Action(kind="loop", x=a.x, y=a.y, z=a.z, yaw=a.yaw, width=0.03, loop=loop))
+    info = out.info["closed_loop"]
+    assert info["result"] == "finish" and info["final_fz"] == pytest.approx(w, rel=0.05)
+    assert info["counts"] == {
+        "lift": 1,
+        "stop": 0,
+        "swing": 0,
+        "regrasp": 0,
+        "spin": 1,
+        "transport": 1,
+    }
+    assert [e["step"] for e in info["log"]] == ["lifted", "spin", "transport"]
+    assert out.transported == [0] and out.success and out.action.loop == loop

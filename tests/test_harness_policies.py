@@ -113,18 +113,20 @@ def harness_cell():  # noqa: ANN201
     cell.close()
 
 
-@pytest.mark.parametrize("name", ["dl", "asp_fm_r"])
+@pytest.mark.parametrize("name", ["dl", "asp_fm_r", "lift_g", "ours_g", "circle_a", "ours_a"])
 def test_harness_policy_keeps_the_protocol(name: str, harness_cell, tmp_path: Path) -> None:  # noqa: ANN001
     from untwine.policies.registry import HARNESS_POLICIES
 
     assert name in HARNESS_POLICIES
     cell, state = harness_cell
     cell.set_state(state)
-    kw = {"aspnet": _weights(tmp_path, 0.0)} if name.startswith("asp") else {}
+    aspnet = name.startswith("asp") or name.endswith("_a")
+    kw = {"aspnet": _weights(tmp_path, 0.0)} if aspnet else {}
     policy = make_policy(name, seed=1, **kw)
     obs = cell.observation("main")
     action = policy.act(obs)
-    assert action is not None and action.kind in HARNESS_ACTIONS and action.bin == "main"
+    kinds = ("loop",) if name.startswith("ours") else tuple(HARNESS_ACTIONS)
+    assert action is not None and action.kind in kinds and action.bin == "main"
     g = policy.last.grasp
     assert obs.roi is not None and obs.roi[int(round(g.v)), int(round(g.u))]
     vv, uu = np.nonzero(obs.mask >= 0)  # a cable lies between the open jaws

@@ -29,7 +29,9 @@ if TYPE_CHECKING:
     from untwine.vision.depth import DepthFrame
     from untwine.vision.grasp import Grasp
 
-ActionKind = Literal["pick", "drop", "pull", "a_dl", "a_h", "a_hs", "a_f", "a_fs", "a_tf", "a_tfs"]
+ActionKind = Literal[
+    "pick", "drop", "pull", "a_dl", "a_h", "a_hs", "a_f", "a_fs", "a_tf", "a_tfs", "loop"
+]
 
 
 @dataclass(frozen=True)
@@ -55,7 +57,12 @@ HARNESS_ACTIONS: dict[str, HarnessAction] = {
     "a_tf": HarnessAction(4 * math.pi, 0.0, 5, 8.2, 70),
     "a_tfs": HarnessAction(4 * math.pi, math.pi / 2, 6, 8.7, 72),
 }
-ACTION_KINDS: tuple[str, ...] = ("pick", "drop", "pull", *HARNESS_ACTIONS)
+LOOP_KIND = "loop"
+"""A closed-loop attempt of thesis algorithm 3 (chapter 5): a jaw grasp whose lift and
+transport the cell runs with force monitoring, swings, a regrasp and the two-way spin,
+deciding on its own wrist trace with the thresholds the action carries
+(:class:`LoopParams`, ``Action.loop``)."""
+ACTION_KINDS: tuple[str, ...] = ("pick", "drop", "pull", *HARNESS_ACTIONS, LOOP_KIND)
 BINS: tuple[str, ...] = ("main", "buffer", "goal")
 LIFT_MODES: tuple[str, ...] = ("gripper", "weld")
 DESTINATIONS: tuple[str, ...] = ("goal", "buffer", "main", "outside")
@@ -90,6 +97,9 @@ class Action:
     held still (:func:`needs_recovery` on the measured trace) exceeds this many newtons,
     more than one harness hangs from the gripper, and the load goes back into the bin it
     came from instead of the goal bin. None: always to the goal bin."""
+    loop: LoopParams | None = None
+    """A ``loop`` action's thresholds and swing (algorithm 3; None: the thesis's initial
+    values); only a ``loop`` action has them."""
 
     def __post_init__(self) -> None:
         if self.kind not in ACTION_KINDS:
@@ -112,6 +122,15 @@ class Action:
             raise UntwineError(f"pull distance must be in [0, 1] m, got {self.pull_distance}")
         if self.place_limit is not None and not (0.0 < float(self.place_limit) < 1e3):
             raise UntwineError(f"place limit must be in (0, 1000) N, got {self.place_limit}")
+        if self.loop is not None and self.kind != LOOP_KIND:
+            raise UntwineError(f"only a loop action has loop parameters, not {self.kind!r}")
+        if self.kind == LOOP_KIND and self.loop is None:
+            object.__setattr__(self, "loop", LoopParams())
+
+    @property
+    def loop_params(self) -> LoopParams:
+        """The loop parameters of a ``loop`` action (the thesis's initial ones by default)."""
+        return self.loop or LoopParams()
 
     @property
     def position(self) -> tuple[float, float, float]:
@@ -130,6 +149,7 @@ class Action:
             "pull_distance": float(self.pull_distance),
             "lift": self.lift,
             **({} if self.place_limit is None else {"place_limit": float(self.place_limit)}),
+            **({} if self.loop is None else {"loop": self.loop.to_dict()}),
         }
 
     @classmethod
@@ -148,6 +168,7 @@ class Action:
                 pull_distance=float(d.get("pull_distance", 0.05)),
                 lift=str(d.get("lift", "gripper")),
                 place_limit=None if d.get("place_limit") is None else float(d["place_limit"]),
+                loop=None if d.get("loop") is None else LoopParams.from_dict(d["loop"]),
             )
         except KeyError as exc:
             raise UntwineError(f"action is missing the field {exc.args[0]!r}") from None
@@ -286,6 +307,126 @@ def needs_recovery(t: np.ndarray, fz: np.ndarray, limit: float) -> bool:
     return bool(np.median(f[-max(1, f.size // 3) :]) > limit)
 
 
+@dataclass(frozen=True)
+class LoopParams:
+    """Algorithm 3's thresholds and swing, with algorithm 4's steps (thesis 5.3.1): what a
+    ``loop`` action carries to the cell, so that a real cell runs the same loop."""
+
+    f_stop: float = 3.0
+    """N: a lift or transport reading above this is a snag (stop and swing)."""
+    f_fail: float = 1.0
+    """N: the load before release must be below this (about one harness's weight)."""
+    swing: tuple[float, float, float] = (math.pi / 4, math.pi / 3, math.pi / 3)
+    """Swing angles (theta_3, theta_4, theta_5) of the main arm's last three joints, rad."""
+    omega: float = math.pi / 2
+    """rad/s, the permitted joint speed of a swing."""
+    repeats: int = 2
+    d_f: float = 0.1
+    d_theta: float = math.pi / 18
+    swing_limit: tuple[float, float, float] = (math.pi / 2, math.pi / 2, math.pi)
+    """The largest swing angles the joints allow."""
+    flat_slope: float = 0.05
+    """N/s: a lift whose filtered F_z rises slower than this loads nothing (regrasp)."""
+    flat_load: float = 0.3
+    """N: ... and stays below this (the author's code: intercept < 0.3)."""
+
+    def __post_init__(self) -> None:
+        if len(self.swing) != 3 or len(self.swing_limit) != 3:
+            raise UntwineError("a swing has three joint angles (theta_3, theta_4, theta_5)")
+        if not (0 < self.f_fail < self.f_stop):
+            raise UntwineError(f"need 0 < F_fail < F_stop, got {self.f_fail}, {self.f_stop}")
+        if self.omega <= 0 or self.repeats < 1 or self.d_f <= 0 or self.d_theta <= 0:
+            raise UntwineError("swing speed, repeats and tuning steps must be positive")
+        if any(not 0 <= a <= lim for a, lim in zip(self.swing, self.swing_limit, strict=True)):
+            raise UntwineError(f"swing angles {self.swing} outside the joint limits")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "f_stop": float(self.f_stop),
+            "f_fail": float(self.f_fail),
+            "swing": [float(a) for a in self.swing],
+            "omega": float(self.omega),
+            "repeats": int(self.repeats),
+            "d_f": float(self.d_f),
+            "d_theta": float(self.d_theta),
+            "swing_limit": [float(a) for a in self.swing_limit],
+            "flat_slope": float(self.flat_slope),
+            "flat_load": float(self.flat_load),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> LoopParams:
+        try:
+            kw: dict[str, Any] = {k: d[k] for k in cls.__dataclass_fields__ if k in d}
+            for k in ("swing", "swing_limit"):
+                if k in kw:
+                    kw[k] = tuple(float(a) for a in kw[k])
+            if "repeats" in kw:
+                kw["repeats"] = int(kw["repeats"])
+            return cls(**kw)
+        except (TypeError, ValueError) as exc:
+            raise UntwineError(f"loop parameters have a bad value: {exc}") from None
+
+
+def lift_check(t: np.ndarray, fz: np.ndarray, params: LoopParams) -> tuple[str, float | None]:
+    """Algorithm 3, lines 4-8, on a lift's trace: (``stop`` | ``regrasp`` | ``ok``, the time of
+    the stop or None). ``stop``: a reading exceeded F_stop (the lift stops there);
+    ``regrasp``: the filtered F_z stayed flat and light (dF_z/dt -> 0: the end of a long
+    harness is held and the rest lies in the bin)."""
+    ts, f = sensor_fz(t, fz)
+    if f.size == 0:
+        return "regrasp", None
+    over = np.nonzero(f > params.f_stop)[0]
+    if over.size:
+        return "stop", float(ts[over[0]])
+    if f.size >= 2:
+        slope, intercept = np.polyfit(ts - ts[0], f, 1)
+    else:
+        slope, intercept = 0.0, float(f[0])
+    if abs(slope) < params.flat_slope and max(intercept, float(f[-1])) < params.flat_load:
+        return "regrasp", None
+    return "ok", None
+
+
+def transport_check(t: np.ndarray, fz: np.ndarray, params: LoopParams) -> tuple[str, float | None]:
+    """Algorithm 3, line 12, on a transport's trace (its last readings are the load just
+    before release): (``finish`` | ``retry``, the final filtered F_z)."""
+    _, f = sensor_fz(t, fz)
+    if f.size == 0:
+        return "retry", None
+    final = float(f[-1])
+    if np.all(f <= params.f_stop) and final < params.f_fail:
+        return "finish", final
+    return "retry", final
+
+
+class LoopDecisions(Protocol):
+    """Algorithm 3's tests on a trace (times s, F_z N): what a cell asks while it runs a
+    ``loop`` action."""
+
+    def lift(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
+        """``stop`` | ``regrasp`` | ``ok`` (and the time of a stop)."""
+        ...
+
+    def transport(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
+        """``finish`` | ``retry`` (and the final filtered F_z)."""
+        ...
+
+
+@dataclass(frozen=True)
+class ThresholdDecisions:
+    """The thesis's decisions (:func:`lift_check`, :func:`transport_check`) with the
+    thresholds of one ``loop`` action: a :class:`LoopDecisions`."""
+
+    params: LoopParams
+
+    def lift(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
+        return lift_check(t, fz, self.params)
+
+    def transport(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
+        return transport_check(t, fz, self.params)
+
+
 def failure_label(n_transported: int) -> str | None:
     """The thesis's failure modes: A nothing transported, B several, None for one."""
     if n_transported == 0:
@@ -295,7 +436,7 @@ def failure_label(n_transported: int) -> str | None:
     return None
 
 
-GOAL_KINDS: tuple[str, ...] = ("pick", "pull", *HARNESS_ACTIONS)
+GOAL_KINDS: tuple[str, ...] = ("pick", "pull", *HARNESS_ACTIONS, LOOP_KIND)
 """The actions that carry parts to the goal bin (a drop goes to the buffer bin)."""
 
 

@@ -212,11 +212,16 @@ def _record(
 
 def _record_info(outcomes: list[Outcome]) -> dict[str, Any]:
     """What the metrics need beyond counts: whether force recovery put the load back
-    (``recovered``), and how many parts ended outside every bin (``outside``, when any)."""
+    (``recovered``), how many parts ended outside every bin (``outside``, when any), and a
+    closed-loop attempt's log (``closed_loop``: its steps, result, final F_z and how many
+    of each primitive it used; tables 5.1 and 5.3 read it)."""
     info: dict[str, Any] = {}
     rec = [o.info["recovered"] for o in outcomes if "recovered" in o.info]
     if rec:
         info["recovered"] = bool(rec[-1])
+    loops = [o.info["closed_loop"] for o in outcomes if "closed_loop" in o.info]
+    if loops:
+        info["closed_loop"] = loops[-1]
     outside = {i for o in outcomes for i, where in o.destinations.items() if where == "outside"}
     if outside:
         info["outside"] = len(outside)

@@ -1,5 +1,6 @@
 """Benchmark tasks: ``replenish`` (table 3.3), ``empty`` (table 3.4), and for wire
-harnesses ``consecutive`` and ``randomized`` (table 4.4).
+harnesses ``consecutive`` and ``randomized`` (table 4.4), ``emptying`` and ``standard``
+(table 5.1).
 
 One *episode* is one seeded bin worked by one policy:
 
@@ -14,6 +15,11 @@ One *episode* is one seeded bin worked by one policy:
   shuffled: all ``n_parts`` harnesses back in a new agitated pile (the cell's
   ``reset`` with a seed of the episode and the attempt), so every attempt meets a
   full, new pile of 18-25; ``attempts`` (20) attempts.
+* ``emptying`` (harnesses, 5.3.1): ``empty`` on a bin of up to 40 harnesses (``harness_74``;
+  8 of ``harness_120``), the closed loop's task.
+* ``standard`` (harnesses, 5.3.1): after every success the bin is reloaded with the same
+  number of harnesses and shuffled (a new agitated pile, seeded by the episode and the
+  attempt); after a failure the pile stays as it is; ``attempts`` (30) attempts.
 
 The bin of episode ``i`` of a shape depends only on the run's seed, the shape
 and ``i``, never on the policy, so policies face the same bins.
@@ -41,11 +47,21 @@ from untwine.episode import (
 )
 from untwine.errors import UntwineError
 
-TASKS = ("replenish", "empty", "consecutive", "randomized")
-HARNESS_TASKS = ("consecutive", "randomized")
-"""Tasks of wire harnesses only (table 4.4)."""
+TASKS = ("replenish", "empty", "consecutive", "randomized", "emptying", "standard")
+LOOP_TASKS = ("emptying", "standard")
+"""The tasks of chapter 5's closed loop (table 5.1)."""
+HARNESS_TASKS = ("consecutive", "randomized", *LOOP_TASKS)
+"""Tasks of wire harnesses only (tables 4.4 and 5.1)."""
 LIFTS = ("weld", "gripper")
-__all__ = ["HARNESS_TASKS", "TASKS", "EpisodeSpec", "bin_seed", "default_counts", "run_episode"]
+__all__ = [
+    "HARNESS_TASKS",
+    "LOOP_TASKS",
+    "TASKS",
+    "EpisodeSpec",
+    "bin_seed",
+    "default_counts",
+    "run_episode",
+]
 
 
 @dataclass(frozen=True)
@@ -103,6 +119,10 @@ def default_counts(task: str) -> tuple[int, int]:
         return 10, 30
     if task == "randomized":
         return 20, 20
+    if task == "emptying":
+        return 40, 120
+    if task == "standard":
+        return 40, 30
     raise UntwineError(f"unknown task {task!r}; known tasks: {', '.join(TASKS)}")
 
 
@@ -134,6 +154,8 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
             policy = make_policy(spec.policy, seed=spec.seed)
             policy.reset(spec.seed)
             cell = open_cell([f"{spec.shape}:{spec.n_parts}"], spec.seed, settings=spec.settings)
+            if hasattr(policy, "set_part_weight"):  # the closed loop's thresholds (5.3.1)
+                policy.set_part_weight(part_weight(cell))
             result["part"] = cell.shapes[0].name
             result["settle_s"] = cell.timing.get("settle_s", 0.0)
             result["parts_at_start"] = cell.part_locations().count("main")
@@ -206,14 +228,41 @@ class Randomized(EpisodeHooks):
         cell.reset([f"{self.spec.shape}:{self.spec.n_parts}"], seed=seed)
 
 
+class Standard(EpisodeHooks):
+    """``standard`` (thesis 5.3.1): "after each successful picking, we reload the bin with the
+    same number of wire harnesses and randomly shuffle them" (and when the bin is empty)."""
+
+    def __init__(self, spec: EpisodeSpec) -> None:
+        self.spec = spec
+        self.pictures = Pictures(spec)
+
+    def after_attempt(self, cell: Any, step: Step) -> None:
+        self.pictures(step)
+        if step.record.success or "main" not in cell.part_locations():
+            seed = bin_seed(self.spec.seed, f"{self.spec.shape}/reload", step.record.index)
+            cell.reset([f"{self.spec.shape}:{self.spec.n_parts}"], seed=seed)
+
+
+G = 9.81
+"""m/s^2, to turn a part's specified mass into its weight."""
+
+
+def part_weight(cell: Any) -> float:
+    """N: the specified weight of the cell's first shape (its data sheet's mass, as an
+    operator sets a threshold; never a measurement of the scene)."""
+    return float(cell.shapes[0].mass) * G
+
+
 def task_hooks(spec: EpisodeSpec) -> EpisodeHooks:
     """The episode hooks of ``spec.task``."""
     if spec.task == "replenish":
         return Replenish(spec)
-    if spec.task in ("empty", "consecutive"):
+    if spec.task in ("empty", "consecutive", "emptying"):
         return Empty(spec)
     if spec.task == "randomized":
         return Randomized(spec)
+    if spec.task == "standard":
+        return Standard(spec)
     raise UntwineError(f"unknown task {spec.task!r}; known tasks: {', '.join(TASKS)}")
 
 

@@ -3,7 +3,10 @@ algorithm 4's online tuning (thesis 5.2.2-5.2.3).
 
 Everything here is decided from the force/torque trace a sensor gives (time and
 F_z, the upward load on the wrist in newtons), never from the simulator's state,
-so the same code runs on a real cell:
+so the same code runs on a real cell. Algorithm 3's parameters and tests live in the seam
+(:mod:`untwine.cell`: a ``loop`` action carries its :class:`LoopParams` to the cell, which
+runs the loop deciding with them) and are re-exported here; algorithm 4 and the policies
+that carry its tuning across an episode (``ours_g``) are this module's own:
 
 * :func:`untwine.cell.sensor_fz` (the seam's, shared with force recovery): a trace as
   the thesis's sensor read it, sampled at 20 Hz and median-filtered over the last 11
@@ -29,76 +32,33 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from untwine.cell import sensor_fz
+from untwine.cell import (
+    LOOP_KIND,
+    Action,
+    AttemptRecord,
+    LoopParams,
+    Observation,
+    lift_check,
+    sensor_fz,
+    transport_check,
+)
 from untwine.errors import UntwineError
+from untwine.policies.base import Decision
+from untwine.policies.harness import DLPolicy
 
-
-@dataclass(frozen=True)
-class LoopParams:
-    """Algorithm 3's thresholds and swing, with algorithm 4's steps (thesis 5.3.1)."""
-
-    f_stop: float = 3.0
-    """N: a lift or transport reading above this is a snag (stop and swing)."""
-    f_fail: float = 1.0
-    """N: the load before release must be below this (about one harness's weight)."""
-    swing: tuple[float, float, float] = (math.pi / 4, math.pi / 3, math.pi / 3)
-    """Swing angles (theta_3, theta_4, theta_5) of the main arm's last three joints, rad."""
-    omega: float = math.pi / 2
-    """rad/s, the permitted joint speed of a swing."""
-    repeats: int = 2
-    d_f: float = 0.1
-    d_theta: float = math.pi / 18
-    swing_limit: tuple[float, float, float] = (math.pi / 2, math.pi / 2, math.pi)
-    """The largest swing angles the joints allow."""
-    flat_slope: float = 0.05
-    """N/s: a lift whose filtered F_z rises slower than this loads nothing (regrasp)."""
-    flat_load: float = 0.3
-    """N: ... and stays below this (the author's code: intercept < 0.3)."""
-
-    def __post_init__(self) -> None:
-        if len(self.swing) != 3 or len(self.swing_limit) != 3:
-            raise UntwineError("a swing has three joint angles (theta_3, theta_4, theta_5)")
-        if not (0 < self.f_fail < self.f_stop):
-            raise UntwineError(f"need 0 < F_fail < F_stop, got {self.f_fail}, {self.f_stop}")
-        if self.omega <= 0 or self.repeats < 1 or self.d_f <= 0 or self.d_theta <= 0:
-            raise UntwineError("swing speed, repeats and tuning steps must be positive")
-        if any(not 0 <= a <= lim for a, lim in zip(self.swing, self.swing_limit, strict=True)):
-            raise UntwineError(f"swing angles {self.swing} outside the joint limits")
-
-
-def lift_check(t: np.ndarray, fz: np.ndarray, params: LoopParams) -> tuple[str, float | None]:
-    """Algorithm 3, lines 4-8, on a lift's trace: (``stop`` | ``regrasp`` | ``ok``, the time of
-    the stop or None). ``stop``: a reading exceeded F_stop (the lift stops there);
-    ``regrasp``: the filtered F_z stayed flat and light (dF_z/dt -> 0: the end of a long
-    harness is held and the rest lies in the bin)."""
-    ts, f = sensor_fz(t, fz)
-    if f.size == 0:
-        return "regrasp", None
-    over = np.nonzero(f > params.f_stop)[0]
-    if over.size:
-        return "stop", float(ts[over[0]])
-    if f.size >= 2:
-        slope, intercept = np.polyfit(ts - ts[0], f, 1)
-    else:
-        slope, intercept = 0.0, float(f[0])
-    if abs(slope) < params.flat_slope and max(intercept, float(f[-1])) < params.flat_load:
-        return "regrasp", None
-    return "ok", None
-
-
-def transport_check(t: np.ndarray, fz: np.ndarray, params: LoopParams) -> tuple[str, float | None]:
-    """Algorithm 3, line 12, on a transport's trace (its last readings are the load just
-    before release): (``finish`` | ``retry``, the final filtered F_z)."""
-    _, f = sensor_fz(t, fz)
-    if f.size == 0:
-        return "retry", None
-    final = float(f[-1])
-    if np.all(f <= params.f_stop) and final < params.f_fail:
-        return "finish", final
-    return "retry", final
+__all__ = [
+    "LoopParams",
+    "Tuning",
+    "f_fail_from",
+    "lift_check",
+    "sensor_fz",
+    "transport_check",
+    "tune",
+]
 
 
 @dataclass
@@ -154,3 +114,112 @@ def tune(
     tuning.params = p
     tuning.history.append((p.f_stop, p.f_fail))
     return p
+
+
+def attempt_flags(log: list[dict], params: LoopParams) -> tuple[bool, bool, float | None, bool]:
+    """(stopped_lift, stopped_transport, final F_z, transport_failed) of one closed-loop
+    attempt from its log (``Outcome.info["closed_loop"]["log"]``, readings of the wrist
+    only): what :func:`tune` takes. A transport stopped when its filtered F_z went over the
+    attempt's F_stop; the final force is the last transport's reading before release."""
+    transports = [e for e in log if e.get("step") == "transport"]
+    stopped_lift = any(e.get("step") == "stop" for e in log)
+    stopped_transport = any(
+        e.get("peak_fz") is not None and float(e["peak_fz"]) > params.f_stop for e in transports
+    )
+    final = transports[-1].get("final_fz") if transports else None
+    failed = any(e.get("result") != "finish" for e in transports)
+    return stopped_lift, stopped_transport, None if final is None else float(final), failed
+
+
+STOP_WEIGHTS = 1.5
+"""F_stop in harness weights in simulation (the thesis's 3 N are for its lighter harness)."""
+FAIL_WEIGHTS = 1.3
+"""F_fail in harness weights in simulation: between one harness (1.0) and two (2.0)."""
+
+
+class LoopTuning:
+    """A mixin (before a grasping policy among the bases): what a closed-loop policy adds.
+    Its next grasp becomes a ``loop`` action carrying the current thresholds and swing (the
+    cell runs algorithm 3 with them), and after every attempt algorithm 4 tunes them from
+    the attempt's log (:func:`tune`), across the attempts of an episode; :meth:`reset`
+    starts again from the initial values.
+
+    ``harness_weight`` (N; None: the thesis's 3 N and 1 N as they are) scales the initial
+    F_stop and F_fail to ``stop_weights`` and ``fail_weights`` of it; a benchmark sets it from
+    the part's specified mass with :meth:`set_part_weight`, as an operator would set it."""
+
+    def init_loop(
+        self,
+        harness_weight: float | None = None,
+        stop_weights: float = STOP_WEIGHTS,
+        fail_weights: float = FAIL_WEIGHTS,
+        tune_online: bool = True,
+    ) -> None:
+        if not 0 < fail_weights < stop_weights:
+            raise UntwineError(
+                f"need 0 < fail_weights < stop_weights, got {fail_weights}, {stop_weights}"
+            )
+        self.stop_weights, self.fail_weights = float(stop_weights), float(fail_weights)
+        self.tune_online = tune_online
+        self.initial = LoopParams()
+        self.tuning = Tuning(self.initial)
+        if harness_weight is not None:
+            self.set_part_weight(harness_weight)
+
+    def set_part_weight(self, weight: float) -> None:
+        """Initial thresholds for parts weighing ``weight`` N; the tuning starts over."""
+        if not (math.isfinite(weight) and weight > 0):
+            raise UntwineError(f"a part weight is a positive number of newtons, got {weight}")
+        self.initial = dataclasses.replace(
+            LoopParams(), f_stop=self.stop_weights * weight, f_fail=self.fail_weights * weight
+        )
+        self.tuning = Tuning(self.initial)
+
+    def restart_tuning(self) -> None:
+        self.tuning = Tuning(self.initial)
+
+    def loop_action(self, action: Action) -> Action:
+        """``action``'s grasp as a closed-loop attempt with the current parameters."""
+        return dataclasses.replace(action, kind=LOOP_KIND, loop=self.tuning.params)
+
+    def tune_from(self, record: AttemptRecord) -> None:
+        """Algorithm 4 after an attempt, on the loop log its record carries."""
+        loop = record.info.get("closed_loop")
+        if not self.tune_online or not record.valid or not loop:
+            return
+        used = (record.action or {}).get("loop")
+        params = LoopParams.from_dict(used) if used else self.tuning.params
+        tune(self.tuning, *attempt_flags(loop.get("log", []), params))
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)  # type: ignore[misc]
+        self.restart_tuning()
+
+    def decide(self, obs: Observation, cell: Any = None) -> Decision:
+        d: Decision = super().decide(obs, cell)  # type: ignore[misc]
+        if d.action is not None:
+            d.action = self.loop_action(d.action)
+            d.info["loop"] = self.tuning.params.to_dict()
+        return d
+
+    def observe_outcome(self, record: AttemptRecord) -> None:
+        super().observe_outcome(record)  # type: ignore[misc]
+        self.tune_from(record)
+
+
+class OursGPolicy(LoopTuning, DLPolicy):
+    """Ours-G (thesis 5.3.1): the top FGE grasp as a closed-loop attempt (algorithm 3 in
+    the cell), thresholds and swing tuned online across the episode (algorithm 4)."""
+
+    name = "ours_g"
+
+    def __init__(
+        self,
+        harness_weight: float | None = None,
+        stop_weights: float = STOP_WEIGHTS,
+        fail_weights: float = FAIL_WEIGHTS,
+        tune_online: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        self.init_loop(harness_weight, stop_weights, fail_weights, tune_online)

@@ -96,3 +96,10 @@ class RandomActionPolicy(_HarnessPolicy):
     def choose_action(self) -> str:
         kinds = list(HARNESS_ACTIONS)
         return kinds[int(self.rng.integers(len(kinds)))]
+
+
+class LiftGPolicy(DLPolicy):
+    """Lift-G (thesis 5.3.1): the top FGE grasp, lifted and transported without feedback
+    (``a_dl``, table 5.1's open-loop baseline)."""
+
+    name = "lift_g"

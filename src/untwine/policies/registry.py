@@ -76,9 +76,36 @@ POLICIES: dict[str, tuple[str, str]] = {
         "untwine.policies.learned:ASPRecoveryPolicy",
         "harnesses: asp_fm, putting a load of several harnesses back (Ours-FM-R, 4.4.4)",
     ),
+    "lift_g": (
+        "untwine.policies.harness:LiftGPolicy",
+        "harnesses: the top FGE grasp, lifted and transported, no feedback (Lift-G, table 5.1)",
+    ),
+    "circle_a": (
+        "untwine.policies.learned:CircleAPolicy",
+        "harnesses: ASPNet's lowest-complexity grasp with its helix, no feedback (Circle-A)",
+    ),
+    "ours_g": (
+        "untwine.policies.closed_loop:OursGPolicy",
+        "harnesses: the top FGE grasp in the closed loop of algorithm 3, tuned online (Ours-G)",
+    ),
+    "ours_a": (
+        "untwine.policies.learned:OursAPolicy",
+        "harnesses: ASPNet's lowest-complexity grasp in the closed loop, tuned online (Ours-A)",
+    ),
 }
 """name -> ("module:Class", one-line description)."""
-HARNESS_POLICIES: tuple[str, ...] = ("asp_fm", "asp_fm_r", "asp_im", "dl", "rand", "tfs")
+HARNESS_POLICIES: tuple[str, ...] = (
+    "asp_fm",
+    "asp_fm_r",
+    "asp_im",
+    "circle_a",
+    "dl",
+    "lift_g",
+    "ours_a",
+    "ours_g",
+    "rand",
+    "tfs",
+)
 """Policies whose actions are table 4.1's harness actions (chapter 4); the others pick,
 drop and pull rigid parts (chapters 2-3)."""
 

@@ -20,7 +20,7 @@ from collections.abc import Callable, Sequence
 import mujoco
 import numpy as np
 
-from untwine.cell import HARNESS_ACTIONS, Action, Observation, Outcome, failure_label
+from untwine.cell import HARNESS_ACTIONS, LOOP_KIND, Action, Observation, Outcome, failure_label
 from untwine.errors import PhysicsError, UntwineError
 from untwine.sim import scene
 from untwine.sim.bins import observe_bin
@@ -28,7 +28,7 @@ from untwine.sim.camera import DepthCamera
 from untwine.sim.harness import HarnessSpec
 from untwine.sim.harness_model import tune_twist, vertex_positions
 from untwine.sim.parts import PartModel, expand_parts
-from untwine.sim.primitives import Primitive, grasp, helix, motion, weld
+from untwine.sim.primitives import Primitive, closed_loop, grasp, helix, motion, weld
 from untwine.sim.world import CellConfig, ModelIndex, compile_cell, index_model
 from untwine.vision.depth import DepthFrame
 
@@ -465,7 +465,8 @@ class SimCell:
 
     # ------------------------------------------------------------ executing
     def execute(self, action: Action) -> Outcome:
-        """Run a pick, drop or pull and report where every part ended."""
+        """Run a pick, drop, pull, harness action or closed-loop attempt (``loop``: thesis
+        algorithm 3 on the wrist trace) and report where every part ended."""
         if self.model is None or self.data is None or self.idx is None:
             raise UntwineError(_EMPTY)
         if not self.valid:
@@ -478,6 +479,8 @@ class SimCell:
             if action.lift == "weld"
             else helix.harness_action
             if action.kind in HARNESS_ACTIONS
+            else closed_loop.loop_attempt
+            if action.kind == LOOP_KIND
             else grasp.jaw_grasp
         )
         info = primitive(self, action, trace)

@@ -3,15 +3,17 @@ monitoring, stop and swing on a snag, regrasp when the lift loads nothing (or af
 failed transports), the two-way spin, transport with monitoring, retry with a larger
 swing.
 
-The decisions are not made here: they come from a :class:`LoopDecisions` (the functions
-of :mod:`untwine.policies.closed_loop` fit it; ``sim`` sits below ``policies`` and never
-imports it), read on the wrist's trace alone, as on the robot. This module only moves the
-arms between the decisions (:mod:`~untwine.sim.primitives.swing`,
+The decisions are not made here: they come from a :class:`~untwine.cell.LoopDecisions`
+(the seam's; :class:`~untwine.cell.ThresholdDecisions` applies the thesis's tests with a
+``loop`` action's thresholds), read on the wrist's trace alone, as on the robot. This
+module only moves the arms between the decisions (:mod:`~untwine.sim.primitives.swing`,
 :mod:`~untwine.sim.primitives.regrasp`).
 
 :func:`closed_loop_grasp` runs it as the motion between a jaw grasp's closing and its
 carry (``grasp.jaw_grasp(..., after_grasp=...)``): when the loop ends, the gripper is over
 the goal bin at the lift height and the pick lowers the load and opens as usual.
+:func:`loop_attempt` is the primitive of a ``loop`` action (``SimCell.execute``): the
+action's :class:`~untwine.cell.LoopParams` give both the decisions and the swing.
 """
 
 from __future__ import annotations
@@ -19,11 +21,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from untwine.cell import Action
+from untwine.cell import Action, LoopDecisions, LoopParams, ThresholdDecisions, sensor_fz
 from untwine.sim.primitives import grasp
 from untwine.sim.primitives.motion import Trace, Waypoint, hold, run_segment, targets
 from untwine.sim.primitives.regrasp import Regrasp, regrasp
@@ -31,18 +33,6 @@ from untwine.sim.primitives.swing import SPIN_HAT, Swing, spin_swing, swing
 
 if TYPE_CHECKING:
     from untwine.sim.cell import SimCell
-
-
-class LoopDecisions(Protocol):
-    """Algorithm 3's tests on a trace (times s, F_z N)."""
-
-    def lift(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
-        """``stop`` | ``regrasp`` | ``ok`` (and the time of a stop)."""
-        ...
-
-    def transport(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
-        """``finish`` | ``retry`` (and the final filtered F_z)."""
-        ...
 
 
 @dataclass(frozen=True)
@@ -65,6 +55,15 @@ class LoopMotion:
     swing_hold: float = 1.0
     """s held still after a swing before the lift goes on: the load swinging from it
     would read as a snag at once."""
+
+    @classmethod
+    def from_params(cls, p: LoopParams) -> LoopMotion:
+        """The motions of a ``loop`` action: its swing, step and limits, the rest default."""
+        return cls(
+            swing=Swing(theta=p.swing, omega=p.omega, n=p.repeats),
+            d_theta=p.d_theta,
+            swing_limit=p.swing_limit,
+        )
 
 
 def _checker(
@@ -143,12 +142,14 @@ def closed_loop(cell: SimCell, trace: Trace, decide: LoopDecisions, plan: LoopMo
         run_segment(cell, trace, Waypoint(*targets(cell)[:4], close, plan.transport_hold))
         rows = trace.force_array()[n0:]
         result, final = decide.transport(rows[:, 0], rows[:, 3])
+        _, read = sensor_fz(rows[:, 0], rows[:, 3])
         n_transport += 1
         log.append(
             {
                 "step": "transport",
                 "result": result,
                 "final_fz": final,
+                "peak_fz": float(read.max()) if read.size else None,
                 "samples": int(t_goal - n0),
             }
         )
@@ -165,7 +166,27 @@ def closed_loop(cell: SimCell, trace: Trace, decide: LoopDecisions, plan: LoopMo
         run_segment(cell, trace, wp)
         info = swing(cell, trace, replace(plan.swing, theta=theta))
         log.append({"step": "swing", **info["swing"]})
-    return {"closed_loop": {"log": log, "result": result, "final_fz": final}}
+    return {
+        "closed_loop": {
+            "log": log,
+            "result": result,
+            "final_fz": final,
+            "counts": primitive_counts(log),
+        }
+    }
+
+
+LOGGED = ("stop", "swing", "regrasp", "spin", "transport")
+"""The steps of a loop's log that :func:`primitive_counts` counts."""
+
+
+def primitive_counts(log: list[dict]) -> dict[str, int]:
+    """How many of each primitive an attempt used (one lift, then its log's steps)."""
+    counts = {"lift": 1, **{k: 0 for k in LOGGED}}
+    for e in log:
+        if e["step"] in counts:
+            counts[e["step"]] += 1
+    return counts
 
 
 def closed_loop_grasp(
@@ -179,3 +200,10 @@ def closed_loop_grasp(
         return closed_loop(c, tr, decide, motion)
 
     return grasp.jaw_grasp(cell, a, trace, after_grasp=after_grasp)
+
+
+def loop_attempt(cell: SimCell, a: Action, trace: Trace) -> dict:
+    """The primitive of a ``loop`` action: :func:`closed_loop_grasp` deciding with the
+    action's thresholds and swinging with its angles."""
+    p = a.loop_params
+    return closed_loop_grasp(cell, a, trace, ThresholdDecisions(p), LoopMotion.from_params(p))
