@@ -233,3 +233,14 @@ def test_tune_edges() -> None:
     for _ in range(3):
         p = tune(tuning, False, False, 1.0, False)
     assert p.f_fail == 0.5
+
+
+def test_an_empty_gripper_teaches_f_fail_nothing() -> None:
+    """A missed grasp 'finishes' with ~0 N before release: that final is no harness's weight
+    (below the flat lift's load) and never pulls F_fail down to zero (a benchmark episode
+    once tuned F_fail to -4e-16 N this way and stopped)."""
+    tuning = Tuning(LoopParams(f_stop=1.6, f_fail=1.4))
+    for f in (1.08, 1.09, 0.0, -4e-16, 0.0, 0.0, 1.085):
+        p = tune(tuning, False, False, f, False)
+    assert tuning.finals == [1.08, 1.09, 1.085]
+    assert 1.09 < p.f_fail < 1.4

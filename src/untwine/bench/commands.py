@@ -19,6 +19,9 @@ from untwine.errors import UntwineError
 from untwine.files import check_destination, check_folder
 from untwine.runs import RunOptions, add_run_arguments
 
+BENCH_TASKS = ("replenish", "empty", "actions", "consecutive", "randomized", "emptying", "standard")
+"""What ``--task`` takes (``actions`` is table 4.1's own bench, the others episode tasks)."""
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -40,13 +43,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--task",
-        choices=("replenish", "empty", "actions", "consecutive", "randomized"),
         default=None,
+        metavar="|".join(BENCH_TASKS),
         help="replenish / empty: tables 3.3 / 3.4; actions: table 4.1; consecutive / "
-        "randomized: table 4.4 (harnesses)",
+        "randomized: table 4.4 (harnesses); emptying / standard: tables 5.1 and 5.3 "
+        "(harnesses, the closed loop of ch. 5)",
     )
     p.add_argument(
-        "--policy", action="append", default=None, help="policy name (repeat for several)"
+        "--policy",
+        action="append",
+        default=None,
+        help="policy name (repeat for several, or separate them with commas)",
     )
     p.add_argument(
         "--shapes",
@@ -64,7 +71,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_cell_arguments(p)
     p.add_argument("--episodes", type=int, default=1, help="bins per policy and shape")
     p.add_argument(
-        "--parts", type=int, default=None, help="parts per bin (default: 30 replenish, 20 empty)"
+        "--parts",
+        "--objects",
+        dest="parts",
+        type=int,
+        default=None,
+        help="parts (objects) per bin (default: 30 replenish, 20 empty, 40 emptying / standard)",
     )
     p.add_argument(
         "--attempts",
@@ -133,16 +145,15 @@ def run_bench(args: argparse.Namespace) -> int:
         return _bench_perception(args)
     if args.target == "decide":
         return _bench_decide(args)
+    if args.task is not None and args.task not in BENCH_TASKS:
+        raise UntwineError(f"unknown --task {args.task!r}; known tasks: {', '.join(BENCH_TASKS)}")
     if args.task == "actions":
         return _bench_actions(args)
     for name in ("piles", "out", "actions", "harnesses"):
         if getattr(args, name) is not None:
             raise UntwineError(f"--{name} is for --task actions")
     if args.resume is None and args.task is None:
-        raise UntwineError(
-            "give --task replenish|empty|actions|consecutive|randomized "
-            "(or `untwine bench perception`)"
-        )
+        raise UntwineError(f"give --task {'|'.join(BENCH_TASKS)} (or `untwine bench perception`)")
     options = RunOptions.from_args(args)
     if args.resume is not None:
         from untwine.bench.runner import load_run
@@ -302,7 +313,7 @@ class BenchConfig:
         return cls(
             settings=CellSettings.from_args(args),
             task=args.task,
-            policies=tuple(args.policy or ("fge", "emap")),
+            policies=split_policies(args.policy) or ("fge", "emap"),
             shapes=args.shapes or "u_bolt,s_hook",
             lift=args.lift,
             episodes=args.episodes,
@@ -310,6 +321,14 @@ class BenchConfig:
             attempts=args.attempts,
             report=args.report,
         )
+
+
+def split_policies(given: list[str] | None) -> tuple[str, ...]:
+    """``--policy`` values, each possibly a comma-separated list (``lift_g,ours_g``)."""
+    names = [n.strip() for g in given or [] for n in g.split(",")]
+    if any(not n for n in names):
+        raise UntwineError(f"--policy has an empty name in {','.join(given or [])!r}")
+    return tuple(dict.fromkeys(names))
 
 
 def plan(cfg: BenchConfig, options: RunOptions) -> Any:
@@ -326,11 +345,11 @@ def plan(cfg: BenchConfig, options: RunOptions) -> Any:
     _check_shapes(cfg.task, shapes, policies)
     n_parts, attempts = default_counts(cfg.task)
     n_parts = cfg.parts if cfg.parts is not None else n_parts
-    if cfg.task in ("empty", "consecutive"):
+    if cfg.task in ("empty", "consecutive", "emptying"):
         attempts = 3 * n_parts
     attempts = cfg.attempts if cfg.attempts is not None else attempts
     if n_parts < 1 or n_parts > 200:
-        raise UntwineError(f"--parts must be in 1..200, got {n_parts}")
+        raise UntwineError(f"--parts (--objects) must be in 1..200, got {n_parts}")
     if attempts < 1:
         raise UntwineError(f"--attempts must be at least 1, got {attempts}")
     if cfg.episodes < 1:
@@ -445,7 +464,7 @@ def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
 
 def _show(doc: dict[str, Any], run: Any, out: Path | None) -> int:
     """Print the tables of a finished run, write its report; warnings on stderr."""
-    from untwine.bench.report import rich_tables, write_report
+    from untwine.bench.report import LOOP_TASKS, rich_tables, tuning_plot, write_report
 
     stdout = Console()
     for t in rich_tables(doc["results"], run.config["task"]):
@@ -456,6 +475,10 @@ def _show(doc: dict[str, Any], run: Any, out: Path | None) -> int:
     if run.config.get("report"):
         path = write_report(doc, Path(run.config["report"]))
         stdout.print(f"report: {path}")
+    if out is not None and run.config["task"] in LOOP_TASKS:  # fig. 5.5 beside the log
+        plot = tuning_plot(doc["attempts"], Path(out).with_name(f"{Path(out).stem}-tuning.png"))
+        if plot is not None:
+            stdout.print(f"online tuning (fig. 5.5): {plot}")
     invalid = sum(1 for e in run.episodes.values() if not e["valid"])
     if invalid:
         print(f"warning: {invalid} invalid episodes were not counted", file=sys.stderr)

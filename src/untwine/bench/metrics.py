@@ -26,6 +26,16 @@ pull rates, not as failure A. It shows as ``actions["none"]`` and its compute
 time counts in MPPH; a policy that gives up on a bin loses completion, the
 metric that measures emptying it.
 
+Chapter 5 (tables 5.1 and 5.3), from the loop log a closed-loop attempt's record carries:
+``primitives`` counts the attempts that used each primitive (``lift``: a lift with no
+disentangling motion, a direct lift or a loop that neither swung nor regrasped; ``circle``:
+a helix action of table 4.1; ``swing`` / ``regrasp``: a loop that swung / regrasped at least
+once; an attempt may count in both), ``loop_steps`` the primitives executed in all, and
+``loop_failures`` the goal attempts that failed by table 5.3's modes: nothing transported
+after a grasp that neither swung nor regrasped (``grasp``), after a swing (``swing``), after
+a regrasp (``regrasp``); several transported (``recovery``: the force monitoring let them
+through).
+
 Attempts during which the physics failed (``valid=False``) are left out of
 every figure and counted in ``invalid_attempts``. A rate whose denominator is
 zero (no goal attempts, no attempts, no parts, no time) is ``None`` (null in
@@ -35,10 +45,10 @@ JSON), never 0.0: nothing was measured, which is not the same as failing.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
-from untwine.cell import HARNESS_ACTIONS, AttemptRecord
+from untwine.cell import HARNESS_ACTIONS, LOOP_KIND, AttemptRecord
 
 
 @dataclass
@@ -65,6 +75,12 @@ class Metrics:
     dragged_out: int = 0
     mean_complexity: float | None = None
     """Average table 4.1 complexity of the harness actions executed (None: none)."""
+    primitives: dict[str, int] = field(default_factory=dict)
+    """Table 5.1: attempts that used each primitive (lift, circle, swing, regrasp)."""
+    loop_steps: dict[str, int] = field(default_factory=dict)
+    """Primitives the closed-loop attempts executed in all (stops, swings, regrasps, ...)."""
+    loop_failures: dict[str, int] = field(default_factory=dict)
+    """Table 5.3: failed goal attempts by mode (grasp, swing, regrasp, recovery)."""
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -121,4 +137,47 @@ def compute_metrics(attempts: Iterable[AttemptRecord], parts_at_start: int) -> M
         grasp_successes=recovered + sum(1 for r in goal if r.n_transported > 0),
         dragged_out=sum(int(r.info.get("outside", 0)) for r in records),
         mean_complexity=_ratio(sum(complexities), len(complexities)),
+        primitives=primitive_attempts(records),
+        loop_steps=loop_steps(records),
+        loop_failures=loop_failures(goal),
     )
+
+
+def _loop_counts(r: AttemptRecord) -> dict[str, int]:
+    return dict((r.info.get("closed_loop") or {}).get("counts") or {})
+
+
+def primitive_attempts(records: Iterable[AttemptRecord]) -> dict[str, int]:
+    """Table 5.1's attempts per primitive (see the module)."""
+    out = {"lift": 0, "circle": 0, "swing": 0, "regrasp": 0}
+    for r in records:
+        if r.kind in HARNESS_ACTIONS:
+            out["lift" if HARNESS_ACTIONS[r.kind].theta_h == 0 else "circle"] += 1
+        elif r.kind == LOOP_KIND:
+            c = _loop_counts(r)
+            out["swing"] += c.get("swing", 0) > 0
+            out["regrasp"] += c.get("regrasp", 0) > 0
+            out["lift"] += c.get("swing", 0) == 0 and c.get("regrasp", 0) == 0
+    return out
+
+
+def loop_steps(records: Iterable[AttemptRecord]) -> dict[str, int]:
+    """Every primitive the closed-loop attempts executed, summed."""
+    out: dict[str, int] = {}
+    for r in records:
+        for k, n in _loop_counts(r).items():
+            out[k] = out.get(k, 0) + int(n)
+    return out
+
+
+def loop_failures(goal: Iterable[AttemptRecord]) -> dict[str, int]:
+    """Table 5.3's failure modes of goal attempts (see the module)."""
+    out = {"grasp": 0, "swing": 0, "regrasp": 0, "recovery": 0}
+    for r in goal:
+        if r.n_transported > 1:
+            out["recovery"] += 1
+        elif r.n_transported == 0:
+            c = _loop_counts(r)
+            mode = "regrasp" if c.get("regrasp") else "swing" if c.get("swing") else "grasp"
+            out[mode] += 1
+    return out

@@ -9,7 +9,14 @@ from typing import Any
 
 from rich.table import Table
 
-from untwine.bench.thesis import thesis_value
+from untwine.bench.thesis import (
+    LOOP_FAILURES,
+    LOOP_PRIMITIVES,
+    TABLE_5_1,
+    TABLE_5_3,
+    table_5_1,
+    thesis_value,
+)
 from untwine.files import atomic_write, check_folder, save_figure
 
 METRICS = {
@@ -17,7 +24,11 @@ METRICS = {
     "empty": ["success_rate", "completion", "action_efficiency", "mpph"],
     "consecutive": ["success_rate", "mpph", "mean_complexity", "action_efficiency"],
     "randomized": ["success_rate", "mpph", "mean_complexity"],
+    "emptying": ["success_rate"],
+    "standard": ["success_rate"],
 }
+LOOP_TASKS = tuple(TABLE_5_1)
+"""The closed loop's tasks: tables 5.1 and 5.3 instead of the metric grids."""
 UNSCALED = ("mpph", "mean_complexity")
 """Metrics printed as they are (the others are rates, printed in per cent)."""
 FAILURE_COLUMNS = (
@@ -108,7 +119,133 @@ def _fmt(ours: float | None, thesis: float | None, metric: str) -> str:
     return a if thesis is None else f"{a} ({thesis:.{digits}f})"
 
 
+def _paren(ours: str, thesis: str | None) -> str:
+    return ours if thesis is None else f"{ours} ({thesis})"
+
+
+def _count(v: float | None) -> str:
+    return "-" if v is None else f"{int(v)}"
+
+
+LOOP_COLUMNS = ("policy", "harness", "objects", "success %", "successes", *LOOP_PRIMITIVES)
+FAILURE_MODE_COLUMNS = ("policy", "harness", "attempts", *LOOP_FAILURES)
+
+
+def table_5_1_rows(rows: list[dict[str, Any]], task: str) -> list[list[str]]:
+    """Table 5.1's rows (``LOOP_COLUMNS``): ours, the thesis's in parentheses."""
+    labels = column_labels(rows)
+    out = []
+    for r in rows:
+        if r["task"] != task:
+            continue
+        t = table_5_1(task, Path(r["shape"]).stem, r["policy"])
+        n, d = int(r["successes"]), int(r["goal_attempts"])
+        rate = f"{100.0 * n / d:.1f}" if d else "-"
+        prim = r.get("primitives") or {}
+        out.append(
+            [
+                r["policy"],
+                _label(labels, r["shape"]),
+                _paren(str(r.get("parts", "-")), None if t is None else _count(t["objects"])),
+                _paren(rate, None if t is None else f"{t['success_rate']:.1f}"),
+                _paren(f"{n}/{d}", None if t is None else f"{t['successes']}/{t['attempts']}"),
+                *(
+                    _paren(str(prim.get(k, 0)), None if t is None else _count(t[k]))
+                    for k in LOOP_PRIMITIVES
+                ),
+            ]
+        )
+    return out
+
+
+def table_5_3_rows(rows: list[dict[str, Any]], task: str) -> list[list[str]]:
+    """Table 5.3's rows (``FAILURE_MODE_COLUMNS``): failed goal attempts by mode over the
+    goal attempts; the thesis's (Ours-G and Ours-A together) beside the closed-loop ones."""
+    labels = column_labels(rows)
+    out = []
+    for r in rows:
+        if r["task"] != task:
+            continue
+        modes = r.get("loop_failures") or {}
+        n = int(r["goal_attempts"])
+        t = TABLE_5_3.get(Path(r["shape"]).stem) if r["policy"] in ("ours_g", "ours_a") else None
+        out.append(
+            [
+                r["policy"],
+                _label(labels, r["shape"]),
+                str(n),
+                *(
+                    _paren(f"{modes.get(k, 0)}/{n}", None if t is None else f"{t[k][0]}/{t[k][1]}")
+                    for k in LOOP_FAILURES
+                ),
+            ]
+        )
+    return out
+
+
+def _loop_tables(rows: list[dict[str, Any]], task: str) -> list[Table]:
+    t1 = Table(title=f"{task}: table 5.1, success rate and attempts per primitive - ours (thesis)")
+    for c in LOOP_COLUMNS:
+        t1.add_column(c, justify="right")
+    for row in table_5_1_rows(rows, task):
+        t1.add_row(*row)
+    t3 = Table(title=f"{task}: table 5.3, failure modes - ours (thesis, Ours-G/Ours-A)")
+    for c in FAILURE_MODE_COLUMNS:
+        t3.add_column(c, justify="right")
+    for row in table_5_3_rows(rows, task):
+        t3.add_row(*row)
+    return [t1, t3]
+
+
+def _loop_markdown(rows: list[dict[str, Any]], task: str) -> str:
+    lines = [f"### {task}: table 5.1, success rate and attempts per primitive - ours (thesis)\n"]
+    lines.append("| " + " | ".join(LOOP_COLUMNS) + " |")
+    lines.append("|---" * len(LOOP_COLUMNS) + "|")
+    lines.extend("| " + " | ".join(r) + " |" for r in table_5_1_rows(rows, task))
+    lines.append(f"\n### {task}: table 5.3, failure modes - ours (thesis, Ours-G/Ours-A)\n")
+    lines.append("| " + " | ".join(FAILURE_MODE_COLUMNS) + " |")
+    lines.append("|---" * len(FAILURE_MODE_COLUMNS) + "|")
+    lines.extend("| " + " | ".join(r) + " |" for r in table_5_3_rows(rows, task))
+    return "\n".join(lines) + "\n"
+
+
+def tuning_plot(attempts: list[dict[str, Any]], path: Path) -> Path | None:
+    """Fig. 5.5: F_stop and F_fail of every closed-loop attempt over a run (as its action
+    carried them to the cell), one line per policy, harness and episode; None when no
+    attempt was a closed-loop one."""
+    series: dict[tuple[str, str, str], list[tuple[int, float, float]]] = {}
+    for a in attempts:
+        loop = (a.get("action") or {}).get("loop")
+        if loop:
+            key = (str(a.get("policy", "")), str(a.get("shape", "")), str(a["episode"]))
+            series.setdefault(key, []).append((int(a["index"]), loop["f_stop"], loop["f_fail"]))
+    if not series:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i, ((policy, shape, _), pts) in enumerate(sorted(series.items())):
+        pts.sort()
+        x = [p[0] + 1 for p in pts]
+        color = f"C{i % 10}"
+        label = f"{policy}, {Path(shape).stem}"
+        ax.plot(x, [p[1] for p in pts], "-o", color=color, ms=3, label=f"F_stop ({label})")
+        ax.plot(x, [p[2] for p in pts], "--s", color=color, ms=3, label=f"F_fail ({label})")
+    ax.set_xlabel("attempt")
+    ax.set_ylabel("threshold (N)")
+    ax.set_title("online tuning of the force thresholds (fig. 5.5)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=110)
+
+
 def rich_tables(rows: list[dict[str, Any]], task: str) -> list[Table]:
+    if task in LOOP_TASKS:
+        return _loop_tables(rows, task)
     out = []
     labels = column_labels(rows)
     for metric in METRICS[task]:
@@ -144,6 +281,8 @@ def rich_tables(rows: list[dict[str, Any]], task: str) -> list[Table]:
 
 
 def markdown(rows: list[dict[str, Any]], task: str) -> str:
+    if task in LOOP_TASKS:
+        return _loop_markdown(rows, task)
     lines = []
     labels = column_labels(rows)
     for metric in METRICS[task]:
@@ -209,7 +348,8 @@ def write_report(doc: dict[str, Any], folder: Path) -> Path:
         "physics.\n",
         "Figures in parentheses are the thesis's own (table 3.3 for replenish, "
         "table 3.4 for empty, table 4.4 for consecutive and randomized, by the bin's "
-        "harness count; 3.4 and 4.4 are real-robot results).\n",
+        "harness count; table 5.1 and 5.3 for emptying and standard; 3.4, 4.4, 5.1 and 5.3 "
+        "are real-robot results).\n",
         "Metrics as thesis 3.5.1 defines them: goal attempts are picks and pulls, action "
         "efficiency divides by all executed picks, drops and pulls; an attempt on which the "
         "policy found no action counts in neither (only completion and MPPH see it).\n",
@@ -218,6 +358,10 @@ def write_report(doc: dict[str, Any], folder: Path) -> Path:
         parts.append(markdown(rows, task))
         chart = bar_chart(rows, task, folder / f"{task}.png")
         parts.append(f"![{task}]({chart.name})\n")
+        if task in LOOP_TASKS:
+            plot = tuning_plot(doc.get("attempts", []), folder / f"{task}-tuning.png")
+            if plot is not None:
+                parts.append(f"![online tuning, fig. 5.5]({plot.name})\n")
     pics = sorted((folder / "pictures").glob("*.png")) if (folder / "pictures").is_dir() else []
     if pics:
         parts.append("## Sample attempts\n")

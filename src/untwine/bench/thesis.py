@@ -133,6 +133,9 @@ def thesis_value(
 ) -> float | None:
     """The thesis's figure for a cell of our table, or None where it has none (table 4.4:
     by the bin's harness count ``parts``)."""
+    if task in TABLE_5_1:
+        row = table_5_1(task, column, policy)
+        return None if row is None or metric != "success_rate" else row["success_rate"]
     if task in TABLE_4_4:
         col = None if parts is None else table_4_4_column(task, parts)
         row = TABLE_4_4[task].get(col or "", {}).get(policy)
@@ -144,3 +147,63 @@ def thesis_value(
     if metric == "mpph":
         return row.get("all")
     return row.get(column)
+
+
+LOOP_PRIMITIVES = ("lift", "circle", "swing", "regrasp")
+"""Table 5.1's columns of attempts per primitive."""
+TABLE_5_1: dict[str, dict[str, dict[str, dict[str, float | None]]]] = {
+    "emptying": {
+        "harness_74": {
+            "lift_g": dict(objects=15, successes=15, attempts=28, lift=15),
+            "circle_a": dict(objects=15, successes=15, attempts=18, lift=1, circle=14),
+            "ours_g": dict(objects=40, successes=36, attempts=38, lift=10, swing=29, regrasp=7),
+            "ours_a": dict(objects=40, successes=38, attempts=39, lift=17, swing=22, regrasp=5),
+        },
+        "harness_120": {
+            "circle_a": dict(objects=8, successes=0, attempts=20),
+            "ours_a": dict(objects=8, successes=16, attempts=20, swing=5, regrasp=12),
+        },
+    },
+    "standard": {
+        "harness_74": {
+            "lift_g": dict(objects=25, successes=7, attempts=30, lift=7),
+            "circle_a": dict(objects=25, successes=22, attempts=30, circle=22),
+            "ours_g": dict(objects=40, successes=25, attempts=30, lift=2, swing=28, regrasp=5),
+            "ours_a": dict(objects=40, successes=26, attempts=30, lift=5, swing=19, regrasp=9),
+        },
+        "harness_120": {
+            "circle_a": dict(objects=8, successes=0, attempts=20),
+            "ours_a": dict(objects=8, successes=13, attempts=20, swing=9, regrasp=10),
+        },
+    },
+}
+"""Table 5.1 (real robot, NEXTAGE): task -> harness -> policy -> objects in the bin,
+successes, attempts and the attempts with each primitive (absent: "-" in the thesis).
+Our names: Lift-G ``lift_g``, Circle-A ``circle_a``, Ours-G ``ours_g``, Ours-A ``ours_a``;
+the thesis's 74 cm and 120 cm harnesses are ``harness_74`` and ``harness_120``."""
+
+LOOP_FAILURES = ("grasp", "swing", "regrasp", "recovery")
+"""Table 5.3's failure modes: (A) nothing transported after a grasp failure, (B) after a
+swing failure, (C) after a regrasp failure, (D) several transported (the force monitoring
+missed the entanglement)."""
+TABLE_5_3: dict[str, dict[str, tuple[int, int]]] = {
+    "harness_74": {"grasp": (2, 127), "swing": (1, 127), "regrasp": (4, 127), "recovery": (5, 127)},
+    "harness_120": {"grasp": (1, 40), "swing": (2, 40), "regrasp": (4, 40), "recovery": (4, 40)},
+}
+"""Table 5.3 (Ours-G and Ours-A together): harness -> mode -> (count, attempts). The
+thesis's table has two unlabelled columns, 127 and 40 attempts; we read them as the 74 cm
+and 120 cm harnesses (40 = Ours-A's 20 + 20 attempts on the 120 cm one in table 5.1, and its
+text: "for long objects, ... regrasping failure and recovery failure is significantly
+higher")."""
+
+
+def table_5_1(task: str, shape: str, policy: str) -> dict[str, float | None] | None:
+    """Table 5.1's row of ``policy`` on ``shape`` in ``task`` (None where it has none), with
+    its success rate in per cent."""
+    row = TABLE_5_1.get(task, {}).get(shape, {}).get(policy)
+    if row is None:
+        return None
+    out: dict[str, float | None] = {k: row.get(k) for k in ("objects", *LOOP_PRIMITIVES)}
+    out["success_rate"] = 100.0 * float(row["successes"] or 0) / float(row["attempts"] or 1)
+    out["successes"], out["attempts"] = row["successes"], row["attempts"]
+    return out

@@ -99,10 +99,13 @@ def tune(
     """Algorithm 4 after one lift-and-transport of an attempt; returns the new parameters
     (also kept in ``tuning``)."""
     p = tuning.params
-    if not stopped_lift and not stopped_transport and final_fz is not None:
-        tuning.finals.append(float(final_fz))
+    held = final_fz is not None and math.isfinite(final_fz) and final_fz > p.flat_load
+    if not stopped_lift and not stopped_transport and held:
+        # an empty gripper (a missed grasp reads ~0 N: below the flat lift's load) says
+        # nothing of one harness's weight and stays out of the list
+        tuning.finals.append(float(final_fz))  # type: ignore[arg-type]
         new = f_fail_from(tuning.finals)
-        if new is not None and new < p.f_stop - p.d_f:
+        if new is not None and p.flat_load < new < p.f_stop - p.d_f:
             p = dataclasses.replace(p, f_fail=new)
     if not stopped_lift and stopped_transport and p.f_stop - p.d_f > p.f_fail:
         p = dataclasses.replace(p, f_stop=p.f_stop - p.d_f)
