@@ -122,10 +122,11 @@ def test_a_tiny_emptying_episode_runs_and_writes_its_tables(tmp_path: Path, caps
     assert first["action"]["loop"]["f_stop"] == pytest.approx(1.5 * 0.1108 * 9.81, rel=1e-3)
     assert "counts" in first["info"]["closed_loop"]
     printed = capsys.readouterr().out
-    assert "table 5.1" in printed and "table 5.3" in printed and "(36/38)" in printed
+    assert "table 5.1" in printed and "table 5.3" in printed and "(94.7)" in printed
     assert (tmp_path / "run-tuning.png").stat().st_size > 0
     report = (tmp_path / "report" / "README.md").read_text()
     assert "### emptying: table 5.1" in report and "emptying-tuning.png" in report
+    assert "(36/38)" in report and "(2/127)" in report
 
 
 @pytest.mark.parametrize(
