@@ -55,6 +55,7 @@ def isolated(names: list[str], seeds: int, refine: bool = True) -> list[dict]:
     rows = []
     for name in names:
         ok, over, ratios, walls, cpus, invalid = 0, 0, [], [], [], 0
+        failed: list[int] = []
         for seed in range(seeds):
             t0, c0 = time.perf_counter(), time.process_time()
             try:
@@ -62,6 +63,7 @@ def isolated(names: list[str], seeds: int, refine: bool = True) -> list[dict]:
                 action = policy.act(cell.observation("main"))
                 weight = cell.shapes[0].mass * G
                 if action is None:
+                    failed.append(seed)
                     continue
                 out = cell.execute(action)
             except PhysicsError as exc:
@@ -69,6 +71,8 @@ def isolated(names: list[str], seeds: int, refine: bool = True) -> list[dict]:
                 print(f"{name} seed {seed}: {exc}", flush=True)
                 continue
             ok += out.transported == [0]
+            if out.transported != [0]:
+                failed.append(seed)
             over += _over_goal(cell, vertex_positions) >= HARNESS_IN_BIN
             fz = float(out.info.get("fz_lifted", float("nan")))
             if fz > 0.5 * weight:
@@ -87,6 +91,7 @@ def isolated(names: list[str], seeds: int, refine: bool = True) -> list[dict]:
                 "fz_err_median": float(np.median(err)),
                 "fz_err_max": float(err.max()),
                 "within_3pct": int((err <= 0.03).sum()) if ratios else 0,
+                "failed_seeds": failed,
                 "wall_s_per_seed": float(np.mean(walls)) if walls else float("nan"),
                 "cpu_s_per_seed": float(np.mean(cpus)) if cpus else float("nan"),
             }
@@ -98,7 +103,7 @@ def isolated(names: list[str], seeds: int, refine: bool = True) -> list[dict]:
             f"F_z/weight-1: median {r['fz_err_median'] * 100:.2f}% max "
             f"{r['fz_err_max'] * 100:.2f}% ({r['within_3pct']} within 3%)  "
             f"{r['cpu_s_per_seed']:.1f} CPU s ({r['wall_s_per_seed']:.1f} s wall) per seed, "
-            f"{invalid} physics failures",
+            f"{invalid} physics failures; not picked: seeds {failed or 'none'}",
             flush=True,
         )
     return rows
