@@ -30,6 +30,13 @@ BENCH = ["bench", "--task", "empty", "--policy", "fge", "--shapes", "u_bolt", "-
 BENCH += ["--attempts", "2", "--episodes", str(N_BENCH), "--workers", "2"]
 
 
+def _as_in_a_terminal() -> None:
+    """Ctrl-C at its default, as a terminal's foreground job has it: a test suite started in
+    the background of a non-interactive shell (``make test &``) ignores SIGINT, and the
+    run would inherit that and never see the test's Ctrl-C."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def untwine(*argv: str, **kw: object) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(SRC), MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     return subprocess.Popen(
@@ -39,6 +46,7 @@ def untwine(*argv: str, **kw: object) -> subprocess.Popen:
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,  # its own process group, as in a terminal
+        preexec_fn=_as_in_a_terminal,
         **kw,  # type: ignore[arg-type]
     )
 
