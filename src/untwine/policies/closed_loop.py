@@ -151,13 +151,15 @@ class LoopTuning:
     F_stop and F_fail to ``stop_weights`` and ``fail_weights`` of it; a benchmark sets it from
     the part's specified mass with :meth:`set_part_weight`, as an operator would set it."""
 
-    def init_loop(
+    def __init__(
         self,
         harness_weight: float | None = None,
         stop_weights: float = STOP_WEIGHTS,
         fail_weights: float = FAIL_WEIGHTS,
         tune_online: bool = True,
+        **kwargs: Any,
     ) -> None:
+        super().__init__(**kwargs)  # the grasping policy's own settings
         if not 0 < fail_weights < stop_weights:
             raise UntwineError(
                 f"need 0 < fail_weights < stop_weights, got {fail_weights}, {stop_weights}"
@@ -215,14 +217,3 @@ class OursGPolicy(LoopTuning, DLPolicy):
     the cell), thresholds and swing tuned online across the episode (algorithm 4)."""
 
     name = "ours_g"
-
-    def __init__(
-        self,
-        harness_weight: float | None = None,
-        stop_weights: float = STOP_WEIGHTS,
-        fail_weights: float = FAIL_WEIGHTS,
-        tune_online: bool = True,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(**kwargs)
-        self.init_loop(harness_weight, stop_weights, fail_weights, tune_online)

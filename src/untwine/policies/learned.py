@@ -26,7 +26,7 @@ import numpy as np
 from untwine.cell import Action, Observation
 from untwine.errors import UntwineError
 from untwine.policies.base import MAX_DROPS, BufferPolicy, Decision, Policy
-from untwine.policies.closed_loop import FAIL_WEIGHTS, STOP_WEIGHTS, LoopTuning
+from untwine.policies.closed_loop import LoopTuning
 from untwine.vision.depth import DepthFrame
 from untwine.vision.fge import FGEConfig, GraspabilityMaps, graspability, grasps_from_maps
 from untwine.vision.grasp import Grasp
@@ -321,14 +321,3 @@ class OursAPolicy(LoopTuning, ASPNetPolicy):
     (algorithm 3 in the cell), tuned online across the episode (algorithm 4)."""
 
     name = "ours_a"
-
-    def __init__(
-        self,
-        harness_weight: float | None = None,
-        stop_weights: float = STOP_WEIGHTS,
-        fail_weights: float = FAIL_WEIGHTS,
-        tune_online: bool = True,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(**kwargs)
-        self.init_loop(harness_weight, stop_weights, fail_weights, tune_online)

@@ -537,27 +537,21 @@ def build_spec(cfg: CellConfig, shapes: list[PartModel]) -> mujoco.MjSpec:
     _add_gripper(spec, cfg)
 
     if any_harness and cfg.gripper.pinch:
-        for k in range(N_PINCH):  # the cable end of each tie is set when it engages
+        # the cable end of each tie is set when it engages; the support gripper has two
+        # (one cable)
+        ties = [(f"pinch{k}", "hand") for k in range(N_PINCH)]
+        if cfg.support is not None:
+            ties += [(f"sup_pinch{k}", "sup_hand") for k in range(2)]
+        for name, hand in ties:
             tie = spec.add_equality(
-                name=f"pinch{k}",
+                name=name,
                 type=mujoco.mjtEq.mjEQ_CONNECT,
                 objtype=mujoco.mjtObj.mjOBJ_BODY,
-                name1="hand",
+                name1=hand,
                 name2="world",
                 active=False,
             )
             tie.solref = [0.005, 1.0]
-        if cfg.support is not None:  # the support gripper's two ties (one cable)
-            for k in range(2):
-                tie = spec.add_equality(
-                    name=f"sup_pinch{k}",
-                    type=mujoco.mjtEq.mjEQ_CONNECT,
-                    objtype=mujoco.mjtObj.mjOBJ_BODY,
-                    name1="sup_hand",
-                    name2="world",
-                    active=False,
-                )
-                tie.solref = [0.005, 1.0]
         grip = spec.add_equality(  # a pinched connector or junction: welded to the hand
             name="pinch_weld",
             type=mujoco.mjtEq.mjEQ_WELD,
