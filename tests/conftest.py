@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -13,6 +15,21 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from untwine.runs import preload_torch  # noqa: E402
 
 preload_torch()
+
+
+def across_trunk(cell: Any, k: int | None = None, kind: str = "a_dl", above: float = 0.005) -> Any:
+    """A jaw grasp across harness 0's trunk at vertex ``k`` (its middle when None): the jaws
+    close across the cable, ``above`` m over the vertex, 3 cm open."""
+    from untwine.cell import Action
+
+    trunk = cell.part_skeletons()[0].astype(np.float64)
+    k = len(trunk) // 2 if k is None else k
+    t, p = trunk[k + 1] - trunk[k - 1], trunk[k]
+    yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)
+    return Action(
+        kind=kind, x=float(p[0]), y=float(p[1]), z=float(p[2]) + above, yaw=yaw, width=0.03
+    )
+
 
 REAL_DEPTH = Path(__file__).resolve().parents[1].parent / "shared" / "real-depth"
 REAL_PIXEL_SIZE = 0.0005  # metres per pixel, from the images' README

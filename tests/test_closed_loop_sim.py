@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import across_trunk
 from untwine.cell import Action
 from untwine.policies.closed_loop import LoopParams, lift_check, transport_check
 from untwine.sim import scene
@@ -30,15 +31,6 @@ class Decisions:
         return transport_check(t, fz, self.params)
 
 
-def _across(cell: SimCell, k: int) -> Action:
-    trunk = cell.part_skeletons()[0].astype(np.float64)
-    t, p = trunk[k + 1] - trunk[k - 1], trunk[k]
-    yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)
-    return Action(
-        kind="a_dl", x=float(p[0]), y=float(p[1]), z=float(p[2]) + 0.005, yaw=yaw, width=0.03
-    )
-
-
 @pytest.mark.slow
 def test_the_loop_stops_swings_and_transports_one_of_a_hooked_pair() -> None:
     """The hooked pair, thresholds at 1.5 and 1.3 harness weights (F_stop, F_fail; the
@@ -51,7 +43,7 @@ def test_the_loop_stops_swings_and_transports_one_of_a_hooked_pair() -> None:
     w = get_harness("harness_74").mass * 9.81
     decide = Decisions(LoopParams(f_stop=1.5 * w, f_fail=1.3 * w))
     trace = motion.Trace.start(cell)
-    out = closed_loop_grasp(cell, _across(cell, info["grasp_vertex"]), trace, decide)
+    out = closed_loop_grasp(cell, across_trunk(cell, info["grasp_vertex"]), trace, decide)
     loop = out["closed_loop"]
     steps = [e["step"] for e in loop["log"]]
     assert steps[:2] == ["stop", "swing"] and loop["log"][0]["fz"] > 1.5 * w
@@ -69,7 +61,7 @@ def test_a_flat_lift_regrasps_before_the_transport() -> None:
     cell.reset("harness_120:1", seed=0)
     w = get_harness("harness_120").mass * 9.81
     decide = Decisions(LoopParams(f_stop=1.5 * w, f_fail=1.3 * w), regrasp=True)
-    out = closed_loop_grasp(cell, _across(cell, 5), motion.Trace.start(cell), decide)
+    out = closed_loop_grasp(cell, across_trunk(cell, 5), motion.Trace.start(cell), decide)
     loop = out["closed_loop"]
     steps = [e["step"] for e in loop["log"]]
     assert steps == ["lifted", "regrasp", "spin", "transport"]
@@ -84,7 +76,7 @@ def test_a_loop_action_runs_algorithm_3_in_the_cell() -> None:
     cell = SimCell()
     cell.reset("harness_74:1", seed=0)
     w = get_harness("harness_74").mass * 9.81
-    a = _across(cell, 6)
+    a = across_trunk(cell, 6)
     loop = LoopParams(f_stop=1.5 * w, f_fail=1.3 * w)
     out = cell.execute(Action(kind="loop", x=a.x, y=a.y, z=a.z, yaw=a.yaw, width=0.03, loop=loop))
     info = out.info["closed_loop"]

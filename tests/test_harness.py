@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from conftest import across_trunk
 from untwine.cell import Action
 from untwine.errors import PhysicsError, UntwineError
 from untwine.sim import scene
@@ -178,7 +179,6 @@ def test_a_blow_up_raises_physics_error(tmp_path, monkeypatch) -> None:
 
 
 def test_weld_lift_refuses_harnesses(pile: SimCell) -> None:
-    from untwine.cell import Action
     from untwine.sim.primitives.weld import part_between_jaws
 
     # a trunk point where the weld lift finds the harness between the jaws
@@ -196,33 +196,16 @@ def test_weld_lift_refuses_harnesses(pile: SimCell) -> None:
 def test_isolated_harness_is_picked_and_weighs_its_weight() -> None:
     """A jaw pick across the trunk's middle lifts the harness alone to the goal bin; held
     still at the top, the wrist reads its weight within 3 %."""
-    from untwine.cell import Action
 
     cell = SimCell()
     cell.reset_empty(["harness_45:1"])
     scene.set_part_pose(cell, 0, (0.0, 0.0, 0.03))
     cell.settle(1.0)
-    trunk = cell.part_skeletons()[0].astype(np.float64)
-    k = len(trunk) // 2
-    t = trunk[k + 1] - trunk[k - 1]
-    p = trunk[k]
-    yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)  # close across the cable
-    out = cell.execute(
-        Action(kind="pick", x=float(p[0]), y=float(p[1]), z=float(p[2]), yaw=yaw, width=0.03)
-    )
+    out = cell.execute(across_trunk(cell, kind="pick", above=0.0))
     assert out.transported == [0] and out.destinations[0] == "goal"
     weight = get_harness("harness_45").mass * 9.81
     assert out.info["fz_lifted"] == pytest.approx(weight, rel=0.03)
     assert out.force.shape[1] == 7 and out.force[:, 3].max() > 0.9 * weight
-
-
-def _across_middle(cell: SimCell) -> Action:
-    trunk = cell.part_skeletons()[0].astype(np.float64)
-    k = len(trunk) // 2
-    t = trunk[k + 1] - trunk[k - 1]
-    p = trunk[k]
-    yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)  # close across the cable
-    return Action(kind="pick", x=float(p[0]), y=float(p[1]), z=float(p[2]), yaw=yaw, width=0.03)
 
 
 def test_the_pinch_ties_the_cable_between_the_pads_and_slips_past_its_friction_limit() -> None:
@@ -241,7 +224,7 @@ def test_the_pinch_ties_the_cable_between_the_pads_and_slips_past_its_friction_l
         scene.set_part_pose(cell, 0, (0.0, 0.0, 0.03))
         cell.settle(1.0)
         assert cell.idx is not None and len(cell.idx.pinches) == 4
-        out = cell.execute(_across_middle(cell))
+        out = cell.execute(across_trunk(cell, kind="pick", above=0.0))
         assert not cell.pinch_ties  # the jaws opened: every tie let go
         return out.info, out.transported
 
@@ -361,20 +344,11 @@ def test_hooked_pair_hangs_the_second_by_its_junction_on_the_first() -> None:
 def test_a_direct_lift_brings_the_hooked_pair_up_together() -> None:
     """a_dl at the hook's grasp lifts both harnesses: the wrist reads two weights at the top
     (within 10 %) and both leave the main bin."""
-    from untwine.cell import Action
 
     cell = SimCell()
     cell.reset_empty(["harness_74:2"])
     info = scene.hook_pair(cell)
-    trunk = cell.part_skeletons()[0].astype(np.float64)
-    k = info["grasp_vertex"]
-    t, p = trunk[k + 1] - trunk[k - 1], trunk[k]
-    yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)
-    out = cell.execute(
-        Action(
-            kind="a_dl", x=float(p[0]), y=float(p[1]), z=float(p[2]) + 0.005, yaw=yaw, width=0.03
-        )
-    )
+    out = cell.execute(across_trunk(cell, info["grasp_vertex"], kind="a_dl"))
     weight = get_harness("harness_74").mass * 9.81
     assert out.info["fz_lifted"] == pytest.approx(2 * weight, rel=0.10)
     assert sorted(out.moved) == [0, 1]
@@ -389,15 +363,7 @@ def test_two_full_turns_and_a_spin_unhook_the_pair() -> None:
     cell = SimCell()
     cell.reset_empty(["harness_74:2"])
     info = scene.hook_pair(cell)
-    trunk = cell.part_skeletons()[0].astype(np.float64)
-    k = info["grasp_vertex"]
-    t, p = trunk[k + 1] - trunk[k - 1], trunk[k]
-    yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)
-    out = cell.execute(
-        Action(
-            kind="a_tfs", x=float(p[0]), y=float(p[1]), z=float(p[2]) + 0.005, yaw=yaw, width=0.03
-        )
-    )
+    out = cell.execute(across_trunk(cell, info["grasp_vertex"], kind="a_tfs"))
     weight = get_harness("harness_74").mass * 9.81
     assert out.info["fz_lifted"] == pytest.approx(weight, rel=0.10)
     assert out.transported == [0] and cell.part_locations() == ["goal", "main"]
@@ -437,7 +403,6 @@ def test_an_action_does_not_depend_on_the_actions_before_it() -> None:
     """Sleeping is not part of the saved state: restoring must wake every part, or parts
     that fell asleep in one action stay frozen in the next (table 4.1 runs seven actions
     on one restored pile). a_tfs gives the same outcome first and after an a_dl."""
-    from untwine.cell import Action
 
     cell = SimCell()
     cell.reset_empty(["harness_74:2"])

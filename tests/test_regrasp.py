@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import across_trunk
 from untwine.cell import Action
 from untwine.errors import UntwineError
 from untwine.sim.cell import SimCell
@@ -17,12 +18,7 @@ from untwine.sim.primitives.regrasp import Regrasp, grasp_on_cable, regrasp
 def _end_grasp(cell: SimCell, vertex: int = 4) -> Action:
     """A jaw grasp across the trunk at ``vertex`` (12 cm from its connector end; at 9 cm
     the jaws closed on the end connector too, with wrist readings above 100 N)."""
-    trunk = cell.part_skeletons()[0].astype(np.float64)
-    t, p = trunk[vertex + 1] - trunk[vertex - 1], trunk[vertex]
-    yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)
-    return Action(
-        kind="a_dl", x=float(p[0]), y=float(p[1]), z=float(p[2]) + 0.005, yaw=yaw, width=0.03
-    )
+    return across_trunk(cell, vertex)
 
 
 def _run(spec: Regrasp, vertex: int = 4) -> tuple[SimCell, dict, dict, np.ndarray]:

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from untwine.cell import Action
+from conftest import across_trunk
 from untwine.errors import UntwineError
 from untwine.sim import arm, scene
 from untwine.sim.cell import SimCell
@@ -104,10 +104,6 @@ def test_a_swing_shakes_off_a_hooked_harness() -> None:
     cell = SimCell()
     cell.reset_empty(["harness_74:2"])
     info = scene.hook_pair(cell)
-    trunk = cell.part_skeletons()[0].astype(np.float64)
-    k = info["grasp_vertex"]
-    t, p = trunk[k + 1] - trunk[k - 1], trunk[k]
-    yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)
     weight = get_harness("harness_74").mass * 9.81
     seen: dict[str, float] = {}
 
@@ -129,9 +125,7 @@ def test_a_swing_shakes_off_a_hooked_harness() -> None:
         seen["top_of_1"] = float(c.part_skeletons()[1][:, 2].max())
         return {}
 
-    action = Action(
-        kind="a_dl", x=float(p[0]), y=float(p[1]), z=float(p[2]) + 0.005, yaw=yaw, width=0.03
-    )
+    action = across_trunk(cell, info["grasp_vertex"])
     grasp.jaw_grasp(cell, action, motion.Trace.start(cell), after_grasp=lift_and_swing)
     assert seen["lifted"] == pytest.approx(2.0, abs=0.1)
     assert seen["tiny"] == pytest.approx(2.0, abs=0.1)
