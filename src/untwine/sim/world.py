@@ -750,13 +750,8 @@ def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
             else:
                 j.armature, j.damping = 0.02, [4.0, 0, 0]
         for name, jtype, *_ in joints:
-            a = spec.add_actuator(
-                name=f"act_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT
-            )
             slide = jtype == mujoco.mjtJoint.mjJNT_SLIDE
-            a.set_to_position(kp=20000.0 if slide else 60.0)
-            a.forcelimited = True
-            a.forcerange = [-300.0, 300.0] if slide else [-20.0, 20.0]
+            _position_drive(spec, name, 20000.0 if slide else 60.0, 300.0 if slide else 20.0)
         hand_parent, hand_z = mount, gr.finger_length + palm_h
     else:
         hand_parent = _add_wrist(spec, mount, joints, wrist)
@@ -787,6 +782,15 @@ def _add_gripper(spec: mujoco.MjSpec, cfg: CellConfig) -> None:
     )
     if cfg.support is not None:
         _add_support(spec, cfg.support, gr)
+
+
+def _position_drive(spec: mujoco.MjSpec, joint: str, kp: float, limit: float) -> None:
+    """A position servo ``act_<joint>`` of gain ``kp`` whose force (or torque) is limited to
+    +-``limit``."""
+    a = spec.add_actuator(name=f"act_{joint}", target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    a.set_to_position(kp=kp)
+    a.forcelimited = True
+    a.forcerange = [-limit, limit]
 
 
 def _add_wrist(
@@ -828,16 +832,10 @@ def _add_wrist(
             j.armature, j.damping = wrist.armature, [wrist.damping, 0, 0]
         parent = body
     for name, *_ in joints[:3]:
-        a = spec.add_actuator(name=f"act_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        a.set_to_position(kp=20000.0)
-        a.forcelimited = True
-        a.forcerange = [-300.0, 300.0]
+        _position_drive(spec, name, 20000.0, 300.0)
     for name in ("arm_j3", "arm_j4", "arm_yaw"):
-        a = spec.add_actuator(name=f"act_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         yaw = name == "arm_yaw"
-        a.set_to_position(kp=60.0 if yaw else wrist.kp)
-        a.forcelimited = True
-        a.forcerange = [-20.0, 20.0] if yaw else [-wrist.torque, wrist.torque]
+        _position_drive(spec, name, 60.0 if yaw else wrist.kp, 20.0 if yaw else wrist.torque)
     return parent
 
 
@@ -871,11 +869,8 @@ def _add_support(spec: mujoco.MjSpec, sup: SupportSpec, gr: GripperSpec) -> None
     j.limited = True
     j.armature, j.damping = 0.02, [4.0, 0, 0]
     for name in ("sup_x", "sup_y", "sup_z", "sup_yaw"):
-        a = spec.add_actuator(name=f"act_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         slide = name != "sup_yaw"
-        a.set_to_position(kp=sup.kp if slide else 60.0)
-        a.forcelimited = True
-        a.forcerange = [-300.0, 300.0] if slide else [-20.0, 20.0]
+        _position_drive(spec, name, sup.kp if slide else 60.0, 300.0 if slide else 20.0)
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, SUPPORT_TOOL.ravel())
     hand = mount.add_body(
