@@ -14,7 +14,7 @@ from untwine.cell import Action
 from untwine.errors import PhysicsError, UntwineError
 from untwine.sim import scene
 from untwine.sim.cell import SimCell
-from untwine.sim.harness import Branch, HarnessSpec, get_harness, harness_names
+from untwine.sim.harness import Branch, HarnessSpec, get_harness, harness_from_dict, harness_names
 from untwine.sim.parts import expand_parts, parse_part_spec
 
 
@@ -31,6 +31,25 @@ def test_catalog_builds_and_weighs_what_it_says() -> None:
             e = np.linalg.norm(np.diff(c, axis=0), axis=1)
             assert np.all(np.abs(e - h.spacing) < 0.25 * h.spacing)
     assert get_harness("harness_74").seen and not get_harness("harness_45").seen
+
+
+def test_rise_lifts_the_rest_shape_out_of_its_plane() -> None:
+    """``rise``: the trunk climbs rise per metre of its top-view length, centred on its middle;
+    branch k climbs (k even) or falls (k odd) from its junction; the edges keep their lengths."""
+    flat = HarnessSpec(name="f", trunk=0.6, branches=(Branch(0.2, 0.15), Branch(0.4, 0.15)))
+    up = HarnessSpec(name="u", trunk=0.6, branches=flat.branches, rise=0.3)
+    assert all(np.all(c[:, 2] == 0.0) for c in flat.cables())
+    for a, b in zip(flat.cables(), up.cables(), strict=True):
+        ea, eb = (np.linalg.norm(np.diff(c, axis=0), axis=1) for c in (a, b))
+        assert np.allclose(ea, eb, rtol=1e-9)
+    trunk, b0, b1 = up.cables()
+    assert trunk[-1, 2] - trunk[0, 2] == pytest.approx(0.3 * 0.6 / np.sqrt(1 + 0.3**2), rel=0.02)
+    assert trunk[:, 2].mean() == pytest.approx(0.0, abs=0.01)
+    assert np.all(np.diff(trunk[:, 2]) > 0) and np.all(np.diff(b0[:, 2]) > 0)
+    assert np.all(np.diff(b1[:, 2]) < 0)
+    j = up.junctions()
+    assert b0[0, 2] > trunk[j[0], 2] and b1[0, 2] < trunk[j[1], 2]
+    assert harness_from_dict(up.to_dict()).rise == 0.3
 
 
 def test_harness_names_and_files_work_where_shape_names_do(tmp_path) -> None:
@@ -58,6 +77,7 @@ def test_harness_names_and_files_work_where_shape_names_do(tmp_path) -> None:
         ('{"trunk": 0.5, "connectors": 3}', "'connectors' must be"),
         ('{"trunk": 0.5, "young": 10}', "young and shear"),
         ('{"trunk": 0.5, "curl": 40}', "curl"),
+        ('{"trunk": 0.5, "rise": 2}', "rise 2.0 m/m"),
         ('{"trunk": 1.2, "curl": 6.5}', "cables touch"),
         (
             '{"trunk": 0.6, "branches": [{"at": 0.2, "length": 0.1}, {"at": 0.22, "length": 0.1}]}',
@@ -199,7 +219,7 @@ def test_isolated_harness_is_picked_and_weighs_its_weight() -> None:
 
     cell = SimCell()
     cell.reset_empty(["harness_45:1"])
-    scene.set_part_pose(cell, 0, (0.0, 0.0, 0.03))
+    scene.rest_harness_on_floor(cell, 0)
     cell.settle(1.0)
     out = cell.execute(across_trunk(cell, kind="pick", above=0.0))
     assert out.transported == [0] and out.destinations[0] == "goal"
@@ -221,7 +241,7 @@ def test_the_pinch_ties_the_cable_between_the_pads_and_slips_past_its_friction_l
         cfg = dataclasses.replace(cfg, gripper=dataclasses.replace(cfg.gripper, grip_force=grip))
         cell = SimCell(cfg)
         cell.reset_empty(["harness_45:1"])
-        scene.set_part_pose(cell, 0, (0.0, 0.0, 0.03))
+        scene.rest_harness_on_floor(cell, 0)
         cell.settle(1.0)
         assert cell.idx is not None and len(cell.idx.pinches) == 4
         out = cell.execute(across_trunk(cell, kind="pick", above=0.0))

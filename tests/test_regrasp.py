@@ -21,9 +21,11 @@ def _end_grasp(cell: SimCell, vertex: int = 4) -> Action:
     return across_trunk(cell, vertex)
 
 
-def _run(spec: Regrasp, vertex: int = 4) -> tuple[SimCell, dict, dict, np.ndarray]:
+def _run(spec: Regrasp, vertex: int = 4, seed: int = 1) -> tuple[SimCell, dict, dict, np.ndarray]:
+    """harness_120 alone in the bin (seed 1: grasped 0.48 m from its trunk's middle, it
+    hangs below the jaws), regrasped from a jaw grasp at trunk ``vertex``."""
     cell = SimCell()
-    cell.reset("harness_120:1", seed=0)
+    cell.reset("harness_120:1", seed=seed)
     res: dict = {}
     seen: list[np.ndarray] = []
 
@@ -87,12 +89,11 @@ def test_a_longer_slide_takes_the_harness_at_its_middle() -> None:
 
 @pytest.mark.slow
 def test_when_the_support_misses_the_main_arm_keeps_the_harness() -> None:
-    """Held 15 cm from its end, harness_120 curls away from the vertical below the jaws (18
-    cm down its trunk hung 5.8 cm towards -x, away from the support; 0.55 m down the
-    support, sliding 0.40 m, finds nothing): the support closes on nothing three times
-    (its finger positions tell), gives up, and the main arm still holds the harness
-    (failure mode C of the thesis, without a drop)."""
-    _, info, res, _ = _run(Regrasp(slide=0.40), vertex=5)
+    """Held 15 cm from its end as it lies in seed 0's bin, harness_120 does not hang below
+    the jaws where the support reaches (sliding 0.40 m down, it finds nothing): the
+    support closes on nothing three times (its finger positions tell), gives up, and the
+    main arm still holds the harness (failure mode C of the thesis, without a drop)."""
+    _, info, res, _ = _run(Regrasp(slide=0.40), vertex=5, seed=0)
     weight = get_harness("harness_120").mass * 9.81
     assert not info["ok"] and info["support_tries"] == 3 and info["support_held"] == []
     assert info["held_after"] == [0] and info["fz_after"] == pytest.approx(weight, rel=0.03)

@@ -99,7 +99,8 @@ def test_the_simulated_wrist_follows_the_swing_and_comes_back() -> None:
 @pytest.mark.slow
 def test_a_swing_shakes_off_a_hooked_harness() -> None:
     """The hooked pair (``scene.hook_pair``) lifted by the first harness: both hang (the
-    wrist reads two weights) through a hold and through a tiny swing (pi/40, pi/30, 0);
+    wrist reads two weights) through a hold, still more than 1.5 through a tiny swing
+    (pi/40, pi/30, 0);
     the thesis swing drops the second (one weight), and the first goes to the goal alone."""
     cell = SimCell()
     cell.reset_empty(["harness_74:2"])
@@ -128,7 +129,9 @@ def test_a_swing_shakes_off_a_hooked_harness() -> None:
     action = across_trunk(cell, info["grasp_vertex"])
     grasp.jaw_grasp(cell, action, motion.Trace.start(cell), after_grasp=lift_and_swing)
     assert seen["lifted"] == pytest.approx(2.0, abs=0.1)
-    assert seen["tiny"] == pytest.approx(2.0, abs=0.1)
+    # the tiny swing does not shake it off (1.67 weights: since the hook's rods keep their
+    # frames when posed, the second hangs a little lower on the first and swings a while)
+    assert seen["tiny"] > 1.5
     assert seen["swung"] == pytest.approx(1.0, abs=0.1)
     assert seen["top_of_1"] < 0.5  # falling (it hung 0.6-0.9 m up from the hook)
     # the first alone reaches the goal bin (the second fell from 0.6 m: into the main bin

@@ -10,9 +10,14 @@ constraints to the trunk vertices on either side and the branch's first two
 vertices (a rigid Y). Every free cable end carries a rigid *connector* box
 tied to the cable's last two vertices.
 
-The rest shape is planar: the trunk bends with curvature ``curl`` (1/m), and
-branches leave at ``BRANCH_ANGLE`` to the trunk, alternating sides, curling
-the other way. MuJoCo 4 keeps that curvature stress-free.
+The rest shape: in top view the trunk bends with curvature ``curl`` (1/m),
+and branches leave at ``BRANCH_ANGLE`` to the trunk, alternating sides,
+curling like the trunk; out of that plane the trunk may climb ``rise``
+metres per metre of cable (with ``curl`` a helix) and the branches climb or
+fall from their junction, alternately. MuJoCo 4 keeps that shape
+stress-free. The catalog's harnesses are planar: coiled ones (rise 0.25)
+made FGE's top grasp in a pile hold nothing in 3 of 4 piles (docs/harness.md,
+"Dumped piles").
 
 Users describe harnesses in JSON, accepted wherever a shape name is
 (``my_harness.json:10``); a file is a harness when it has a ``"trunk"`` field::
@@ -74,6 +79,7 @@ class HarnessSpec:
     connectors: tuple[tuple[float, float, float], ...] = ((0.02, 0.012, 0.009),)
     connector_mass: float = 0.006  # kg each
     curl: float = 2.0  # 1/m, rest curvature of the trunk
+    rise: float = 0.0  # m out of the curl's plane per m of cable (0: planar)
     cable_friction: float = 1.0
     connector_friction: float = 0.9
     twist_damping: float = 1e-3  # N m s/rad on every twist DOF
@@ -97,6 +103,7 @@ class HarnessSpec:
             "spacing": self.spacing,
             "connector_mass": self.connector_mass,
             "curl": self.curl,
+            "rise": self.rise,
             "cable_friction": self.cable_friction,
             "connector_friction": self.connector_friction,
             "twist_damping": self.twist_damping,
@@ -157,6 +164,8 @@ class HarnessSpec:
                 raise UntwineError(
                     f"{what}: connector half-sizes {list(c)} must be three numbers in 0.002..0.05 m"
                 )
+        if not abs(self.rise) <= 1.0:
+            raise UntwineError(f"{what}: rise {self.rise} m/m must lie in -1..1 (45 degrees)")
         if not abs(self.curl) * self.spacing < 0.5:
             raise UntwineError(f"{what}: curl {self.curl} 1/m is too tight for the spacing")
         for key in ("cable_friction", "connector_friction"):
@@ -228,7 +237,8 @@ class HarnessSpec:
     def cables(self) -> list[np.ndarray]:
         """Rest polylines (float64, harness frame, un-centred): the trunk, then each branch."""
         n = self._n_edges(self.trunk)
-        ds = self.trunk / n
+        k_xy = math.sqrt(1.0 + self.rise**2)  # the top view is shorter by this once climbed
+        ds = self.trunk / n / k_xy
         trunk = _curve(np.zeros(2), 0.0, self.curl, ds, n)
         out = [trunk]
         for k, b in enumerate(self.branches):
@@ -237,11 +247,25 @@ class HarnessSpec:
             t = trunk[min(j + 1, n)] - trunk[max(j - 1, 0)]
             h0 = math.atan2(t[1], t[0]) + side * BRANCH_ANGLE
             nb = self._n_edges(b.length)
-            dsb = b.length / nb
+            dsb = b.length / nb / k_xy
             start = trunk[j, :2] + dsb * np.array([math.cos(h0), math.sin(h0)])
             pts = _curve(start, h0, self.curl, dsb, nb - 1)  # curling like the trunk
             out.append(pts)
+        if self.rise:
+            self._climb(out)
         return out
+
+    def _climb(self, cables: list[np.ndarray]) -> None:
+        """Lift the planar rest shape out of its plane (``rise``), in place: the trunk climbs
+        by ``rise`` per metre of its top-view length (centred on its middle), branch k from
+        its junction by ``rise`` per metre up (k even) or down (k odd). ``cables`` drew the
+        top view shorter by ``sqrt(1 + rise^2)``, so the climbed edges keep the lengths."""
+        trunk = cables[0]
+        s = _arc_length(trunk)
+        trunk[:, 2] = self.rise * (s - s[-1] / 2)
+        for k, (b, j) in enumerate(zip(cables[1:], self.junctions(), strict=True)):
+            sb = _arc_length(b) + float(np.linalg.norm(b[0, :2] - trunk[j, :2]))
+            b[:, 2] = trunk[j, 2] + (1.0 if k % 2 == 0 else -1.0) * self.rise * sb
 
     def _check_clearance(self) -> None:
         """Cables at rest must not touch each other (or themselves) except at junctions."""
@@ -282,6 +306,7 @@ class HarnessSpec:
             "connectors": [list(c) for c in self.connectors],
             "connector_mass": self.connector_mass,
             "curl": self.curl,
+            "rise": self.rise,
             "cable_friction": self.cable_friction,
             "connector_friction": self.connector_friction,
             "twist_damping": self.twist_damping,
@@ -301,10 +326,14 @@ def _curve(start: np.ndarray, heading: float, curl: float, ds: float, n: int) ->
     return np.column_stack([xy, np.zeros(len(xy))])
 
 
+def _arc_length(p: np.ndarray) -> np.ndarray:
+    """Top-view distance along a polyline from its first point, per point."""
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1))])
+
+
 # ------------------------------------------------------------------ catalog
 _BIG = (0.022, 0.013, 0.010)  # trunk-end connectors, half-sizes (m)
 _SMALL = (0.014, 0.009, 0.007)  # branch-end connectors
-
 _CATALOG: dict[str, dict] = {
     # chapter 4's 74 cm harness (seen): two branches
     "harness_74": dict(
@@ -376,6 +405,7 @@ _FLOAT_FIELDS = (
     "spacing",
     "connector_mass",
     "curl",
+    "rise",
     "cable_friction",
     "connector_friction",
     "twist_damping",

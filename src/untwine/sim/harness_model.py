@@ -53,9 +53,9 @@ def _connector_frames(h: HarnessSpec, cables: list[np.ndarray]) -> list[tuple]:
         size = h.connector_size(e)
         t = cables[c][v] - cables[c][w]
         t /= np.linalg.norm(t)
-        z = np.array([0.0, 0.0, 1.0])
-        y = np.cross(z, t)
-        R = np.column_stack([t, y, z])
+        y = np.cross([0.0, 0.0, 1.0], t)  # level across the cable (t is never vertical:
+        y /= np.linalg.norm(y)  # |rise| <= 1)
+        R = np.column_stack([t, y, np.cross(t, y)])
         off = size[0] + h.radius + 0.0015
         out.append((c, v, w, cables[c][v] + off * t, R, size, off))
     return out
@@ -164,6 +164,7 @@ class HarnessIndex:
     rest_rigid_pos: np.ndarray  # (B, 3)
     rest_rigid_quat: np.ndarray  # (B, 4)
     centre: np.ndarray  # rest centroid of the vertices (world)
+    rest_plastic: list[np.ndarray]  # per cable: MuJoCo's rod frames in the rest pose
 
     def linear_dofs(self) -> np.ndarray:
         v = (self.vert_dofs[:, None] + np.arange(3)[None, :]).ravel()
@@ -177,7 +178,20 @@ class HarnessIndex:
         return int(b[len(b) // 2])
 
 
-def index_harness(model: mujoco.MjModel, i: int, h: HarnessSpec) -> HarnessIndex:
+def rest_plastic(model: mujoco.MjModel) -> np.ndarray:
+    """``mjData.plastic`` as MuJoCo first fills it with every part in its rest pose: per
+    edge of each rod its tangent and first director, then the reference twists. MuJoCo
+    derives a rod's rest curvature in the frames it starts from the rest pose; a posed
+    harness must start from those frames rotated with it (``pose_harness``)."""
+    scratch = mujoco.MjData(model)
+    mujoco.mj_step(model, scratch)
+    return scratch.plastic.copy()
+
+
+def index_harness(
+    model: mujoco.MjModel, i: int, h: HarnessSpec, plastic: np.ndarray
+) -> HarnessIndex:
+    """Ids of harness ``i``; ``plastic`` from :func:`rest_plastic`."""
     pre = f"part{i}_"
 
     def oid(kind: mujoco.mjtObj, name: str) -> int:
@@ -225,6 +239,10 @@ def index_harness(model: mujoco.MjModel, i: int, h: HarnessSpec) -> HarnessIndex
         rest_rigid_pos=model.body_pos[rb].copy(),
         rest_rigid_quat=model.body_quat[rb].copy(),
         centre=rest_vert.mean(axis=0),
+        rest_plastic=[
+            plastic[a : a + 7 * n - 1].copy()
+            for a, n in zip(model.flex_plasticadr[flexes], model.flex_edgenum[flexes], strict=True)
+        ],
     )
 
 
@@ -261,8 +279,13 @@ def pose_harness(
         data.qpos[a + 3 : a + 7] = q / np.linalg.norm(q)
         v = int(hi.rigid_dofs[b])
         data.qvel[v : v + 6] = 0.0
-    # torsion reference frames: zeros make MuJoCo start them afresh from the new pose
-    for f in hi.flexes:
+    # the rods' frames, rotated with the shape. Zeros would make MuJoCo start them afresh
+    # from the new pose, by a rule that is not rotation-equivariant off the horizontal: a
+    # harness that climbs out of its plane (``rise``) then moved 2.5 cm in 0.5 s without
+    # gravity, its rest curvature read in turned frames
+    for f, rest in zip(hi.flexes, hi.rest_plastic, strict=True):
         a = int(model.flex_plasticadr[f])
         n_edges = int(model.flex_edgenum[f])
-        data.plastic[a : a + 7 * n_edges - 1] = 0.0
+        frames = rest[: 6 * n_edges].reshape(2 * n_edges, 3) @ R.T
+        data.plastic[a : a + 6 * n_edges] = frames.ravel()
+        data.plastic[a + 6 * n_edges : a + 7 * n_edges - 1] = rest[6 * n_edges :]

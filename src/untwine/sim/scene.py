@@ -62,6 +62,30 @@ def set_part_pose(
     cell.data.qvel[b : b + 6] = 0.0
 
 
+def rest_harness_on_floor(
+    cell: SimCell,
+    i: int,
+    xy: Sequence[float] = (0.0, 0.0),
+    quat: Sequence[float] = (1, 0, 0, 0),
+    clearance: float = 0.003,
+) -> None:
+    """Pose harness ``i`` in its rest shape (rotated by ``quat``) over ``xy``, its lowest
+    point (a cable's surface or a connector's corner) ``clearance`` m above the bins' floor
+    (z = 0). A harness that climbs out of its plane (``rise``) is as tall as it climbs."""
+    m, d, idx = cell.model, cell.data, cell.idx
+    assert m is not None and d is not None and idx is not None
+    hi = idx.harnesses[i]
+    set_part_pose(cell, i, (xy[0], xy[1], 1.0), quat)
+    mujoco.mj_kinematics(m, d)
+    low = min(float(d.xpos[b, 2]) for c in hi.cable_bodies for b in c) - hi.spec.radius
+    for b in hi.rigid_bodies:
+        for g in range(int(m.body_geomadr[b]), int(m.body_geomadr[b] + m.body_geomnum[b])):
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+                R = d.geom_xmat[g].reshape(3, 3)
+                low = min(low, float(d.geom_xpos[g, 2] - np.abs(R[2]) @ m.geom_size[g]))
+    set_part_pose(cell, i, (xy[0], xy[1], 1.0 - low + clearance), quat)  # bin floors: z = 0
+
+
 def park_far(cell: SimCell, i: int) -> None:
     """Put part ``i`` far outside the cell, out of the way of the others."""
     assert cell.idx is not None
@@ -179,20 +203,6 @@ def return_parts(
 # ------------------------------------------------------------------ harness piles
 
 
-def _tilted_rotation(rng: np.random.Generator, tilt: float) -> np.ndarray:
-    """A random yaw, then a tilt of up to ``tilt`` rad about a random horizontal axis."""
-    yaw = rng.uniform(-math.pi, math.pi)
-    a = rng.uniform(-math.pi, math.pi)
-    t = rng.uniform(-tilt, tilt)
-    q_yaw = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
-    q_tilt = np.array(
-        [math.cos(t / 2), math.cos(a) * math.sin(t / 2), math.sin(a) * math.sin(t / 2), 0.0]
-    )
-    q = np.zeros(4)
-    mujoco.mju_mulQuat(q, q_tilt, q_yaw)
-    return q
-
-
 def _harness_spot(
     cell: SimCell, i: int, quat: np.ndarray, z: float, rng: np.random.Generator
 ) -> tuple[float, float, float] | None:
@@ -234,30 +244,37 @@ def pile_physics(cell: SimCell) -> Iterator[None]:
         m.opt.cone = cone
 
 
+DUMP_TOP = 0.20
+"""m: harnesses are first posed with their centroids up to this high over the main bin's
+floor (its depth), then higher by 2 cm every 40 failed tries."""
+
+
 def drop_harnesses(
     cell: SimCell, rng: np.random.Generator, tumble_time: float = TUMBLE_TIME
 ) -> None:
-    """A harness pile: every harness posed at random (yaw, tilt up to 0.3 rad, position in
-    the middle of the main bin) in a collision-free stack above it, dropped, settled, then
-    tumbled in the closed bin (``tumble``) and settled again."""
+    """A harness pile, as if dumped into the bin from a box: every harness in turn at a
+    random orientation and a random point of the bin's volume (centroid at height
+    0.03 m .. ``DUMP_TOP``) where it touches nothing, so that later ones pass through the
+    coils and crotches of earlier ones; then dropped, settled, tumbled in the closed bin
+    (``tumble``) and settled again. Until 2026-12-15 each harness was posed above the one
+    before (a stack of near-flat layers, tilt up to 0.3 rad), and a direct lift took
+    exactly one harness from most piles (docs/harness.md, "Dumped piles")."""
     assert cell.idx is not None
     for i in range(cell.n_parts):
         park_far(cell, i)
-    level = 0.03
     for i in range(cell.n_parts):
-        z = level
-        for attempt in range(800):
-            q = _tilted_rotation(rng, 0.3)
-            pos = _harness_spot(cell, i, q, z, rng)
+        top = DUMP_TOP
+        for attempt in range(2000):
+            q = uniform_quat(rng)
+            pos = _harness_spot(cell, i, q, float(rng.uniform(0.03, top)), rng)
             if pos is not None:
                 set_part_pose(cell, i, pos, q)
                 if not part_collides(cell, i):
                     break
-            if attempt % 20 == 19:
-                z += 0.02  # higher up (above the rim a long harness drapes when it falls)
+            if attempt % 40 == 39:
+                top += 0.02  # higher up (above the rim a long harness drapes when it falls)
         else:
             raise UntwineError(f"could not place harness {i} without collisions")
-        level = z + 0.02
     with pile_physics(cell):
         cell.settle(1.5)
         if tumble_time > 0:
@@ -302,6 +319,7 @@ def hook_pair(cell: SimCell, lift: float = 0.012, grasp_offset: float = 0.06) ->
     hook does: gravity
     presses the junction onto 0's trunk and 1 can only come off by sliding along it.
 
+    Both must be planar (``rise`` 0): the hook is laid flat on the floor.
     The crossings are made by raising 1 ``lift`` m over a few vertices; the pair then
     settles. Returns the crossing (0's trunk edge, 1's trunk edge) and where to grasp 0:
     its trunk vertex about ``grasp_offset`` m from the crossing, on the side farther from
@@ -310,6 +328,8 @@ def hook_pair(cell: SimCell, lift: float = 0.012, grasp_offset: float = 0.06) ->
     assert m is not None and d is not None and idx is not None
     if len(idx.harnesses) < 2 or not idx.harnesses[1].spec.branches:
         raise UntwineError("hook_pair needs two harnesses, the second with a branch")
+    if idx.harnesses[0].spec.rise or idx.harnesses[1].spec.rise:
+        raise UntwineError("hook_pair lays its hook flat: give it planar harnesses (rise 0)")
     for i in range(cell.n_parts):
         park_far(cell, i)
     a, b = idx.harnesses[0], idx.harnesses[1]

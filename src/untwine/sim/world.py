@@ -20,7 +20,7 @@ import numpy as np
 
 from untwine.sim.arm import SUPPORT_TOOL, SupportSpec, WristSpec
 from untwine.sim.harness import HarnessSpec
-from untwine.sim.harness_model import HarnessIndex, add_harness, index_harness
+from untwine.sim.harness_model import HarnessIndex, add_harness, index_harness, rest_plastic
 from untwine.sim.part_geoms import check_collision, segment_boxes
 from untwine.sim.parts import PartModel, PartShape
 from untwine.vision.grasp import GripperModel
@@ -978,8 +978,11 @@ def index_model(model: mujoco.MjModel, cfg: CellConfig, shapes: list[PartModel])
         return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, name))
 
     n_parts = len(shapes)
+    plastic = rest_plastic(model) if any(isinstance(s, HarnessSpec) for s in shapes) else None
     harnesses = {
-        i: index_harness(model, i, s) for i, s in enumerate(shapes) if isinstance(s, HarnessSpec)
+        i: index_harness(model, i, s, plastic)
+        for i, s in enumerate(shapes)
+        if isinstance(s, HarnessSpec)
     }
     part_bodies = [
         harnesses[i].frame_body if i in harnesses else bid(f"part{i}") for i in range(n_parts)
