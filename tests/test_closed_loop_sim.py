@@ -91,3 +91,26 @@ def test_a_loop_action_runs_algorithm_3_in_the_cell() -> None:
     }
     assert [e["step"] for e in info["log"]] == ["lifted", "spin", "transport"]
     assert out.transported == [0] and out.success and out.action.loop == loop
+
+
+def test_a_grasp_that_holds_nothing_ends_the_loop_empty() -> None:
+    """Jaws closed on the bare floor: the fingers shut onto their stops, the loop reports
+    ``empty`` after the lift (an empty hand reads less than F_fail, and would otherwise
+    "finish" its transport) and transports nothing."""
+    cell = SimCell()
+    cell.reset("harness_45:1", seed=0)
+    pts = cell.part_skeletons()[0][:, :2]
+    b = cell.cfg.bin("main")
+    corners = [
+        (b.center[0] + sx * (0.5 * b.inner[0] - 0.05), b.center[1] + sy * (0.5 * b.inner[1] - 0.05))
+        for sx in (-1, 1)
+        for sy in (-1, 1)
+    ]
+    x, y = max(corners, key=lambda c: float(np.min(np.linalg.norm(pts - c, axis=1))))
+    assert float(np.min(np.linalg.norm(pts - (x, y), axis=1))) > 0.06
+    w = get_harness("harness_45").mass * 9.81
+    loop = LoopParams(f_stop=1.5 * w, f_fail=1.3 * w)
+    out = cell.execute(Action(kind="loop", x=x, y=y, z=0.01, yaw=0.0, width=0.03, loop=loop))
+    info = out.info["closed_loop"]
+    assert info["result"] == "empty" and info["counts"]["transport"] == 0
+    assert [e["step"] for e in info["log"]] == ["lifted"] and not out.transported

@@ -7,7 +7,10 @@ The decisions are not made here: they come from a :class:`~untwine.cell.LoopDeci
 (the seam's; :class:`~untwine.cell.ThresholdDecisions` applies the thesis's tests with a
 ``loop`` action's thresholds), read on the wrist's trace alone, as on the robot. This
 module only moves the arms between the decisions (:mod:`~untwine.sim.primitives.swing`,
-:mod:`~untwine.sim.primitives.regrasp`).
+:mod:`~untwine.sim.primitives.regrasp`). One more reading ends an attempt: when the
+fingers have shut onto their stops after the lift or a regrasp (``motion.jaws_shut``, a
+gripper's finger position), the gripper holds nothing and the result is ``empty``, not a
+transport that ``finish``-es because an empty hand reads less than F_fail.
 
 :func:`closed_loop_grasp` runs it as the motion between a jaw grasp's closing and its
 carry (``grasp.jaw_grasp(..., after_grasp=...)``): when the loop ends, the gripper is over
@@ -27,7 +30,7 @@ import numpy as np
 
 from untwine.cell import Action, LoopDecisions, LoopParams, ThresholdDecisions, sensor_fz
 from untwine.sim.primitives import grasp
-from untwine.sim.primitives.motion import Trace, Waypoint, hold, run_segment, targets
+from untwine.sim.primitives.motion import Trace, Waypoint, hold, jaws_shut, run_segment, targets
 from untwine.sim.primitives.regrasp import Regrasp, regrasp
 from untwine.sim.primitives.swing import SPIN_HAT, Swing, spin_swing, swing
 
@@ -116,7 +119,11 @@ def closed_loop(cell: SimCell, trace: Trace, decide: LoopDecisions, plan: LoopMo
         info = swing(cell, trace, replace(plan.swing, theta=theta))
         hold(cell, trace, plan.swing_hold)
         log.append({"step": "swing", **info["swing"], "fz": _recent_fz(trace)})
+    if jaws_shut(cell):  # nothing came up: no regrasp or transport can help
+        verdict = "empty"
     log.append({"step": "lifted", "verdict": verdict})
+    if verdict == "empty":
+        return _result(log, "empty", None)
 
     regrasped = False
     n_transport = 0
@@ -127,6 +134,8 @@ def closed_loop(cell: SimCell, trace: Trace, decide: LoopDecisions, plan: LoopMo
             info = regrasp(cell, trace, plan.regrasp)["regrasp"]
             log.append({"step": "regrasp", "ok": info["ok"], "fz_after": info["fz_after"]})
             regrasped = True
+            if jaws_shut(cell):  # the regrasp let the harness go
+                return _result(log, "empty", None)
             x, y, z, yaw, close = (float(v) for v in targets(cell))
             if z < z_lift:
                 run_segment(cell, trace, Waypoint(x, y, z_lift, yaw, close, (z_lift - z) / 0.5))
@@ -166,6 +175,12 @@ def closed_loop(cell: SimCell, trace: Trace, decide: LoopDecisions, plan: LoopMo
         run_segment(cell, trace, wp)
         info = swing(cell, trace, replace(plan.swing, theta=theta))
         log.append({"step": "swing", **info["swing"]})
+    return _result(log, result, final)
+
+
+def _result(log: list[dict], result: str, final: float | None) -> dict:
+    """What an attempt reports: ``finish``, ``retry`` (transports used up) or ``empty``
+    (the jaws shut on nothing after the lift or a regrasp)."""
     return {
         "closed_loop": {
             "log": log,

@@ -70,6 +70,20 @@ def finger_max(cfg: CellConfig) -> float:
     return 0.5 * cfg.gripper.model.max_opening - 0.0005
 
 
+SHUT_WITHIN = 0.0005
+"""m: jaws whose fingers both close to within this of their stop hold nothing (a
+1 mm-radius cable between the pads keeps each finger 1 mm off it)."""
+
+
+def jaws_shut(cell: SimCell) -> bool:
+    """Whether both fingers have closed onto their stops: the gripper holds nothing, as a
+    real gripper's finger position tells."""
+    d, idx = cell.data, cell.idx
+    assert d is not None and idx is not None
+    stop = finger_max(cell.cfg)
+    return all(float(d.qpos[q]) > stop - SHUT_WITHIN for q in idx.finger_qpos)
+
+
 def set_arm(cell: SimCell, q: Sequence[float], close: float) -> None:
     """Teleport the gripper (free air only) to (x, y, z, yaw) ``q`` and hold it there (a
     wrist's J3, J4 straight: the fingertips at (x, y, z))."""
