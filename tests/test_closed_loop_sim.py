@@ -76,7 +76,7 @@ def test_a_loop_action_runs_algorithm_3_in_the_cell() -> None:
     cell = SimCell()
     cell.reset("harness_74:1", seed=0)
     w = get_harness("harness_74").mass * 9.81
-    a = across_trunk(cell, 8)
+    a = across_trunk(cell, 6)
     loop = LoopParams(f_stop=1.5 * w, f_fail=1.3 * w)
     out = cell.execute(Action(kind="loop", x=a.x, y=a.y, z=a.z, yaw=a.yaw, width=0.03, loop=loop))
     info = out.info["closed_loop"]

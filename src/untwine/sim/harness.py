@@ -16,8 +16,8 @@ curling like the trunk; out of that plane the trunk may climb ``rise``
 metres per metre of cable (with ``curl`` a helix) and the branches climb or
 fall from their junction, alternately. MuJoCo 4 keeps that shape
 stress-free. The catalog's harnesses are planar: coiled ones (rise 0.25)
-made FGE's top grasp in a pile hold nothing in 3 of 4 piles (docs/harness.md,
-"Dumped piles").
+came up alone from stacked piles as often, and in dumped piles FGE's top
+grasp held nothing in 3 of 4 (docs/harness.md, "Dumped piles").
 
 Users describe harnesses in JSON, accepted wherever a shape name is
 (``my_harness.json:10``); a file is a harness when it has a ``"trunk"`` field::

@@ -203,6 +203,20 @@ def return_parts(
 # ------------------------------------------------------------------ harness piles
 
 
+def _tilted_rotation(rng: np.random.Generator, tilt: float) -> np.ndarray:
+    """A random yaw, then a tilt of up to ``tilt`` rad about a random horizontal axis."""
+    yaw = rng.uniform(-math.pi, math.pi)
+    a = rng.uniform(-math.pi, math.pi)
+    t = rng.uniform(-tilt, tilt)
+    q_yaw = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+    q_tilt = np.array(
+        [math.cos(t / 2), math.cos(a) * math.sin(t / 2), math.sin(a) * math.sin(t / 2), 0.0]
+    )
+    q = np.zeros(4)
+    mujoco.mju_mulQuat(q, q_tilt, q_yaw)
+    return q
+
+
 def _harness_spot(
     cell: SimCell, i: int, quat: np.ndarray, z: float, rng: np.random.Generator
 ) -> tuple[float, float, float] | None:
@@ -244,37 +258,33 @@ def pile_physics(cell: SimCell) -> Iterator[None]:
         m.opt.cone = cone
 
 
-DUMP_TOP = 0.20
-"""m: harnesses are first posed with their centroids up to this high over the main bin's
-floor (its depth), then higher by 2 cm every 40 failed tries."""
-
-
 def drop_harnesses(
     cell: SimCell, rng: np.random.Generator, tumble_time: float = TUMBLE_TIME
 ) -> None:
-    """A harness pile, as if dumped into the bin from a box: every harness in turn at a
-    random orientation and a random point of the bin's volume (centroid at height
-    0.03 m .. ``DUMP_TOP``) where it touches nothing, so that later ones pass through the
-    coils and crotches of earlier ones; then dropped, settled, tumbled in the closed bin
-    (``tumble``) and settled again. Until 2026-12-15 each harness was posed above the one
-    before (a stack of near-flat layers, tilt up to 0.3 rad), and a direct lift took
-    exactly one harness from most piles (docs/harness.md, "Dumped piles")."""
+    """A harness pile: every harness posed at random (yaw, tilt up to 0.3 rad, position in
+    the middle of the main bin) in a collision-free stack above it, dropped, settled, then
+    tumbled in the closed bin (``tumble``) and settled again. A pile *dumped* instead (each
+    harness at any orientation anywhere in the bin's volume where it touches nothing) was
+    tried on 2026-12-15 and not kept: as many direct lifts came up alone, and FGE's top
+    grasp held nothing four times as often (docs/harness.md, "Dumped piles")."""
     assert cell.idx is not None
     for i in range(cell.n_parts):
         park_far(cell, i)
+    level = 0.03
     for i in range(cell.n_parts):
-        top = DUMP_TOP
-        for attempt in range(2000):
-            q = uniform_quat(rng)
-            pos = _harness_spot(cell, i, q, float(rng.uniform(0.03, top)), rng)
+        z = level
+        for attempt in range(800):
+            q = _tilted_rotation(rng, 0.3)
+            pos = _harness_spot(cell, i, q, z, rng)
             if pos is not None:
                 set_part_pose(cell, i, pos, q)
                 if not part_collides(cell, i):
                     break
-            if attempt % 40 == 39:
-                top += 0.02  # higher up (above the rim a long harness drapes when it falls)
+            if attempt % 20 == 19:
+                z += 0.02  # higher up (above the rim a long harness drapes when it falls)
         else:
             raise UntwineError(f"could not place harness {i} without collisions")
+        level = z + 0.02
     with pile_physics(cell):
         cell.settle(1.5)
         if tumble_time > 0:
