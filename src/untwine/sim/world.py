@@ -978,7 +978,8 @@ def index_model(model: mujoco.MjModel, cfg: CellConfig, shapes: list[PartModel])
         return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, name))
 
     n_parts = len(shapes)
-    plastic = rest_plastic(model) if any(isinstance(s, HarnessSpec) for s in shapes) else None
+    has_rods = any(isinstance(s, HarnessSpec) for s in shapes)
+    plastic = rest_plastic(model) if has_rods else np.zeros(0)  # one scratch step
     harnesses = {
         i: index_harness(model, i, s, plastic)
         for i, s in enumerate(shapes)
