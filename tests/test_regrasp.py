@@ -93,9 +93,8 @@ def test_when_the_support_misses_the_main_arm_keeps_the_harness() -> None:
     """Held 12 cm from its end as it lies in seed 3's bin, harness_120 does not hang below
     the jaws where the support reaches (sliding 0.40 m down, it finds nothing; until the
     rods' frames were kept in posing, 2026-12-15, seed 0 at 15 cm showed the same): the
-    support closes on nothing three times
-    (its finger positions tell), gives up, and the main arm still holds the harness
-    (failure mode C of the thesis, without a drop)."""
+    support closes on nothing three times (its finger positions tell), gives up, and the
+    main arm still holds the harness (failure mode C of the thesis, without a drop)."""
     _, info, res, _ = _run(Regrasp(slide=0.40), vertex=4, seed=3)
     weight = get_harness("harness_120").mass * 9.81
     assert not info["ok"] and info["support_tries"] == 3 and info["support_held"] == []

@@ -119,10 +119,9 @@ def closed_loop(cell: SimCell, trace: Trace, decide: LoopDecisions, plan: LoopMo
         info = swing(cell, trace, replace(plan.swing, theta=theta))
         hold(cell, trace, plan.swing_hold)
         log.append({"step": "swing", **info["swing"], "fz": _recent_fz(trace)})
-    if jaws_shut(cell):  # nothing came up: no regrasp or transport can help
-        verdict = "empty"
-    log.append({"step": "lifted", "verdict": verdict})
-    if verdict == "empty":
+    empty = jaws_shut(cell)  # nothing came up: no regrasp or transport can help
+    log.append({"step": "lifted", "verdict": "empty" if empty else verdict})
+    if empty:
         return _result(log, "empty", None)
 
     regrasped = False
