@@ -14,7 +14,16 @@ from untwine.errors import UntwineError
 from untwine.policies import make_policy
 from untwine.vision.depth import DepthFrame
 from untwine.vision.grasp import Grasp, GripperModel
-from untwine.vision.refine import RefineConfig, refine_grasp, rod_section
+from untwine.vision.refine import (
+    RefineConfig,
+    RodSection,
+    _axis_yaw,
+    _rect_max,
+    _run,
+    _sample,
+    refine_grasp,
+    rod_section,
+)
 from untwine.vision.synthetic import SHAPES, render_tubes
 
 PS = 0.0005
@@ -222,3 +231,446 @@ def test_isolated_s_hook_that_slipped_now_holds() -> None:
         assert results == [[], [0]]
     finally:
         cell.close()
+
+
+# ---------------------------------------------------------------------------
+# Exact cases on flat-topped bars (issue 18: tests that kill the mutants of refine.py).
+#
+# A bar along u over rows 75..85 is 11 px (5.5 mm) wide; its edges lie at rows 74.5 and
+# 85.5, half-pixel samples that round (to even) outside it, so a cross-section measured
+# from row 80 in half-pixel steps ends at rows 75 and 85: 10 px plus the two end pixels,
+# 11 px. As high as it is wide, its "centre line" lies 2.75 mm above the floor, and the
+# fingertips go half a radius (1.375 mm) below that: 1.375 mm above the floor.
+
+BAR_W = 11 * PS  # 0.0055
+BAR_TIP = 0.5 * BAR_W - 0.5 * (0.5 * BAR_W)  # centre line less half a radius: 0.001375
+SNUG = BAR_W + 2 * 0.004  # the opening: the bar plus 4 mm on each side, 0.0135
+
+
+def _bar(height: float = BAR_W, rows: tuple[int, int] = (75, 85)) -> np.ndarray:
+    """A flat-topped bar along u (all columns) over ``rows`` (inclusive)."""
+    data = np.zeros(SIZE, np.float32)
+    data[rows[0] : rows[1] + 1] = height
+    return data
+
+
+def _section(data: np.ndarray, u: float, v: float, **cfg: float) -> RodSection | None:
+    return rod_section(DepthFrame(data, pixel_size=PS), u, v, RefineConfig(**cfg))
+
+
+def _refined(data: np.ndarray, u: float = 80.0, v: float = 80.0, **kw: object) -> Grasp:
+    g = Grasp(u, v, 0.0, 0.04, 0.003, 0.6)
+    return refine_grasp(g, DepthFrame(data, pixel_size=PS), **kw)  # type: ignore[arg-type]
+
+
+def test_sample_reads_the_nearest_pixel_and_nan_outside() -> None:
+    data = (10 * np.arange(3)[:, None] + np.arange(4)[None, :]).astype(np.float32)  # 3 x 4
+    u = np.array([0.0, 3.0, 1.4, 1.6, -0.4, 3.4, -1.0, 4.0, 1.0, 1.0, -1.0, 1.0])
+    v = np.array([0.0, 2.0, 0.6, 1.4, 2.4, -0.4, 1.0, 1.0, -1.0, 3.0, -1.0, 1.0])
+    out = _sample(data, u, v)
+    want = [0, 23, 11, 12, 20, 3] + [math.nan] * 5 + [11]
+    np.testing.assert_array_equal(out, np.array(want, np.float32))
+    assert out.shape == u.shape
+
+
+@pytest.mark.parametrize(
+    ("profile", "expected"),
+    [
+        ([5, 5, 5, 0, 5], 2),  # ends before the first sample below
+        ([0, 5, 0], 1),  # the first sample (the start) is not tested
+        ([5, 0], 0),
+        ([5, 1, 0], 1),  # a sample at the threshold stays in
+        ([5, 5, 5], 2),  # the run may end with the profile
+        ([5, math.nan, 5, 0], 2),
+        ([5, math.nan, math.nan, 5, 0], 3),  # a gap of two is crossed
+        ([5, math.nan, math.nan, math.nan, 5], 0),  # a gap of three is not
+        ([5, 5, math.nan, math.nan], 1),  # the run ends at its last sample above
+        ([5, math.nan, math.nan, 5, math.nan, math.nan, 5, 0], 6),  # gaps are counted apart
+    ],
+)
+def test_run_counts_the_samples_above_the_threshold(profile: list[float], expected: int) -> None:
+    assert _run(np.array(profile, np.float64), 1.0) == expected
+
+
+def test_run_gap_is_a_parameter() -> None:
+    p = np.array([5, math.nan, math.nan, math.nan, 5, 0], np.float64)
+    assert _run(p, 1.0, max_gap=3) == 4
+    assert _run(p, 1.0, max_gap=2) == 0
+
+
+def _patch(points: list[tuple[int, int]], size: int = 21) -> np.ndarray:
+    data = np.zeros((size, size), np.float32)
+    for u, v in points:
+        data[v, u] = 1.0
+    return data
+
+
+def test_axis_yaw_is_normal_to_the_elongated_pixels() -> None:
+    """A closing direction across a 3 px stripe through (10, 10), in the grasp convention
+    (closing (cos, -sin) in pixels): u-stripe pi/2, v-stripe 0, the diagonals pi/4, 3pi/4."""
+    pts = range(21)
+    along_u = _patch([(u, v) for u in pts for v in (9, 10, 11)])
+    along_v = _patch([(u, v) for v in pts for u in (9, 10, 11)])
+    diag = _patch([(u, v) for u in pts for v in pts if abs(u - v) <= 1])
+    anti = _patch([(u, v) for u in pts for v in pts if abs(u + v - 20) <= 1])
+    for data, want in ((along_u, math.pi / 2), (along_v, 0.0), (diag, math.pi / 4)):
+        assert _axis_yaw(data, 10.0, 10.0, 0.5, 6.0) == pytest.approx(want, abs=1e-9)
+    assert _axis_yaw(anti, 10.0, 10.0, 0.5, 6.0) == pytest.approx(3 * math.pi / 4, abs=1e-9)
+    # off the patch's centre and near the image's corner (the patch is clipped)
+    assert _axis_yaw(along_v, 10.0, 2.0, 0.5, 6.0) == pytest.approx(0.0, abs=1e-9)
+    assert _axis_yaw(along_u, 2.0, 10.0, 0.5, 6.0) == pytest.approx(math.pi / 2, abs=1e-9)
+    assert _axis_yaw(diag, 18.0, 18.0, 0.5, 6.0) == pytest.approx(math.pi / 4, abs=1e-9)
+
+
+def test_axis_yaw_counts_the_connected_pixels_in_its_disc() -> None:
+    """Five pixels in a row, the end ones exactly ``r`` from the centre, are a rod (five is
+    enough, however thin); four are not, nor is a square, nor pixels not connected."""
+    line5 = _patch([(u, 10) for u in range(8, 13)])
+    assert _axis_yaw(line5, 10.0, 10.0, 0.5, 2.0) == pytest.approx(math.pi / 2, abs=1e-9)
+    assert _axis_yaw(line5, 10.0, 10.0, 0.5, 1.9) is None  # the end pixels drop out
+    assert _axis_yaw(_patch([(u, 10) for u in range(8, 12)]), 10.0, 10.0, 0.5, 2.0) is None
+    square = _patch([(u, v) for u in range(6, 15) for v in range(6, 15)])
+    assert _axis_yaw(square, 10.0, 10.0, 0.5, 6.0) is None
+    # a vertical line through the centre, a long horizontal one 2 px away (not connected)
+    apart = _patch([(10, v) for v in range(6, 15)] + [(u, 12) for u in range(21)])
+    apart[11, 10] = 0.0
+    assert _axis_yaw(apart, 10.0, 8.0, 0.5, 6.0) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_axis_yaw_needs_twice_the_variance_along_the_rod() -> None:
+    """A 7 x 5 px rectangle has variances (49 - 1) / 12 = 4 and (25 - 1) / 12 = 2 along its
+    sides: exactly twice, elongated; a 7 x 6 one (4 and 35/12) is not."""
+    r75 = _patch([(u, v) for u in range(7, 14) for v in range(8, 13)])
+    assert _axis_yaw(r75, 10.0, 10.0, 0.5, 10.0) == pytest.approx(math.pi / 2, abs=1e-9)
+    r57 = _patch([(u, v) for u in range(8, 13) for v in range(7, 14)])
+    assert _axis_yaw(r57, 10.0, 10.0, 0.5, 10.0) == pytest.approx(0.0, abs=1e-9)
+    r76 = _patch([(u, v) for u in range(7, 14) for v in range(8, 14)])
+    assert _axis_yaw(r76, 10.0, 10.0, 0.5, 10.0) is None
+
+
+def test_axis_yaw_ignores_missing_pixels() -> None:
+    """Missing pixels (NaN) are not the rod's, even where the threshold is below zero."""
+    data = np.full((21, 21), np.nan, np.float32)
+    data[9:12] = 1.0
+    assert _axis_yaw(data, 10.0, 10.0, 0.5, 6.0) == pytest.approx(math.pi / 2, abs=1e-9)
+    assert _axis_yaw(data, 10.0, 10.0, -0.5, 6.0) == pytest.approx(math.pi / 2, abs=1e-9)
+
+
+def _rect_pixels(
+    u: float, v: float, yaw: float, offset: float, length: float, width: float
+) -> set[tuple[int, int]]:
+    """The pixels (u, v) whose height ``_rect_max`` takes: one marked pixel at a time."""
+    seen = set()
+    for pv in range(20):
+        for pu in range(20):
+            data = np.zeros((20, 20), np.float32)
+            data[pv, pu] = 1.0
+            if _rect_max(data, u, v, yaw, offset, length, width) == 1.0:
+                seen.add((pu, pv))
+    return seen
+
+
+def test_rect_max_covers_the_rectangle_and_no_more() -> None:
+    """From (10, 10), 3 px along the closing direction, 4 px long and 2 px wide: with
+    half-pixel samples rounded to the nearest pixel, the pixels 1..5 px along and up to
+    1 px across (ties round to even: 12.5 -> 12, 9.5 -> 10)."""
+    assert _rect_pixels(10, 10, 0.0, 3.0, 4.0, 2.0) == {
+        (u, v) for u in range(11, 16) for v in range(9, 12)
+    }
+    # closing along -v (yaw pi/2), the jaw along +u
+    assert _rect_pixels(10, 10, math.pi / 2, 3.0, 4.0, 2.0) == {
+        (u, v) for u in range(9, 12) for v in range(5, 10)
+    }
+
+
+def test_rect_max_is_nan_off_the_image_or_on_unknown_pixels() -> None:
+    """Samples may reach half a pixel beyond the outer pixels' centres, not more."""
+    data = np.ones((20, 20), np.float32)
+    ok = [(1.5, 10.0, 0.0), (17.5, 10.0, 0.0), (10.0, 1.5, math.pi / 2), (10.0, 17.5, math.pi / 2)]
+    for u, v, yaw in ok:  # 4 px long along the closing direction: to -0.5 or 19.5
+        assert _rect_max(data, u, v, yaw, 0.0, 4.0, 0.0) == 1.0
+    out = [(1.0, 10.0, 0.0), (18.0, 10.0, 0.0), (10.0, 1.0, math.pi / 2), (10.0, 18.0, math.pi / 2)]
+    for u, v, yaw in out:
+        assert math.isnan(_rect_max(data, u, v, yaw, 0.0, 4.0, 0.0))
+    for u, v in ((10.0, 1.5), (10.0, 17.5)):  # 4 px wide along the jaw (v at yaw 0)
+        assert _rect_max(data, u, v, 0.0, 0.0, 0.0, 4.0) == 1.0
+    for u, v in ((10.0, 1.0), (10.0, 18.0)):
+        assert math.isnan(_rect_max(data, u, v, 0.0, 0.0, 0.0, 4.0))
+    data[5:15, 5:15] = np.nan
+    assert math.isnan(_rect_max(data, 10.0, 10.0, 0.3, 0.0, 6.0, 6.0))
+    data[14, 14] = 0.25
+    assert _rect_max(data, 10.0, 10.0, 0.0, 0.0, 8.0, 8.0) == 0.25
+
+
+def test_config_bounds() -> None:
+    """The config checks accept their bounds and reject what lies beyond them."""
+    for n in (2, 360):
+        assert RefineConfig(n_directions=n).n_directions == n
+    for n in (1, 361):
+        with pytest.raises(UntwineError, match="n_directions must be in 2..360"):
+            RefineConfig(n_directions=n)
+    for name in ("seed_radius", "axis_radius", "rod_depth", "max_rod_width", "width_step"):
+        assert getattr(RefineConfig(**{name: 1e-6}), name) == 1e-6
+        for bad in (0.0, -0.001, math.nan, math.inf):
+            with pytest.raises(UntwineError, match=f"refine {name} must be a positive length"):
+                RefineConfig(**{name: bad})
+    RefineConfig(min_below_centre=0.0)
+    RefineConfig(min_below_centre=0.5, tip_below_centre=0.5)
+    msg = r"^refine needs 0 <= min_below_centre <= tip_below_centre$"
+    for lo, hi in ((-0.1, 0.5), (0.6, 0.5)):
+        with pytest.raises(UntwineError, match=msg):
+            RefineConfig(min_below_centre=lo, tip_below_centre=hi)
+
+
+def _same_section(got: RodSection | None, want: RodSection) -> None:
+    assert got is not None
+    assert (got.u, got.v) == pytest.approx((want.u, want.v), abs=1e-9)
+    assert got.yaw == pytest.approx(want.yaw, abs=1e-9)
+    assert got.width == pytest.approx(want.width, rel=1e-12)
+    assert got.top == pytest.approx(want.top, rel=1e-6)
+
+
+def test_rod_section_of_a_bar_is_its_centre_line_and_width() -> None:
+    """Grasps on the bar, off its centre line, and off the bar (its edge within the seed
+    radius): the section is centred on row 80 at the grasp's column, across the bar."""
+    across_u, across_v = math.pi / 2, 0.0  # bars along u and along v
+    for u, v in ((80, 80), (70, 78), (90, 83), (80, 70), (100, 91)):
+        _same_section(_section(_bar(), u, v), RodSection(u, 80, across_u, BAR_W, BAR_W))
+    for u, v in ((80, 80), (78, 70), (83, 90), (70, 80), (91, 100)):  # the same, transposed
+        _same_section(_section(_bar().T, u, v), RodSection(80, v, across_v, BAR_W, BAR_W))
+
+
+@pytest.mark.parametrize("transpose", [False, True])
+def test_rod_section_reaches_exactly_the_seed_radius(transpose: bool) -> None:
+    """The rod's edge 6 px (the 3 mm seed radius) from the grasp, on either side: found;
+    7 px: no rod."""
+
+    def at(u: float, v: float) -> RodSection | None:
+        return _section(_bar().T, v, u) if transpose else _section(_bar(), u, v)
+
+    for v in (69, 91):  # rows 75 and 85 are 6 px away
+        sec = at(80, v)
+        assert sec is not None and sec.width == pytest.approx(BAR_W)
+        assert (sec.v if not transpose else sec.u) == pytest.approx(80.0, abs=1e-9)
+    for v in (68, 92):
+        assert at(80, v) is None
+
+
+@pytest.mark.parametrize("transpose", [False, True])
+def test_rod_section_slides_back_along_the_rod(transpose: bool) -> None:
+    """The top nearest the grasp is a bump 6 px along the rod from it: the section is
+    measured there and slid back along the rod to the grasp's position along it."""
+    data = _bar()
+    data[80, 74] = 0.0065  # on the bar's centre line, 6 px to the left of (80, 80)
+    if transpose:
+        data = data.T
+    want = RodSection(80, 80, 0.0 if transpose else math.pi / 2, BAR_W, 0.0065)
+    _same_section(_section(data, 80, 80), want)
+
+
+def test_rod_section_top_is_the_highest_point_of_the_cross_section() -> None:
+    """A bar 4 mm high with a 5 mm ridge on its centre line: seen from a grasp 10 px off
+    the centre line (the seed disc reaches only the bar's edge) the top is the ridge's,
+    and rods beside the bar beyond its edges do not count."""
+    data = _bar(0.004)
+    data[80] = 0.005
+    _same_section(_section(data, 80, 70), RodSection(80, 80, math.pi / 2, BAR_W, 0.005))
+    data[70:73] = 0.02  # 2 px beyond the edges, on both sides
+    data[88:91] = 0.02
+    _same_section(_section(data, 80, 80), RodSection(80, 80, math.pi / 2, BAR_W, 0.005))
+    edge = _bar()
+    edge[75] = 0.006  # the highest point is on the far edge
+    _same_section(_section(edge, 80, 84), RodSection(80, 80, math.pi / 2, BAR_W, 0.006))
+
+
+def test_rod_section_of_a_short_piece_tries_every_direction() -> None:
+    """A piece 14 px long and 11 px wide is not elongated enough for its principal axis
+    (variances 16.25 and 10): of the 36 directions the shortest run is across it."""
+    data = np.zeros(SIZE, np.float32)
+    data[75:86, 73:87] = BAR_W
+    _same_section(_section(data, 80, 80), RodSection(80, 80, math.pi / 2, BAR_W, BAR_W))
+    _same_section(_section(data.T, 80, 80), RodSection(80, 80, 0.0, BAR_W, BAR_W))
+
+
+def test_rod_section_width_and_height_limits() -> None:
+    """``max_rod_width`` and ``min_top`` are inclusive bounds; a 41 px (20.5 mm) bar and a
+    block are no rods."""
+    assert _section(_bar(), 80, 80, max_rod_width=11 * PS) is not None
+    assert _section(_bar(), 80, 80, max_rod_width=10.5 * PS) is None
+    assert _section(_bar(rows=(60, 100)), 80, 80) is None
+    block = np.zeros(SIZE, np.float32)
+    block[20:140, 20:140] = 0.01
+    assert _section(block, 80, 80) is None
+    top = float(np.float32(BAR_W))
+    assert _section(_bar(), 80, 80, min_top=top) is not None
+    assert _section(_bar(), 80, 80, min_top=math.nextafter(top, 1.0)) is None
+    assert _section(np.zeros(SIZE, np.float32), 80, 80) is None
+
+
+def _same_grasp(
+    got: Grasp, yaw: float, width: float, height: float, u: float = 80.0, v: float = 80.0
+) -> None:
+    assert (got.u, got.v) == pytest.approx((u, v), abs=1e-9)
+    assert got.yaw == pytest.approx(yaw, abs=1e-9)
+    assert got.width == pytest.approx(width, rel=1e-9)
+    assert got.height == pytest.approx(height, abs=1e-7)
+    assert got.score == 0.6
+
+
+def test_refine_grasp_on_a_bar_is_exact() -> None:
+    """Across the bar, on its centre line, open to the bar plus 4 mm each side, the tips half
+    a radius below the centre line; the world position follows (origin at pixel (0, 0))."""
+    r = _refined(_bar())
+    _same_grasp(r, math.pi / 2, SNUG, BAR_TIP)
+    assert r.position == pytest.approx((80 * PS, -80 * PS, BAR_TIP))
+    t = _refined(_bar().T, 70, 60)
+    _same_grasp(t, 0.0, SNUG, BAR_TIP, u=80, v=60)
+    assert t.position == pytest.approx((80 * PS, -60 * PS, BAR_TIP))
+    # a detected grasp deeper than that is kept as deep, down to the floor margin
+    frame = DepthFrame(_bar(), pixel_size=PS)
+    for height, want in ((0.001, 0.001), (0.0001, 0.0005)):
+        g = refine_grasp(Grasp(80, 80, 0.0, 0.04, height, 0.6), frame)
+        _same_grasp(g, math.pi / 2, SNUG, want)
+
+
+def test_refine_grasp_uses_the_given_config_and_gripper() -> None:
+    _same_grasp(
+        _refined(_bar(), config=RefineConfig(width_margin=0.003)),
+        math.pi / 2,
+        BAR_W + 0.006,
+        BAR_TIP,
+    )
+    # tips at exactly the highest allowed level (min_below_centre == tip_below_centre)
+    cfg = RefineConfig(min_below_centre=0.3, tip_below_centre=0.3)
+    _same_grasp(_refined(_bar(), config=cfg), math.pi / 2, SNUG, 0.5 * BAR_W * 0.7)
+    # a gripper that opens exactly to the snug width, and one that opens less
+    exact = GripperModel(max_opening=11 * PS + 2 * 0.004)
+    _same_grasp(_refined(_bar(), gripper=exact), math.pi / 2, SNUG, BAR_TIP)
+    narrow = GripperModel(max_opening=SNUG - 0.0001)
+    g = Grasp(80, 80, 0.0, 0.04, 0.003, 0.6)
+    assert refine_grasp(g, DepthFrame(_bar(), pixel_size=PS), gripper=narrow) is g
+
+
+@pytest.mark.parametrize(
+    ("rows", "cols"),
+    [((55, 59), (86, 91)), ((102, 106), (70, 75))],  # under the -v finger, under the +v one
+)
+def test_refine_grasp_tips_clear_what_lies_under_one_finger(
+    rows: tuple[int, int], cols: tuple[int, int]
+) -> None:
+    """A 1.5 mm object under the outer corner of one snug finger (which spans rows 54..66 or
+    94..106 and columns 70..90): the tips stay 0.5 mm above it."""
+    data = _bar()
+    data[rows[0] : rows[1], cols[0] : cols[1]] = 0.0015
+    _same_grasp(_refined(data), math.pi / 2, SNUG, 0.0015 + 0.0005)
+
+
+@pytest.mark.parametrize(("slab", "refined"), [(0.0019, True), (0.0022, False)])
+def test_refine_grasp_tips_stay_below_the_centre_line(slab: float, refined: bool) -> None:
+    """The bar in a trench in a slab: the fingers stand on the slab, 0.5 mm above it, which
+    is allowed up to a tenth of a radius below the centre line (2.475 mm)."""
+    data = _bar()
+    data[:70] = slab
+    data[91:] = slab
+    g = Grasp(80, 80, 0.0, 0.04, 0.003, 0.6)
+    r = refine_grasp(g, DepthFrame(data, pixel_size=PS))
+    if refined:
+        _same_grasp(r, math.pi / 2, SNUG, slab + 0.0005)
+    else:
+        assert r is g
+
+
+def test_refine_grasp_opens_wider_to_clear_a_strip_beside_the_rod() -> None:
+    """A strip over rows 65..66 (inside the snug finger, rows 54..66; the next opening's
+    finger spans rows 52..64): one width step wider, straight across. A gripper that opens
+    only to the snug width finds no grasp (every turn lands on the strip too)."""
+    data = _bar()
+    data[65:67] = 0.01
+    _same_grasp(_refined(data), math.pi / 2, SNUG + 0.002, BAR_TIP)
+    g = Grasp(80, 80, 0.0, 0.04, 0.003, 0.6)
+    snug_only = GripperModel(max_opening=11 * PS + 2 * 0.004)
+    assert refine_grasp(g, DepthFrame(data, pixel_size=PS), gripper=snug_only) is g
+
+
+@pytest.mark.parametrize(("wall", "refined"), [(15, False), (14, True)])
+@pytest.mark.parametrize("side", ["-v", "+v"])
+def test_refine_grasp_palm_reaches_the_footprint_plus_the_margin(
+    wall: int, refined: bool, side: str
+) -> None:
+    """The palm reaches 57 mm / 2 + 4 mm = 65 px from the centre along the closing direction
+    (row 15 or 145): a wall up to that row stops every grasp, one a pixel short does not."""
+    data = _bar()
+    if side == "-v":
+        data[: wall + 1] = 0.05
+    else:
+        data[160 - wall :] = 0.05
+    g = Grasp(80, 80, 0.0, 0.04, 0.003, 0.6)
+    r = refine_grasp(g, DepthFrame(data, pixel_size=PS))
+    if refined:
+        _same_grasp(r, math.pi / 2, SNUG, BAR_TIP)
+    else:
+        assert r is g
+
+
+def test_refine_grasp_palm_is_wider_than_the_fingers() -> None:
+    """A post beside the jaw (columns 96..103; the fingers span 70..90, the 24 mm palm
+    56..104) stops the grasp, at every turn."""
+    data = _bar()
+    data[56:65, 96:104] = 0.05
+    g = Grasp(80, 80, 0.0, 0.04, 0.003, 0.6)
+    assert refine_grasp(g, DepthFrame(data, pixel_size=PS)) is g
+
+
+def test_refine_grasp_palm_on_unknown_ground_keeps_the_grasp() -> None:
+    """The bar 40 px from the image's edge: the fingers fit, the palm (65 px) leaves it."""
+    data = _bar(rows=(35, 45))
+    frame = DepthFrame(data, pixel_size=PS)
+    assert rod_section(frame, 80, 40) is not None
+    g = Grasp(80, 40, 0.0, 0.04, 0.003, 0.6)
+    assert refine_grasp(g, frame) is g
+
+
+def test_refine_grasp_turns_when_straight_across_collides() -> None:
+    """A post at columns 90..91, rows 46..54, under the outer corner of the straight finger
+    at every opening: turned by 10 degrees either way the snug fingers clear it, and the
+    first turn tried, +10 degrees, is taken (it costs as much as -10)."""
+    data = _bar()
+    data[46:55, 90:92] = 0.01
+    _same_grasp(_refined(data), math.pi / 2 + math.radians(10), SNUG, BAR_TIP)
+
+
+def test_refine_grasp_turn_is_returned_in_zero_to_pi() -> None:
+    """The bar along v (across: yaw 0) and a post over rows 90..91, columns 40..66: straight
+    and turned by +10 degrees the fingers land on it, by -10 they clear it: yaw 170 deg."""
+    data = _bar()
+    data[40:67, 90:92] = 0.01
+    _same_grasp(_refined(data.T), math.pi - math.radians(10), SNUG, BAR_TIP)
+
+
+def test_refine_grasp_without_world_coordinates() -> None:
+    """A pinhole frame without a pose (no world coordinates): the grasp has no position."""
+    from untwine.vision.depth import CameraIntrinsics
+
+    k = CameraIntrinsics(fx=1000.0, fy=1000.0, cx=80.0, cy=80.0, width=160, height=160)
+    frame = DepthFrame(np.float32(0.5) - _bar(), intrinsics=k)  # 0.5 mm per pixel at 0.5 m
+    r = refine_grasp(Grasp(80, 80, 0.0, 0.04, 0.003, 0.6), frame)
+    _same_grasp(r, math.pi / 2, SNUG, BAR_TIP)
+    assert r.position is None
+
+
+@pytest.mark.parametrize(("post", "refined"), [(34.75, False), (34.5, True)])
+def test_refine_grasp_palm_touching_counts_as_a_collision(post: float, refined: bool) -> None:
+    """In binary-exact units (pixels of 2**-11 m, a 2**-6 m insertion depth) the tips lie
+    11 * 0.25 px above the floor; a post beside the jaw exactly an insertion depth above
+    them (34.75 px) stops the palm, 0.25 px lower it does not."""
+    ps = 2.0**-11
+    data = _bar(11 * ps)
+    data[56:65, 96:104] = post * ps
+    frame = DepthFrame(data, pixel_size=ps)
+    gm = GripperModel(insertion_depth=2.0**-6)
+    g = Grasp(80, 80, 0.0, 0.04, 0.003, 0.6)
+    r = refine_grasp(g, frame, gripper=gm)
+    if refined:
+        _same_grasp(r, math.pi / 2, 11 * ps + 0.008, 2.75 * ps)
+    else:
+        assert r is g
