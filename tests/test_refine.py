@@ -592,6 +592,16 @@ def test_refine_grasp_opens_wider_to_clear_a_strip_beside_the_rod() -> None:
     assert refine_grasp(g, DepthFrame(data, pixel_size=PS), gripper=snug_only) is g
 
 
+@pytest.mark.parametrize("rows", [(54, 67), (94, 107)])
+def test_refine_grasp_keeps_the_fingers_off_unknown_pixels(rows: tuple[int, int]) -> None:
+    """No known pixel under the snug finger on either side (a depth dropout): one width step
+    wider, where the finger has known pixels at its outer edge. (The finger on the +v side
+    over unknown pixels was once accepted: ``max`` of the two fingers dropped its NaN.)"""
+    data = _bar()
+    data[rows[0] : rows[1], 70:91] = np.nan
+    _same_grasp(_refined(data), math.pi / 2, SNUG + 0.002, BAR_TIP)
+
+
 @pytest.mark.parametrize(("wall", "refined"), [(15, False), (14, True)])
 @pytest.mark.parametrize("side", ["-v", "+v"])
 def test_refine_grasp_palm_reaches_the_footprint_plus_the_margin(

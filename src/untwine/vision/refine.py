@@ -301,12 +301,15 @@ def refine_grasp(
             if best is not None and cost >= best[0]:
                 break
             half = 0.5 * width / ps
-            under = max(
+            fingers = [
                 _rect_max(data, rod.u, rod.v, yaw, side * (half + 0.5 * thick), thick, fw)
                 for side in (-1.0, 1.0)
-            )
-            if math.isnan(under):
+            ]
+            # either finger off the image or over unknown pixels: no grasp here (max() alone
+            # would drop a NaN that comes second)
+            if any(math.isnan(x) for x in fingers):
                 continue
+            under = max(fingers)
             tip = max(deepest, under + cfg.clearance)
             if tip > highest:
                 continue
