@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -315,6 +316,8 @@ def test_axis_yaw_is_normal_to_the_elongated_pixels() -> None:
     anti = _patch([(u, v) for u in pts for v in pts if abs(u + v - 20) <= 1])
     for data, want in ((along_u, math.pi / 2), (along_v, 0.0), (diag, math.pi / 4)):
         assert _axis_yaw(data, 10.0, 10.0, 0.5, 6.0) == pytest.approx(want, abs=1e-9)
+    # pixels at the threshold are the rod's
+    assert _axis_yaw(along_u, 10.0, 10.0, 1.0, 6.0) == pytest.approx(math.pi / 2, abs=1e-9)
     assert _axis_yaw(anti, 10.0, 10.0, 0.5, 6.0) == pytest.approx(3 * math.pi / 4, abs=1e-9)
     # off the patch's centre and near the image's corner (the patch is clipped)
     assert _axis_yaw(along_v, 10.0, 2.0, 0.5, 6.0) == pytest.approx(0.0, abs=1e-9)
@@ -328,6 +331,10 @@ def test_axis_yaw_counts_the_connected_pixels_in_its_disc() -> None:
     line5 = _patch([(u, 10) for u in range(8, 13)])
     assert _axis_yaw(line5, 10.0, 10.0, 0.5, 2.0) == pytest.approx(math.pi / 2, abs=1e-9)
     assert _axis_yaw(line5, 10.0, 10.0, 0.5, 1.9) is None  # the end pixels drop out
+    assert _axis_yaw(line5.T, 10.0, 10.0, 0.5, 2.0) == pytest.approx(0.0, abs=1e-9)
+    top = _patch([(10, v) for v in range(5)])  # from the image's first row
+    assert _axis_yaw(top, 10.0, 2.0, 0.5, 2.0) == pytest.approx(0.0, abs=1e-9)
+    assert _axis_yaw(top.T, 2.0, 10.0, 0.5, 2.0) == pytest.approx(math.pi / 2, abs=1e-9)
     assert _axis_yaw(_patch([(u, 10) for u in range(8, 12)]), 10.0, 10.0, 0.5, 2.0) is None
     square = _patch([(u, v) for u in range(6, 15) for v in range(6, 15)])
     assert _axis_yaw(square, 10.0, 10.0, 0.5, 6.0) is None
@@ -377,6 +384,10 @@ def test_rect_max_covers_the_rectangle_and_no_more() -> None:
     assert _rect_pixels(10, 10, 0.0, 3.0, 4.0, 2.0) == {
         (u, v) for u in range(11, 16) for v in range(9, 12)
     }
+    # half-pixel extents: every pixel the samples (half a pixel apart) fall in
+    assert _rect_pixels(10, 10, 0.0, 0.0, 3.0, 3.0) == {
+        (u, v) for u in range(8, 13) for v in range(8, 13)
+    }
     # closing along -v (yaw pi/2), the jaw along +u
     assert _rect_pixels(10, 10, math.pi / 2, 3.0, 4.0, 2.0) == {
         (u, v) for u in range(9, 12) for v in range(5, 10)
@@ -397,7 +408,9 @@ def test_rect_max_is_nan_off_the_image_or_on_unknown_pixels() -> None:
     for u, v in ((10.0, 1.0), (10.0, 18.0)):
         assert math.isnan(_rect_max(data, u, v, 0.0, 0.0, 0.0, 4.0))
     data[5:15, 5:15] = np.nan
-    assert math.isnan(_rect_max(data, 10.0, 10.0, 0.3, 0.0, 6.0, 6.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "All-NaN slice" warning either
+        assert math.isnan(_rect_max(data, 10.0, 10.0, 0.3, 0.0, 6.0, 6.0))
     data[14, 14] = 0.25
     assert _rect_max(data, 10.0, 10.0, 0.0, 0.0, 8.0, 8.0) == 0.25
 
@@ -454,6 +467,19 @@ def test_rod_section_reaches_exactly_the_seed_radius(transpose: bool) -> None:
         assert (sec.v if not transpose else sec.u) == pytest.approx(80.0, abs=1e-9)
     for v in (68, 92):
         assert at(80, v) is None
+    for v in (68.5, 91.5):  # 6.5 px
+        assert at(80, v) is None
+
+
+def test_rod_section_sees_the_first_row_and_column() -> None:
+    """A 1 px rod in the image's first row (column), 6 px from the grasp."""
+    data = np.zeros(SIZE, np.float32)
+    data[0] = BAR_W
+    sec = _section(data, 80, 6)
+    assert sec is not None and sec.v == pytest.approx(0.0, abs=1e-9)
+    assert sec.width == pytest.approx(2 * PS)  # the run reaches the image's edge
+    sec = _section(data.T, 6, 80)
+    assert sec is not None and sec.u == pytest.approx(0.0, abs=1e-9)
 
 
 @pytest.mark.parametrize("transpose", [False, True])
@@ -468,19 +494,63 @@ def test_rod_section_slides_back_along_the_rod(transpose: bool) -> None:
     _same_section(_section(data, 80, 80), want)
 
 
-def test_rod_section_top_is_the_highest_point_of_the_cross_section() -> None:
+def test_rod_section_top_ends_with_the_section() -> None:
+    """Measured at a bump 5 px along the rod and slid back to the grasp (80, 81): the top is
+    the section's highest point there, not that of a pixel just beyond its edge (row 74;
+    one at column 70 as well keeps the pixels symmetric about the bump)."""
+    data = _bar()
+    data[80, 75] = 0.0065
+    data[74, 70] = data[74, 80] = 0.007
+    _same_section(_section(data, 80, 81), RodSection(80, 80, math.pi / 2, BAR_W, 0.0065))
+
+
+@pytest.mark.parametrize("transpose", [False, True])
+def test_rod_section_top_is_the_highest_point_of_the_cross_section(transpose: bool) -> None:
     """A bar 4 mm high with a 5 mm ridge on its centre line: seen from a grasp 10 px off
     the centre line (the seed disc reaches only the bar's edge) the top is the ridge's,
-    and rods beside the bar beyond its edges do not count."""
+    and rods beside the bar beyond its edges do not count; nor does the seed disc alone
+    find a highest point on the bar's far edge."""
+
+    def check(data: np.ndarray, u: float, v: float, top: float) -> None:
+        if transpose:
+            sec = _section(data.T, v, u)
+            _same_section(sec, RodSection(80, u, 0.0, BAR_W, top))
+        else:
+            _same_section(_section(data, u, v), RodSection(u, 80, math.pi / 2, BAR_W, top))
+
     data = _bar(0.004)
     data[80] = 0.005
-    _same_section(_section(data, 80, 70), RodSection(80, 80, math.pi / 2, BAR_W, 0.005))
+    check(data, 80, 70, 0.005)
     data[70:73] = 0.02  # 2 px beyond the edges, on both sides
     data[88:91] = 0.02
-    _same_section(_section(data, 80, 80), RodSection(80, 80, math.pi / 2, BAR_W, 0.005))
+    check(data, 80, 80, 0.005)
     edge = _bar()
     edge[75] = 0.006  # the highest point is on the far edge
-    _same_section(_section(edge, 80, 84), RodSection(80, 80, math.pi / 2, BAR_W, 0.006))
+    check(edge, 80, 84, 0.006)
+
+
+def test_rod_section_top_of_a_diagonal_rod() -> None:
+    """A rod along the image's diagonal, 17 diagonals (12 px) wide, raised along one edge;
+    from a grasp on the other edge (10 px away: outside the seed disc) the top is the
+    raised edge's, the section runs across the rod through its centre line."""
+    vv, uu = np.mgrid[0 : SIZE[0], 0 : SIZE[1]]
+    data = np.where(np.abs(uu - vv) <= 8, 0.005, 0.0).astype(np.float32)
+    data[(uu - vv <= -7) & (uu - vv >= -8)] = 0.007
+    sec = _section(data, 84, 77)
+    assert sec is not None
+    assert sec.top == pytest.approx(0.007, rel=1e-6)
+    assert sec.yaw == pytest.approx(math.pi / 4, abs=1e-9)
+    assert abs(sec.u - sec.v) / math.sqrt(2) < 0.75  # on the centre line u = v
+    assert abs(sec.width / PS - 17 / math.sqrt(2)) <= 1.0
+
+
+def test_rod_section_is_measured_at_the_grasp() -> None:
+    """A rod along v, 11 px wide from row 77 on and 7 px above: measured at the grasp (row
+    80), not where the seed disc reaches the narrow part (row 74)."""
+    data = np.zeros(SIZE, np.float32)
+    data[77:, 75:86] = BAR_W
+    data[:77, 77:84] = BAR_W
+    _same_section(_section(data, 80, 80), RodSection(80, 80, 0.0, BAR_W, BAR_W))
 
 
 def test_rod_section_of_a_short_piece_tries_every_direction() -> None:
@@ -501,6 +571,8 @@ def test_rod_section_width_and_height_limits() -> None:
     block = np.zeros(SIZE, np.float32)
     block[20:140, 20:140] = 0.01
     assert _section(block, 80, 80) is None
+    block[:21] = 0.0  # on its edge: the run across is one-sided, and still too long
+    assert _section(block, 80, 21) is None
     top = float(np.float32(BAR_W))
     assert _section(_bar(), 80, 80, min_top=top) is not None
     assert _section(_bar(), 80, 80, min_top=math.nextafter(top, 1.0)) is None
@@ -540,6 +612,9 @@ def test_refine_grasp_uses_the_given_config_and_gripper() -> None:
         BAR_W + 0.006,
         BAR_TIP,
     )
+    g = Grasp(80, 80, 0.0, 0.04, 0.003, 0.6)
+    frame = DepthFrame(_bar(), pixel_size=PS)
+    assert refine_grasp(g, frame, config=RefineConfig(max_rod_width=0.005)) is g  # no rod
     # tips at exactly the highest allowed level (min_below_centre == tip_below_centre)
     cfg = RefineConfig(min_below_centre=0.3, tip_below_centre=0.3)
     _same_grasp(_refined(_bar(), config=cfg), math.pi / 2, SNUG, 0.5 * BAR_W * 0.7)
@@ -547,8 +622,7 @@ def test_refine_grasp_uses_the_given_config_and_gripper() -> None:
     exact = GripperModel(max_opening=11 * PS + 2 * 0.004)
     _same_grasp(_refined(_bar(), gripper=exact), math.pi / 2, SNUG, BAR_TIP)
     narrow = GripperModel(max_opening=SNUG - 0.0001)
-    g = Grasp(80, 80, 0.0, 0.04, 0.003, 0.6)
-    assert refine_grasp(g, DepthFrame(_bar(), pixel_size=PS), gripper=narrow) is g
+    assert refine_grasp(g, frame, gripper=narrow) is g
 
 
 @pytest.mark.parametrize(
