@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from untwine import trials
 from untwine.bench import actions as act
 from untwine.bench.actions import ActionsConfig, plan_actions, run_actions
-from untwine.bench.actions_report import markdown, spearman, table_4_1, write_report
+from untwine.bench.actions_report import COLUMNS, cells, markdown, spearman, table_4_1, write_report
 from untwine.cell import HARNESS_ACTIONS, Action
 from untwine.cli import main
 from untwine.errors import PhysicsError, UntwineError
@@ -56,6 +56,7 @@ def test_a_run_writes_pile_log_report_and_frames(done_run: Path) -> None:
         assert a["success"] == (len(a["goal"]) == 1)
         assert sorted(a["goal"] + a["main"] + a["outside"]) == [0, 1]
         assert a["modelled_s"] > 0 and a["cpu_s"] > 0 and a["peak_fz"] is not None
+        assert set(a["jaws"]) <= {0, 1}
     report = (done_run / "report" / "README.md").read_text()
     assert "(31/80)" in report and "(47/80)" in report
     assert "frames/harness_45-000-a_dl.png" in report
@@ -308,3 +309,33 @@ def test_lifted_alone_counts_one_weight_at_the_top() -> None:
     assert row["lifted_alone"] == 2 and row["successes"] == 1
     (row,) = table_4_1([pile], ["a_dl"])["rows"]  # the shape's weight, 1.09 N: 0.82-1.36 N
     assert row["lifted_alone"] == 1
+
+
+def test_two_in_the_jaws_counts_double_grasps_and_is_unknown_for_old_logs() -> None:
+    def attempt(jaws: list[int] | None) -> dict:
+        a = {
+            "action": "a_tfs",
+            "valid": True,
+            "success": False,
+            "goal": [],
+            "outside": [],
+            "modelled_s": 1.0,
+            "wall_s": 1.0,
+            "cpu_s": 1.0,
+            "peak_fz": 1.0,
+            "fz_lifted": 0.0,
+        }
+        if jaws is not None:
+            a["jaws"] = jaws
+        return a
+
+    pile = {
+        "pile": {"shape": "harness_74"},
+        "attempts": [attempt(j) for j in ([], [3], [3, 5], [1, 2, 4])],
+    }
+    (row,) = table_4_1([pile], ["a_tfs"], weight=1.0)["rows"]
+    assert row["jaws_many"] == 2
+    old = {"pile": {"shape": "harness_74"}, "attempts": [attempt(None), attempt(None)]}
+    (row,) = table_4_1([old], ["a_tfs"], weight=1.0)["rows"]
+    assert row["jaws_many"] is None
+    assert cells(row)[COLUMNS.index("2+ in jaws")] == "-"

@@ -36,6 +36,7 @@ COLUMNS = (
     "goal 0 / 1 / >1",
     "outside",
     "lifted alone",
+    "2+ in jaws",
     "invalid",
     "wall s",
     "CPU s",
@@ -126,6 +127,9 @@ def table_4_1(
                     if a.get("fz_lifted") is not None
                     and abs(a["fz_lifted"] - weight) <= LIFTED_ALONE * weight
                 ),
+                "jaws_many": None
+                if not any("jaws" in a for a in valid)
+                else sum(1 for a in valid if len(a.get("jaws", ())) > 1),
                 "modelled_s": _mean([a["modelled_s"] for a in valid]),
                 "wall_s": _mean([a["wall_s"] for a in tried]),
                 "cpu_s": _mean([a["cpu_s"] for a in tried]),
@@ -193,6 +197,7 @@ def cells(r: dict[str, Any]) -> list[str]:
         f"{r['goal_0']} / {r['goal_1']} / {r['goal_many']}",
         str(r["outside"]),
         "-" if r.get("lifted_alone") is None else str(r["lifted_alone"]),
+        "-" if r.get("jaws_many") is None else str(r["jaws_many"]),
         str(r["invalid"]),
         _f(r["wall_s"], 0),
         _f(r["cpu_s"], 0),
@@ -210,8 +215,10 @@ def spearman_text(rho: float | None) -> str:
 
 def rich_table(figures: dict[str, Any], shape: str = "") -> Table:
     t = Table(title=f"Table 4.1 in simulation {shape} - ours (thesis, real robot)")
-    for c in COLUMNS:
-        t.add_column(c, justify="right")
+    for c in COLUMNS:  # the action's name is never cut, however narrow the terminal
+        t.add_column(
+            c, justify="right", no_wrap=c == "action", min_width=5 if c == "action" else None
+        )
     for r in figures["rows"]:
         t.add_row(*cells(r))
     t.caption = (
@@ -304,7 +311,10 @@ def write_report(by_shape: dict[str, dict[str, Any]], config: dict[str, Any], fo
         "put no, one, several harnesses in the goal bin; outside: attempts that left a harness "
         "outside both bins (dragged out, or draped over a wall); lifted alone: attempts whose "
         f"wrist read one harness's weight (within {100 * LIFTED_ALONE:.0f} %) at the top of "
-        "the lift, i.e. the action separated one harness, wherever it then landed; invalid: "
+        "the lift, i.e. the action separated one harness, wherever it then landed; 2+ in jaws: "
+        "attempts whose closed jaws touched two or more harnesses with both pads (a double "
+        "grasp no post-grasp motion can undo; '-' for logs from before it was recorded); "
+        "invalid: "
         "attempts lost to "
         "a physics failure (not counted; the pile's other actions went on). Wall and CPU s: per "
         "attempt, simulation and pictures.\n",
