@@ -249,7 +249,7 @@ def attempt(
             modelled_s=float(out.duration_s),
             peak_fz=float(fz.max()) if len(fz) else None,
             fz_lifted=_finite(lifted),
-            jaws=[int(i) for i in out.info.get("pinched", [])],
+            jaws=[int(i) for i in out.info.get("pinch_tied", [])],
         )
     if strip is not None and spec.frames:
         try:
