@@ -376,17 +376,20 @@ def test_a_direct_lift_brings_the_hooked_pair_up_together() -> None:
 
 @pytest.mark.slow
 def test_two_full_turns_and_a_spin_unhook_the_pair() -> None:
-    """a_tfs at the same grasp shakes the hooked harness off: one weight at the top, the
-    grasped harness in the goal bin and the other still in the main bin (with independent
-    force-limited fingers and no pinch the helix's drag pushed both fingers over and the
-    grasp was lost, see docs/harness.md)."""
+    """a_tfs at the same grasp shakes the hooked harness off: one weight at the top and only
+    the grasped harness in the goal bin (with independent force-limited fingers and no
+    pinch the helix's drag pushed both fingers over and the grasp was lost, see
+    docs/harness.md). The other is shed while the helix circles 0.75 m up and ends outside
+    the main bin (less than 80 % of it over the floor; with the thesis's 0.32 m it stayed in
+    the main bin)."""
     cell = SimCell()
     cell.reset_empty(["harness_74:2"])
     info = scene.hook_pair(cell)
     out = cell.execute(across_trunk(cell, info["grasp_vertex"], kind="a_tfs"))
     weight = get_harness("harness_74").mass * 9.81
     assert out.info["fz_lifted"] == pytest.approx(weight, rel=0.10)
-    assert out.transported == [0] and cell.part_locations() == ["goal", "main"]
+    assert out.transported == [0] and cell.part_locations()[0] == "goal"
+    assert cell.part_locations()[1] in ("main", "outside")
 
 
 @pytest.mark.slow

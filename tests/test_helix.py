@@ -36,7 +36,7 @@ def test_the_seven_actions_of_table_4_1() -> None:
     cy=st.floats(-0.1, 0.1),
 )
 def test_helix_path_is_the_rising_ellipse(phi0: float, theta: float, cx: float, cy: float) -> None:
-    spec = HelixSpec()
+    spec = HelixSpec(h0=0.32)  # the thesis's robot-frame value
     p = helix_path(spec, (cx, cy), phi0, theta, 200)
     # start, radii, end angle and height in closed form
     assert p[0] == pytest.approx([cx + 0.1 * math.cos(phi0), cy + 0.225 * math.sin(phi0), 0.32])
@@ -143,7 +143,7 @@ def test_helix_and_spin_waypoints(monkeypatch: pytest.MonkeyPatch) -> None:
 
     cfg = CellConfig()
     cell = SimpleNamespace(cfg=cfg)
-    spec = HelixSpec(c=(0.01, -0.02), speed=0.2, spin_speed=2.0)
+    spec = HelixSpec(c=(0.01, -0.02), h0=0.32, speed=0.2, spin_speed=2.0)
     centre = cfg.bin("main").center
     segments = _recorded(monkeypatch, [0.05, -0.1, 0.04, 0.3, 0.7])
     info = helix_and_spin(cell, None, spec, math.pi, math.pi / 2)  # type: ignore[arg-type]

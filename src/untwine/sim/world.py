@@ -177,7 +177,13 @@ class HelixSpec:
     c: tuple[float, float] = (0.0, 0.0)
     r_x: float = 0.10
     r_y: float = 0.225
-    h0: float = 0.32
+    h0: float = 0.75
+    """Height above the main bin's floor where the helix starts (m). The thesis gives
+    0.32 m in its robot's frame (about 0.37 m above its bin's floor, by the author's cell
+    configuration); at 0.32 m here the held harness_74's lower half swept through the
+    pile and wound the others round it (a_tfs 4 of 10 piles, no better than a_dl).
+    At 0.75 m it hangs clear of the pile, the neighbours it carries hang below it and the
+    circling sheds them (docs/harness.md, "The helix above the pile")."""
     h: float = 0.14
     full_angle: float = 4 * math.pi
     speed: float = 0.3  # m/s along the helix
