@@ -313,11 +313,9 @@ def write_report(by_shape: dict[str, dict[str, Any]], config: dict[str, Any], fo
         f"wrist read one harness's weight (within {100 * LIFTED_ALONE:.0f} %) at the top of "
         "the lift, i.e. the action separated one harness, wherever it then landed; 2+ in jaws: "
         "attempts whose closed jaws held two or more harnesses between the pads' faces "
-        "(a double grasp no post-grasp motion can undo; '-' for logs from before it was recorded); "
-        "invalid: "
-        "attempts lost to "
-        "a physics failure (not counted; the pile's other actions went on). Wall and CPU s: per "
-        "attempt, simulation and pictures.\n",
+        "(a double grasp no post-grasp motion can undo; '-' for logs from before it was "
+        "recorded); invalid: attempts lost to a physics failure (not counted; the pile's "
+        "other actions went on). Wall and CPU s: per attempt, simulation and pictures.\n",
     ]
     for shape, figures in by_shape.items():
         parts += _section(shape, figures)

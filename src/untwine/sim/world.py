@@ -181,7 +181,8 @@ class HelixSpec:
     """Height above the main bin's floor where the helix starts (m). The thesis gives
     0.32 m in its robot's frame (about 0.37 m above its bin's floor, by the author's cell
     configuration); at 0.32 m here the held harness_74's lower half swept through the
-    pile and wound the others round it (a_tfs 4 of 10 piles, no better than a_dl).
+    pile and wound the others round it (a_tfs 28 of table 4.1's first 40 piles, as many
+    as a_dl; 32 of 40 at 0.75 m).
     At 0.75 m it hangs clear of the pile, the neighbours it carries hang below it and the
     circling sheds them (docs/harness.md, "The helix above the pile")."""
     h: float = 0.14
