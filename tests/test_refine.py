@@ -19,9 +19,11 @@ from untwine.vision.refine import (
     RefineConfig,
     RodSection,
     _axis_yaw,
+    _bilinear,
     _rect_max,
     _run,
     _sample,
+    pads_hold,
     refine_grasp,
     rod_section,
 )
@@ -758,3 +760,123 @@ def test_refine_grasp_palm_touching_counts_as_a_collision(post: float, refined: 
         _same_grasp(r, math.pi / 2, 11 * ps + 0.008, 2.75 * ps)
     else:
         assert r is g
+
+
+# ---------------------------------------------------------------------------
+# The pads' faces (pads_hold): a tilted connector's ridge looks like a rod from above.
+
+
+def _ridge(slope_deg: float, top: float = 0.012, rows: int | None = None) -> np.ndarray:
+    """A ridge along u through row 80: its faces fall at ``slope_deg`` from ``top`` to the
+    floor (a box lying on an edge, seen from above)."""
+    v = np.arange(SIZE[0], dtype=np.float64)[:, None]
+    h = top - np.abs(v - 80.0) * PS * math.tan(math.radians(slope_deg))
+    return np.broadcast_to(np.clip(h, 0.0, None), SIZE).astype(np.float32)
+
+
+def _across_ridge(tip: float, width: float = 0.02) -> Grasp:
+    return Grasp(80.0, 80.0, math.pi / 2, width, tip, 0.7)
+
+
+def test_bilinear_interpolates_between_pixels_and_is_nan_at_the_edge() -> None:
+    data = np.array([[0.0, 1.0], [2.0, 3.0]], np.float32)
+    x = _bilinear(data, np.array([0.0, 0.5, 0.25, 1.0]), np.array([0.0, 0.5, 0.0, 0.0]))
+    assert x[:3] == pytest.approx([0.0, 1.5, 0.25])
+    assert math.isnan(x[3])  # no pixel to the right of column 1
+    data[1, 1] = np.nan
+    assert math.isnan(_bilinear(data, np.array([0.5]), np.array([0.5]))[0])
+
+
+@pytest.mark.parametrize(
+    ("slope", "holds"), [(25.0, False), (45.0, False), (65.0, True), (80.0, True)]
+)
+def test_pads_hold_only_on_faces_steeper_than_the_cone(slope: float, holds: bool) -> None:
+    """Closing across a ridge 4 mm below its crest: the pads meet its faces, held only when
+    they are steeper than the default 55 degrees."""
+    frame = DepthFrame(_ridge(slope), pixel_size=PS)
+    assert pads_hold(_across_ridge(0.008), frame) is holds
+
+
+def test_pads_hold_follows_the_configured_slope() -> None:
+    frame = DepthFrame(_ridge(35.0), pixel_size=PS)
+    g = _across_ridge(0.008)
+    assert pads_hold(g, frame, config=RefineConfig(min_face_slope_deg=30.0))
+    assert not pads_hold(g, frame, config=RefineConfig(min_face_slope_deg=40.0))
+
+
+def test_pads_hold_on_a_round_rod_below_its_centre_line() -> None:
+    """A 5 mm rod: its sides are a step in the height map wherever the tips go below its
+    top; tips above everything meet nothing."""
+    frame = _rods([_rod_line(0.0)])
+    for tip in (0.0005, 0.0015, 0.0035):
+        assert pads_hold(Grasp(CENTRE[0], CENTRE[1], math.pi / 2, 0.014, tip, 0.7), frame)
+    assert not pads_hold(Grasp(CENTRE[0], CENTRE[1], math.pi / 2, 0.014, 0.0051, 0.7), frame)
+
+
+def test_pads_do_not_hold_on_the_top_of_a_box_wider_than_the_jaw() -> None:
+    """A box's top tilted by 10 degrees across the jaw and wider than it: one pad meets the
+    top face itself, not a side."""
+    v = np.arange(SIZE[0], dtype=np.float64)[:, None]
+    top = 0.02 + (v - 80.0) * PS * math.tan(math.radians(10.0))
+    data = np.broadcast_to(top, SIZE).astype(np.float32)
+    assert not pads_hold(_across_ridge(0.0195, width=0.03), DepthFrame(data, pixel_size=PS))
+
+
+def test_pads_hold_looks_across_the_whole_pad() -> None:
+    """Closing along v with a 10 mm pad: a rod along u that starts 3 mm to the side of the
+    closing line (its end 0.5 mm from it) runs under the pad's edge and is met; one that
+    starts 8.5 mm to the side (its end 6 mm off) is missed, and the pads meet nothing."""
+    for start, holds in ((0.003, True), (0.0085, False)):
+        frame = _rods([np.array([[start, 0.0], [start + 0.02, 0.0]])])
+        g = Grasp(CENTRE[0], CENTRE[1], math.pi / 2, 0.014, 0.0015, 0.7)
+        assert pads_hold(g, frame) is holds
+
+
+def test_refine_grasp_does_not_take_a_shallow_ridge_for_a_rod() -> None:
+    """From above, a 35-degree ridge's top 3 mm is 8.6 mm wide, as narrow as a rod; the
+    refinement finds no grasp whose pads meet a steep face and keeps the detected grasp,
+    which the pad test refuses too. A 70-degree ridge is refined as a rod."""
+    g = Grasp(80.0, 80.0, math.pi / 2 + 0.2, 0.03, 0.008, 0.6)  # about across the ridge
+    shallow = DepthFrame(_ridge(35.0), pixel_size=PS)
+    assert rod_section(shallow, 80.0, 80.0) is not None
+    assert refine_grasp(g, shallow) is g
+    assert not pads_hold(g, shallow)
+    steep = DepthFrame(_ridge(70.0), pixel_size=PS)
+    r = refine_grasp(g, steep)
+    assert r is not g and pads_hold(r, steep)
+    assert _across(r.yaw, 0.0) < 25.0
+
+
+def _ridge_and_rod() -> DepthFrame:
+    """240 x 240 px at 0.5 mm: a 35-degree ridge along u (a box on its edge, 12 mm high)
+    in the upper left and a lone 5 mm rod along v in the lower middle."""
+    size = (240, 240)
+    v = np.arange(size[0], dtype=np.float64)[:, None]
+    u = np.arange(size[1])[None, :]
+    ridge = np.clip(0.012 - np.abs(v - 40.0) * PS * math.tan(math.radians(35.0)), 0.0, None)
+    ridge = ridge * ((u > 20) & (u < 100))
+    rod, _ = render_tubes([np.array([[0.0, -0.01], [0.0, -0.055]])], 0.0025, PS, size, base=[0.0])
+    return DepthFrame(np.maximum(ridge, rod).astype(np.float32), pixel_size=PS)
+
+
+def test_policy_passes_over_a_grasp_whose_pads_cannot_hold() -> None:
+    """FGE ranks a grasp on the ridge's face first; refined, no grasp there holds, so the
+    policy takes the next candidate that does: the rod, closed across. ``refine=False``
+    keeps Domae's first grasp."""
+    obs = Observation(frame=_ridge_and_rod())
+    raw = make_policy("fge", refine=False)
+    raw.act(obs)
+    first = raw.last.grasp
+    assert first is not None and first.v < 90  # on the ridge
+    fine = make_policy("fge")
+    a = fine.act(obs)
+    g = fine.last.grasp
+    assert a is not None and g is not None
+    assert abs(g.u - 119.5) < 2 and g.v > 130  # on the rod
+    assert _across(g.yaw, math.pi / 2) < 6.0
+    k = fine.last.info["passed_over"]
+    assert k >= 1 and fine.last.candidates[k] is g
+    assert all(
+        not pads_hold(refine_grasp(c, obs.frame), obs.frame) for c in raw.last.candidates[:k]
+    )
+    assert a.z == pytest.approx(g.height)

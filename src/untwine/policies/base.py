@@ -26,7 +26,7 @@ import numpy as np
 from untwine.cell import Action, AttemptRecord, Observation, Outcome
 from untwine.vision.depth import DepthFrame
 from untwine.vision.grasp import Grasp, GripperModel
-from untwine.vision.refine import RefineConfig, refine_grasp
+from untwine.vision.refine import RefineConfig, pads_hold, refine_grasp
 
 
 @dataclass
@@ -153,20 +153,44 @@ class Policy(ABC):
     def _refine(self, d: Decision, obs: Observation) -> None:
         """Turn the decision's jaw grasp across the rod under it (:mod:`untwine.vision.refine`);
         the detected grasp is kept in ``d.info["detected_grasp"]``. A refined grasp that
-        moved into the disc of a miss is not taken (the detected one stays)."""
+        moved into the disc of a miss is not taken (the detected one stays).
+
+        When the pads could not pinch what lies under that grasp
+        (:func:`~untwine.vision.refine.pads_hold`: a tilted connector's ridge, a box's top)
+        and the policy picks the top of its own ranking, the next candidate whose grasp
+        holds is taken instead (``d.info["passed_over"]`` counts those passed over); when
+        none holds, the decided grasp stays."""
         a, g, hmap = d.action, d.grasp, d.height_map
         if a is None or g is None or hmap is None or a.kind not in JAW_KINDS:
             return
-        r = refine_grasp(g, hmap, self.gripper, self.refine)
-        if r is g or not self.allowed(obs.bin, r, hmap):
+        r = self._refined(g, hmap, obs.bin)
+        if not pads_hold(r, hmap, self.gripper, self.refine) and a.kind == "pick":
+            ranked = d.candidates
+            if ranked and ranked[0] is g:
+                for k, c in enumerate(ranked[1:], 1):
+                    rc = self._refined(c, hmap, obs.bin)
+                    if self.allowed(obs.bin, rc, hmap) and pads_hold(
+                        rc, hmap, self.gripper, self.refine
+                    ):
+                        d.info["passed_over"] = k
+                        g, r = c, rc
+                        break
+        if r is g and g is d.grasp:
             return
         p = np.asarray(hmap.grasp_to_world(r.u, r.v, r.height), dtype=np.float64).ravel()
         d.action = dataclasses.replace(
             a, x=float(p[0]), y=float(p[1]), z=float(p[2]), yaw=r.yaw, width=r.width
         )
-        d.info["detected_grasp"] = g.to_dict()
+        if r is not g:
+            d.info["detected_grasp"] = g.to_dict()
         d.grasp = r
         d.candidates = [r if c is g else c for c in d.candidates]
+
+    def _refined(self, g: Grasp, hmap: DepthFrame, bin: str) -> Grasp:
+        """``g`` refined, or ``g`` itself when the refined grasp lies in a miss's disc."""
+        assert self.refine is not None
+        r = refine_grasp(g, hmap, self.gripper, self.refine)
+        return r if r is g or self.allowed(bin, r, hmap) else g
 
     @abstractmethod
     def decide(self, obs: Observation, cell: Any = None) -> Decision:

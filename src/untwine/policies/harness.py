@@ -23,7 +23,7 @@ from untwine.policies.base import Decision, Policy
 from untwine.vision.depth import DepthFrame
 from untwine.vision.fge import FGEConfig, graspability, grasps_from_maps
 from untwine.vision.grasp import Grasp, GripperModel
-from untwine.vision.refine import RefineConfig, refine_grasp
+from untwine.vision.refine import RefineConfig, pads_hold, refine_grasp
 
 SPACING = 0.03
 """Metres between the centres of two harness grasp candidates."""
@@ -38,22 +38,27 @@ def candidates(
     spacing: float = SPACING,
 ) -> tuple[DepthFrame, list[Grasp], list[Action], np.ndarray]:
     """(height map, grasps, their ``a_dl`` actions, FGE graspability map): the ``n`` best
-    FGE grasps of the observed bin, refined, at least ``spacing`` apart, best first."""
+    FGE grasps of the observed bin, refined, at least ``spacing`` apart, best first.
+
+    With ``refine``, grasps whose pads could not pinch what lies under them
+    (:func:`~untwine.vision.refine.pads_hold`: a tilted connector's ridge, the top of a
+    box) come after every grasp that holds, in FGE's order."""
     config = config or FGEConfig()
     hmap = obs.height_map()
     maps, scale, _ = graspability(hmap, gripper, config, obs.roi)
-    grasps: list[Grasp] = []
-    actions: list[Action] = []
+    held: list[tuple[Grasp, Action]] = []
+    rest: list[tuple[Grasp, Action]] = []
     for g in grasps_from_maps(maps, hmap, scale, gripper, config):
         r = refine_grasp(g, hmap, gripper, refine) if refine is not None else g
         a = Action.from_grasp(r, hmap, kind="a_dl", bin=obs.bin)
-        if any(np.hypot(a.x - b.x, a.y - b.y) < spacing for b in actions):
+        if any(np.hypot(a.x - b.x, a.y - b.y) < spacing for _, b in held + rest):
             continue
-        grasps.append(r)
-        actions.append(a)
-        if len(grasps) >= n:
+        ok = refine is None or pads_hold(r, hmap, gripper, refine)
+        (held if ok else rest).append((r, a))
+        if len(held) >= n:
             break
-    return hmap, grasps, actions, maps.ranking(config.prefer_high)
+    chosen = (held + rest)[:n]
+    return hmap, [g for g, _ in chosen], [a for _, a in chosen], maps.ranking(config.prefer_high)
 
 
 class _HarnessPolicy(Policy):

@@ -20,9 +20,15 @@ and fixes *how*, from the local height profile alone:
    ``tip_below_centre`` rod radii below the centre line (the top less half
    the width; as deep as the detected grasp when that is deeper), never lower than
    the material under the fingers allows, and with the palm clear of everything
-   ``insertion_depth`` above the tips;
+   ``insertion_depth`` above the tips; each pad must meet a face at least
+   ``min_face_slope_deg`` steep at that height (:func:`pads_hold`: the ridge of a
+   tilted connector looks like a rod from above, but its faces slope, and a pinch on
+   them squeezes it out);
 4. when no such grasp is free of collisions, or the material is no rod
    (wider than ``max_rod_width``), the detected grasp is returned unchanged.
+
+:func:`pads_hold` is also the test by which a policy passes over a grasp, refined or
+not, for the next of its candidates (``Policy.act``, the harness candidates).
 
 A pure function of the height map: it runs on a robot PC like FGE itself,
 and every policy applies it to the grasp it chose (``Policy.act``).
@@ -81,6 +87,17 @@ class RefineConfig:
     """Fingertips this far above the material under the fingers."""
     floor_margin: float = 0.0005
     """Fingertips this far above the bin floor."""
+    min_face_slope_deg: float = 55.0
+    """The surface each pad meets first when the jaws close at the fingertips' height must
+    rise at least this steeply (degrees from horizontal), or the part squeezes out upwards:
+    the ridge of a tilted connector, the top face of a box wider than the jaw. A rigid pad
+    holds a face whose normal lies in its friction cone (45 degrees at a friction of 1;
+    the simulated pinch, ``untwine.sim.primitives.motion.FACE_NORMAL``, uses that cone);
+    55 is what separated the grasps that held from those that did not on 85 simulated
+    closes on harness piles (docs/grasping.md, "The pads' faces")."""
+    face_rise: float = 0.003
+    """The face's steepness is measured over this much rise above the fingertips (or three
+    quarters of the material's height above them, when that is less)."""
 
     def __post_init__(self) -> None:
         if not 2 <= int(self.n_directions) <= 360:
@@ -91,6 +108,12 @@ class RefineConfig:
                 raise UntwineError(f"refine {name} must be a positive length, got {v}")
         if not 0.0 <= self.min_below_centre <= self.tip_below_centre:
             raise UntwineError("refine needs 0 <= min_below_centre <= tip_below_centre")
+        if not 0.0 < self.min_face_slope_deg < 90.0:
+            raise UntwineError(
+                f"refine min_face_slope_deg must be in (0, 90), got {self.min_face_slope_deg}"
+            )
+        if not math.isfinite(self.face_rise) or self.face_rise <= 0:
+            raise UntwineError(f"refine face_rise must be a positive length, got {self.face_rise}")
 
 
 @dataclass(frozen=True)
@@ -120,6 +143,26 @@ def _sample(data: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
     out = np.full(iu.shape, np.nan, np.float32)
     out[inside] = data[iv[inside], iu[inside]]
+    return out
+
+
+def _bilinear(data: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Heights at sub-pixel positions, interpolated between the four nearest pixels (a
+    slope's crossings of a level are found to a fraction of a pixel); NaN outside the image
+    or next to an unknown pixel."""
+    h, w = data.shape
+    u0, v0 = np.floor(u).astype(int), np.floor(v).astype(int)
+    fu, fv = u - u0, v - v0
+    out = np.full(u0.shape, np.nan, np.float64)
+    inside = (u0 >= 0) & (u0 + 1 < w) & (v0 >= 0) & (v0 + 1 < h)
+    a, b = u0[inside], v0[inside]
+    x, y = fu[inside], fv[inside]
+    out[inside] = (
+        data[b, a] * (1 - x) * (1 - y)
+        + data[b, a + 1] * x * (1 - y)
+        + data[b + 1, a] * (1 - x) * y
+        + data[b + 1, a + 1] * x * y
+    )
     return out
 
 
@@ -258,6 +301,60 @@ def _rect_max(
     return float(np.nanmax(x)) if np.isfinite(x).any() else math.nan
 
 
+def pads_hold(
+    grasp: Grasp,
+    hmap: DepthFrame,
+    gripper: GripperModel | None = None,
+    config: RefineConfig | None = None,
+) -> bool:
+    """Whether the jaws, closing at ``grasp``'s fingertip height, meet on both sides a face
+    steep enough to pinch (``min_face_slope_deg``), judged on the height map alone.
+
+    Each pad sweeps in from its open position (``grasp.width``; fully open when None) to
+    the centre; where the profile under it (the highest point across the pad's width,
+    interpolated) first reaches the fingertips' height, the pad meets the material. From
+    there inwards the profile must rise by ``face_rise`` (at most three quarters of the
+    material's height above the tips) within that rise over the tangent of the slope, plus
+    half a pixel. A rod's side is a step in the height map and passes; the ridge of a
+    tilted box rises at its faces' slope, the top of a box wider than the jaw not at all.
+    False as well when a pad meets nothing at the fingertips' height before the centre.
+    """
+    cfg = config or RefineConfig()
+    gm = gripper or GripperModel()
+    hm = hmap.height_map()
+    ps = float(hm.pixel_size or 0.0)
+    if ps <= 0:
+        raise UntwineError("the pad test needs a height map with a pixel size")
+    data = np.asarray(hm.data, np.float64)
+    closing, jaw = _axes(float(grasp.yaw))
+    opening = float(grasp.width) if grasp.width is not None else gm.max_opening
+    step = 0.25  # px
+    ts = np.arange(0.5 * opening / ps, -0.5 * step, -step)  # the pad's face, inwards
+    half_w = 0.5 * gm.finger_width / ps
+    ss = np.arange(-half_w, half_w + 1e-9, 0.5)
+    tip = float(grasp.height)
+    profiles = []
+    for side in (-1.0, 1.0):
+        tt, sg = np.meshgrid(side * ts, ss, indexing="ij")
+        x = _bilinear(
+            data, grasp.u + tt * closing[0] + sg * jaw[0], grasp.v + tt * closing[1] + sg * jaw[1]
+        )
+        profiles.append(np.max(np.nan_to_num(x, nan=-np.inf), axis=1))
+    top = max(float(p.max()) for p in profiles)
+    rise = min(cfg.face_rise, 0.75 * (top - tip))
+    if not rise > 0:
+        return False
+    allowed = rise / math.tan(math.radians(cfg.min_face_slope_deg)) + 0.5 * ps
+    for prof in profiles:
+        hit = np.flatnonzero(prof >= tip)
+        if not len(hit):
+            return False
+        up = np.flatnonzero(prof[hit[0] :] >= tip + rise)
+        if not len(up) or up[0] * step * ps > allowed:
+            return False
+    return True
+
+
 def refine_grasp(
     grasp: Grasp,
     hmap: DepthFrame,
@@ -315,6 +412,9 @@ def refine_grasp(
                 continue
             hand = _rect_max(data, rod.u, rod.v, yaw, 0.0, palm_len, palm_w)
             if math.isnan(hand) or hand >= tip + gm.insertion_depth:
+                continue
+            trial = dataclasses.replace(grasp, u=rod.u, v=rod.v, yaw=yaw, width=width, height=tip)
+            if not pads_hold(trial, hm, gm, cfg):
                 continue
             best = (cost, yaw, width, tip)
             break
