@@ -70,8 +70,10 @@ class Policy(ABC):
 
     Every policy's jaw grasp is refined in :meth:`act`, after :meth:`decide`
     (:func:`untwine.vision.refine.refine_grasp`: across the rod under it, on its centre
-    line, fingertips below it); ``refine=False`` keeps the grasp as detected (Domae's FGE
-    as chapter 2 computes it), a :class:`~untwine.vision.refine.RefineConfig` tunes it.
+    line, fingertips below it), and a pick whose pads could not pinch what lies under it
+    gives way to the next of the policy's candidates that can (:meth:`_refine`);
+    ``refine=False`` keeps the grasp as detected (Domae's FGE as chapter 2 computes it), a
+    :class:`~untwine.vision.refine.RefineConfig` tunes it.
     """
 
     name = "policy"
