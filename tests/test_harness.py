@@ -279,6 +279,38 @@ def test_cli_saves_and_loads_a_pile(tmp_path, capsys) -> None:
     assert "pairs of harnesses cross" in capsys.readouterr().out
 
 
+def test_cli_runs_a_table_4_1_action_on_a_saved_pile(tmp_path, capsys) -> None:
+    """``untwine sim --load-pile P --action a_h``: the action at fge's top grasp, the same
+    outcome on every run of the same pile, and where each harness ended; bad kinds, rigid
+    parts and --pick with --action exit 2 with one line."""
+    from untwine.cli import main
+
+    pile = tmp_path / "p.npz"
+    assert main(["sim", "--parts", "harness_45:2", "--seed", "2", "--save-pile", str(pile)]) == 0
+    docs = []
+    for k in range(2):
+        out = tmp_path / f"a{k}.json"
+        assert main(["sim", "--load-pile", str(pile), "--action", "a_h", "--json", str(out)]) == 0
+        docs.append(json.loads(out.read_text())["outcome"])
+    a, b = docs
+    assert a["action"]["kind"] == "a_h" and a["valid"]
+    assert a["destinations"] == b["destinations"] and a["action"] == b["action"]
+    assert set(a["destinations"]) == {"0", "1"}
+    goal = [int(i) for i, loc in a["destinations"].items() if loc == "goal"]
+    assert sorted(a["transported"]) == sorted(goal)
+    printed = capsys.readouterr().out
+    assert "a_h at (" in printed and "harnesses: " in printed
+    assert ("success (exactly one in the goal bin)" in printed) == (len(goal) == 1)
+    for bad, says in (
+        (["--load-pile", str(pile), "--action", "a_x"], "unknown action 'a_x'"),
+        (["--parts", "u_bolt:2", "--action", "a_h"], "wire-harness action"),
+        (["--load-pile", str(pile), "--action", "a_h", "--pick"], "give one"),
+    ):
+        assert main(["sim", *bad]) == 2
+        err = capsys.readouterr().err.strip()
+        assert says in err and "\n" not in err
+
+
 def test_pair_tangles_tell_stacked_from_interlocked() -> None:
     from untwine.oracle.tangle import pair_tangles, pile_summary
 

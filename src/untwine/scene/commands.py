@@ -20,10 +20,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _scene_args(p)
     p.add_argument("--noise", action="store_true", help="structured-light noise on the depth")
     p.add_argument("--pick", action="store_true", help="one attempt of the fge policy")
+    p.add_argument(
+        "--action",
+        metavar="KIND",
+        help="harness piles: one of table 4.1's actions (a_dl ... a_tfs) at fge's top grasp",
+    )
     p.add_argument("--weld", action="store_true", help="lift by weld instead of the gripper")
     p.add_argument("--depth", metavar="OUT.png", help="save the depth image (16-bit mm PNG)")
     p.add_argument("--rgb", metavar="OUT.png", help="save a colour picture of the bin")
-    p.add_argument("--video", metavar="OUT.mp4", help="record the pick (needs --pick)")
+    p.add_argument(
+        "--video", metavar="OUT.mp4", help="record the pick or action (needs --pick or --action)"
+    )
     p.add_argument(
         "--json",
         metavar="OUT.json",
@@ -88,8 +95,15 @@ def _make_cell(args: argparse.Namespace) -> tuple[Any, list[str]]:
 
 
 def run_sim(args: argparse.Namespace) -> int:
-    if args.video and not args.pick:
-        raise UntwineError("--video records the pick: add --pick")
+    from untwine.cell import HARNESS_ACTIONS
+
+    if args.action is not None and args.action not in HARNESS_ACTIONS:
+        raise UntwineError(f"unknown action {args.action!r}; known: {', '.join(HARNESS_ACTIONS)}")
+    if args.action is not None and args.pick:
+        raise UntwineError("--pick and --action are two attempts: give one")
+    acting = args.pick or args.action is not None
+    if args.video and not acting:
+        raise UntwineError("--video records the pick or the action: add --pick or --action")
     if args.seed < 0:
         raise UntwineError(f"--seed must be a non-negative integer, got {args.seed}")
     for out in (args.json, args.depth, args.rgb, args.video):
@@ -118,8 +132,13 @@ def run_sim(args: argparse.Namespace) -> int:
         _save_depth(frame.data, args.depth)
     if args.rgb:
         _save_png(_rgb(cell), args.rgb)
+    if args.action is not None and not cell.idx.harnesses:
+        cell.close()
+        raise UntwineError(
+            f"--action {args.action} is a wire-harness action: try --parts harness_74:12"
+        )
     outcome = None
-    if args.pick:
+    if acting:
         frames: list[np.ndarray] = []
         if args.video:
             import mujoco
@@ -136,22 +155,41 @@ def run_sim(args: argparse.Namespace) -> int:
 
             cell.frame_callback = grab
         t2 = time.perf_counter()
-        step = _one_attempt(cell, "weld" if args.weld else "gripper", timing)
+        if args.action is not None:
+            outcome = _harness_action(cell, args.action, timing)
+        else:
+            step = _one_attempt(cell, "weld" if args.weld else "gripper", timing)
+            if not step.actions:
+                raise UntwineError("FGE found no graspable point in the main bin")
+            if not step.outcomes:
+                raise UntwineError(f"the pick failed: {step.record.info['error']}")
+            outcome = step.outcomes[0]
         timing["pick_s"] = time.perf_counter() - t2
         cell.frame_callback = None
-        if not step.actions:
-            raise UntwineError("FGE found no graspable point in the main bin")
-        if not step.outcomes:
-            raise UntwineError(f"the pick failed: {step.record.info['error']}")
-        outcome = step.outcomes[0]
         action = outcome.action
         if args.video:
             _save_video(frames, args.video)
+        what = "pick" if args.action is None else action.kind
         print(
-            f"pick at ({action.x:.3f}, {action.y:.3f}, {action.z:.3f}) yaw {action.yaw:.2f}: "
+            f"{what} at ({action.x:.3f}, {action.y:.3f}, {action.z:.3f}) yaw {action.yaw:.2f}: "
             f"transported {outcome.transported} failure {outcome.failure} "
             f"({outcome.duration_s:.1f} s modelled, {timing['pick_s']:.2f} s wall)"
         )
+        if args.action is not None:
+            where: dict[str, list[int]] = {}
+            for i, loc in sorted(outcome.destinations.items()):
+                where.setdefault(loc, []).append(int(i))
+            print(
+                "harnesses: "
+                + ", ".join(
+                    f"{loc} {where[loc]}" for loc in ("goal", "main", "outside") if loc in where
+                )
+                + (
+                    "; success (exactly one in the goal bin)"
+                    if len(where.get("goal", [])) == 1
+                    else ""
+                )
+            )
     print(
         f"{cell.n_parts} parts settled in {timing['settle_s']:.2f} s "
         f"({timing['settle_sim_s']:.2f} s simulated)"
@@ -188,6 +226,28 @@ def _one_attempt(cell: Any, lift: str, timing: dict[str, float]) -> Step:
     timing["detect_s"] = loop_timing["decide"]
     assert hooks.step is not None
     return hooks.step
+
+
+def _harness_action(cell: Any, kind: str, timing: dict[str, float]) -> Any:
+    """One of table 4.1's actions at the fge policy's top grasp of the main bin (as the
+    actions bench: the grasp's position, yaw and width with the action's motion)."""
+    import dataclasses
+
+    from untwine.errors import PhysicsError
+    from untwine.policies import make_policy
+
+    t0 = time.perf_counter()
+    grasp = make_policy("fge").act(cell.observation("main"))
+    timing["detect_s"] = time.perf_counter() - t0
+    if grasp is None:
+        raise UntwineError("FGE found no graspable point in the main bin")
+    try:
+        outcome = cell.execute(dataclasses.replace(grasp, kind=kind))
+    except PhysicsError as exc:
+        raise UntwineError(f"the {kind} action failed: physics: {exc}") from None
+    if not outcome.valid:
+        raise UntwineError(f"the {kind} action failed: the simulation became invalid")
+    return outcome
 
 
 def _video_camera():  # noqa: ANN202
