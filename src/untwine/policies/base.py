@@ -166,7 +166,7 @@ class Policy(ABC):
         if a is None or g is None or hmap is None or a.kind not in JAW_KINDS:
             return
         r = self._refined(g, hmap, obs.bin)
-        if not pads_hold(r, hmap, self.gripper, self.refine) and a.kind == "pick":
+        if a.kind == "pick" and not pads_hold(r, hmap, self.gripper, self.refine):
             ranked = d.candidates
             if ranked and ranked[0] is g:
                 for k, c in enumerate(ranked[1:], 1):

@@ -325,7 +325,7 @@ def pads_hold(
     ps = float(hm.pixel_size or 0.0)
     if ps <= 0:
         raise UntwineError("the pad test needs a height map with a pixel size")
-    data = np.asarray(hm.data, np.float64)
+    data = hm.data  # read in place: refine_grasp and the policies call this per option
     closing, jaw = _axes(float(grasp.yaw))
     opening = float(grasp.width) if grasp.width is not None else gm.max_opening
     step = 0.25  # px
