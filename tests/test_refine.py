@@ -880,3 +880,92 @@ def test_policy_passes_over_a_grasp_whose_pads_cannot_hold() -> None:
         not pads_hold(refine_grasp(c, obs.frame), obs.frame) for c in raw.last.candidates[:k]
     )
     assert a.z == pytest.approx(g.height)
+
+
+# Exact cases for the pad test's mutants (issue 18).
+
+
+def test_pad_test_config_bounds() -> None:
+    for ok in (0.5, 89.5):
+        assert RefineConfig(min_face_slope_deg=ok).min_face_slope_deg == ok
+    for bad in (0.0, 90.0, -10.0, float("nan")):
+        with pytest.raises(UntwineError, match="min_face_slope_deg"):
+            RefineConfig(min_face_slope_deg=bad)
+    assert RefineConfig(face_rise=1e-4).face_rise == 1e-4
+    for bad in (0.0, -0.001, float("inf"), float("nan")):
+        with pytest.raises(UntwineError, match="face_rise"):
+            RefineConfig(face_rise=bad)
+
+
+def test_bilinear_matches_an_independent_interpolation_inside_and_is_nan_at_the_far_edge() -> None:
+    from scipy.ndimage import map_coordinates
+
+    rng = np.random.default_rng(5)
+    data = rng.random((6, 7)).astype(np.float32)
+    u = rng.uniform(0.0, 5.99, 40)
+    v = rng.uniform(0.0, 4.99, 40)
+    want = map_coordinates(data.astype(np.float64), [v, u], order=1)
+    assert _bilinear(data, u, v) == pytest.approx(want, abs=1e-6)
+    # a sample on the last column or row has no neighbour beyond it
+    edge = _bilinear(data, np.array([6.0, 2.5, -0.1]), np.array([2.5, 5.0, 1.0]))
+    assert np.isnan(edge).all()
+
+
+def _two_faced_ridge(left: float, right: float) -> np.ndarray:
+    """A ridge along u through row 80 whose face toward lower v falls at ``left`` degrees and
+    the one toward higher v at ``right`` degrees."""
+    v = np.arange(SIZE[0], dtype=np.float64)[:, None]
+    slope = np.where(v < 80.0, math.tan(math.radians(left)), math.tan(math.radians(right)))
+    h = 0.012 - np.abs(v - 80.0) * PS * slope
+    return np.broadcast_to(np.clip(h, 0.0, None), SIZE).astype(np.float32)
+
+
+def test_pads_hold_needs_both_faces_steep() -> None:
+    g = _across_ridge(0.008)
+    assert pads_hold(g, DepthFrame(_two_faced_ridge(80.0, 80.0), pixel_size=PS))
+    for left, right in ((80.0, 30.0), (30.0, 80.0)):
+        assert not pads_hold(g, DepthFrame(_two_faced_ridge(left, right), pixel_size=PS))
+
+
+def test_pads_hold_along_u_as_along_v() -> None:
+    """Closing along u (yaw 0): a rod along v holds, a shallow ridge along v does not."""
+    assert pads_hold(Grasp(80.0, 80.0, 0.0, 0.014, 0.0015, 0.7), _rods([_rod_line(math.pi / 2)]))
+    ridge = DepthFrame(np.ascontiguousarray(_ridge(35.0).T), pixel_size=PS)
+    assert not pads_hold(Grasp(80.0, 80.0, 0.0, 0.02, 0.008, 0.7), ridge)
+
+
+def test_pads_start_at_the_opening_and_fully_open_without_one() -> None:
+    """A rod in the middle and, 12-20 mm to one side, a shallow ramp as high as the tips:
+    pads opened 14 mm start inside the ramp's reach and meet the rod; fully open (45 mm,
+    ``width=None``) they meet the ramp first."""
+    data = _rods([_rod_line(0.0)]).data.copy()
+    v = np.arange(SIZE[0], dtype=np.float64)
+    ramp = np.clip((v - (CENTRE[1] + 24.0)) * PS * math.tan(math.radians(20.0)), 0.0, 0.004)
+    ramp[v > CENTRE[1] + 40.0] = 0.0
+    data = np.maximum(data, ramp[:, None].astype(np.float32))
+    frame = DepthFrame(data, pixel_size=PS)
+    assert pads_hold(Grasp(CENTRE[0], CENTRE[1], math.pi / 2, 0.014, 0.0015, 0.7), frame)
+    assert not pads_hold(Grasp(CENTRE[0], CENTRE[1], math.pi / 2, None, 0.0015, 0.7), frame)
+
+
+def test_unknown_pixels_are_no_material_for_the_pads() -> None:
+    """Depth dropouts beside a shallow ridge are not a face: the pads pass them and meet
+    the ridge's faces, which do not hold."""
+    data = _ridge(35.0).copy()
+    data[:50] = np.nan
+    data[111:] = np.nan
+    assert not pads_hold(_across_ridge(0.008, width=0.04), DepthFrame(data, pixel_size=PS))
+
+
+def test_tips_level_with_the_top_meet_no_face() -> None:
+    """A flat bar 5.5 mm high: tips at its top leave nothing to rise (False), 1 mm lower
+    the bar's sides are met (True)."""
+    frame = DepthFrame(_bar(), pixel_size=PS)
+    assert not pads_hold(Grasp(80.0, 80.0, math.pi / 2, 0.014, BAR_W, 0.7), frame)
+    assert pads_hold(Grasp(80.0, 80.0, math.pi / 2, 0.014, BAR_W - 0.001, 0.7), frame)
+
+
+def test_pads_hold_sees_a_rod_under_either_edge_of_the_pad() -> None:
+    for sign in (1.0, -1.0):
+        frame = _rods([np.array([[sign * 0.003, 0.0], [sign * 0.023, 0.0]])])
+        assert pads_hold(Grasp(CENTRE[0], CENTRE[1], math.pi / 2, 0.014, 0.0015, 0.7), frame)
