@@ -52,6 +52,52 @@ def test_rise_lifts_the_rest_shape_out_of_its_plane() -> None:
     assert harness_from_dict(up.to_dict()).rise == 0.3
 
 
+LOOPED = HarnessSpec(
+    name="looped", trunk=0.74, branches=(Branch(0.20, 0.36, 0.40), Branch(0.55, 0.14)), curl=7.0
+)
+
+
+def test_a_loop_rejoins_the_trunk_at_its_second_junction() -> None:
+    """A branch with ``to`` is a loop: a circular arc from a stub's length past its first
+    junction to a stub's length before its second, bulging out of the trunk's curl, with
+    edges of the spacing (to 1 %), no connector at its far end, and a second junction body."""
+    h = LOOPED
+    trunk, loop, branch = h.cables()
+    ((k, je),) = h.loop_ends()
+    assert k == 0 and je == h._junction_vertex(0.40)
+    ja = h.junctions()[0]
+    for end, jv in ((loop[0], ja), (loop[-1], je)):
+        assert np.linalg.norm(end - trunk[jv]) == pytest.approx(h.spacing, rel=0.02)
+    edges = np.linalg.norm(np.diff(loop, axis=0), axis=1)
+    assert np.allclose(edges, edges[0]) and edges[0] == pytest.approx(h.spacing, rel=0.01)
+    # out of the curl: farther from the trunk's centre of curvature than the trunk is
+    centre = trunk[0, :2] + np.array([0.0, 1.0 / h.curl])
+    r_loop = np.linalg.norm(loop[:, :2] - centre, axis=1)
+    assert r_loop.min() > 1.0 / h.curl - 1e-6 and r_loop.max() > 1.0 / h.curl + 0.05
+    assert h.n_connectors == 3 and h.n_loops == 1
+    open_ = HarnessSpec(name="o", trunk=0.74, branches=(Branch(0.20, 0.36), Branch(0.55, 0.14)))
+    assert h.mass == pytest.approx(open_.mass - open_.connector_mass + 0.001)
+    assert harness_from_dict(json.loads(json.dumps(h.to_dict()))).branches == h.branches
+
+
+def test_a_looped_harness_is_one_body_that_weighs_its_mass() -> None:
+    cell = SimCell()
+    cell.reset_empty([LOOPED])
+    hi = cell.idx.harnesses[0]
+    m = cell.model
+    bodies = np.concatenate([*hi.cable_bodies, hi.rigid_bodies])
+    assert float(m.body_mass[bodies].sum()) == pytest.approx(LOOPED.mass, rel=1e-6)
+    assert len(hi.rigid_bodies) == 2 + 1 + LOOPED.n_connectors  # two junctions, a loop end
+    cell.reset([LOOPED], seed=0)  # dropped and tumbled: the loop stays closed
+    from untwine.sim.harness_model import vertex_positions
+
+    trunk, loop, _ = vertex_positions(cell.data, hi)
+    ((_, je),) = LOOPED.loop_ends()
+    assert np.linalg.norm(loop[-1] - trunk[je]) == pytest.approx(LOOPED.spacing, rel=0.1)
+    sk = [c for i, c in cell.cable_skeletons() if i == 0]
+    assert np.allclose(sk[1][-1], trunk[je], atol=1e-5)  # the skeleton closes the loop
+
+
 def test_harness_names_and_files_work_where_shape_names_do(tmp_path) -> None:
     shape, n = parse_part_spec("harness_74:12")
     assert isinstance(shape, HarnessSpec) and n == 12
@@ -73,6 +119,13 @@ def test_harness_names_and_files_work_where_shape_names_do(tmp_path) -> None:
         ('{"trunk": 0.5, "colour": 1}', "unknown field 'colour'"),
         ('{"trunk": 0.5, "branches": [{"at": 0.49, "length": 0.1}]}', "branch 0 at"),
         ('{"trunk": 0.5, "branches": [{"at": 0.2}]}', "branch 0 must be"),
+        ('{"trunk": 0.5, "branches": [{"at": 0.1, "length": 0.2, "to": 0.15}]}', "rejoin"),
+        ('{"trunk": 0.6, "branches": [{"at": 0.1, "length": 0.2, "to": 0.4}]}', "too short"),
+        ('{"trunk": 0.6, "branches": [{"at": 0.1, "length": 0.3, "to": "x"}]}', "numbers"),
+        (
+            '{"trunk": 0.6, "rise": 0.2, "branches": [{"at": 0.1, "length": 0.4, "to": 0.3}]}',
+            "planar",
+        ),
         ('{"trunk": 0.5, "connectors": [[0.1, 0.01, 0.01]]}', "connector half-sizes"),
         ('{"trunk": 0.5, "connectors": 3}', "'connectors' must be"),
         ('{"trunk": 0.5, "young": 10}', "young and shear"),

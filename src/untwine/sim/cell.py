@@ -350,9 +350,12 @@ class SimCell:
             h = self.idx.harnesses[i]
             cables = vertex_positions(self.data, h)
             joints = h.spec.junctions()
+            loop_ends = dict(h.spec.loop_ends())
             for k, c in enumerate(cables):
                 if k > 0:  # start the branch at its junction on the trunk
                     c = np.vstack([cables[0][joints[k - 1]], c])
+                    if k - 1 in loop_ends:  # and end a loop where it rejoins the trunk
+                        c = np.vstack([c, cables[0][loop_ends[k - 1]]])
                 out.append((i, c.astype(np.float32)))
         return out
 

@@ -7,8 +7,8 @@ a MuJoCo 4 one-dimensional ``flexcomp``: a discrete elastic rod with bending
 constraints, one point-mass body per vertex and one twist hinge per edge. A
 branch leaves the trunk at a small free *junction* body tied by ``connect``
 constraints to the trunk vertices on either side and the branch's first two
-vertices (a rigid Y). Every free cable end carries a rigid *connector* box
-tied to the cable's last two vertices.
+vertices (a rigid Y); a *loop* rejoins the trunk at a second one. Every free
+cable end carries a rigid *connector* box tied to the cable's last two vertices.
 
 The rest shape: in top view the trunk bends with curvature ``curl`` (1/m),
 and branches leave at ``BRANCH_ANGLE`` to the trunk, alternating sides,
@@ -28,7 +28,8 @@ Users describe harnesses in JSON, accepted wherever a shape name is
 
 ``connectors`` lists half-sizes (metres) for the free ends in order (trunk
 start, trunk end, then each branch's end); a shorter list repeats its last
-entry.
+entry. A branch with ``"to"`` (metres along the trunk) is a *loop*: its far end
+rejoins the trunk at a second junction and has no connector.
 """
 
 from __future__ import annotations
@@ -54,10 +55,18 @@ JUNCTION_MASS = 0.001  # kg, the rigid body at each branch's root (plus its cabl
 
 @dataclass(frozen=True)
 class Branch:
-    """A branch leaving the trunk ``at`` metres from the trunk's start, ``length`` metres long."""
+    """A branch leaving the trunk ``at`` metres from the trunk's start, ``length`` metres long.
+
+    With ``to`` it is a *loop*: its far end joins the trunk again ``to`` metres from the
+    trunk's start (a second junction) instead of ending in a connector."""
 
     at: float
     length: float
+    to: float | None = None
+
+    @property
+    def is_loop(self) -> bool:
+        return self.to is not None
 
 
 @dataclass(frozen=True)
@@ -142,7 +151,25 @@ class HarnessSpec:
                     f"{what}: branch {k} length {b.length} m must be at least "
                     f"{3 * self.spacing:g} m"
                 )
-        joints = sorted(self._junction_vertex(b.at) for b in self.branches)
+            if b.to is not None:
+                if not isinstance(b.to, int | float) or not math.isfinite(float(b.to)):
+                    raise UntwineError(f"{what}: loop {k}: 'to' must be a finite number")
+                if not b.at + 3 * self.spacing <= b.to <= self.trunk - 2 * self.spacing:
+                    raise UntwineError(
+                        f"{what}: loop {k} must rejoin the trunk at least {3 * self.spacing:g} m "
+                        f"after it leaves ({b.at} m) and {2 * self.spacing:g} m from its end"
+                    )
+                if b.length < 1.3 * (b.to - b.at) + 2 * self.spacing:
+                    raise UntwineError(
+                        f"{what}: loop {k} of {b.length} m is too short to span "
+                        f"{b.to - b.at:.2f} m of trunk (at least "
+                        f"{1.3 * (b.to - b.at) + 2 * self.spacing:.2f} m)"
+                    )
+        joints = sorted(
+            self._junction_vertex(x)
+            for b in self.branches
+            for x in ((b.at,) if b.to is None else (b.at, b.to))
+        )
         if any(j2 - j1 < 3 for j1, j2 in zip(joints, joints[1:], strict=False)):
             raise UntwineError(
                 f"{what}: branches leave the trunk closer than {3 * self.spacing:g} m apart"
@@ -164,6 +191,8 @@ class HarnessSpec:
                 raise UntwineError(
                     f"{what}: connector half-sizes {list(c)} must be three numbers in 0.002..0.05 m"
                 )
+        if self.rise and self.n_loops:
+            raise UntwineError(f"{what}: loops are planar; give rise 0 with loops")
         if not abs(self.rise) <= 1.0:
             raise UntwineError(f"{what}: rise {self.rise} m/m must lie in -1..1 (45 degrees)")
         if not abs(self.curl) * self.spacing < 0.5:
@@ -196,14 +225,18 @@ class HarnessSpec:
         return (
             self.total_length * self.linear_density
             + self.n_connectors * self.connector_mass
-            + len(self.branches) * JUNCTION_MASS
+            + (len(self.branches) + self.n_loops) * JUNCTION_MASS
         )
 
     @property
     def reach(self) -> float:
         """Longest path along the cables between two free ends, connectors included (m):
         how far below the grasp the harness can hang, wherever it is held."""
-        ends = [(0.0, 0.0), (self.trunk, 0.0)] + [(b.at, b.length) for b in self.branches]
+        # a loop hangs at most half its length below its middle on the trunk
+        ends = [(0.0, 0.0), (self.trunk, 0.0)] + [
+            (b.at, b.length) if b.to is None else (0.5 * (b.at + b.to), 0.5 * b.length)
+            for b in self.branches
+        ]
         longest = max(
             abs(a1 - a2) + l1 + l2 for k, (a1, l1) in enumerate(ends) for a2, l2 in ends[k + 1 :]
         )
@@ -225,7 +258,20 @@ class HarnessSpec:
 
     @property
     def n_connectors(self) -> int:
-        return 2 + len(self.branches)
+        """Connectors: one per free cable end (loops have none)."""
+        return 2 + len(self.branches) - self.n_loops
+
+    @property
+    def n_loops(self) -> int:
+        return sum(b.is_loop for b in self.branches)
+
+    def loop_ends(self) -> list[tuple[int, int]]:
+        """(branch index, trunk vertex) where each loop rejoins the trunk, in branch order."""
+        return [
+            (k, self._junction_vertex(b.to))
+            for k, b in enumerate(self.branches)
+            if b.to is not None
+        ]
 
     def connector_size(self, k: int) -> tuple[float, float, float]:
         return self.connectors[min(k, len(self.connectors) - 1)]  # type: ignore[return-value]
@@ -244,12 +290,21 @@ class HarnessSpec:
         for k, b in enumerate(self.branches):
             j = self._junction_vertex(b.at)
             side = 1.0 if k % 2 == 0 else -1.0  # alternate sides of the trunk
+            if b.to is not None:  # a loop bulges out of the trunk's curl
+                side = -1.0 if self.curl >= 0 else 1.0
             t = trunk[min(j + 1, n)] - trunk[max(j - 1, 0)]
             h0 = math.atan2(t[1], t[0]) + side * BRANCH_ANGLE
             nb = self._n_edges(b.length)
             dsb = b.length / nb / k_xy
             start = trunk[j, :2] + dsb * np.array([math.cos(h0), math.sin(h0)])
-            pts = _curve(start, h0, self.curl, dsb, nb - 1)  # curling like the trunk
+            if b.to is None:
+                pts = _curve(start, h0, self.curl, dsb, nb - 1)  # curling like the trunk
+            else:  # an arc to the far junction, bulging to its side of the trunk
+                je = self._junction_vertex(b.to)
+                te = trunk[min(je + 1, n)] - trunk[max(je - 1, 0)]
+                he = math.atan2(te[1], te[0]) + side * (math.pi - BRANCH_ANGLE)
+                end = trunk[je, :2] + dsb * np.array([math.cos(he), math.sin(he)])
+                pts = _arc(start, end, dsb, nb - 2, side)
             out.append(pts)
         if self.rise:
             self._climb(out)
@@ -285,6 +340,9 @@ class HarnessSpec:
                     if ka == 0 and kb > 0:  # the branch's root is near its junction
                         jv = self.junctions()[kb - 1]
                         close_m[max(jv - 2, 0) : jv + 3, :2] = False
+                        if self.branches[kb - 1].to is not None:  # and a loop's end
+                            je = self._junction_vertex(float(self.branches[kb - 1].to))
+                            close_m[max(je - 2, 0) : je + 3, -2:] = False
                     close = close_m.ravel()
                 if np.any(close):
                     raise UntwineError(
@@ -296,7 +354,10 @@ class HarnessSpec:
         return {
             "name": self.name,
             "trunk": self.trunk,
-            "branches": [{"at": b.at, "length": b.length} for b in self.branches],
+            "branches": [
+                {"at": b.at, "length": b.length} | ({} if b.to is None else {"to": b.to})
+                for b in self.branches
+            ],
             "radius": self.radius,
             "linear_density": self.linear_density,
             "young": self.young,
@@ -323,6 +384,31 @@ def _curve(start: np.ndarray, heading: float, curl: float, ds: float, n: int) ->
         pts.append(p)
         h += curl * ds
     xy = np.array(pts)
+    return np.column_stack([xy, np.zeros(len(xy))])
+
+
+def _arc(start: np.ndarray, end: np.ndarray, ds: float, n: int, side: float) -> np.ndarray:
+    """n + 1 points (z = 0) on a circular arc from ``start`` to ``end`` whose n chords are
+    ``ds`` long, bulging to the left of ``end - start`` (``side`` +1) or to its right (-1)."""
+    d = np.asarray(end, np.float64) - np.asarray(start, np.float64)
+    c = float(np.linalg.norm(d))
+    if not 1e-9 < c < n * ds:
+        raise UntwineError(f"a loop of {n} edges of {ds:.3f} m cannot span {c:.3f} m")
+    lo, hi = 1e-9, math.pi - 1e-9  # half the arc's angle: sin(phi) / sin(phi / n) = c / ds
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if math.sin(mid) / math.sin(mid / n) > c / ds:
+            lo = mid
+        else:
+            hi = mid
+    phi = 0.5 * (lo + hi)
+    r = c / (2.0 * math.sin(phi))
+    u = d / c
+    nrm = side * np.array([-u[1], u[0]])  # towards the bulge
+    centre = np.asarray(start) + 0.5 * d - nrm * r * math.cos(phi)
+    a0 = math.atan2(*(np.asarray(start) - centre)[::-1])
+    ang = a0 - side * 2.0 * phi * np.linspace(0.0, 1.0, n + 1)
+    xy = centre + r * np.column_stack([np.cos(ang), np.sin(ang)])
     return np.column_stack([xy, np.zeros(len(xy))])
 
 
@@ -434,10 +520,13 @@ def harness_from_dict(d: object, source: str = "harness") -> HarnessSpec:
         raise UntwineError(f"{source}: 'branches' must be a list of {{'at', 'length'}}")
     out = []
     for k, b in enumerate(branches):
-        if not isinstance(b, dict) or set(b) != {"at", "length"}:
-            raise UntwineError(f"{source}: branch {k} must be {{'at': m, 'length': m}}")
+        if not isinstance(b, dict) or not {"at", "length"} <= set(b) <= {"at", "length", "to"}:
+            raise UntwineError(
+                f"{source}: branch {k} must be {{'at': m, 'length': m}} (and 'to': m for a loop)"
+            )
         try:
-            out.append(Branch(float(b["at"]), float(b["length"])))
+            to = None if b.get("to") is None else float(b["to"])
+            out.append(Branch(float(b["at"]), float(b["length"]), to))
         except (TypeError, ValueError, OverflowError):
             raise UntwineError(f"{source}: branch {k}: 'at' and 'length' must be numbers") from None
     kw["branches"] = tuple(out)

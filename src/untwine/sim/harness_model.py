@@ -46,6 +46,8 @@ def _connector_frames(h: HarnessSpec, cables: list[np.ndarray]) -> list[tuple]:
     """(cable, end vertex, previous vertex, centre, rotation, half-sizes, offset) per connector."""
     ends: list[tuple[int, int, int]] = [(0, 0, 1), (0, len(cables[0]) - 1, len(cables[0]) - 2)]
     for k in range(1, len(cables)):
+        if h.branches[k - 1].is_loop:  # a loop's far end is a junction, not a connector
+            continue
         n = len(cables[k])
         ends.append((k, n - 1, n - 2))
     out = []
@@ -116,6 +118,24 @@ def harness_xml(h: HarnessSpec, origin: np.ndarray, rgba: list[float], group: in
             eqs.append(
                 f'<connect body1="j{k}" body2="{body}" anchor="{_fmt(q - p)}" solref="0.004 1"/>'
             )
+    for k, je in h.loop_ends():  # where a loop rejoins the trunk: a junction as at its start
+        b = cables[k + 1]
+        p = cables[0][je]
+        m = JUNCTION_MASS + h.linear_density * float(np.linalg.norm(b[-1] - p))
+        lines.append(
+            f'<body name="e{k}" pos="{_fmt(p)}"><freejoint name="e{k}_free"/>'
+            f'<geom type="sphere" size="{1.3 * h.radius}" mass="{m:.6f}" rgba="{col}" '
+            f'group="{group}" contype="0" conaffinity="0"/></body>'
+        )
+        for body, q in (
+            (f"c0_{je - 1}", cables[0][je - 1]),
+            (f"c0_{je + 1}", cables[0][je + 1]),
+            (f"c{k + 1}_{len(b) - 1}", b[-1]),
+            (f"c{k + 1}_{len(b) - 2}", b[-2]),
+        ):
+            eqs.append(
+                f'<connect body1="e{k}" body2="{body}" anchor="{_fmt(q - p)}" solref="0.004 1"/>'
+            )
     for e, (c, v, w, centre, R, size, off) in enumerate(_connector_frames(h, cables)):
         lines.append(
             f'<body name="k{e}" pos="{_fmt(centre)}" quat="{_fmt(_quat(R))}">'
@@ -156,7 +176,7 @@ class HarnessIndex:
     vert_dofs: np.ndarray  # (V,) first of the three slide dofs
     twist_qpos: np.ndarray
     twist_dofs: np.ndarray
-    rigid_bodies: np.ndarray  # junctions then connectors
+    rigid_bodies: np.ndarray  # junctions (loops' far ends after them), then connectors
     rigid_qpos: np.ndarray  # free joint qpos address of each
     rigid_dofs: np.ndarray
     flexes: np.ndarray
@@ -219,7 +239,11 @@ def index_harness(
             j = oid(mujoco.mjtObj.mjOBJ_JOINT, nm)
             tq.append(int(model.jnt_qposadr[j]))
             td.append(int(model.jnt_dofadr[j]))
-    rigid = [f"j{k}" for k in range(len(h.branches))] + [f"k{e}" for e in range(h.n_connectors)]
+    rigid = (
+        [f"j{k}" for k in range(len(h.branches))]
+        + [f"e{k}" for k, _ in h.loop_ends()]
+        + [f"k{e}" for e in range(h.n_connectors)]
+    )
     rb = np.array([oid(mujoco.mjtObj.mjOBJ_BODY, n) for n in rigid])
     rj = [int(model.body_jntadr[b]) for b in rb]
     vert_bodies = np.concatenate(cable_bodies)
