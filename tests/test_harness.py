@@ -3,6 +3,7 @@ determinism, exact save/restore, physics failures."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import mujoco
@@ -16,6 +17,7 @@ from untwine.sim import scene
 from untwine.sim.cell import SimCell
 from untwine.sim.harness import Branch, HarnessSpec, get_harness, harness_from_dict, harness_names
 from untwine.sim.parts import expand_parts, parse_part_spec
+from untwine.sim.world import CellConfig
 
 
 # ------------------------------------------------------------------ spec and files
@@ -52,6 +54,52 @@ def test_rise_lifts_the_rest_shape_out_of_its_plane() -> None:
     assert harness_from_dict(up.to_dict()).rise == 0.3
 
 
+LOOPED = HarnessSpec(
+    name="looped", trunk=0.74, branches=(Branch(0.20, 0.36, 0.40), Branch(0.55, 0.14)), curl=7.0
+)
+
+
+def test_a_loop_rejoins_the_trunk_at_its_second_junction() -> None:
+    """A branch with ``to`` is a loop: a circular arc from a stub's length past its first
+    junction to a stub's length before its second, bulging out of the trunk's curl, with
+    edges of the spacing (to 1 %), no connector at its far end, and a second junction body."""
+    h = LOOPED
+    trunk, loop, branch = h.cables()
+    ((k, je),) = h.loop_ends()
+    assert k == 0 and je == h._junction_vertex(0.40)
+    ja = h.junctions()[0]
+    for end, jv in ((loop[0], ja), (loop[-1], je)):
+        assert np.linalg.norm(end - trunk[jv]) == pytest.approx(h.spacing, rel=0.02)
+    edges = np.linalg.norm(np.diff(loop, axis=0), axis=1)
+    assert np.allclose(edges, edges[0]) and edges[0] == pytest.approx(h.spacing, rel=0.01)
+    # out of the curl: farther from the trunk's centre of curvature than the trunk is
+    centre = trunk[0, :2] + np.array([0.0, 1.0 / h.curl])
+    r_loop = np.linalg.norm(loop[:, :2] - centre, axis=1)
+    assert r_loop.min() > 1.0 / h.curl - 1e-6 and r_loop.max() > 1.0 / h.curl + 0.05
+    assert h.n_connectors == 3 and h.n_loops == 1
+    open_ = HarnessSpec(name="o", trunk=0.74, branches=(Branch(0.20, 0.36), Branch(0.55, 0.14)))
+    assert h.mass == pytest.approx(open_.mass - open_.connector_mass + 0.001)
+    assert harness_from_dict(json.loads(json.dumps(h.to_dict()))).branches == h.branches
+
+
+def test_a_looped_harness_is_one_body_that_weighs_its_mass() -> None:
+    cell = SimCell()
+    cell.reset_empty([LOOPED])
+    hi = cell.idx.harnesses[0]
+    m = cell.model
+    bodies = np.concatenate([*hi.cable_bodies, hi.rigid_bodies])
+    assert float(m.body_mass[bodies].sum()) == pytest.approx(LOOPED.mass, rel=1e-6)
+    assert len(hi.rigid_bodies) == 2 + 1 + LOOPED.n_connectors  # two junctions, a loop end
+    cell.reset([LOOPED], seed=0)  # dropped and tumbled: the loop stays closed
+    from untwine.sim.harness_model import vertex_positions
+
+    trunk, loop, _ = vertex_positions(cell.data, hi)
+    ((_, je),) = LOOPED.loop_ends()
+    assert np.linalg.norm(loop[-1] - trunk[je]) == pytest.approx(LOOPED.spacing, rel=0.1)
+    sk = [c for i, c in cell.cable_skeletons() if i == 0]
+    assert np.allclose(sk[1][-1], trunk[je], atol=1e-5)  # the skeleton closes the loop
+
+
 def test_harness_names_and_files_work_where_shape_names_do(tmp_path) -> None:
     shape, n = parse_part_spec("harness_74:12")
     assert isinstance(shape, HarnessSpec) and n == 12
@@ -73,6 +121,13 @@ def test_harness_names_and_files_work_where_shape_names_do(tmp_path) -> None:
         ('{"trunk": 0.5, "colour": 1}', "unknown field 'colour'"),
         ('{"trunk": 0.5, "branches": [{"at": 0.49, "length": 0.1}]}', "branch 0 at"),
         ('{"trunk": 0.5, "branches": [{"at": 0.2}]}', "branch 0 must be"),
+        ('{"trunk": 0.5, "branches": [{"at": 0.1, "length": 0.2, "to": 0.15}]}', "rejoin"),
+        ('{"trunk": 0.6, "branches": [{"at": 0.1, "length": 0.2, "to": 0.4}]}', "too short"),
+        ('{"trunk": 0.6, "branches": [{"at": 0.1, "length": 0.3, "to": "x"}]}', "numbers"),
+        (
+            '{"trunk": 0.6, "rise": 0.2, "branches": [{"at": 0.1, "length": 0.4, "to": 0.3}]}',
+            "planar",
+        ),
         ('{"trunk": 0.5, "connectors": [[0.1, 0.01, 0.01]]}', "connector half-sizes"),
         ('{"trunk": 0.5, "connectors": 3}', "'connectors' must be"),
         ('{"trunk": 0.5, "young": 10}', "young and shear"),
@@ -354,7 +409,10 @@ def test_harness_cells_step_at_their_own_timestep_and_piles_with_their_own_cone(
     rigid.close()
 
 
-def test_reach_and_lift_height_let_the_longest_harness_hang_free() -> None:
+def test_reach_and_the_robots_reach() -> None:
+    """``reach`` (how far a harness can hang below the grasp) is the longest path between two
+    free ends; the harness cell carries harnesses at the helix's top, whatever their reach:
+    the robot cannot lift a long harness clear of the bin (thesis 4.2)."""
     from untwine.sim.primitives.grasp import lift_height
 
     h = get_harness("harness_120")
@@ -362,12 +420,15 @@ def test_reach_and_lift_height_let_the_longest_harness_hang_free() -> None:
     longest = max(b.at + b.length for b in h.branches)
     assert h.reach > max(h.trunk, longest)
     assert h.reach < h.total_length
-    cell = SimCell()
-    cell.reset_empty(["harness_45:1", "harness_120:1"])
-    rim = cell.cfg.bin("main").inner[2]
-    z = lift_height(cell, rim)
-    assert z >= rim + h.reach + cell.cfg.gripper.hang_clearance - 1e-9
-    assert z <= cell.cfg.gripper.workspace[2][1]
+    for parts in (["harness_45:1"], ["harness_45:1", "harness_120:1"]):
+        cell = SimCell()
+        cell.reset_empty(parts)
+        main = cell.cfg.bin("main")
+        z = lift_height(cell, main.inner[2])
+        helix = cell.cfg.helix
+        assert z == pytest.approx(helix.h0 + helix.h)  # the floor is at z = 0
+        assert z < main.inner[2] + h.reach
+        cell.close()
 
 
 def test_hooked_pair_hangs_the_second_by_its_junction_on_the_first() -> None:
@@ -408,32 +469,34 @@ def test_a_direct_lift_brings_the_hooked_pair_up_together() -> None:
 
 @pytest.mark.slow
 def test_two_full_turns_and_a_spin_unhook_the_pair() -> None:
-    """a_tfs at the same grasp shakes the hooked harness off: one weight at the top and only
-    the grasped harness in the goal bin (with independent force-limited fingers and no
+    """a_tfs at the same grasp works the hooked harness off: only the grasped harness in the
+    goal bin, the other left in the main bin (with independent force-limited fingers and no
     pinch the helix's drag pushed both fingers over and the grasp was lost, see
-    docs/harness.md). The other is shed while the helix circles 0.75 m up and ends outside
-    the main bin (less than 80 % of it over the floor; with the thesis's 0.32 m it stayed in
-    the main bin)."""
+    docs/harness.md). At the helix's top the wrist reads 1.3 weights, not the pair's two:
+    the grasped harness's lower end still rests on the other at the robot's reach."""
     cell = SimCell()
     cell.reset_empty(["harness_74:2"])
     info = scene.hook_pair(cell)
     out = cell.execute(across_trunk(cell, info["grasp_vertex"], kind="a_tfs"))
     weight = get_harness("harness_74").mass * 9.81
-    assert out.info["fz_lifted"] == pytest.approx(weight, rel=0.10)
-    assert out.transported == [0] and cell.part_locations()[0] == "goal"
-    assert cell.part_locations()[1] in ("main", "outside")
+    assert out.info["fz_lifted"] < 1.5 * weight
+    assert out.transported == [0] and cell.part_locations() == ["goal", "main"]
 
 
 @pytest.mark.slow
 def test_a_lifted_long_harness_hangs_without_stretching() -> None:
-    """Dropped alone (seed 0) and picked at FGE's top grasp, harness_120 hangs with its
-    trunk within 5 % of its rest length at the top of the lift (MuJoCo's default edge
-    solref let it stretch 41 %) and the wrist reads its weight within 3 %."""
+    """Dropped alone (seed 1) and picked at FGE's top grasp by a robot that reaches high
+    enough to lift it clear (1.5 m; the cell's own reach, the helix's top, leaves it lying
+    partly in the bin), harness_120 hangs with its trunk within 5 % of its rest length at
+    the top of the lift (MuJoCo's default edge solref let it stretch 41 %) and the wrist
+    reads its weight within 3 %."""
     from untwine.policies.registry import make_policy
     from untwine.sim.harness_model import vertex_positions
     from untwine.sim.primitives.grasp import lift_height
 
-    cell = SimCell()
+    cfg = CellConfig.for_harnesses()
+    cfg = dataclasses.replace(cfg, gripper=dataclasses.replace(cfg.gripper, lift_clearance=1.3))
+    cell = SimCell(cfg)
     cell.reset("harness_120:1", seed=1)  # FGE's grasp holds it (seed 0's holds nothing)
     action = make_policy("fge").act(cell.observation("main"))
     assert action is not None
