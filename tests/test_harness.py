@@ -15,9 +15,9 @@ from untwine.cell import Action
 from untwine.errors import PhysicsError, UntwineError
 from untwine.sim import scene
 from untwine.sim.cell import SimCell
+from untwine.sim.world import CellConfig
 from untwine.sim.harness import Branch, HarnessSpec, get_harness, harness_from_dict, harness_names
 from untwine.sim.parts import expand_parts, parse_part_spec
-from untwine.sim.world import CellConfig
 
 
 # ------------------------------------------------------------------ spec and files

@@ -6,9 +6,8 @@ grasp the gripper rises to ``h_0``, moves out to the ellipse of radii ``r_x``,
 follows it for ``theta_H`` rad while rising; ``h`` is the rise over the
 longest action's angle (``full_angle`` = two turns), so the pitch is the same
 for every action. Spin ``psi_S = (c_S, theta_S)``: where the helix ended, the
-gripper turns by ``theta_S`` about the vertical and back. Then the load rises
-to the cell's reach (the helix's top), is carried to the goal bin and released, as
-a pick does.
+gripper turns by ``theta_S`` about the vertical and back. Then the load is
+lifted clear, carried to the goal bin and released, as a pick does.
 
 The thesis's values (sec. 4.4.2, robot frame): ``c_H = (0.525, 0.065) m``
 (the parts bin), ``r_x = 0.1 m``, ``r_y = 0.225 m``, ``h_0 = 0.32 m``,
