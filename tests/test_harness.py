@@ -3,7 +3,6 @@ determinism, exact save/restore, physics failures."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 
 import mujoco
@@ -15,7 +14,6 @@ from untwine.cell import Action
 from untwine.errors import PhysicsError, UntwineError
 from untwine.sim import scene
 from untwine.sim.cell import SimCell
-from untwine.sim.world import CellConfig
 from untwine.sim.harness import Branch, HarnessSpec, get_harness, harness_from_dict, harness_names
 from untwine.sim.parts import expand_parts, parse_part_spec
 
@@ -469,34 +467,32 @@ def test_a_direct_lift_brings_the_hooked_pair_up_together() -> None:
 
 @pytest.mark.slow
 def test_two_full_turns_and_a_spin_unhook_the_pair() -> None:
-    """a_tfs at the same grasp works the hooked harness off: only the grasped harness in the
-    goal bin, the other left in the main bin (with independent force-limited fingers and no
+    """a_tfs at the same grasp shakes the hooked harness off: one weight at the top and only
+    the grasped harness in the goal bin (with independent force-limited fingers and no
     pinch the helix's drag pushed both fingers over and the grasp was lost, see
-    docs/harness.md). At the helix's top the wrist reads 1.3 weights, not the pair's two:
-    the grasped harness's lower end still rests on the other at the robot's reach."""
+    docs/harness.md). The other is shed while the helix circles 0.75 m up and ends outside
+    the main bin (less than 80 % of it over the floor; with the thesis's 0.32 m it stayed in
+    the main bin)."""
     cell = SimCell()
     cell.reset_empty(["harness_74:2"])
     info = scene.hook_pair(cell)
     out = cell.execute(across_trunk(cell, info["grasp_vertex"], kind="a_tfs"))
     weight = get_harness("harness_74").mass * 9.81
-    assert out.info["fz_lifted"] < 1.5 * weight
-    assert out.transported == [0] and cell.part_locations() == ["goal", "main"]
+    assert out.info["fz_lifted"] == pytest.approx(weight, rel=0.10)
+    assert out.transported == [0] and cell.part_locations()[0] == "goal"
+    assert cell.part_locations()[1] in ("main", "outside")
 
 
 @pytest.mark.slow
 def test_a_lifted_long_harness_hangs_without_stretching() -> None:
-    """Dropped alone (seed 1) and picked at FGE's top grasp by a robot that reaches high
-    enough to lift it clear (1.5 m; the cell's own reach, the helix's top, leaves it lying
-    partly in the bin), harness_120 hangs with its trunk within 5 % of its rest length at
-    the top of the lift (MuJoCo's default edge solref let it stretch 41 %) and the wrist
-    reads its weight within 3 %."""
+    """Dropped alone (seed 0) and picked at FGE's top grasp, harness_120 hangs with its
+    trunk within 5 % of its rest length at the top of the lift (MuJoCo's default edge
+    solref let it stretch 41 %) and the wrist reads its weight within 3 %."""
     from untwine.policies.registry import make_policy
     from untwine.sim.harness_model import vertex_positions
     from untwine.sim.primitives.grasp import lift_height
 
-    cfg = CellConfig.for_harnesses()
-    cfg = dataclasses.replace(cfg, gripper=dataclasses.replace(cfg.gripper, lift_clearance=1.3))
-    cell = SimCell(cfg)
+    cell = SimCell()
     cell.reset("harness_120:1", seed=1)  # FGE's grasp holds it (seed 0's holds nothing)
     action = make_policy("fge").act(cell.observation("main"))
     assert action is not None
