@@ -407,10 +407,7 @@ def test_harness_cells_step_at_their_own_timestep_and_piles_with_their_own_cone(
     rigid.close()
 
 
-def test_reach_and_the_robots_reach() -> None:
-    """``reach`` (how far a harness can hang below the grasp) is the longest path between two
-    free ends; the harness cell carries harnesses at the helix's top, whatever their reach:
-    the robot cannot lift a long harness clear of the bin (thesis 4.2)."""
+def test_reach_and_lift_height_let_the_longest_harness_hang_free() -> None:
     from untwine.sim.primitives.grasp import lift_height
 
     h = get_harness("harness_120")
@@ -418,15 +415,12 @@ def test_reach_and_the_robots_reach() -> None:
     longest = max(b.at + b.length for b in h.branches)
     assert h.reach > max(h.trunk, longest)
     assert h.reach < h.total_length
-    for parts in (["harness_45:1"], ["harness_45:1", "harness_120:1"]):
-        cell = SimCell()
-        cell.reset_empty(parts)
-        main = cell.cfg.bin("main")
-        z = lift_height(cell, main.inner[2])
-        helix = cell.cfg.helix
-        assert z == pytest.approx(helix.h0 + helix.h)  # the floor is at z = 0
-        assert z < main.inner[2] + h.reach
-        cell.close()
+    cell = SimCell()
+    cell.reset_empty(["harness_45:1", "harness_120:1"])
+    rim = cell.cfg.bin("main").inner[2]
+    z = lift_height(cell, rim)
+    assert z >= rim + h.reach + cell.cfg.gripper.hang_clearance - 1e-9
+    assert z <= cell.cfg.gripper.workspace[2][1]
 
 
 def test_hooked_pair_hangs_the_second_by_its_junction_on_the_first() -> None:

@@ -159,6 +159,9 @@ class GripperSpec:
     centre) the pads held the rod by its lower edge and squeezed it out downwards."""
     carry_hold: float = 0.0
     """s to hold still over the destination bin before lowering (0: lower at once)."""
+    hang_clearance: float | None = None
+    """With harnesses in the cell, a pick lifts at least this far above the rim plus the
+    longest harness's ``reach`` (None: ``lift_clearance`` only); see ``grasp.lift_height``."""
     lift_hold: float = 0.0
     """s to hold still at the top of a pick's lift before carrying (0: carry at once); the
     mean wrist F_z over its second half is reported as ``Outcome.info["fz_lifted"]``."""
@@ -174,14 +177,14 @@ class HelixSpec:
     c: tuple[float, float] = (0.0, 0.0)
     r_x: float = 0.10
     r_y: float = 0.225
-    h0: float = 0.44
-    """Height above the main bin's floor where the helix starts (m): the thesis's 0.32 m in
-    its robot's frame, 0.24 m above its 13 cm bin's rim by the author's cell configuration,
-    is 0.44 m above this cell's 20 cm bin. The helix ends at ``h0 + h``, where the harness
-    cell carries every harness (``GripperSpec.lift_clearance``). From 2026-12-15 (sixth
-    session) until the reach was limited it was 0.75 m: with harnesses lifted clear of the
-    bin after every action, a helix at 0.32 m swept the held harness's lower half through
-    the pile and gathered the others (docs/harness.md, "The helix above the pile")."""
+    h0: float = 0.75
+    """Height above the main bin's floor where the helix starts (m). The thesis gives
+    0.32 m in its robot's frame (about 0.37 m above its bin's floor, by the author's cell
+    configuration); at 0.32 m here the held harness_74's lower half swept through the
+    pile and wound the others round it (a_tfs 28 of table 4.1's first 40 piles, as many
+    as a_dl; 32 of 40 at 0.75 m).
+    At 0.75 m it hangs clear of the pile, the neighbours it carries hang below it and the
+    circling sheds them (docs/harness.md, "The helix above the pile")."""
     h: float = 0.14
     full_angle: float = 4 * math.pi
     speed: float = 0.3  # m/s along the helix
@@ -343,14 +346,11 @@ class CellConfig:
                     (0.0, 1.6),
                 ),
                 home=(0.0, 0.0, 0.55),
-                # the robot's reach: harnesses are carried at the top of the helix (h0 + h,
-                # 0.58 m above the main floor), not lifted clear of the bin. The thesis: "the
-                # physical reach range of the robot ... is limited for completely lifting
-                # them". Lifted clear (0.6 m above the rim and the longest reach + 3 cm, until
-                # 2026-12-15) the grasped harness tore free of what pinned it and a direct lift
-                # took exactly one harness to the goal bin in 16 of 16 piles (docs/harness.md,
-                # "The robot's reach")
-                lift_clearance=0.38,
+                # 0.8 m: a 74 cm harness held near its middle hangs clear of the bins; held
+                # anywhere, any harness hangs free 3 cm above the rims (harness_120: 1.5 m;
+                # at 0.8 m its ends stayed on the floor and it ended draped over the rims)
+                lift_clearance=0.60,
+                hang_clearance=0.03,
                 vspeed=0.5,
                 # 1.2 s: a 1.2 m harness still swings after 0.6 s (F_z 7 % off)
                 lift_hold=1.2,

@@ -76,9 +76,15 @@ def jaw_grasp(
 
 
 def lift_height(cell: SimCell, rim: float) -> float:
-    """Where a pick lifts to: ``lift_clearance`` above the rim; the workspace caps it."""
+    """Where a pick lifts to: ``lift_clearance`` above the rim, and with harnesses high
+    enough that the longest one hangs free above the rims however it is held
+    (``HarnessSpec.reach`` plus ``hang_clearance``); the workspace caps it."""
     gr = cell.cfg.gripper
-    return min(rim + gr.lift_clearance, gr.workspace[2][1])
+    z = rim + gr.lift_clearance
+    reach = [s.reach for s in cell.shapes if isinstance(s, HarnessSpec)]
+    if reach and gr.hang_clearance is not None:
+        z = max(z, rim + max(reach) + gr.hang_clearance)
+    return min(z, gr.workspace[2][1])
 
 
 HANG_MODE = 1.2024
@@ -204,9 +210,10 @@ LAY_SPEED = 0.2
 
 
 def harness_mode(cell: SimCell) -> bool:
-    """Whether picks treat their load as a hanging harness (a pendulum to carry, a cable
-    to lay down): whenever the cell holds a harness."""
-    return any(isinstance(s, HarnessSpec) for s in cell.shapes)
+    """Whether picks treat their load as a hanging harness (see ``lift_height``)."""
+    return cell.cfg.gripper.hang_clearance is not None and any(
+        isinstance(s, HarnessSpec) for s in cell.shapes
+    )
 
 
 def lay_down(

@@ -12,8 +12,7 @@ lifted clear, carried to the goal bin and released, as a pick does.
 The thesis's values (sec. 4.4.2, robot frame): ``c_H = (0.525, 0.065) m``
 (the parts bin), ``r_x = 0.1 m``, ``r_y = 0.225 m``, ``h_0 = 0.32 m``,
 ``h = 0.14 m``. In the cell ``c_H`` is the main bin's centre and heights are
-above its floor; ``h_0`` is 0.44 m there (``HelixSpec.h0`` says why), and the
-harness is carried on from the helix's top, ``h_0 + h``.
+above its floor; ``h_0`` is 0.75 m there (``HelixSpec.h0`` says why).
 
 ``helix_path`` and ``spin_yaws`` are closed forms (tested against their
 definitions); ``harness_action`` runs one of ``cell.HARNESS_ACTIONS``.
