@@ -290,14 +290,14 @@ class HarnessSpec:
         for k, b in enumerate(self.branches):
             j = self._junction_vertex(b.at)
             side = 1.0 if k % 2 == 0 else -1.0  # alternate sides of the trunk
-            if b.to is not None:  # a loop bulges out of the trunk's curl
+            if b.is_loop:  # a loop bulges out of the trunk's curl
                 side = -1.0 if self.curl >= 0 else 1.0
             t = trunk[min(j + 1, n)] - trunk[max(j - 1, 0)]
             h0 = math.atan2(t[1], t[0]) + side * BRANCH_ANGLE
             nb = self._n_edges(b.length)
             dsb = b.length / nb / k_xy
             start = trunk[j, :2] + dsb * np.array([math.cos(h0), math.sin(h0)])
-            if b.to is None:
+            if not b.is_loop:
                 pts = _curve(start, h0, self.curl, dsb, nb - 1)  # curling like the trunk
             else:  # an arc to the far junction, bulging to its side of the trunk
                 je = self._junction_vertex(b.to)
@@ -340,7 +340,7 @@ class HarnessSpec:
                     if ka == 0 and kb > 0:  # the branch's root is near its junction
                         jv = self.junctions()[kb - 1]
                         close_m[max(jv - 2, 0) : jv + 3, :2] = False
-                        if self.branches[kb - 1].to is not None:  # and a loop's end
+                        if self.branches[kb - 1].is_loop:  # and a loop's end
                             je = self._junction_vertex(float(self.branches[kb - 1].to))
                             close_m[max(je - 2, 0) : je + 3, -2:] = False
                     close = close_m.ravel()

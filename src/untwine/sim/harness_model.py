@@ -79,14 +79,10 @@ def harness_xml(h: HarnessSpec, origin: np.ndarray, rgba: list[float], group: in
     cables = [p + origin for p in cables]
     col = _fmt(np.asarray(rgba))
     lines = ["<mujoco>", "<worldbody>"]
-    junction_len = []
     for k, pts in enumerate(cables):
         n = len(pts)
         elems = " ".join(f"{j} {j + 1}" for j in range(n - 1))
         length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
-        if k > 0:
-            j = h.junctions()[k - 1]
-            junction_len.append(float(np.linalg.norm(pts[0] - cables[0][j])))
         lines.append(
             f'<flexcomp name="c{k}" type="direct" dim="1" point="{_fmt(pts)}" '
             f'element="{elems}" radius="{h.radius}" mass="{h.linear_density * length:.6f}" '
@@ -100,42 +96,31 @@ def harness_xml(h: HarnessSpec, origin: np.ndarray, rgba: list[float], group: in
             "</flexcomp>"
         )
     eqs = []
-    for k, jv in enumerate(h.junctions()):
+
+    def junction(name: str, jv: int, ends: tuple[int, int], branch: int) -> None:
+        """A junction body at trunk vertex ``jv`` tied to the trunk on either side and to
+        the branch's vertices ``ends`` (its first two, or a loop's last two)."""
         p = cables[0][jv]
-        m = JUNCTION_MASS + h.linear_density * junction_len[k]
+        b = cables[branch + 1]
+        m = JUNCTION_MASS + h.linear_density * float(np.linalg.norm(b[ends[0]] - p))
         lines.append(
-            f'<body name="j{k}" pos="{_fmt(p)}"><freejoint name="j{k}_free"/>'
+            f'<body name="{name}" pos="{_fmt(p)}"><freejoint name="{name}_free"/>'
             f'<geom type="sphere" size="{1.3 * h.radius}" mass="{m:.6f}" rgba="{col}" '
             f'group="{group}" contype="0" conaffinity="0"/></body>'
         )
-        b = cables[k + 1]
         for body, q in (
             (f"c0_{jv - 1}", cables[0][jv - 1]),
             (f"c0_{jv + 1}", cables[0][jv + 1]),
-            (f"c{k + 1}_0", b[0]),
-            (f"c{k + 1}_1", b[1]),
+            *((f"c{branch + 1}_{v % len(b)}", b[v]) for v in ends),
         ):
             eqs.append(
-                f'<connect body1="j{k}" body2="{body}" anchor="{_fmt(q - p)}" solref="0.004 1"/>'
+                f'<connect body1="{name}" body2="{body}" anchor="{_fmt(q - p)}" solref="0.004 1"/>'
             )
+
+    for k, jv in enumerate(h.junctions()):
+        junction(f"j{k}", jv, (0, 1), k)
     for k, je in h.loop_ends():  # where a loop rejoins the trunk: a junction as at its start
-        b = cables[k + 1]
-        p = cables[0][je]
-        m = JUNCTION_MASS + h.linear_density * float(np.linalg.norm(b[-1] - p))
-        lines.append(
-            f'<body name="e{k}" pos="{_fmt(p)}"><freejoint name="e{k}_free"/>'
-            f'<geom type="sphere" size="{1.3 * h.radius}" mass="{m:.6f}" rgba="{col}" '
-            f'group="{group}" contype="0" conaffinity="0"/></body>'
-        )
-        for body, q in (
-            (f"c0_{je - 1}", cables[0][je - 1]),
-            (f"c0_{je + 1}", cables[0][je + 1]),
-            (f"c{k + 1}_{len(b) - 1}", b[-1]),
-            (f"c{k + 1}_{len(b) - 2}", b[-2]),
-        ):
-            eqs.append(
-                f'<connect body1="e{k}" body2="{body}" anchor="{_fmt(q - p)}" solref="0.004 1"/>'
-            )
+        junction(f"e{k}", je, (-1, -2), k)
     for e, (c, v, w, centre, R, size, off) in enumerate(_connector_frames(h, cables)):
         lines.append(
             f'<body name="k{e}" pos="{_fmt(centre)}" quat="{_fmt(_quat(R))}">'
