@@ -3,7 +3,8 @@
 Each module is mutated in a scratch copy of the repository (``src``, ``tests``,
 ``pyproject.toml`` and a generated ``setup.cfg``) under ``--work``, and only its
 fast relevant tests run against each mutant, one worker at a time, so that a
-run stays feasible on a two-core machine (an hour or more for all modules).
+run stays feasible on a two-core machine (an hour or more for all modules;
+``--children 2`` tests two mutants at once on an otherwise idle machine).
 The scratch folders keep mutmut's results: a second run re-tests only what
 changed, and ``mutmut results`` / ``mutmut show NAME`` inside a module's folder
 list and print its surviving mutants.
@@ -109,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("modules", nargs="*", help=f"modules to mutate (default all: {list(MODULES)})")
     ap.add_argument("--work", type=Path, default=ROOT / "build" / "mutation")
     ap.add_argument("--fresh", action="store_true", help="forget earlier results")
+    ap.add_argument("--children", type=int, default=1, help="mutants tested at once (default 1)")
     args = ap.parse_args(argv)
     unknown = [m for m in args.modules if m not in MODULES]
     if unknown:
@@ -121,7 +123,9 @@ def main(argv: list[str] | None = None) -> int:
     for module in args.modules or list(MODULES):
         d = _scratch(args.work, module, MODULES[module], args.fresh)
         t0 = time.perf_counter()
-        run = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", "1"], cwd=d)
+        run = subprocess.run(
+            [sys.executable, "-m", "mutmut", "run", "--max-children", str(args.children)], cwd=d
+        )
         counts = _counts(d)
         total = sum(counts.values())
         killed = sum(counts.get(k, 0) for k in KILLED)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import across_trunk
+from untwine.cell import Action
 from untwine.errors import UntwineError
 from untwine.sim import arm, scene
 from untwine.sim.cell import SimCell
@@ -98,19 +99,31 @@ def test_the_simulated_wrist_follows_the_swing_and_comes_back() -> None:
 
 @pytest.mark.slow
 def test_a_swing_shakes_off_a_hooked_harness() -> None:
-    """The hooked pair (``scene.hook_pair``) lifted by the first harness: both hang (the
-    wrist reads two weights) through a hold, still more than 1.5 through a tiny swing
-    (pi/40, pi/30, 0);
-    the thesis swing drops the second (one weight), and the first goes to the goal alone."""
-    cell = SimCell()
-    cell.reset_empty(["harness_74:2"])
-    info = scene.hook_pair(cell)
+    """The hooked pair (``scene.hook_pair``, grasped 4 cm from the crossing) lifted by the
+    first harness: both hang (the wrist reads two weights) through a hold, a tiny
+    two-way swing (pi/40, pi/30, 0) and a still hold as long as the thesis swing; the
+    two-way thesis swing then drops the second (one weight), and the first goes to the
+    goal alone.
+
+    Measured on an AMD EPYC machine (2026-12-23): this hook holds through 6.5 s of
+    hanging still and through the one-way thesis swing repeated four times; only the
+    two-way swing sheds it. Grasped 6 cm from the crossing the hook is marginal there: it
+    slid off after 2 s of hanging still (an Intel machine had kept it), so a test on it
+    could not tell the swing's work from the hook's own slipping."""
+
+    def hooked() -> tuple[SimCell, Action]:
+        cell = SimCell()
+        cell.reset_empty(["harness_74:2"])
+        info = scene.hook_pair(cell, grasp_offset=0.04)
+        return cell, across_trunk(cell, info["grasp_vertex"])
+
     weight = get_harness("harness_74").mass * 9.81
     seen: dict[str, float] = {}
+    big = Swing(bilateral=True)  # the thesis's angles, speed and repetitions, both ways
 
-    def load(c: SimCell, tr: motion.Trace) -> float:
+    def load(c: SimCell, tr: motion.Trace, duration: float = 1.0) -> float:
         n0 = len(tr.force)
-        joints.hold_still(c, tr, 1.0)
+        joints.hold_still(c, tr, duration)
         return float(tr.force_array()[n0:][-100:, 3].mean()) / weight
 
     def lift_and_swing(c: SimCell, tr: motion.Trace) -> dict:
@@ -119,22 +132,36 @@ def test_a_swing_shakes_off_a_hooked_harness() -> None:
         wp = motion.Waypoint(x, y, zl, yw, close, abs(zl - z) / c.cfg.gripper.vspeed)
         motion.run_segment(c, tr, wp)
         seen["lifted"] = load(c, tr)
-        swing(c, tr, Swing(theta=(math.pi / 40, math.pi / 30, 0.0)))
+        swing(c, tr, Swing(theta=(math.pi / 40, math.pi / 30, 0.0), bilateral=True))
         seen["tiny"] = load(c, tr)
-        swing(c, tr, THESIS_SWING)
+        t0 = tr.modelled
+        swing(c, tr, big)
+        seen["big_duration"] = tr.modelled - t0
         seen["swung"] = load(c, tr)
         seen["top_of_1"] = float(c.part_skeletons()[1][:, 2].max())
         return {}
 
-    action = across_trunk(cell, info["grasp_vertex"])
+    def lift_and_hold(c: SimCell, tr: motion.Trace) -> dict:
+        x, y, z, yw, close = motion.targets(c)
+        zl = grasp.lift_height(c, c.cfg.bin("main").inner[2])
+        wp = motion.Waypoint(x, y, zl, yw, close, abs(zl - z) / c.cfg.gripper.vspeed)
+        motion.run_segment(c, tr, wp)
+        seen["held"] = load(c, tr, 1.0 + seen["big_duration"] + 1.0)
+        return {}
+
+    cell, action = hooked()
     grasp.jaw_grasp(cell, action, motion.Trace.start(cell), after_grasp=lift_and_swing)
     assert seen["lifted"] == pytest.approx(2.0, abs=0.1)
-    # the tiny swing does not shake it off (1.67 weights: since the hook's rods keep their
-    # frames when posed, the second hangs a little lower on the first and swings a while)
+    # the tiny swing does not shake it off (the second swings a while after it)
     assert seen["tiny"] > 1.5
+    assert seen["big_duration"] > 5.0
     assert seen["swung"] == pytest.approx(1.0, abs=0.1)
     assert seen["top_of_1"] < 0.5  # falling (it hung 0.6-0.9 m up from the hook)
     # the first alone reaches the goal bin (the second fell from 0.6 m: into the main bin
     # or across its rim)
     locations = cell.part_locations()
     assert locations[0] == "goal" and locations[1] != "goal"
+    # the control: the same hook, made again, hanging still as long as the swing keeps both
+    cell, action = hooked()
+    grasp.jaw_grasp(cell, action, motion.Trace.start(cell), after_grasp=lift_and_hold)
+    assert seen["held"] == pytest.approx(2.0, abs=0.1)
