@@ -15,16 +15,28 @@ list and print its surviving mutants.
 
 It prints the score per module (killed / mutants, timeouts count as killed) and
 writes ``scores.json`` into ``--work``.
+
+``--recheck`` re-tests only the survivors of the last run against the tests as they
+are now (after new tests were written for them), without mutmut: each surviving
+mutant's change is applied to a fresh copy of ``src`` and the module's tests run on it,
+fastest first, stopping at the first failure (two mutants at a time with
+``--children 2``). It prints which survivors the tests now kill and records the new
+score under ``recheck`` in ``scores.json``.
+
+    .venv/bin/python benchmarks/mutation.py vision/fge.py --work DIR --recheck
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
 import shutil
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,7 +50,7 @@ MODULES: dict[str, list[str]] = {
         "tests/test_policies.py",
         "tests/test_oracle.py::test_oracle_pdp_drops_where_rule_d_would_lift_and_picks_after_three_drops",
     ],
-    "vision/fge.py": ["tests/test_fge.py"],
+    "vision/fge.py": ["tests/test_fge.py", "tests/test_first_grasp.py"],
     "vision/topology.py": ["tests/test_topology.py"],
     "vision/emap.py": ["tests/test_emap.py"],
     "oracle/crossings.py": ["tests/test_crossings.py", "tests/test_oracle.py"],
@@ -105,12 +117,120 @@ def _counts(d: Path) -> dict[str, int]:
     return counts
 
 
+def _survivors(d: Path) -> list[str]:
+    out = subprocess.run(
+        [sys.executable, "-m", "mutmut", "results"], cwd=d, capture_output=True, text=True
+    ).stdout
+    return [ln.split(":")[0].strip() for ln in out.splitlines() if ln.endswith(": survived")]
+
+
+def _function_start(source: str, name: str) -> int:
+    """Offset of the ``def`` of the function a mutmut mutant name belongs to."""
+    fn = name.rsplit("__mutmut_", 1)[0].rsplit(".", 1)[1]
+    if fn.startswith("x\u01c1"):  # a method: x<bar>Class<bar>method
+        _, cls, meth = fn.split("\u01c1")
+        start = source.index(f"class {cls}")
+        return source.index(f"def {meth}(", start)
+    return source.index(f"def {fn[2:]}(")
+
+
+def _mutated(source: str, name: str, diff: str) -> str | None:
+    """``source`` with the mutant's one-hunk change applied where its function is (mutmut
+    shows a method dedented, and its context may start above the ``def``)."""
+    body = [ln for ln in diff.splitlines() if ln[:1] in " -+" and ln[:3] not in ("---", "+++")]
+    start = _function_start(source, name)
+    line_start = source.rfind("\n", 0, start) + 1
+    indent = source[line_start:start]
+    changed = [ln for ln in body if ln[0] != " "]  # when the context is shown re-indented
+    for pad, part in (("", body), (indent, body), ("", changed), (indent, changed)):
+        lines = [(ln[0], pad + ln[1:] if ln[1:].strip() else ln[1:]) for ln in part]
+        before = "\n".join(t for k, t in lines if k in " -")
+        after = "\n".join(t for k, t in lines if k in " +")
+        hits = [m.start() for m in re.finditer(re.escape(before), source)]
+        if hits:
+            at = min(hits, key=lambda h: abs(h - start))
+            return source[:at] + after + source[at + len(before) :]
+    return None
+
+
+def _ordered_tests(d: Path, tests: list[str]) -> list[str]:
+    """The module's test ids, fastest first (from one timed run of the unmutated code)."""
+    report = d / "durations.txt"
+    subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--durations=0",
+         "--durations-min=0", *tests],
+        cwd=d, stdout=report.open("w"), stderr=subprocess.STDOUT, check=False,
+    )  # fmt: skip
+    took: dict[str, float] = {}
+    for line in report.read_text().splitlines():
+        m = re.match(r"([0-9.]+)s (setup|call|teardown) +(\S+)", line)
+        if m:
+            took[m.group(3)] = took.get(m.group(3), 0.0) + float(m.group(1))
+    return sorted(took, key=took.__getitem__)
+
+
+def _recheck(work: Path, module: str, tests: list[str], children: int) -> dict:
+    d = work / module.replace("/", "_").removesuffix(".py")
+    names = _survivors(d)
+    base = work / "recheck" / d.name
+    if base.exists():
+        shutil.rmtree(base)
+    base.mkdir(parents=True)
+    for name in ("src", "tests"):
+        shutil.copytree(ROOT / name, base / name, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy2(ROOT / "pyproject.toml", base / "pyproject.toml")
+    order = _ordered_tests(base, tests)
+    original = (ROOT / "src" / "untwine" / module).read_text()
+    env = dict(os.environ, PYTHONPATH=str(base / "src"))
+
+    def one(k: int, name: str) -> tuple[str, str]:
+        diff = subprocess.run(
+            [sys.executable, "-m", "mutmut", "show", name], cwd=d, capture_output=True, text=True
+        ).stdout
+        mutated = _mutated(original, name, diff)
+        if mutated is None:
+            return name, "not applied"
+        tree = base.parent / f"{d.name}-{k % children}"
+        if not tree.exists():
+            shutil.copytree(base, tree)
+        (tree / "src" / "untwine" / module).write_text(mutated)
+        try:
+            run = subprocess.run(
+                [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *order],
+                cwd=tree, env=dict(env, PYTHONPATH=str(tree / "src")), capture_output=True,
+                timeout=900,
+            )  # fmt: skip
+            status = "survived" if run.returncode == 0 else "killed"
+        except subprocess.TimeoutExpired:
+            status = "killed"  # as mutmut counts a timeout
+        (tree / "src" / "untwine" / module).write_text(original)
+        return name, status
+
+    results: dict[str, str] = {}
+    with ThreadPoolExecutor(children) as pool:
+        chunks = [names[k::children] for k in range(children)]
+        futures = [
+            pool.submit(lambda c=c, k=k: [one(k, n) for n in c]) for k, c in enumerate(chunks)
+        ]
+        for f in futures:
+            results.update(dict(f.result()))
+    for name, status in sorted(results.items()):
+        if status != "killed":
+            print(f"  {status}: {name}")
+    return results
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("modules", nargs="*", help=f"modules to mutate (default all: {list(MODULES)})")
     ap.add_argument("--work", type=Path, default=ROOT / "build" / "mutation")
     ap.add_argument("--fresh", action="store_true", help="forget earlier results")
     ap.add_argument("--children", type=int, default=1, help="mutants tested at once (default 1)")
+    ap.add_argument(
+        "--recheck",
+        action="store_true",
+        help="re-test the last run's survivors with the current tests",
+    )
     args = ap.parse_args(argv)
     unknown = [m for m in args.modules if m not in MODULES]
     if unknown:
@@ -121,6 +241,24 @@ def main(argv: list[str] | None = None) -> int:
     if path.exists():
         scores = json.loads(path.read_text())
     for module in args.modules or list(MODULES):
+        if args.recheck:
+            if module not in scores:
+                print(f"{module}: no earlier run in {args.work}", file=sys.stderr)
+                continue
+            t0 = time.perf_counter()
+            res = _recheck(args.work, module, MODULES[module], max(args.children, 1))
+            s = scores[module]
+            killed = s["killed"] + sum(v == "killed" for v in res.values())
+            s["recheck"] = {
+                "killed": killed,
+                "score": killed / s["mutants"],
+                "still_surviving": sorted(n for n, v in res.items() if v != "killed"),
+                "minutes": round((time.perf_counter() - t0) / 60, 1),
+            }
+            path.write_text(json.dumps(scores, indent=2) + "\n")
+            print(f"{module}: {killed}/{s['mutants']} killed after the recheck "
+                  f"({100 * killed / s['mutants']:.0f}%)", flush=True)  # fmt: skip
+            continue
         d = _scratch(args.work, module, MODULES[module], args.fresh)
         t0 = time.perf_counter()
         run = subprocess.run(

@@ -20,6 +20,13 @@ from untwine.vision.synthetic import random_scene, render_tubes
 CFG = fge.FGEConfig(work_pixel_size=None)
 
 
+@pytest.fixture(autouse=True)
+def _fresh_templates() -> None:
+    """Every test builds its templates anew: the cache would otherwise carry templates
+    from an earlier test (or, under mutation testing, from the unmutated code)."""
+    fge._templates_cached.cache_clear()
+
+
 def _rod(angle: float, size: int = 120, pixel_size: float = 0.001) -> DepthFrame:
     d = np.array([np.cos(angle), np.sin(angle)]) * 0.03
     h, _ = render_tubes([np.array([-d, d])], 0.003, pixel_size, (size, size), base=[0.0])
@@ -332,3 +339,345 @@ def test_opening_spans_the_material_between_the_jaws() -> None:
     for rows in (slice(25, 27), slice(33, 36), slice(34, 35), slice(31, 32)):
         assert opening(slice(37, 44), rows) == pytest.approx(width(3)), rows
     assert opening(slice(0, 0)) == 0.1
+
+
+# ------------------------------------------------- settings, digital lines, sweep, peaks
+@pytest.mark.parametrize(
+    ("name", "ok", "bad"),
+    [
+        ("n_orientations", [1, 180], [0, 181]),
+        ("max_thresholds", [1, 1000], [0, 1001]),
+        ("threshold_step", [1e-6], [0.0, -0.001, float("nan"), float("inf")]),
+        ("blur_sigma", [1e-6], [0.0, float("nan")]),
+        ("nms_radius", [1e-6], [0.0, float("nan")]),
+        ("work_pixel_size", [None, 1e-6, 0.999], [0.0, 1.0, 1.5]),
+        ("prefer_high", [0.0, 1.0], [-0.01, 1.01, 1.5]),
+        ("top_k", [1], [0]),
+        ("object_height", [0.0, 0.004], [-0.001, float("nan")]),
+        ("object_radius", [0.0, 0.002], [-0.001, float("nan")]),
+    ],
+)
+def test_config_bounds_are_inclusive_where_documented(name: str, ok: list, bad: list) -> None:
+    for v in ok:
+        assert getattr(fge.FGEConfig(**{name: v}), name) == v
+    for v in bad:
+        with pytest.raises(UntwineError, match=name):
+            fge.FGEConfig(**{name: v})
+
+
+def test_ranking_of_an_empty_or_flat_map_is_the_score_itself() -> None:
+    def maps(height: np.ndarray) -> fge.GraspabilityMaps:
+        score = np.full(height.shape, 0.5, np.float32)
+        level = np.zeros(height.shape, np.float32)
+        z = np.zeros(0)
+        return fge.GraspabilityMaps(score, level.astype(int), level, z, z, height, 0.001)
+
+    for height in (np.zeros((0, 0), np.float32), np.zeros((4, 4), np.float32)):
+        m = maps(height)
+        with np.errstate(all="raise"):  # no division by a zero top
+            assert m.ranking(0.5) is m.score
+    m = maps(np.full((4, 4), 0.01, np.float32))
+    assert m.ranking(0.0) is m.score
+    np.testing.assert_allclose(m.ranking(0.5), 0.25)  # level 0 at a 1 cm top: half
+
+
+def _four_connected(points: np.ndarray) -> bool:
+    cells = {tuple(p) for p in points.tolist()}
+    seen, todo = set(), [next(iter(cells))]
+    while todo:
+        c = todo.pop()
+        if c in seen:
+            continue
+        seen.add(c)
+        for du, dv in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            if (c[0] + du, c[1] + dv) in cells:
+                todo.append((c[0] + du, c[1] + dv))
+    return seen == cells
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.0, np.pi), st.floats(0.0, 40.0))
+def test_a_digital_line_is_the_rounded_segment_four_connected(angle: float, length: float) -> None:
+    """The pixels of a segment of ``length`` px centred on 0: the pixels of its two ends,
+    4-connected (its Minkowski sums have no holes), nothing farther than a pixel from the
+    segment."""
+    d = np.array([np.cos(angle), np.sin(angle)])
+    pts = fge._line_points(d, length)
+    assert pts.dtype.kind == "i" and pts.shape[1] == 2
+    cells = {tuple(p) for p in pts.tolist()}
+    assert len(cells) == len(pts)  # unique rows
+    t = np.linspace(-length / 2, length / 2, max(int(length * 50), 1) + 1)
+    dense = np.rint(np.outer(t, d)).astype(int)
+    ends = {tuple(dense[0].tolist()), tuple(dense[-1].tolist())}
+    assert ends <= cells
+    assert _four_connected(pts)
+    # each pixel centre within a pixel of the segment
+    s = np.clip(pts @ d, -length / 2, length / 2)
+    assert np.all(np.linalg.norm(pts - np.outer(s, d), axis=1) <= 1.0 + 1e-9)
+
+
+def test_digital_lines_by_hand() -> None:
+    assert fge._line_points(np.array([1.0, 0.0]), 4.0).tolist() == [[x, 0] for x in range(-2, 3)]
+    assert fge._line_points(np.array([0.0, 1.0]), 0.0).tolist() == [[0, 0]]
+    assert fge._line_points(np.array([0.0, 1.0]), 2.0).tolist() == [[0, -1], [0, 0], [0, 1]]
+    # a diagonal step takes the corner pixel too
+    diag = fge._line_points(np.array([1.0, 1.0]) / np.sqrt(2), 2 * np.sqrt(2))
+    assert {tuple(p) for p in diag.tolist()} == {(-1, -1), (0, -1), (0, 0), (1, 0), (1, 1)}
+
+
+def test_a_kernel_is_ones_at_the_offsets_anchored_at_its_centre() -> None:
+    k = fge._kernel(np.array([[2, 0], [0, -1]]))
+    assert k.shape == (5, 5) and k.dtype == np.uint8
+    assert set(np.unique(k).tolist()) == {0, 1} and k.sum() == 2
+    assert k[2, 4] == 1 and k[1, 2] == 1  # [dv + r, du + r]
+    empty = fge._kernel(np.zeros((0, 2), int))
+    assert empty.shape == (1, 1) and empty.sum() == 0
+
+
+def test_the_sweep_takes_the_deepest_level_in_lo_to_hi() -> None:
+    """Levels 10, 8.5, 7, 5.5 mm: each pixel gets the deepest level h with lo <= h < hi."""
+    levels = np.float32([0.010, 0.0085, 0.007, 0.0055])
+    lo = np.float32([0.0, 0.0085, 0.0086, 0.007, 0.011, 0.0, 0.0060])
+    hi = np.float32([1.0, 1.0, 1.0, 0.0085, 1.0, 0.0055, 0.0070])
+    ok, deepest = fge._sweep(lo, hi, levels)
+    assert ok.tolist() == [True, True, True, True, False, False, False]
+    np.testing.assert_allclose(deepest, [0.0055, 0.0085, 0.010, 0.007, 0, 0, 0], atol=1e-8)
+    assert deepest.dtype == np.float32
+    # every level, exactly: lo on the level takes it (>=), hi on it does not (<)
+    ok, deepest = fge._sweep(levels, levels + np.float32(0.001), levels)
+    assert ok.all()
+    np.testing.assert_allclose(deepest, levels, atol=1e-8)
+    ok, _ = fge._sweep(levels - np.float32(0.001), levels, levels)
+    assert not ok.any()  # the deepest level at or above lo is the level hi sits on
+    # two levels: the step is theirs
+    two = levels[:2]
+    ok, deepest = fge._sweep(np.float32([0.0, 0.009]), np.float32([1.0, 1.0]), two)
+    assert ok.all()
+    np.testing.assert_allclose(deepest, [two[1], two[0]], atol=1e-8)
+    # no level: nothing, in the shapes and types of the inputs
+    ok, deepest = fge._sweep(np.zeros((2, 3), np.float32), np.ones((2, 3), np.float32), levels[:0])
+    assert ok.shape == (2, 3) and ok.dtype == bool and not ok.any()
+    assert deepest.shape == (2, 3) and deepest.dtype == np.float32 and not deepest.any()
+
+
+def _peak_map(points: dict[tuple[int, int], float], shape=(30, 40)) -> np.ndarray:
+    s = np.zeros(shape, np.float32)
+    for (r, c), v in points.items():
+        s[r, c] = v
+    return s
+
+
+def test_peaks_are_local_maxima_within_the_radius_then_suppressed_greedily() -> None:
+    """Radius 3 px: a pixel is a peak when nothing within 3 px is higher, and of equal
+    peaks the first in row order keeps its 3 px."""
+    along_row = {(10, 10): 0.9, (10, 13): 0.85, (10, 16): 0.8, (10, 24): 0.8, (10, 28): 0.7}
+    along_col = {(r, c): v for (c, r), v in along_row.items()}
+    for pts, key in ((along_row, lambda p: p), (along_col, lambda p: p[::-1])):
+        peaks = fge._peaks(_peak_map(pts, (40, 40)), 3.0, 0.25, 20)
+        # (13) and (16) have a higher pixel 3 px away; (24) and (28) are 4 px apart
+        assert [key(tuple(p)) for p in peaks.tolist()] == [(10, 10), (10, 24), (10, 28)]
+    # ties: the first keeps a disc of 3 px (d^2 <= 9), row-major order
+    ties = {(5, 5): 0.5, (5, 8): 0.5, (5, 12): 0.5, (7, 14): 0.5, (9, 5): 0.5, (12, 12): 0.5}
+    ties |= {(20, 20): 0.5, (20, 26): 0.5, (21, 21): 0.5}
+    peaks = fge._peaks(_peak_map(ties), 3.0, 0.25, 20)
+    assert [tuple(p) for p in peaks.tolist()] == [
+        (5, 5), (5, 12), (9, 5), (12, 12), (20, 20), (20, 26)
+    ]  # fmt: skip
+    # (5, 8): 3 px from (5, 5); (7, 14): (2, 2) from (5, 12); (21, 21) near (20, 20) only
+    # many ties keep row-major order; top_k cuts exactly
+    grid = {(r, c): 0.5 for r in range(2, 30, 5) for c in range(2, 40, 5)}
+    peaks = fge._peaks(_peak_map(grid), 1.0, 0.25, 100)
+    assert [tuple(p) for p in peaks.tolist()] == sorted(grid)
+    assert len(fge._peaks(_peak_map(grid), 1.0, 0.25, 7)) == 7
+    # a radius under a pixel is one pixel: peaks 2 px apart both count
+    assert len(fge._peaks(_peak_map({(5, 5): 0.9, (5, 7): 0.8}), 0.4, 0.25, 20)) == 2
+    # min_score is inclusive; nothing above it: an empty (0, 2) int array
+    assert fge._peaks(_peak_map({(5, 5): 0.25}), 3.0, 0.25, 20).tolist() == [[5, 5]]
+    empty = fge._peaks(_peak_map({(5, 5): 0.2}), 3.0, 0.25, 20)
+    assert empty.shape == (0, 2) and empty.dtype.kind == "i"
+
+
+def _maps_with(score: np.ndarray, pixel_size: float) -> fge.GraspabilityMaps:
+    height = np.where(score > 0, np.float32(0.01), np.float32(0.0)).astype(np.float32)
+    level = np.where(score > 0, np.float32(0.004), np.float32(0.0)).astype(np.float32)
+    return fge.GraspabilityMaps(
+        score, np.zeros(score.shape, int), level, fge._yaws(8), level[:0], height, pixel_size
+    )
+
+
+def test_grasps_from_maps_map_work_pixels_to_input_pixels_and_the_world() -> None:
+    """A peak at work pixel (row 7, col 12) of a grid at half the input resolution is
+    input pixel (14.5, 24.5) (u = (col + 0.5) / scale - 0.5), at the frame's world
+    position; equal peaks closer than nms_radius (10 mm = 5 work px) count once."""
+    score = _peak_map({(7, 12): 0.9, (7, 16): 0.9, (20, 30): 0.6}, (30, 40))
+    maps = _maps_with(score, 0.002)
+    frame = DepthFrame(np.zeros((60, 80), np.float32), pixel_size=0.001, origin=(0.1, 0.2))
+    cfg = fge.FGEConfig(prefer_high=0.0)
+    grasps = fge.grasps_from_maps(maps, frame, 0.5, config=cfg)
+    assert [(g.u, g.v) for g in grasps] == [(24.5, 14.5), (60.5, 40.5)]
+    assert grasps[0].score == pytest.approx(0.9) and grasps[0].height == pytest.approx(0.004)
+    for g in grasps:
+        assert g.position == pytest.approx(tuple(frame.grasp_to_world(g.u, g.v, g.height)))
+    # at the input resolution the pixel is the work pixel
+    same = fge.grasps_from_maps(_maps_with(score, 0.001), frame, 1.0, config=cfg)
+    assert (same[0].u, same[0].v) == (12.0, 7.0)
+    # a score passed in ranks instead of the maps'
+    other = _peak_map({(20, 30): 0.9}, (30, 40))
+    assert [
+        (g.u, g.v) for g in fge.grasps_from_maps(maps, frame, 0.5, config=cfg, score=other)
+    ] == [(60.5, 40.5)]
+    # a frame without a world (an unposed camera) gives grasps without positions
+    from untwine.vision.depth import CameraIntrinsics
+
+    cam = DepthFrame(
+        np.full((60, 80), 0.5, np.float32), intrinsics=CameraIntrinsics.from_fov(1.0, 80, 60)
+    )
+    assert not cam.height_map().knows_world
+    assert all(g.position is None for g in fge.grasps_from_maps(maps, cam, 0.5, config=cfg))
+
+
+def test_graspability_reports_its_stages_in_milliseconds() -> None:
+    import time
+
+    frame, _ = random_scene(0, n_parts=3, size=(96, 96), pixel_size=0.001)
+    t0 = time.perf_counter()
+    maps, _, _ = fge.graspability(frame, config=CFG)
+    total = (time.perf_counter() - t0) * 1e3
+    assert set(maps.timing_ms) == {"prepare", "graspability"}
+    assert 0.01 < maps.timing_ms["prepare"] < total and 0.1 < maps.timing_ms["graspability"] < total
+
+
+def _inside_spec(sweep: fge._Sweep, yaw: float) -> np.ndarray:
+    """Work centres whose open fingers' corners all lie inside the input image."""
+    rows, cols = sweep.height.shape
+    in_rows, in_cols = sweep.input_shape
+    gm = sweep.gripper
+    out = np.zeros((rows, cols), bool)
+    for r in range(rows):
+        for c in range(cols):
+            u = (c + 0.5) * in_cols / cols - 0.5
+            v = (r + 0.5) * in_rows / rows - 0.5
+            g = fge.Grasp(u, v, yaw, gm.max_opening, 0.0, 1.0)
+            pts = np.concatenate(finger_corners(g, gm, sweep.input_ps))
+            out[r, c] = bool(
+                (pts[:, 0] >= -0.5 - 1e-6).all()
+                and (pts[:, 0] <= in_cols - 0.5 + 1e-6).all()
+                and (pts[:, 1] >= -0.5 - 1e-6).all()
+                and (pts[:, 1] <= in_rows - 0.5 + 1e-6).all()
+            )
+    return out
+
+
+@pytest.mark.parametrize(("size", "pixel_size"), [((70, 90), 0.001), ((140, 180), 0.0005)])
+def test_valid_centres_keep_the_open_fingers_inside_the_image(size, pixel_size) -> None:
+    """Material everywhere: a centre is valid exactly where both open fingers (drawn as
+    ``draw.finger_corners`` draws them) lie inside the image, at native and at a coarser
+    working resolution."""
+    frame = DepthFrame(np.full(size, 0.01, np.float32), pixel_size=pixel_size)
+    sweep = fge._Sweep(frame, None, fge.FGEConfig(), None)
+    for oi, yaw in enumerate(map(float, sweep.yaws)):
+        expected = _inside_spec(sweep, yaw)
+        assert expected.any() and not expected.all()
+        np.testing.assert_array_equal(sweep.valid(oi), expected, err_msg=f"yaw {yaw:.3f}")
+
+
+def test_a_missing_pixel_under_any_part_of_the_open_hand_invalidates_the_centre() -> None:
+    """One NaN pixel at (35, 45): a centre with a finger on it is invalid, one 40 px away
+    along the jaw's closing line is valid, and the border stays invalid."""
+    h = np.full((70, 90), 0.01, np.float32)
+    h[35, 45] = np.nan
+    sweep = fge._Sweep(DepthFrame(h, pixel_size=0.001), None, fge.FGEConfig(), None)
+    fc = int(round(sweep.g.finger_centre))  # yaw 0 closes along +u
+    ok = sweep.valid(0)
+    assert not ok[35, 45] and not ok[35, 45 - fc] and not ok[35, 45 + fc]
+    far = _inside_spec(sweep, 0.0)
+    far[25:46, 45 - fc - 8 : 45 + fc + 9] = False  # the hand's reach around the NaN
+    np.testing.assert_array_equal(ok[far], True)
+    assert not ok[0].any() and not ok[:, 0].any()
+
+
+def test_the_reference_takes_the_gripper_and_the_mask_it_is_given() -> None:
+    """A narrower gripper and a mask: the reference agrees with the fast version (which
+    takes them) away from the border, and a plateau exactly at a level of the sweep is
+    not above it (``height > level``, in both)."""
+    # min_contact off the step's multiples: the plateau ties with the fingers' levels only
+    cfg = fge.FGEConfig(work_pixel_size=None, min_contact=0.0035)
+    frame, _ = random_scene(3, n_parts=3, size=(72, 72), pixel_size=0.001)
+    h = np.nan_to_num(frame.data.copy())
+    mask = np.zeros(h.shape, bool)
+    mask[:, :50] = True
+    levels = fge._levels(h, cfg, mask)
+    h[5:12, 5:67] = levels[len(levels) // 2]  # a plateau on a level, under some fingers
+    frame = DepthFrame(h, pixel_size=0.001)
+    np.testing.assert_array_equal(fge._levels(h, cfg, mask), levels)
+    gripper = GripperModel(finger_width=0.006, max_opening=0.03)
+    fast, _, _ = fge.graspability(frame, gripper, cfg, mask)
+    ref, _, _ = fge.graspability_reference(frame, gripper, cfg, mask)
+    reach = int(np.ceil((gripper.footprint / 2) / 0.001)) + 1
+    inner = (slice(reach, -reach), slice(reach, -reach))
+    assert (fast.score[inner] > 0).any() and not fast.score[:, 51:].any()
+    np.testing.assert_array_equal(fast.score[inner] > 0, ref.score[inner] > 0)
+    np.testing.assert_allclose(fast.level[inner], ref.level[inner], atol=1e-7)
+    wide, _, _ = fge.graspability_reference(frame, None, cfg, None)
+    assert not np.array_equal(wide.score > 0, ref.score > 0)
+
+
+def test_detect_grasps_opens_the_gripper_it_is_given_no_wider() -> None:
+    """Two 3 mm rods 19 mm apart under a 20 mm gripper: the jaws close on one rod, and
+    the other lies beyond the fingers, so it does not widen the opening (measured with the
+    45 mm default gripper's reach it would: 45 mm)."""
+    h = np.zeros((80, 80), np.float32)
+    h[10:70, 39:42] = 0.01
+    h[10:70, 58:61] = 0.01
+    gripper = GripperModel(max_opening=0.02)
+    grasps = fge.detect_grasps(DepthFrame(h, pixel_size=0.001), gripper, CFG)
+    assert grasps and max(g.width for g in grasps) < 0.017
+
+
+def test_opening_at_a_slant_counts_the_band_between_the_fingers_only() -> None:
+    """Yaw pi/8 and 3 pi/8 (neither axis): a pixel t px along the closing direction and s
+    px along the jaw from the centre (row 40, col 40) widens the opening to 2 t px, a
+    pixel and two margins when |s| is within the finger's half width, and not at all
+    beyond it; the opening reaches the fingers' inner faces (t = 22 of 22.5)."""
+    g = fge._PixelGripper.of(GripperModel(), 0.001)
+    cfg = fge.FGEConfig()
+
+    def opening(yaw: float, t: float, s: float) -> float:
+        closing, jaw = fge._axes(yaw)
+        u, v = np.rint(np.array([40.0, 40.0]) + t * closing + s * jaw).astype(int)
+        h = np.zeros((81, 81), np.float32)
+        h[v, u] = 0.01
+        return fge._opening(h, 40, 40, yaw, 0.0, g, 0.001, cfg, 0.1)
+
+    for yaw in (np.pi / 8, 3 * np.pi / 8, 5 * np.pi / 8):
+        for t, s in ((8.0, 3.0), (-8.0, -3.0), (12.0, -2.0), (22.0, 1.0)):
+            want = 2 * abs(t) * 0.001 + 0.001 + 2 * cfg.width_margin
+            assert opening(yaw, t, s) == pytest.approx(want, abs=0.0011), (yaw, t, s)
+        for s in (6.5, -6.5):  # beyond the finger's half width (5 px)
+            assert opening(yaw, 8.0, s) == 0.1, (yaw, s)
+
+
+def test_opening_ignores_what_lies_outside_the_image_and_what_only_touches_the_level() -> None:
+    """A centre near the left edge: samples past the edge see nothing (no wrap to the
+    right edge); material exactly min_contact above the fingertips is not above them."""
+    g = fge._PixelGripper.of(GripperModel(), 0.001)
+    cfg = fge.FGEConfig()
+    h = np.zeros((60, 80), np.float32)
+    h[:, -6:] = 0.01  # the right edge, where negative columns would wrap
+    h[-6:, :] = 0.01  # and the bottom, where negative rows would
+    for yaw in (0.0, np.pi / 2, np.pi / 4):
+        assert fge._opening(h, 3, 3, yaw, 0.0, g, 0.001, cfg, 0.1) == 0.1, yaw
+    h = np.zeros((60, 80), np.float32)
+    h[:, 74:79] = 0.01  # near the far edges along u and v: samples run past them
+    h[53:58, :] = 0.01
+    want = 2 * 2 * 0.001 + 0.001 + 2 * cfg.width_margin  # within the half-pixel rounding
+    assert fge._opening(h, 20, 76, 0.0, 0.0, g, 0.001, cfg, 0.1) == pytest.approx(want, abs=0.0011)
+    assert fge._opening(h, 55, 20, np.pi / 2, 0.0, g, 0.001, cfg, 0.1) == pytest.approx(
+        want, abs=0.0011
+    )
+    exact = fge.FGEConfig(min_contact=0.00390625)  # 2^-8: exact in float32 and float64
+    h = np.zeros((60, 80), np.float32)
+    h[:, 38:43] = np.float32(0.00390625)
+    assert fge._opening(h, 30, 40, 0.0, 0.0, g, 0.001, exact, 0.1) == 0.1
+    h[:, 38:43] = np.float32(0.0040)
+    assert fge._opening(h, 30, 40, 0.0, 0.0, g, 0.001, exact, 0.1) < 0.1
