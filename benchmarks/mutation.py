@@ -56,6 +56,16 @@ MODULES: dict[str, list[str]] = {
     "oracle/crossings.py": ["tests/test_crossings.py", "tests/test_oracle.py"],
     "vision/refine.py": ["tests/test_refine.py"],
     "sim/primitives/helix.py": ["tests/test_helix.py"],
+    "sim/primitives/swing.py": ["tests/test_swing.py"],
+    "sim/arm.py": [
+        "tests/test_arms.py",
+        "tests/test_swing.py::test_the_thesis_swing_stays_within_the_limits_and_takes_the_time_omega_gives",
+        "tests/test_swing.py::test_a_swing_stops_at_the_joint_limits_and_a_bilateral_one_goes_both_ways",
+    ],
+    "sim/primitives/regrasp.py": [
+        "tests/test_regrasp.py",
+        "tests/test_closed_loop_sim.py::test_a_flat_lift_regrasps_before_the_transport",
+    ],
     "learn/asp.py": ["tests/test_asp.py"],
     "policies/closed_loop.py": ["tests/test_closed_loop.py"],
 }

@@ -681,3 +681,36 @@ def test_opening_ignores_what_lies_outside_the_image_and_what_only_touches_the_l
     assert fge._opening(h, 30, 40, 0.0, 0.0, g, 0.001, exact, 0.1) == 0.1
     h[:, 38:43] = np.float32(0.0040)
     assert fge._opening(h, 30, 40, 0.0, 0.0, g, 0.001, exact, 0.1) < 0.1
+
+
+def test_the_grid_check_bounds_the_resampling_and_the_cell_count() -> None:
+    """At most 64 input pixels per 1 mm work pixel along a side, at least 8 work cells:
+    both bounds inclusive, each refusal naming its reason."""
+    ok_fine = DepthFrame(np.zeros((640, 640), np.float32), pixel_size=0.001 / 64)
+    fge._check_grid(ok_fine, 0.001)
+    with pytest.raises(UntwineError, match="too fine"):
+        fge._check_grid(DepthFrame(np.zeros((700, 700), np.float32), pixel_size=0.0009 / 64), 0.001)
+    fge._check_grid(DepthFrame(np.zeros((8, 9), np.float32), pixel_size=0.001), 0.001)
+    for shape in ((7, 9), (9, 7)):
+        with pytest.raises(UntwineError, match="fewer than 8 cells"):
+            fge._check_grid(DepthFrame(np.zeros(shape, np.float32), pixel_size=0.001), 0.001)
+    fge._check_grid(DepthFrame(np.zeros((2, 2), np.float32), pixel_size=1e-6), None)  # native
+
+
+@pytest.mark.parametrize(
+    ("pixel_size", "reach"), [(0.0005, 3.25), (0.00025, 7.25), (0.001, 1.25), (0.0016, 0.0)]
+)
+def test_near_object_is_a_disc_of_the_object_radius_less_three_quarters_of_a_pixel(
+    pixel_size: float, reach: float
+) -> None:
+    """One pixel of material exactly ``object_height`` (4 mm) high: the pixels whose
+    centres lie within 2 mm less 0.75 px of it are near an object (under 1 px of reach:
+    the pixel itself); a pixel 1 um lower, or unknown, is no object."""
+    h = np.zeros((41, 41), np.float32)
+    h[20, 20] = np.float32(0.004)
+    h[0, 0] = np.float32(0.004) - np.float32(1e-6)
+    h[40, 40] = np.nan
+    near = fge._near_object(h, pixel_size, fge.FGEConfig())
+    assert near.dtype == bool and near.shape == h.shape
+    r, c = np.mgrid[0:41, 0:41]
+    np.testing.assert_array_equal(near, (r - 20) ** 2 + (c - 20) ** 2 <= reach**2)
