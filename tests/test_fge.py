@@ -714,3 +714,101 @@ def test_near_object_is_a_disc_of_the_object_radius_less_three_quarters_of_a_pix
     assert near.dtype == bool and near.shape == h.shape
     r, c = np.mgrid[0:41, 0:41]
     np.testing.assert_array_equal(near, (r - 20) ** 2 + (c - 20) ** 2 <= reach**2)
+
+
+def test_prepare_refuses_what_is_not_a_height_map_or_a_mask_of_its_shape() -> None:
+    with pytest.raises(UntwineError, match="FGE needs a DepthFrame"):
+        fge._prepare(np.zeros((20, 20), np.float32), fge.FGEConfig(), None)  # type: ignore[arg-type]
+    frame = DepthFrame(np.zeros((20, 30), np.float32), pixel_size=0.001)
+    with pytest.raises(
+        UntwineError, match=r"grasp mask has shape \(30, 20\), the image \(20, 30\)"
+    ):
+        fge._prepare(frame, fge.FGEConfig(), np.ones((30, 20), bool))
+
+
+def test_prepare_at_the_native_resolution_fills_and_clips_only() -> None:
+    h = np.full((20, 30), 0.01, np.float32)
+    h[3, 4] = -0.002  # below the floor: no material, not a hole
+    h[5, 6] = np.nan
+    mask = np.zeros(h.shape, bool)
+    mask[:, :10] = True
+    p = fge._prepare(DepthFrame(h, pixel_size=0.001), fge.FGEConfig(), mask)
+    assert p.height.dtype == np.float32 and p.height.shape == (20, 30)
+    assert p.height[3, 4] == 0.0 and p.height[5, 6] == 0.0 and p.height[0, 0] == np.float32(0.01)
+    assert p.scale == 1.0 and p.pixel_size == 0.001 and p.input_pixel_size == 0.001
+    assert p.input_shape == (20, 30)
+    assert p.mask is not None and (p.mask == mask).all()
+    assert p.missing is not None and p.missing.sum() == 1 and p.missing[5, 6]
+    assert p.near_object.all()  # material all round, within 2 mm of every pixel
+    clean = fge._prepare(DepthFrame(np.abs(np.nan_to_num(h)), pixel_size=0.001), CFG, None)
+    assert clean.missing is None and clean.mask is None
+
+
+@pytest.mark.parametrize("pixel_size", [0.0005, 0.0004, 0.0007])
+def test_prepare_resamples_a_fine_map_conservatively(pixel_size: float) -> None:
+    """A map finer than 0.75 of the 1 mm grid is resampled onto it: the grid's pixel size
+    and scale, no work pixel lower than the mean of the input pixels it covers nor higher
+    than the highest near them, a work pixel touching a hole missing, the mask by nearest
+    pixel, and near-object judged at the input resolution (within 2 mm of material).
+    A work pixel covering a hole in part was not missing at 0.7 mm (a dilation and a
+    nearest-pixel resize); ``_touching`` counts the cover exactly."""
+    rng = np.random.default_rng(int(pixel_size * 1e5))
+    H, W = 150, 175
+    fine = np.zeros((H, W), np.float32)
+    for _ in range(12):  # blocks of material, 2-12 input px a side, 2-20 mm high
+        r, c = rng.integers(0, H - 12), rng.integers(0, W - 12)
+        fine[r : r + rng.integers(2, 13), c : c + rng.integers(2, 13)] = rng.uniform(0.002, 0.02)
+    fine[70, 90] = np.nan
+    mask = np.zeros((H, W), bool)
+    mask[:, : W // 2] = True
+    p = fge._prepare(DepthFrame(fine, pixel_size=pixel_size), fge.FGEConfig(), mask)
+    h_, w_ = p.height.shape
+    assert (h_, w_) == (round(H * pixel_size / 0.001), round(W * pixel_size / 0.001))
+    assert p.scale == pytest.approx(w_ / W) and p.pixel_size == pytest.approx(0.001, rel=0.01)
+    assert p.input_shape == (H, W) and p.input_pixel_size == pixel_size
+    assert p.height.dtype == np.float32 and np.isfinite(p.height).all()
+    filled = np.nan_to_num(fine)
+    sy, sx = H / h_, W / w_  # input pixels per work pixel
+    for R in range(h_):
+        for C in range(w_):
+            r0, r1 = int(np.floor(R * sy)), int(np.ceil((R + 1) * sy))
+            c0, c1 = int(np.floor(C * sx)), int(np.ceil((C + 1) * sx))
+            reach = filled[max(r0 - 3, 0) : r1 + 3, max(c0 - 3, 0) : c1 + 3]
+            # not lower than the plain area mean of the input under it (the dilation adds
+            # to it; it does not reach the highest input pixel inside it at every ratio:
+            # 18 % lower at 0.7 mm, see docs/testing.md), not higher than what is near
+            wr = np.clip(
+                np.minimum(np.arange(r0, r1) + 1, (R + 1) * sy)
+                - np.maximum(np.arange(r0, r1), R * sy),
+                0,
+                1,
+            )
+            wc = np.clip(
+                np.minimum(np.arange(c0, c1) + 1, (C + 1) * sx)
+                - np.maximum(np.arange(c0, c1), C * sx),
+                0,
+                1,
+            )
+            area_mean = float(wr @ filled[r0:r1, c0:c1] @ wc) / float(wr.sum() * wc.sum())
+            assert p.height[R, C] >= area_mean - 1e-6, (R, C)
+            assert p.height[R, C] <= reach.max() + 1e-6, (R, C)
+            # a hole inside the block makes the work pixel missing
+            # a work pixel is missing exactly when it covers part of a hole
+            assert p.missing is not None
+            assert p.missing[R, C] == np.isnan(fine[r0:r1, c0:c1]).any(), (R, C)
+            cu, cv = (C + 0.5) * sx - 0.5, (R + 0.5) * sy - 0.5  # centre, input pixels
+            if p.mask is not None:
+                assert (
+                    p.mask[R, C] == mask[int(round(cv)), int(round(cu))]
+                    or abs(cu - (W // 2 - 0.5)) < sx
+                ), (R, C)
+    # near an object: within object_radius (2 mm) of material 4 mm high, at input resolution
+    solid = np.argwhere(filled >= 0.004)
+    for R in range(h_):
+        for C in range(w_):
+            cu, cv = (C + 0.5) * sx - 0.5, (R + 0.5) * sy - 0.5
+            d = np.sqrt(((solid - [cv, cu]) ** 2).sum(axis=1)).min() * pixel_size
+            if p.near_object[R, C]:
+                assert d <= 0.002 + 1e-9, (R, C, d)
+            elif d <= 0.002 - 1.5 * pixel_size:
+                raise AssertionError((R, C, d))

@@ -313,6 +313,25 @@ def _near_object(height: np.ndarray, pixel_size: float, config: FGEConfig) -> np
     return cv2.dilate(solid, disc) > 0
 
 
+def _touching(fine: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """(rows, cols) grid over the same extent as the bool ``fine``: true where a cell's
+    footprint touches (overlaps by any area) a true pixel of ``fine``, counted exactly with
+    an integral image (a dilation and a nearest-pixel resize missed pixels that a cell
+    covers only in part at ratios that are not whole numbers)."""
+    H, W = fine.shape
+    acc = np.zeros((H + 1, W + 1), np.int64)
+    acc[1:, 1:] = np.cumsum(np.cumsum(fine, axis=0, dtype=np.int64), axis=1)
+    r = np.arange(rows + 1) * (H / rows)
+    c = np.arange(cols + 1) * (W / cols)
+    r0, r1 = np.floor(r[:-1] + 1e-9).astype(int), np.ceil(r[1:] - 1e-9).astype(int)
+    c0, c1 = np.floor(c[:-1] + 1e-9).astype(int), np.ceil(c[1:] - 1e-9).astype(int)
+    r1, c1 = np.minimum(r1, H), np.minimum(c1, W)
+    count = (
+        acc[r1][:, c1] - acc[r0][:, c1] - acc[r1][:, c0] + acc[r0][:, c0]
+    )  # fmt: skip
+    return count > 0
+
+
 def _prepare(hmap: DepthFrame, config: FGEConfig, mask: np.ndarray | None) -> _Prepared:
     """Validate, fill missing pixels and down-sample to the work resolution."""
     if not isinstance(hmap, DepthFrame):
@@ -341,11 +360,7 @@ def _prepare(hmap: DepthFrame, config: FGEConfig, mask: np.ndarray | None) -> _P
         if mask is not None:
             mask = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
         if missing.any():  # a work pixel that touches a NaN one is missing
-            missing = cv2.resize(
-                cv2.dilate(missing.astype(np.uint8), np.ones((f + 1, f + 1), np.uint8)),
-                (w, h),
-                interpolation=cv2.INTER_NEAREST,
-            ).astype(bool)
+            missing = _touching(missing, h, w)
         # each work pixel's centre, in input pixels
         rows = np.clip(np.rint((np.arange(h) + 0.5) * hmap.height / h - 0.5), 0, hmap.height - 1)
         cols = np.clip(np.rint((np.arange(w) + 0.5) * hmap.width / w - 0.5), 0, hmap.width - 1)
