@@ -16,11 +16,12 @@ list and print its surviving mutants.
 It prints the score per module (killed / mutants, timeouts count as killed) and
 writes ``scores.json`` into ``--work``.
 
-``--recheck`` re-tests only the survivors of the last run against the tests as they
-are now (after new tests were written for them), without mutmut: each surviving
-mutant's change is applied to a fresh copy of ``src`` and the module's tests run on it,
-fastest first, stopping at the first failure (two mutants at a time with
-``--children 2``). It prints which survivors the tests now kill and records the new
+``--recheck`` re-tests only the survivors of the last run (and the mutants it did not
+reach, when it was stopped) against the tests as they are now (after new tests were
+written for them), without mutmut: each such mutant's change is applied to a fresh copy
+of ``src`` and the module's tests run on it, fastest first, stopping at the first failure
+(two mutants at a time with ``--children 2``). A mutant of a line that has changed since
+does not apply and leaves the count. It prints what still survives and records the new
 score under ``recheck`` in ``scores.json``.
 
     .venv/bin/python benchmarks/mutation.py vision/fge.py --work DIR --recheck
@@ -128,10 +129,18 @@ def _counts(d: Path) -> dict[str, int]:
 
 
 def _survivors(d: Path) -> list[str]:
+    """The mutants of the last run that survived, or that it did not reach (stopped)."""
     out = subprocess.run(
-        [sys.executable, "-m", "mutmut", "results"], cwd=d, capture_output=True, text=True
+        [sys.executable, "-m", "mutmut", "results", "--all", "true"],
+        cwd=d,
+        capture_output=True,
+        text=True,
     ).stdout
-    return [ln.split(":")[0].strip() for ln in out.splitlines() if ln.endswith(": survived")]
+    return [
+        ln.split(":")[0].strip()
+        for ln in out.splitlines()
+        if ln.endswith(": survived") or ln.endswith(": not checked")
+    ]
 
 
 def _function_start(source: str, name: str) -> int:
@@ -217,10 +226,19 @@ def _recheck(work: Path, module: str, tests: list[str], children: int) -> dict:
         return name, status
 
     results: dict[str, str] = {}
+    done = [0]
+
+    def counted(k: int, name: str) -> tuple[str, str]:
+        out = one(k, name)
+        done[0] += 1
+        if done[0] % 25 == 0 or done[0] == len(names):
+            print(f"  {module}: {done[0]}/{len(names)} rechecked", flush=True)
+        return out
+
     with ThreadPoolExecutor(children) as pool:
         chunks = [names[k::children] for k in range(children)]
         futures = [
-            pool.submit(lambda c=c, k=k: [one(k, n) for n in c]) for k, c in enumerate(chunks)
+            pool.submit(lambda c=c, k=k: [counted(k, n) for n in c]) for k, c in enumerate(chunks)
         ]
         for f in futures:
             results.update(dict(f.result()))
@@ -252,22 +270,32 @@ def main(argv: list[str] | None = None) -> int:
         scores = json.loads(path.read_text())
     for module in args.modules or list(MODULES):
         if args.recheck:
-            if module not in scores:
+            d = args.work / module.replace("/", "_").removesuffix(".py")
+            if not (d / "mutants").exists():
                 print(f"{module}: no earlier run in {args.work}", file=sys.stderr)
                 continue
             t0 = time.perf_counter()
+            counts = _counts(d)
             res = _recheck(args.work, module, MODULES[module], max(args.children, 1))
-            s = scores[module]
-            killed = s["killed"] + sum(v == "killed" for v in res.values())
-            s["recheck"] = {
+            gone = sum(v == "not applied" for v in res.values())
+            killed = sum(counts.get(k, 0) for k in KILLED) + sum(
+                v == "killed" for v in res.values()
+            )
+            total = sum(counts.values()) - gone
+            scores.setdefault(module, {})["recheck"] = {
                 "killed": killed,
-                "score": killed / s["mutants"],
-                "still_surviving": sorted(n for n, v in res.items() if v != "killed"),
+                "mutants": total,
+                "score": killed / total,
+                "rechecked": len(res),
+                "lines_changed_since": gone,
+                "still_surviving": sorted(n for n, v in res.items() if v == "survived"),
                 "minutes": round((time.perf_counter() - t0) / 60, 1),
             }
+            args.work.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(scores, indent=2) + "\n")
-            print(f"{module}: {killed}/{s['mutants']} killed after the recheck "
-                  f"({100 * killed / s['mutants']:.0f}%)", flush=True)  # fmt: skip
+            pct = f"{100 * killed / total:.0f}%"
+            print(f"{module}: {killed}/{total} killed after the recheck ({pct}; {gone} mutants of "
+                  "changed lines left out)", flush=True)  # fmt: skip
             continue
         d = _scratch(args.work, module, MODULES[module], args.fresh)
         t0 = time.perf_counter()
@@ -291,7 +319,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{module}: {killed}/{total} killed ({pct}) {counts}", flush=True)
     print("\nmodule                 killed/mutants  score")
     for module, s in scores.items():
-        pct = f"{100 * s['score']:.0f}%" if s["score"] is not None else "-"
+        s = s.get("recheck", s)  # the recheck's score where there is one
+        pct = f"{100 * s['score']:.0f}%" if s.get("score") is not None else "-"
         print(f"{module:22} {s['killed']:>6}/{s['mutants']:<7}  {pct}")
     return 0
 
