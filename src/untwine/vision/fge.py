@@ -326,9 +326,7 @@ def _touching(fine: np.ndarray, rows: int, cols: int) -> np.ndarray:
     r0, r1 = np.floor(r[:-1] + 1e-9).astype(int), np.ceil(r[1:] - 1e-9).astype(int)
     c0, c1 = np.floor(c[:-1] + 1e-9).astype(int), np.ceil(c[1:] - 1e-9).astype(int)
     r1, c1 = np.minimum(r1, H), np.minimum(c1, W)
-    count = (
-        acc[r1][:, c1] - acc[r0][:, c1] - acc[r1][:, c0] + acc[r0][:, c0]
-    )  # fmt: skip
+    count = acc[r1][:, c1] - acc[r0][:, c1] - acc[r1][:, c0] + acc[r0][:, c0]
     return count > 0
 
 
