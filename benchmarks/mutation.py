@@ -30,6 +30,7 @@ score under ``recheck`` in ``scores.json``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import re
@@ -37,7 +38,6 @@ import shutil
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -188,10 +188,78 @@ def _ordered_tests(d: Path, tests: list[str]) -> list[str]:
     return sorted(took, key=took.__getitem__)
 
 
+def _fork_pytest(tree: Path, args: list[str], timeout: float) -> int | None:
+    """Run pytest on ``tree`` in a forked child (the heavy libraries are imported already,
+    untwine is not: the child imports the tree's copy). None when it ran out of time."""
+    pid = os.fork()
+    if pid == 0:
+        code = 3
+        try:
+            os.chdir(tree)
+            sys.path.insert(0, str(tree / "src"))
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, 1)
+            os.dup2(null, 2)
+            import pytest
+
+            code = int(pytest.main(args))
+        finally:
+            os._exit(code)
+    deadline = time.monotonic() + timeout
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            return os.waitstatus_to_exitcode(status)
+        if time.monotonic() > deadline:
+            os.kill(pid, 9)
+            os.waitpid(pid, 0)
+            return None
+        time.sleep(0.02)
+
+
+def _recheck_chunk(job: tuple) -> list[tuple[str, str]]:
+    """One worker: each mutant of ``names`` applied in ``tree`` and tested there."""
+    tree, module, original, d, names, order, total, offset, log = job
+    out: list[tuple[str, str]] = []
+    target = tree / "src" / "untwine" / module
+    for i, name in enumerate(names):
+        if i and i % 10 == 0:
+            print(f"  {module}: worker {offset}: {i}/{len(names)} of {total}", flush=True)
+        diff = subprocess.run(
+            [sys.executable, "-m", "mutmut", "show", name], cwd=d, capture_output=True, text=True
+        ).stdout
+        mutated = _mutated(original, name, diff)
+        if mutated is None:
+            out.append((name, "not applied"))
+            continue
+        target.write_text(mutated)
+        code = _fork_pytest(tree, ["-q", "-x", "-p", "no:cacheprovider", *order], 900.0)
+        target.write_text(original)
+        # a timeout counts as killed, as mutmut counts it
+        out.append((name, "survived" if code == 0 else "killed"))
+        with log.open("a") as f:  # kept: a stopped recheck goes on from here
+            f.write(f"{name} {out[-1][1]}\n")
+    return out
+
+
 def _recheck(work: Path, module: str, tests: list[str], children: int) -> dict:
+    import multiprocessing
+
+    for lib in ("numpy", "scipy.ndimage", "cv2", "torch", "mujoco", "hypothesis", "pytest"):
+        with contextlib.suppress(ImportError):  # once here, not per mutant (torch: seconds)
+            __import__(lib)
     d = work / module.replace("/", "_").removesuffix(".py")
     names = _survivors(d)
     base = work / "recheck" / d.name
+    # what an earlier recheck killed stays killed (tests are only ever added); the
+    # survivors are tried again
+    earlier: dict[str, str] = {}
+    for log in base.parent.glob(f"{d.name}-*.log"):
+        for line in log.read_text().splitlines():
+            name, status = line.rsplit(" ", 1)
+            if status in ("killed", "not applied"):
+                earlier[name] = status
+    names = [n for n in names if n not in earlier]
     if base.exists():
         shutil.rmtree(base)
     base.mkdir(parents=True)
@@ -200,48 +268,18 @@ def _recheck(work: Path, module: str, tests: list[str], children: int) -> dict:
     shutil.copy2(ROOT / "pyproject.toml", base / "pyproject.toml")
     order = _ordered_tests(base, tests)
     original = (ROOT / "src" / "untwine" / module).read_text()
-    env = dict(os.environ, PYTHONPATH=str(base / "src"))
-
-    def one(k: int, name: str) -> tuple[str, str]:
-        diff = subprocess.run(
-            [sys.executable, "-m", "mutmut", "show", name], cwd=d, capture_output=True, text=True
-        ).stdout
-        mutated = _mutated(original, name, diff)
-        if mutated is None:
-            return name, "not applied"
-        tree = base.parent / f"{d.name}-{k % children}"
-        if not tree.exists():
-            shutil.copytree(base, tree)
-        (tree / "src" / "untwine" / module).write_text(mutated)
-        try:
-            run = subprocess.run(
-                [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *order],
-                cwd=tree, env=dict(env, PYTHONPATH=str(tree / "src")), capture_output=True,
-                timeout=900,
-            )  # fmt: skip
-            status = "survived" if run.returncode == 0 else "killed"
-        except subprocess.TimeoutExpired:
-            status = "killed"  # as mutmut counts a timeout
-        (tree / "src" / "untwine" / module).write_text(original)
-        return name, status
-
-    results: dict[str, str] = {}
-    done = [0]
-
-    def counted(k: int, name: str) -> tuple[str, str]:
-        out = one(k, name)
-        done[0] += 1
-        if done[0] % 25 == 0 or done[0] == len(names):
-            print(f"  {module}: {done[0]}/{len(names)} rechecked", flush=True)
-        return out
-
-    with ThreadPoolExecutor(children) as pool:
-        chunks = [names[k::children] for k in range(children)]
-        futures = [
-            pool.submit(lambda c=c, k=k: [counted(k, n) for n in c]) for k, c in enumerate(chunks)
-        ]
-        for f in futures:
-            results.update(dict(f.result()))
+    jobs = []
+    for k in range(children):
+        tree = base.parent / f"{d.name}-{k}"
+        if tree.exists():
+            shutil.rmtree(tree)
+        shutil.copytree(base, tree)
+        log = base.parent / f"{d.name}-{k}-{time.time_ns()}.log"
+        jobs.append((tree, module, original, d, names[k::children], order, len(names), k, log))
+    results: dict[str, str] = dict(earlier)
+    with multiprocessing.get_context("fork").Pool(children) as pool:
+        for part in pool.map(_recheck_chunk, jobs):
+            results.update(dict(part))
     for name, status in sorted(results.items()):
         if status != "killed":
             print(f"  {status}: {name}")
