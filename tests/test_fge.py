@@ -396,7 +396,7 @@ def _four_connected(points: np.ndarray) -> bool:
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.floats(0.0, np.pi), st.floats(0.0, 40.0))
+@given(st.floats(0.0, np.pi), st.floats(0.0, 120.0))
 def test_a_digital_line_is_the_rounded_segment_four_connected(angle: float, length: float) -> None:
     """The pixels of a segment of ``length`` px centred on 0: the pixels of its two ends,
     4-connected (its Minkowski sums have no holes), nothing farther than a pixel from the
