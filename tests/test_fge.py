@@ -812,3 +812,44 @@ def test_prepare_resamples_a_fine_map_conservatively(pixel_size: float) -> None:
                 assert d <= 0.002 + 1e-9, (R, C, d)
             elif d <= 0.002 - 1.5 * pixel_size:
                 raise AssertionError((R, C, d))
+
+
+def test_the_grid_check_says_what_it_measured() -> None:
+    import re
+
+    fine = DepthFrame(np.zeros((700, 700), np.float32), pixel_size=0.0009 / 64)
+    want = (
+        "pixel size 1.40625e-05 m is too fine: FGE works on a 1 mm grid and resamples at "
+        "most 64 pixels into one (at least 1.5625e-05 m)"
+    )
+    with pytest.raises(UntwineError, match=f"^{re.escape(want)}$"):
+        fge._check_grid(fine, 0.001)
+    with pytest.raises(UntwineError, match="too fine"):  # and every detection checks it
+        fge.detect_grasps(fine)
+    small = DepthFrame(np.zeros((7, 9), np.float32), pixel_size=0.001)
+    want = (
+        "the image spans only 9 x 7 mm at 0.001 m per pixel: fewer than 8 cells of FGE's "
+        "1 mm grid (is the pixel size in metres?)"
+    )
+    with pytest.raises(UntwineError, match=f"^{re.escape(want)}$"):
+        fge._check_grid(small, 0.001)
+    with pytest.raises(UntwineError, match=r"^FGE needs a DepthFrame \(height map\)$"):
+        fge.detect_grasps(np.zeros((20, 20), np.float32))  # type: ignore[arg-type]
+
+
+def test_a_mask_of_zeros_and_ones_is_a_mask() -> None:
+    frame, _ = random_scene(2, n_parts=4, size=(96, 96), pixel_size=0.001)
+    mask = np.zeros(frame.shape, bool)
+    mask[:, 40:] = True
+    as_bool = fge.detect_grasps(frame, config=CFG, mask=mask)
+    as_int = fge.detect_grasps(frame, config=CFG, mask=mask.astype(np.int64))
+    assert as_bool and as_bool == as_int
+
+
+def test_the_gripper_in_pixels_is_at_least_a_pixel_thick_and_wide() -> None:
+    g = fge._PixelGripper.of(GripperModel(), 0.001)
+    assert (g.opening, g.thickness, g.width, g.insertion) == (45.0, 6.0, 10.0, 0.02)
+    assert g.finger_centre == pytest.approx(25.5)
+    coarse = fge._PixelGripper.of(GripperModel(), 0.008)
+    assert coarse.thickness == 1.0 and coarse.width == 1.25
+    assert coarse.finger_centre == pytest.approx((45 / 8 + 1.0) / 2)
