@@ -797,11 +797,11 @@ def test_prepare_resamples_a_fine_map_conservatively(pixel_size: float) -> None:
             assert p.missing is not None
             assert p.missing[R, C] == np.isnan(fine[r0:r1, c0:c1]).any(), (R, C)
             cu, cv = (C + 0.5) * sx - 0.5, (R + 0.5) * sy - 0.5  # centre, input pixels
-            if p.mask is not None:
-                assert (
-                    p.mask[R, C] == mask[int(round(cv)), int(round(cu))]
-                    or abs(cu - (W // 2 - 0.5)) < sx
-                ), (R, C)
+            assert p.mask is not None  # the mask is resampled too, not dropped
+            assert (
+                p.mask[R, C] == mask[int(round(cv)), int(round(cu))]
+                or abs(cu - (W // 2 - 0.5)) < sx  # the nearest pixel, at the mask's edge
+            ), (R, C)
     # near an object: within object_radius (2 mm) of material 4 mm high, at input resolution
     solid = np.argwhere(filled >= 0.004)
     for R in range(h_):
@@ -853,3 +853,12 @@ def test_the_gripper_in_pixels_is_at_least_a_pixel_thick_and_wide() -> None:
     coarse = fge._PixelGripper.of(GripperModel(), 0.008)
     assert coarse.thickness == 1.0 and coarse.width == 1.25
     assert coarse.finger_centre == pytest.approx((45 / 8 + 1.0) / 2)
+
+
+@pytest.mark.parametrize("pixel_size", [0.00076, 0.001, 0.0012, 0.003])
+def test_a_map_not_finer_than_three_quarters_of_the_grid_is_used_as_it_is(pixel_size) -> None:
+    h = np.zeros((40, 50), np.float32)
+    h[10:20, 10:30] = 0.01
+    p = fge._prepare(DepthFrame(h, pixel_size=pixel_size), fge.FGEConfig(), None)
+    assert p.scale == 1.0 and p.pixel_size == pixel_size and p.height.shape == (40, 50)
+    np.testing.assert_array_equal(p.height, h)
