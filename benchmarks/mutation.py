@@ -242,7 +242,9 @@ def _recheck_chunk(job: tuple) -> list[tuple[str, str]]:
     return out
 
 
-def _recheck(work: Path, module: str, tests: list[str], children: int) -> dict:
+def _recheck(
+    work: Path, module: str, tests: list[str], children: int, only: list[str] | None = None
+) -> dict:
     import multiprocessing
 
     for lib in ("numpy", "scipy.ndimage", "cv2", "torch", "mujoco", "hypothesis", "pytest"):
@@ -260,6 +262,8 @@ def _recheck(work: Path, module: str, tests: list[str], children: int) -> dict:
             if status in ("killed", "not applied"):
                 earlier[name] = status
     names = [n for n in names if n not in earlier]
+    if only:  # a subset: the mutants of these functions (or names containing these)
+        names = [n for n in names if any(o in n for o in only)]
     if base.exists():
         shutil.rmtree(base)
     base.mkdir(parents=True)
@@ -293,6 +297,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fresh", action="store_true", help="forget earlier results")
     ap.add_argument("--children", type=int, default=1, help="mutants tested at once (default 1)")
     ap.add_argument(
+        "--only",
+        action="append",
+        help="with --recheck: only mutants whose name contains this (repeatable)",
+    )
+    ap.add_argument(
         "--recheck",
         action="store_true",
         help="re-test the last run's survivors with the current tests",
@@ -314,7 +323,7 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             t0 = time.perf_counter()
             counts = _counts(d)
-            res = _recheck(args.work, module, MODULES[module], max(args.children, 1))
+            res = _recheck(args.work, module, MODULES[module], max(args.children, 1), args.only)
             gone = sum(v == "not applied" for v in res.values())
             killed = sum(counts.get(k, 0) for k in KILLED) + sum(
                 v == "killed" for v in res.values()

@@ -862,3 +862,28 @@ def test_a_map_not_finer_than_three_quarters_of_the_grid_is_used_as_it_is(pixel_
     p = fge._prepare(DepthFrame(h, pixel_size=pixel_size), fge.FGEConfig(), None)
     assert p.scale == 1.0 and p.pixel_size == pixel_size and p.height.shape == (40, 50)
     np.testing.assert_array_equal(p.height, h)
+
+
+def test_the_sweep_starts_under_the_highest_point_inside_the_mask() -> None:
+    """A wall 20 cm high outside the mask (a bin's rim drawn solid) does not stretch the
+    sweep: it starts min_contact and half a step under the part inside, 1.5 mm apart."""
+    h = np.zeros((80, 80), np.float32)
+    h[30:50, 38:43] = 0.006
+    h[:, :6] = 0.2
+    mask = np.zeros(h.shape, bool)
+    mask[:, 10:] = True
+    maps, _, _ = fge.graspability(DepthFrame(h, pixel_size=0.001), config=CFG, mask=mask)
+    cfg = fge.FGEConfig()
+    assert maps.levels[0] == pytest.approx(0.006 - cfg.min_contact - 0.5 * cfg.threshold_step)
+    assert maps.levels[0] - maps.levels[1] == pytest.approx(cfg.threshold_step)
+    unmasked, _, _ = fge.graspability(DepthFrame(h, pixel_size=0.001), config=CFG)
+    assert unmasked.levels[0] > 0.19
+
+
+def test_the_maps_have_the_documented_types() -> None:
+    frame, _ = random_scene(1, n_parts=3, size=(80, 80), pixel_size=0.001)
+    for impl in (fge.graspability, fge.graspability_reference):
+        maps, _, _ = impl(frame, config=CFG)
+        assert maps.score.dtype == np.float32 and maps.level.dtype == np.float32
+        assert maps.orientation.dtype.kind == "i" and maps.height.dtype == np.float32
+        assert maps.score.max() > 0
