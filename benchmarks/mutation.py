@@ -231,12 +231,12 @@ def _recheck_chunk(job: tuple) -> list[tuple[str, str]]:
         mutated = _mutated(original, name, diff)
         if mutated is None:
             out.append((name, "not applied"))
-            continue
-        target.write_text(mutated)
-        code = _fork_pytest(tree, ["-q", "-x", "-p", "no:cacheprovider", *order], 900.0)
-        target.write_text(original)
-        # a timeout counts as killed, as mutmut counts it
-        out.append((name, "survived" if code == 0 else "killed"))
+        else:
+            target.write_text(mutated)
+            code = _fork_pytest(tree, ["-q", "-x", "-p", "no:cacheprovider", *order], 900.0)
+            target.write_text(original)
+            # a timeout counts as killed, as mutmut counts it
+            out.append((name, "survived" if code == 0 else "killed"))
         with log.open("a") as f:  # kept: a stopped recheck goes on from here
             f.write(f"{name} {out[-1][1]}\n")
     return out
@@ -271,6 +271,8 @@ def _recheck(
         shutil.copytree(ROOT / name, base / name, ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copy2(ROOT / "pyproject.toml", base / "pyproject.toml")
     order = _ordered_tests(base, tests)
+    if not order:  # pytest without test ids would run the whole suite on every mutant
+        raise SystemExit(f"{module}: its tests {tests} did not run on the unmutated code")
     original = (ROOT / "src" / "untwine" / module).read_text()
     jobs = []
     for k in range(children):
