@@ -108,7 +108,7 @@ def test_a_swing_shakes_off_a_hooked_harness() -> None:
     Measured on an AMD EPYC machine (2026-12-23): this hook holds through 6.5 s of
     hanging still and through the one-way thesis swing repeated four times; only the
     two-way swing sheds it. Grasped 6 cm from the crossing the hook is marginal there: it
-    slid off after 2 s of hanging still (an Intel machine had kept it), so a test on it
+    slid off after 2 s of hanging still (the earlier sessions' machine had kept it), so a test on it
     could not tell the swing's work from the hook's own slipping."""
 
     def hooked() -> tuple[SimCell, Action]:
@@ -126,11 +126,14 @@ def test_a_swing_shakes_off_a_hooked_harness() -> None:
         joints.hold_still(c, tr, duration)
         return float(tr.force_array()[n0:][-100:, 3].mean()) / weight
 
-    def lift_and_swing(c: SimCell, tr: motion.Trace) -> dict:
+    def lift(c: SimCell, tr: motion.Trace) -> None:
         x, y, z, yw, close = motion.targets(c)
         zl = grasp.lift_height(c, c.cfg.bin("main").inner[2])
         wp = motion.Waypoint(x, y, zl, yw, close, abs(zl - z) / c.cfg.gripper.vspeed)
         motion.run_segment(c, tr, wp)
+
+    def lift_and_swing(c: SimCell, tr: motion.Trace) -> dict:
+        lift(c, tr)
         seen["lifted"] = load(c, tr)
         swing(c, tr, Swing(theta=(math.pi / 40, math.pi / 30, 0.0), bilateral=True))
         seen["tiny"] = load(c, tr)
@@ -142,10 +145,7 @@ def test_a_swing_shakes_off_a_hooked_harness() -> None:
         return {}
 
     def lift_and_hold(c: SimCell, tr: motion.Trace) -> dict:
-        x, y, z, yw, close = motion.targets(c)
-        zl = grasp.lift_height(c, c.cfg.bin("main").inner[2])
-        wp = motion.Waypoint(x, y, zl, yw, close, abs(zl - z) / c.cfg.gripper.vspeed)
-        motion.run_segment(c, tr, wp)
+        lift(c, tr)
         seen["held"] = load(c, tr, 1.0 + seen["big_duration"] + 1.0)
         return {}
 
