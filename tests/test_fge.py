@@ -747,11 +747,12 @@ def test_prepare_at_the_native_resolution_fills_and_clips_only() -> None:
 @pytest.mark.parametrize("pixel_size", [0.0005, 0.0004, 0.0007])
 def test_prepare_resamples_a_fine_map_conservatively(pixel_size: float) -> None:
     """A map finer than 0.75 of the 1 mm grid is resampled onto it: the grid's pixel size
-    and scale, no work pixel lower than the mean of the input pixels it covers nor higher
-    than the highest near them, a work pixel touching a hole missing, the mask by nearest
-    pixel, and near-object judged at the input resolution (within 2 mm of material).
-    A work pixel covering a hole in part was not missing at 0.7 mm (a dilation and a
-    nearest-pixel resize); ``_touching`` counts the cover exactly."""
+    and scale, every work pixel exactly the highest input pixel its footprint overlaps
+    (conservative for the fingers' collisions), a work pixel touching a hole missing, the
+    mask by nearest pixel, and near-object judged at the input resolution (within 2 mm of
+    material). A dilation and an area resize left a work pixel 18 % lower than an input
+    pixel wholly inside it at 0.7 mm, and a nearest-pixel resize missed holes covered in
+    part; ``_block_max`` takes the cover exactly."""
     rng = np.random.default_rng(int(pixel_size * 1e5))
     H, W = 150, 175
     fine = np.zeros((H, W), np.float32)
@@ -771,28 +772,9 @@ def test_prepare_resamples_a_fine_map_conservatively(pixel_size: float) -> None:
     sy, sx = H / h_, W / w_  # input pixels per work pixel
     for R in range(h_):
         for C in range(w_):
-            r0, r1 = int(np.floor(R * sy)), int(np.ceil((R + 1) * sy))
-            c0, c1 = int(np.floor(C * sx)), int(np.ceil((C + 1) * sx))
-            reach = filled[max(r0 - 3, 0) : r1 + 3, max(c0 - 3, 0) : c1 + 3]
-            # not lower than the plain area mean of the input under it (the dilation adds
-            # to it; it does not reach the highest input pixel inside it at every ratio:
-            # 18 % lower at 0.7 mm, see docs/testing.md), not higher than what is near
-            wr = np.clip(
-                np.minimum(np.arange(r0, r1) + 1, (R + 1) * sy)
-                - np.maximum(np.arange(r0, r1), R * sy),
-                0,
-                1,
-            )
-            wc = np.clip(
-                np.minimum(np.arange(c0, c1) + 1, (C + 1) * sx)
-                - np.maximum(np.arange(c0, c1), C * sx),
-                0,
-                1,
-            )
-            area_mean = float(wr @ filled[r0:r1, c0:c1] @ wc) / float(wr.sum() * wc.sum())
-            assert p.height[R, C] >= area_mean - 1e-6, (R, C)
-            assert p.height[R, C] <= reach.max() + 1e-6, (R, C)
-            # a hole inside the block makes the work pixel missing
+            r0, r1 = int(np.floor(R * sy + 1e-9)), int(np.ceil((R + 1) * sy - 1e-9))
+            c0, c1 = int(np.floor(C * sx + 1e-9)), int(np.ceil((C + 1) * sx - 1e-9))
+            assert p.height[R, C] == filled[r0:r1, c0:c1].max(), (R, C)
             # a work pixel is missing exactly when it covers part of a hole
             assert p.missing is not None
             assert p.missing[R, C] == np.isnan(fine[r0:r1, c0:c1]).any(), (R, C)

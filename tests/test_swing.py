@@ -92,9 +92,16 @@ def test_the_simulated_wrist_follows_the_swing_and_comes_back() -> None:
     assert trace.modelled == pytest.approx(info["duration"])
     joints.hold_still(cell, trace, 0.3)
     assert np.abs(joints.main_joints(cell) - q0).max() < 0.01
-    # the spin before transport turns theta_5 alone
+    # the spin before transport turns theta_5 alone, both ways (algorithm 3's two-way spin)
+    seen.clear()
+    cell.frame_callback = grab
     spin = spin_swing(cell, trace, SPIN_HAT)["spin"]
-    assert spin["theta"] == [0.0, 0.0, pytest.approx(math.pi / 2)]
+    cell.frame_callback = None
+    assert spin["theta"] == [0.0, 0.0, pytest.approx(math.pi / 2)] and spin["bilateral"]
+    s = np.array(seen)[:, :6] - q0
+    assert np.abs(s[:, :5]).max() < 0.02
+    assert s[:, 5].max() == pytest.approx(math.pi / 2, abs=0.1)
+    assert s[:, 5].min() == pytest.approx(-math.pi / 2, abs=0.1)
 
 
 @pytest.mark.slow

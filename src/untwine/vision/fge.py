@@ -313,21 +313,23 @@ def _near_object(height: np.ndarray, pixel_size: float, config: FGEConfig) -> np
     return cv2.dilate(solid, disc) > 0
 
 
-def _touching(fine: np.ndarray, rows: int, cols: int) -> np.ndarray:
-    """(rows, cols) grid over the same extent as the bool ``fine``: true where a cell's
-    footprint touches (overlaps by any area) a true pixel of ``fine``, counted exactly with
-    an integral image (a dilation and a nearest-pixel resize missed pixels that a cell
-    covers only in part at ratios that are not whole numbers)."""
+def _block_max(fine: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """(rows, cols) grid over the same extent as ``fine``: each cell the highest value of
+    the input pixels its footprint overlaps by any area (bools: whether one is true).
+    Exact at every ratio: a dilation followed by an area resize left a work pixel up to
+    18 % lower than an input pixel wholly inside it at 0.7 mm, and a dilation with a
+    nearest-pixel resize missed holes a cell covers only in part."""
     H, W = fine.shape
-    acc = np.zeros((H + 1, W + 1), np.int64)
-    acc[1:, 1:] = np.cumsum(np.cumsum(fine, axis=0, dtype=np.int64), axis=1)
-    r = np.arange(rows + 1) * (H / rows)
-    c = np.arange(cols + 1) * (W / cols)
-    r0, r1 = np.floor(r[:-1] + 1e-9).astype(int), np.ceil(r[1:] - 1e-9).astype(int)
-    c0, c1 = np.floor(c[:-1] + 1e-9).astype(int), np.ceil(c[1:] - 1e-9).astype(int)
-    r1, c1 = np.minimum(r1, H), np.minimum(c1, W)
-    count = acc[r1][:, c1] - acc[r0][:, c1] - acc[r1][:, c0] + acc[r0][:, c0]
-    return count > 0
+    out = fine
+    for axis, n, size in ((0, rows, H), (1, cols, W)):
+        k = np.arange(n)
+        lo = (k * size) // n  # first input pixel the cell overlaps
+        hi = -((-(k + 1) * size) // n)  # one past the last (integer ceil: exact)
+        acc = np.take(out, lo, axis=axis)
+        for step in range(1, int((hi - lo).max())):
+            acc = np.maximum(acc, np.take(out, np.minimum(lo + step, hi - 1), axis=axis))
+        out = acc
+    return out
 
 
 def _prepare(hmap: DepthFrame, config: FGEConfig, mask: np.ndarray | None) -> _Prepared:
@@ -349,16 +351,15 @@ def _prepare(hmap: DepthFrame, config: FGEConfig, mask: np.ndarray | None) -> _P
         scale = hmap.pixel_size / config.work_pixel_size
         w = max(int(round(hmap.width * scale)), 1)
         h = max(int(round(hmap.height * scale)), 1)
-        # conservative for collisions: each coarse pixel takes (about) the highest fine one
-        f = int(np.ceil(1.0 / scale))
+        # conservative for collisions: each work pixel the highest input pixel under it
         fine = np.nan_to_num(hmap.data, nan=0.0)
-        fine = cv2.dilate(fine, np.ones((f, f), np.uint8))
-        frame = hmap.replace(data=fine).resize(w, h)
+        # (the resize for the geometry: pixel size, origin, the square-pixel check)
+        frame = hmap.replace(data=fine).resize(w, h).replace(data=_block_max(fine, h, w))
         scale = w / hmap.width
         if mask is not None:
             mask = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
         if missing.any():  # a work pixel that touches a NaN one is missing
-            missing = _touching(missing, h, w)
+            missing = _block_max(missing, h, w)
         # each work pixel's centre, in input pixels
         rows = np.clip(np.rint((np.arange(h) + 0.5) * hmap.height / h - 0.5), 0, hmap.height - 1)
         cols = np.clip(np.rint((np.arange(w) + 0.5) * hmap.width / w - 0.5), 0, hmap.width - 1)

@@ -11,7 +11,9 @@ Initial values (5.3.1): theta = (pi/4, pi/3, pi/3), omega = pi/2 rad/s, n = 2
 (:data:`THESIS_SWING`). Before transport algorithm 3 adds a two-way spin
 ``Swing((0, 0, theta5_hat), omega_hat, 2)`` (:func:`spin_swing`); the thesis gives no
 values for theta5_hat and omega_hat: :data:`SPIN_HAT` takes the author's plugin spin of
-+90 degrees and the swing's omega.
++90 degrees and the swing's omega, both ways (``bilateral``). Measured on the hooked pair
+of ``scene.hook_pair`` (tests/test_swing.py): the thesis swing out and back, even four
+times, did not shed a firm hook; the same swing both ways did.
 """
 
 from __future__ import annotations
@@ -50,8 +52,9 @@ class Swing:
 
 
 THESIS_SWING = Swing()
-SPIN_HAT = Swing(theta=(0.0, 0.0, math.pi / 2), omega=math.pi / 2, n=2)
-"""The two-way spin before transport (algorithm 3, line 9)."""
+SPIN_HAT = Swing(theta=(0.0, 0.0, math.pi / 2), omega=math.pi / 2, n=2, bilateral=True)
+"""The two-way spin before transport (algorithm 3, line 9): to +theta_5, to -theta_5 and
+back (the author's plugin spins +90 then -60 degrees), twice."""
 
 
 def swing(cell: SimCell, trace: Trace, spec: Swing = THESIS_SWING) -> dict:
@@ -67,6 +70,7 @@ def swing(cell: SimCell, trace: Trace, spec: Swing = THESIS_SWING) -> dict:
             "theta": [float(t) for t in spec.theta],
             "omega": float(spec.omega),
             "n": int(spec.n),
+            "bilateral": bool(spec.bilateral),
             "duration": float(trace.modelled - t0),
             "end_error": float(np.abs(reached - q0).max()),
         }
