@@ -205,6 +205,25 @@ def test_a_constant_column_gives_nan_spearman(tmp_path: Path) -> None:
     assert one["spearman"] is None  # a single action: undefined
 
 
+def test_alone_counts_the_successes_that_left_nothing_outside() -> None:
+    """A success that dragged another harness out of the bins is not 'alone'; a failure
+    is never alone; rates and the Spearman of 'alone' follow."""
+    piles = _piles({"a_dl": [1, 1, 1, 2], "a_tfs": [1, 1, 1, 1]})
+    piles[0]["attempts"][0]["outside"] = [4]  # a_dl: a success, one harness on the floor
+    piles[1]["attempts"][0]["outside"] = [5]
+    piles[3]["attempts"][0]["outside"] = [6]  # a failure with one outside
+    piles[2]["attempts"][1]["outside"] = [7]  # a_tfs: one success not alone
+    fig = table_4_1(piles, ["a_dl", "a_tfs"])
+    dl, tfs = fig["rows"]
+    assert (dl["successes"], dl["alone"], dl["alone_rate"]) == (3, 1, 25.0)
+    assert (tfs["successes"], tfs["alone"], tfs["alone_rate"]) == (4, 3, 75.0)
+    assert dl["outside"] == 3 and tfs["outside"] == 1
+    assert fig["spearman"] == pytest.approx(1.0) and fig["spearman_alone"] == pytest.approx(1.0)
+    row = next(line for line in markdown(fig).splitlines() if line.startswith("| a_dl |"))
+    assert "| 25.0 |" in row
+    assert table_4_1(_piles({"a_dl": [1]}), ["a_dl"])["spearman_alone"] is None
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.lists(st.integers(-1, 3), min_size=7, max_size=7), min_size=1, max_size=6))
 def test_report_counts_match_any_log(goals: list[list[int]]) -> None:
@@ -216,6 +235,7 @@ def test_report_counts_match_any_log(goals: list[list[int]]) -> None:
         assert r["attempts"] == len(g)
         assert r["successes"] == sum(x == 1 for x in g)
         assert r["goal_many"] == sum(x > 1 for x in g)
+        assert r["alone"] == r["successes"]  # nothing was left outside
         assert (r["rate"] is None) == (not g)
 
 

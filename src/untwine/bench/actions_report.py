@@ -2,7 +2,8 @@
 success against action complexity, picture strips of each action, as Markdown and JSON.
 
 Counting: an *attempt* is one action on one pile at the pile's grasp. Success is
-exactly one harness in the goal bin. An attempt during which the physics failed
+exactly one harness in the goal bin; *alone* is a success that left no other harness
+outside the bins (dragged out on the way, or over a wall), with its own rate and Spearman. An attempt during which the physics failed
 is *invalid*: counted apart, in neither the successes nor the attempts (the
 pile's other actions still count). A pile on which the policy found no grasp
 has no attempts; a pile that could not be generated or restored is an invalid
@@ -32,6 +33,7 @@ COLUMNS = (
     "complexity",
     "successes",
     "rate % (thesis)",
+    "alone %",
     "modelled s (thesis)",
     "goal 0 / 1 / >1",
     "outside",
@@ -105,6 +107,7 @@ def table_4_1(
         tried = [a for p in piles for a in p["attempts"] if a["action"] == kind]
         valid = [a for a in tried if a["valid"]]
         wins = sum(1 for a in valid if a["success"])
+        alone = sum(1 for a in valid if a["success"] and not a["outside"])
         goal = [len(a["goal"]) for a in valid]
         thesis = TABLE_4_1[kind]
         rows.append(
@@ -115,6 +118,8 @@ def table_4_1(
                 "attempts": len(valid),
                 "invalid": len(tried) - len(valid),
                 "rate": 100.0 * wins / len(valid) if valid else None,
+                "alone": alone,
+                "alone_rate": 100.0 * alone / len(valid) if valid else None,
                 "goal_0": sum(1 for g in goal if g == 0),
                 "goal_1": sum(1 for g in goal if g == 1),
                 "goal_many": sum(1 for g in goal if g > 1),
@@ -142,6 +147,7 @@ def table_4_1(
         )
     rated = [r for r in rows if r["rate"] is not None]
     rho = spearman([r["complexity"] for r in rated], [r["rate"] for r in rated])
+    rho_alone = spearman([r["complexity"] for r in rated], [r["alone_rate"] for r in rated])
     heads = [p["pile"] for p in piles]
     no_grasp = sum(1 for h in heads if not h.get("error") and h.get("grasp") is None)
     gen = [h["generate_wall_s"] for h in heads if h.get("generate_wall_s") is not None]
@@ -149,6 +155,7 @@ def table_4_1(
     return {
         "rows": rows,
         "spearman": None if math.isnan(rho) else rho,
+        "spearman_alone": None if math.isnan(rho_alone) else rho_alone,
         "piles": len(piles),
         "invalid_piles": sum(1 for h in heads if h.get("error")),
         "piles_without_grasp": no_grasp,
@@ -193,6 +200,7 @@ def cells(r: dict[str, Any]) -> list[str]:
         str(r["complexity"]),
         f"{r['successes']}/{r['attempts']} ({r['thesis_successes']}/{r['thesis_piles']})",
         f"{_f(r['rate'])} ({r['thesis_rate']:.1f})",
+        _f(r.get("alone_rate")),
         f"{_f(r['modelled_s'])} ({r['thesis_time_s']:g})",
         f"{r['goal_0']} / {r['goal_1']} / {r['goal_many']}",
         str(r["outside"]),
@@ -279,7 +287,8 @@ def _section(shape: str, figures: dict[str, Any]) -> list[str]:
         f"{_f(figures['crossing_pairs_mean'])}, interlocked pairs "
         f"{_f(figures['interlocked_pairs_mean'])}",
         f"- Spearman rank correlation of success with complexity: "
-        f"{spearman_text(figures['spearman'])} (thesis: {_thesis_rho():.2f})",
+        f"{spearman_text(figures['spearman'])} (thesis: {_thesis_rho():.2f}); of 'alone' "
+        f"with complexity: {spearman_text(figures.get('spearman_alone'))}",
         f"- time per pile: {_f(figures['pile_wall_s'], 0)} s wall, "
         f"{_f(figures['pile_cpu_s'], 0)} s CPU, of which generating it "
         f"{_f(figures['generate_wall_s'], 0)} s wall, {_f(figures['generate_cpu_s'], 0)} s CPU\n",
@@ -308,7 +317,10 @@ def write_report(by_shape: dict[str, dict[str, Any]], config: dict[str, Any], fo
         "times are the real robot's, ours are the simulated cell's modelled times, which "
         f"include its slower lift to 0.8 m). The thesis's direct lift succeeded {lo:.0f}-"
         f"{hi:.0f} % in its real bins (tables 4.1 and 4.4). Goal 0 / 1 / >1: attempts that "
-        "put no, one, several harnesses in the goal bin; outside: attempts that left a harness "
+        "put no, one, several harnesses in the goal bin; alone: successes that left no other "
+        "harness outside the bins either (only the one in the goal bin left the main bin: "
+        "the strict reading of the thesis's 'picks a single wire harness'), % of the "
+        "attempts; outside: attempts that left a harness "
         "outside both bins (dragged out, or draped over a wall); lifted alone: attempts whose "
         f"wrist read one harness's weight (within {100 * LIFTED_ALONE:.0f} %) at the top of "
         "the lift, i.e. the action separated one harness, wherever it then landed; 2+ in jaws: "
