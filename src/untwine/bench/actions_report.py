@@ -3,12 +3,12 @@ success against action complexity, picture strips of each action, as Markdown an
 
 Counting: an *attempt* is one action on one pile at the pile's grasp. Success is
 exactly one harness in the goal bin; *alone* is a success that left no other harness
-outside the bins (dragged out on the way, or over a wall), with its own rate and Spearman. An attempt during which the physics failed
-is *invalid*: counted apart, in neither the successes nor the attempts (the
-pile's other actions still count). A pile on which the policy found no grasp
-has no attempts; a pile that could not be generated or restored is an invalid
-pile. Rates are successes / valid attempts, ``None`` (shown ``-``) with no
-valid attempt. The Spearman rank correlation of success rate with complexity
+outside the bins (dragged out on the way, or over a wall), with its own rate and
+Spearman. An attempt during which the physics failed is *invalid*: counted apart, in
+neither the successes nor the attempts (the pile's other actions still count). A pile
+on which the policy found no grasp has no attempts; a pile that could not be generated
+or restored is an invalid pile. Rates are successes / valid attempts, ``None`` (shown
+``-``) with no valid attempt. The Spearman rank correlation of success rate with complexity
 is over the actions that have a rate; it is undefined (``nan``, null in JSON)
 with fewer than two of them or when either column is constant.
 """
