@@ -36,10 +36,12 @@ def test_the_loop_stops_swings_and_transports_one_of_a_hooked_pair() -> None:
     """The hooked pair, thresholds at 1.5 and 1.3 harness weights (F_stop, F_fail; the
     thesis's 3 N and 1 N are for its lighter harness): the lift stops on the second
     harness and swings; the transport ends with one harness's weight (finish), the first
-    harness in the goal bin and the second not."""
+    harness in the goal bin and the second not. Grasped 4 cm from the crossing: a hook
+    that holds while hanging still (tests/test_swing.py); at the default 6 cm it slid off
+    by itself on an AMD EPYC machine, so the pass said nothing about the swing."""
     cell = SimCell()
     cell.reset_empty(["harness_74:2"])
-    info = scene.hook_pair(cell)
+    info = scene.hook_pair(cell, grasp_offset=0.04)
     w = get_harness("harness_74").mass * 9.81
     decide = Decisions(LoopParams(f_stop=1.5 * w, f_fail=1.3 * w))
     trace = motion.Trace.start(cell)
