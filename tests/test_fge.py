@@ -622,6 +622,30 @@ def test_the_reference_takes_the_gripper_and_the_mask_it_is_given() -> None:
     assert not np.array_equal(wide.score > 0, ref.score > 0)
 
 
+def test_the_sweep_ignores_an_empty_mask_and_is_float32_even_when_empty() -> None:
+    """A mask with no pixel set leaves the sweep as without a mask (not an empty sweep
+    from an empty region); a map too flat for any level gives an empty float32 sweep."""
+    cfg = fge.FGEConfig(work_pixel_size=None)
+    h = np.zeros((30, 30), np.float32)
+    h[10:20, 10:20] = 0.02
+    levels = fge._levels(h, cfg)
+    assert len(levels) > 0
+    np.testing.assert_array_equal(fge._levels(h, cfg, np.zeros(h.shape, bool)), levels)
+    flat = fge._levels(np.full((30, 30), 0.001, np.float32), cfg)
+    assert flat.shape == (0,) and flat.dtype == np.float32
+
+
+def test_a_map_at_exactly_three_quarters_of_the_grid_is_not_resampled() -> None:
+    """Resampling starts below 0.75 of the work grid's pixel: at exactly 0.75 mm the map
+    is used as it is."""
+    h = np.zeros((40, 40), np.float32)
+    h[10:30, 18:22] = 0.01
+    at = fge._prepare(DepthFrame(h, pixel_size=0.00075), fge.FGEConfig(), None)
+    assert at.scale == 1.0 and at.height.shape == (40, 40) and at.pixel_size == 0.00075
+    below = fge._prepare(DepthFrame(h, pixel_size=0.00074), fge.FGEConfig(), None)
+    assert below.scale < 1.0 and below.height.shape == (30, 30)
+
+
 def test_detect_grasps_opens_the_gripper_it_is_given_no_wider() -> None:
     """Two 3 mm rods 19 mm apart under a 20 mm gripper: the jaws close on one rod, and
     the other lies beyond the fingers, so it does not widen the opening (measured with the
