@@ -243,7 +243,8 @@ def markdown(figures: dict[str, Any]) -> str:
 
 
 def plot(by_shape: dict[str, dict[str, Any]], path: Path) -> Path:
-    """Success rate against complexity: each shape's, and the thesis's."""
+    """Success rate against complexity: each shape's (and its 'alone' rate, dotted), and
+    the thesis's."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -261,12 +262,21 @@ def plot(by_shape: dict[str, dict[str, Any]], path: Path) -> Path:
     for shape, figures in by_shape.items():
         ours = [r for r in figures["rows"] if r["rate"] is not None]
         n = max((r["attempts"] for r in ours), default=0)
-        ax.plot(
+        (line,) = ax.plot(
             [r["complexity"] for r in ours],
             [r["rate"] for r in ours],
             "-o",
             label=f"simulation, {Path(shape).stem} ({n} piles)",
         )
+        alone = [r for r in ours if r.get("alone_rate") is not None]
+        if alone:
+            ax.plot(
+                [r["complexity"] for r in alone],
+                [r["alone_rate"] for r in alone],
+                ":s",
+                color=line.get_color(),
+                label=f"simulation, {Path(shape).stem}: alone",
+            )
     ax.set_xticks([t["complexity"] for _, t in thesis], [k for k, _ in thesis])
     ax.set_xlabel("action (complexity 0..6)")
     ax.set_ylabel("success rate (%)")
