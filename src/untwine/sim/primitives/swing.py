@@ -11,9 +11,10 @@ Initial values (5.3.1): theta = (pi/4, pi/3, pi/3), omega = pi/2 rad/s, n = 2
 (:data:`THESIS_SWING`). Before transport algorithm 3 adds a two-way spin
 ``Swing((0, 0, theta5_hat), omega_hat, 2)`` (:func:`spin_swing`); the thesis gives no
 values for theta5_hat and omega_hat: :data:`SPIN_HAT` takes the author's plugin spin of
-+90 degrees and the swing's omega, both ways (``bilateral``). Measured on the hooked pair
-of ``scene.hook_pair`` (tests/test_swing.py): the thesis swing out and back, even four
-times, did not shed a firm hook; the same swing both ways did.
++90 degrees and the swing's omega, turned both ways (``bilateral``), as "two-way" says.
+The swing after a stop goes out and back: in the loop it shed the firm hook of
+``scene.hook_pair`` at the first stop either way (docs/closed_loop.md); hung clear of
+everything only the two-way swing did (tests/test_swing.py).
 """
 
 from __future__ import annotations
