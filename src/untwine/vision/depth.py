@@ -173,7 +173,12 @@ class DepthFrame:
     def resize(self, width: int, height: int) -> DepthFrame:
         """Resize (nearest for validity, area/linear for values) keeping geometry right."""
         _check_size(width, height, "resize")
-        data = _resize_nan(self.data, int(width), int(height))
+        return self.regridded(_resize_nan(self.data, int(width), int(height)))
+
+    def regridded(self, data: np.ndarray) -> DepthFrame:
+        """``data``, resampled by the caller from this frame onto a grid of another size over
+        the same extent, with this frame's geometry rescaled to it (as ``resize`` does)."""
+        height, width = data.shape
         if self.intrinsics is not None:
             return self.replace(data=data, intrinsics=self.intrinsics.resized(width, height))
         assert self.pixel_size is not None

@@ -353,8 +353,7 @@ def _prepare(hmap: DepthFrame, config: FGEConfig, mask: np.ndarray | None) -> _P
         h = max(int(round(hmap.height * scale)), 1)
         # conservative for collisions: each work pixel the highest input pixel under it
         fine = np.nan_to_num(hmap.data, nan=0.0)
-        # (the resize for the geometry: pixel size, origin, the square-pixel check)
-        frame = hmap.replace(data=fine).resize(w, h).replace(data=_block_max(fine, h, w))
+        frame = hmap.regridded(_block_max(fine, h, w))
         scale = w / hmap.width
         if mask is not None:
             mask = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
