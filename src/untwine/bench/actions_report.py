@@ -200,7 +200,7 @@ def cells(r: dict[str, Any]) -> list[str]:
         str(r["complexity"]),
         f"{r['successes']}/{r['attempts']} ({r['thesis_successes']}/{r['thesis_piles']})",
         f"{_f(r['rate'])} ({r['thesis_rate']:.1f})",
-        _f(r.get("alone_rate")),
+        _f(r["alone_rate"]),
         f"{_f(r['modelled_s'])} ({r['thesis_time_s']:g})",
         f"{r['goal_0']} / {r['goal_1']} / {r['goal_many']}",
         str(r["outside"]),
@@ -268,15 +268,13 @@ def plot(by_shape: dict[str, dict[str, Any]], path: Path) -> Path:
             "-o",
             label=f"simulation, {Path(shape).stem} ({n} piles)",
         )
-        alone = [r for r in ours if r.get("alone_rate") is not None]
-        if alone:
-            ax.plot(
-                [r["complexity"] for r in alone],
-                [r["alone_rate"] for r in alone],
-                ":s",
-                color=line.get_color(),
-                label=f"simulation, {Path(shape).stem}: alone",
-            )
+        ax.plot(  # a row with a rate has an 'alone' rate (the same valid attempts)
+            [r["complexity"] for r in ours],
+            [r["alone_rate"] for r in ours],
+            ":s",
+            color=line.get_color(),
+            label=f"simulation, {Path(shape).stem}: alone",
+        )
     ax.set_xticks([t["complexity"] for _, t in thesis], [k for k, _ in thesis])
     ax.set_xlabel("action (complexity 0..6)")
     ax.set_ylabel("success rate (%)")
@@ -298,7 +296,7 @@ def _section(shape: str, figures: dict[str, Any]) -> list[str]:
         f"{_f(figures['interlocked_pairs_mean'])}",
         f"- Spearman rank correlation of success with complexity: "
         f"{spearman_text(figures['spearman'])} (thesis: {_thesis_rho():.2f}); of 'alone' "
-        f"with complexity: {spearman_text(figures.get('spearman_alone'))}",
+        f"with complexity: {spearman_text(figures['spearman_alone'])}",
         f"- time per pile: {_f(figures['pile_wall_s'], 0)} s wall, "
         f"{_f(figures['pile_cpu_s'], 0)} s CPU, of which generating it "
         f"{_f(figures['generate_wall_s'], 0)} s wall, {_f(figures['generate_cpu_s'], 0)} s CPU\n",
