@@ -67,6 +67,14 @@ MODULES: dict[str, list[str]] = {
         "tests/test_regrasp.py",
         "tests/test_closed_loop_sim.py::test_a_flat_lift_regrasps_before_the_transport",
     ],
+    "cell.py": [
+        "tests/test_seam.py",
+        "tests/test_closed_loop.py",
+        "tests/test_loop_policies.py",
+        "tests/test_episode.py",
+        "tests/test_policy_base.py",
+        "tests/test_harness_policies.py",
+    ],
     "learn/asp.py": ["tests/test_asp.py"],
     "policies/closed_loop.py": ["tests/test_closed_loop.py"],
 }

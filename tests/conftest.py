@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -29,6 +30,22 @@ def across_trunk(cell: Any, k: int | None = None, kind: str = "a_dl", above: flo
     return Action(
         kind=kind, x=float(p[0]), y=float(p[1]), z=float(p[2]) + above, yaw=yaw, width=0.03
     )
+
+
+def ridge_and_rod() -> Any:
+    """A height map (``DepthFrame``) of 240 x 240 px at 0.5 mm: a 35-degree ridge along u
+    (a box on its edge, 12 mm high) in the upper left and a lone 5 mm rod along v in the
+    lower middle (u = 119.5)."""
+    from untwine.vision.depth import DepthFrame
+    from untwine.vision.synthetic import render_tubes
+
+    ps, size = 0.0005, (240, 240)
+    v = np.arange(size[0], dtype=np.float64)[:, None]
+    u = np.arange(size[1])[None, :]
+    ridge = np.clip(0.012 - np.abs(v - 40.0) * ps * math.tan(math.radians(35.0)), 0.0, None)
+    ridge = ridge * ((u > 20) & (u < 100))
+    rod, _ = render_tubes([np.array([[0.0, -0.01], [0.0, -0.055]])], 0.0025, ps, size, base=[0.0])
+    return DepthFrame(np.maximum(ridge, rod).astype(np.float32), pixel_size=ps)
 
 
 REAL_DEPTH = Path(__file__).resolve().parents[1].parent / "shared" / "real-depth"

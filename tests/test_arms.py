@@ -177,3 +177,133 @@ def test_bad_moves_are_one_line_errors() -> None:
         arm.JointLimit("k", 0.0, 1.0, 0.0, 1.0)
     with pytest.raises(UntwineError, match="pivot"):
         arm.WristSpec(pivot=0.01)
+
+
+# ------------------------------------------------------- exact cases (mutation survivors)
+def test_the_support_arm_has_three_slides_and_a_yaw_named_as_its_joints() -> None:
+    spec = arm.SupportSpec()
+    lims = spec.limits()
+    assert tuple(lim.name for lim in lims) == arm.SUPPORT_JOINTS
+    assert [lim.revolute for lim in lims] == [False, False, False, True]
+    assert [(lim.lower, lim.upper) for lim in lims] == [
+        (-0.30, 0.75), (-0.70, 0.70), (0.10, 1.60), (-math.pi, math.pi)
+    ]  # fmt: skip
+    assert [(lim.speed, lim.accel) for lim in lims] == [(0.5, 2.0)] * 3 + [(math.pi, 12.0)]
+
+
+def test_a_move_holds_its_ends_outside_its_time_and_returns_one_pose_for_one_time() -> None:
+    lim = arm.JointLimit("j", -3.0, 3.0, speed=2.0, accel=4.0)
+    mv = arm.plan_move([0.0, 1.0], [2.0, -1.0], [lim, lim])
+    assert mv.at(-1.0).tolist() == [0.0, 1.0] and mv.at(mv.duration + 1.0).tolist() == [2.0, -1.0]
+    assert mv.at(0.3).shape == (2,) and mv.at(np.array([0.3])).shape == (1, 2)
+    assert mv.at(np.array([0.1, 0.2, 0.3])).shape == (3, 2)
+    assert mv.q0.dtype == mv.q1.dtype == np.float64
+    ints = arm.plan_move([0, 1], [2, -1], [lim, lim])
+    assert ints.q0.dtype == ints.q1.dtype == np.float64 and ints.duration == mv.duration
+
+
+def test_the_profile_accelerates_cruises_and_decelerates_exactly() -> None:
+    """2 rad at 2 rad/s^2 up to 1 rad/s: 0.5 s up, 1.5 s cruise, 0.5 s down (2.5 s)."""
+    lim = arm.JointLimit("j", -3.0, 3.0, speed=1.0, accel=2.0)
+    mv = arm.plan_move([0.0], [2.0], [lim])
+    assert mv.duration == pytest.approx(2.5)
+    t = np.array([0.25, 1.0, 2.25])
+    assert mv.acceleration(t)[:, 0] == pytest.approx([2.0, 0.0, -2.0])
+    assert mv.velocity(t)[:, 0] == pytest.approx([0.5, 1.0, 0.5])
+    assert mv.at(t)[:, 0] == pytest.approx([0.0625, 0.75, 2.0 - 0.0625])
+
+
+def test_a_profile_too_short_for_its_speed_is_a_triangle() -> None:
+    """A move whose V cannot be reached in its duration (V = 10, A = 1, 2 s): half the time
+    up, half down, peak speed A * T / 2."""
+    mv = arm.JointMove(np.zeros(1), np.ones(1), V=10.0, A=1.0, duration=2.0)
+    t = np.array([0.5, 1.0, 1.5, 2.0])
+    assert mv.at(t)[:, 0] == pytest.approx([0.125, 0.5, 0.875, 1.0])
+    assert mv.velocity(t)[:, 0] == pytest.approx([0.5, 1.0, 0.5, 0.0])
+    assert mv.acceleration(np.array([0.5, 1.5]))[:, 0] == pytest.approx([1.0, -1.0])
+
+
+def test_a_move_of_no_time_is_at_its_target_and_still() -> None:
+    mv = arm.JointMove(np.zeros(2), np.array([1.0, 2.0]), V=1.0, A=1.0, duration=0.0)
+    assert mv.at(0.0).tolist() == [1.0, 2.0]
+    assert mv.velocity(np.array([0.0, 1.0])).tolist() == [[0.0, 0.0], [0.0, 0.0]]
+    assert mv.acceleration(np.array([0.0])).tolist() == [[0.0, 0.0]]
+    lim = arm.JointLimit("j", -3.0, 3.0, 1.0, 1.0)
+    still = arm.plan_move([0.5], [0.5], [lim])
+    assert still.duration == 0.0 and still.at(0.0).tolist() == [0.5]
+
+
+def test_plan_move_and_clip_check_every_joint_value() -> None:
+    lim = arm.JointLimit("j", -1.0, 1.0, 1.0, 1.0)
+    with pytest.raises(UntwineError, match=r"^a move needs 1 joint values at each end"):
+        arm.plan_move([0.0, 0.0], [0.5, 0.5], [lim])  # both ends the same wrong length
+    with pytest.raises(UntwineError, match=r"^joint speed omega must be positive, got 0.0$"):
+        arm.plan_move([0.0], [0.5], [lim], omega=0.0)
+    with pytest.raises(UntwineError, match="omega"):
+        arm.plan_move([0.0], [0.5], [lim], omega=math.inf)
+    assert arm.plan_move([0.0], [1.0 + 1e-10], [lim]).q1.tolist() == [1.0 + 1e-10]
+    assert arm.clip_to_limits([2.0, -3.0], [lim, lim]).tolist() == [1.0, -1.0]
+    with pytest.raises(ValueError):  # one value per joint, never silently fewer
+        arm.clip_to_limits([0.5], [lim, lim])
+
+
+def test_swing_targets_default_to_one_way_and_check_their_angles() -> None:
+    limits = arm.main_arm_limits(((-1.0, 1.0), (-1.0, 1.0), (0.0, 2.0)), arm.WristSpec(), 1, 1)
+    pts = arm.swing_targets([0, 0, 1, 0, 0, 0], (0.1, 0.2, 0.3), 2, limits)
+    assert len(pts) == 4 and all(p.dtype == np.float64 for p in pts)
+    assert pts[0].tolist() == pytest.approx([0, 0, 1, 0.1, 0.2, 0.3]) and pts[1].tolist() == [
+        0,
+        0,
+        1,
+        0,
+        0,
+        0,
+    ]
+    with pytest.raises(
+        UntwineError,
+        match=r"^swing angles are \(theta_3, theta_4, theta_5\) in rad, got \(0.1, 0.2\)$",
+    ):
+        arm.swing_targets([0, 0, 1, 0, 0, 0], (0.1, 0.2), 1, limits)
+    with pytest.raises(UntwineError, match="swing angles"):
+        arm.swing_targets([0, 0, 1, 0, 0, 0], (0.1, 0.2, math.nan), 1, limits)
+
+
+def test_the_main_arm_has_three_slides_then_the_wrist_named_as_its_joints() -> None:
+    wrist = arm.WristSpec()
+    lims = arm.main_arm_limits(((-0.2, 0.2), (-0.6, 0.6), (0.0, 1.6)), wrist, 0.5, 0.25)
+    assert tuple(lim.name for lim in lims) == arm.MAIN_JOINTS
+    assert [lim.revolute for lim in lims] == [False, False, False, True, True, True]
+    assert [(lim.lower, lim.upper, lim.speed, lim.accel) for lim in lims[:3]] == [
+        (-0.2, 0.2, 0.5, 2.0), (-0.6, 0.6, 0.5, 2.0), (0.0, 1.6, 0.25, 2.0)
+    ]  # fmt: skip
+    assert lims[3:] == (wrist.j3, wrist.j4, wrist.yaw)
+    # J3, J4: +-2 rad (about 115 degrees), pi rad/s, 12 rad/s^2
+    assert wrist.j3 == arm.JointLimit("arm_j3", -2.0, 2.0, math.pi, 12.0)
+    assert wrist.j4 == arm.JointLimit("arm_j4", -2.0, 2.0, math.pi, 12.0)
+
+
+def test_joint_limits_and_the_wrist_pivot_are_checked_at_their_bounds() -> None:
+    for bad in ((1.0, 1.0, 1.0, 1.0), (0.0, 1.0, 1.0, 0.0), (0.0, 1.0, -1.0, 1.0)):
+        with pytest.raises(UntwineError, match=r"^joint k: need lower < upper and positive"):
+            arm.JointLimit("k", *bad)
+    for ok in (0.07, 0.5):
+        assert arm.WristSpec(pivot=ok).pivot == ok
+    for bad in (0.0699, 0.5001, 1.0):
+        with pytest.raises(
+            UntwineError,
+            match=r"^wrist pivot .* m must lie 0.07..0.5 m above the fingertips "
+            r"\(above the palm, below the carriage\)$",
+        ):
+            arm.WristSpec(pivot=bad)
+
+
+def test_plan_move_accepts_targets_within_a_nanometre_of_the_range() -> None:
+    lim = arm.JointLimit("j", -1.0, 1.0, 1.0, 1.0)
+    for v in (-1.0, 1.0, -1.0 - 1e-9, 1.0 + 1e-9):
+        arm.plan_move([0.0], [v], [lim])
+    for v in (-1.0 - 3e-9, 1.0 + 3e-9):
+        with pytest.raises(UntwineError, match=r"^joint j target .* outside its range -1..1$"):
+            arm.plan_move([0.0], [v], [lim])
+    # a joint that moves 1e-12 still moves (below that it is taken as still)
+    assert arm.plan_move([0.0], [1e-12], [lim]).duration > 0.0
+    assert arm.plan_move([0.0], [0.9e-12], [lim]).duration == 0.0

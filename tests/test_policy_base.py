@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import math
 import time
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
-from untwine.cell import AttemptRecord
+from conftest import ridge_and_rod
+from untwine.cell import Action, AttemptRecord, Observation
 from untwine.policies.base import MISS_RADIUS, BufferPolicy, Decision, Policy
 from untwine.vision.grasp import Grasp, GripperModel
+from untwine.vision.refine import RefineConfig
 
 
 class _Stub(Policy):
@@ -96,3 +100,137 @@ def test_buffer_policy_reset_forgets_drops_and_stuck_bins() -> None:
     assert p.rng.random() == np.random.default_rng(4).random()
     p.observe_outcome(AttemptRecord("e", 0, "drop", 1, None, 1.0, 0.0, moved=[1]))
     assert p.drops == 1
+
+
+# The grasp refinement every policy's act() applies (Policy._refine), on the ridge and rod
+# of conftest.ridge_and_rod().
+
+
+RIDGE = Grasp(u=60.0, v=40.0, yaw=math.pi / 2, width=0.03, height=0.006, score=0.9)
+"""Across the ridge's 35-degree faces: no pads pinch there (the default 55 degrees)."""
+ROD_A = Grasp(u=121.0, v=170.0, yaw=math.pi / 2, width=0.02, height=0.001, score=0.8)
+"""On the rod, closing along it and 1.25 px off its centre line: refined across it."""
+ROD_B = Grasp(u=121.0, v=200.0, yaw=math.pi / 2, width=0.02, height=0.001, score=0.7)
+BESIDE = Grasp(u=106.0, v=140.0, yaw=math.pi / 2, width=0.02, height=0.001, score=0.95)
+"""Beside the rod's end, closing along it: a 10 mm finger's pad reaches the rod's side and
+pinches, a 4 mm finger's meets nothing."""
+
+
+class _Fixed(Policy):
+    """Decides a preset grasp (and ranking) of the given kind on the observed frame."""
+
+    def __init__(self, grasp: Grasp | None, ranked: list[Grasp], kind: str = "pick", **kw) -> None:
+        super().__init__(**kw)
+        self.grasp, self.ranked, self.kind = grasp, ranked, kind
+        self.no_map = False
+
+    def decide(self, obs, cell=None) -> Decision:  # noqa: ANN001
+        hm = obs.height_map()
+        g = self.grasp
+        a = None if g is None else Action.from_grasp(g, hm, kind=self.kind, bin=obs.bin)
+        return Decision(
+            action=a, grasp=g, candidates=list(self.ranked), height_map=None if self.no_map else hm
+        )
+
+
+def _act(p: Policy, bin: str = "main") -> Decision:
+    p.act(Observation(frame=ridge_and_rod(), bin=bin))
+    return p.last
+
+
+@pytest.mark.parametrize("kind", ["pick", "drop", "pull"])
+def test_a_jaw_grasp_is_turned_across_the_rod_and_the_action_follows(kind: str) -> None:
+    p = _Fixed(ROD_A, [ROD_A, ROD_B], kind)
+    d = _act(p)
+    r = d.grasp
+    assert r is not ROD_A and r.u == pytest.approx(119.75) and r.v == 170.0
+    assert r.yaw == 0.0 and r.width == pytest.approx(0.01325) and r.height == pytest.approx(0.001)
+    x, y, z = (float(c) for c in np.ravel(d.height_map.grasp_to_world(r.u, r.v, r.height)))
+    assert (d.action.kind, d.action.x, d.action.y, d.action.z) == (kind, x, y, z)
+    assert (d.action.yaw, d.action.width) == (r.yaw, r.width)
+    assert d.info["detected_grasp"] == ROD_A.to_dict() and "passed_over" not in d.info
+    assert d.candidates[0] is r and d.candidates[1] is ROD_B
+    raw = _act(_Fixed(ROD_A, [ROD_A, ROD_B], kind, refine=False))
+    assert raw.grasp is ROD_A and raw.info == {} and raw.candidates == [ROD_A, ROD_B]
+    assert raw.action == Action.from_grasp(ROD_A, raw.height_map, kind=kind)
+
+
+@pytest.mark.parametrize("kind", ["a_dl", "loop"])
+def test_harness_and_loop_grasps_are_not_refined_here(kind: str) -> None:
+    d = _act(_Fixed(ROD_A, [ROD_A], kind))
+    assert d.grasp is ROD_A and d.info == {} and d.action.yaw == pytest.approx(math.pi / 2)
+
+
+def test_a_decision_without_action_grasp_or_map_is_left_as_it_is() -> None:
+    assert _act(_Fixed(None, [ROD_A])).action is None
+    no_grasp = _Fixed(ROD_A, [ROD_A])
+    no_grasp.decide = lambda obs, cell=None: Decision(  # type: ignore[method-assign]
+        action=Action("pick", 0.0, 0.0, 0.0), grasp=None, height_map=obs.height_map()
+    )
+    assert _act(no_grasp).action == Action("pick", 0.0, 0.0, 0.0)
+    no_action = _Fixed(ROD_A, [ROD_A])
+    no_action.decide = lambda obs, cell=None: Decision(  # type: ignore[method-assign]
+        action=None, grasp=ROD_A, height_map=obs.height_map()
+    )
+    d = _act(no_action)
+    assert d.action is None and d.grasp is ROD_A
+    blind = _Fixed(ROD_A, [ROD_A])
+    blind.no_map = True
+    d = _act(blind)
+    assert d.grasp is ROD_A and d.action.yaw == pytest.approx(math.pi / 2)
+
+
+def test_a_refined_grasp_inside_a_miss_is_not_taken() -> None:
+    """A miss at the refined grasp's pixel in the observed bin: the detected grasp stays;
+    the same miss in another bin does not count."""
+    p = _Fixed(ROD_A, [ROD_A])
+    _miss(p, 119.75, 170.0, bin="buffer")
+    assert _act(p, bin="buffer").grasp is ROD_A
+    assert _act(p, bin="main").grasp is not ROD_A
+
+
+def test_a_pick_whose_pads_cannot_pinch_takes_the_next_candidate_that_can() -> None:
+    d = _act(_Fixed(RIDGE, [RIDGE, ROD_A, ROD_B]))
+    assert d.info["passed_over"] == 1 and d.grasp.v == 170.0 and d.grasp.yaw == 0.0
+    assert d.candidates[1] is d.grasp and d.info["detected_grasp"] == ROD_A.to_dict()
+    assert d.action.y == pytest.approx(
+        float(np.ravel(d.height_map.grasp_to_world(119.75, 170.0, 0.001))[1])
+    )
+    # a candidate in a miss's disc is passed over too
+    p = _Fixed(RIDGE, [RIDGE, ROD_A, ROD_B])
+    _miss(p, 119.75, 170.0)
+    d = _act(p)
+    assert d.info["passed_over"] == 2 and d.grasp.v == 200.0
+    # none holds: the decided grasp stays
+    d = _act(_Fixed(RIDGE, [RIDGE, RIDGE]))
+    assert d.grasp is RIDGE and "passed_over" not in d.info
+
+
+def test_only_a_pick_from_the_top_of_its_own_ranking_passes_over() -> None:
+    for kind in ("drop", "pull"):  # a drop or pull keeps its grasp, pinch or not
+        d = _act(_Fixed(RIDGE, [RIDGE, ROD_A], kind))
+        assert d.grasp is RIDGE and "passed_over" not in d.info
+    # the decided grasp is not the ranking's first (a policy's own choice): kept
+    d = _act(_Fixed(RIDGE, [ROD_B, RIDGE, ROD_A]))
+    assert d.grasp is RIDGE and "passed_over" not in d.info
+    d = _act(_Fixed(RIDGE, []))
+    assert d.grasp is RIDGE
+    # a pick that holds is never swapped for a later one that holds too
+    d = _act(_Fixed(ROD_A, [ROD_A, ROD_B]))
+    assert "passed_over" not in d.info and d.grasp.v == 170.0
+
+
+def test_the_policy_s_own_gripper_and_settings_decide_the_refinement() -> None:
+    # a 12 mm jaw cannot take a 5 mm rod with 4 mm margins: the grasp stays as detected
+    narrow = _Fixed(ROD_A, [ROD_A], gripper=GripperModel(max_opening=0.012))
+    assert _act(narrow).grasp is ROD_A
+    wide = _act(_Fixed(ROD_A, [ROD_A], refine=RefineConfig(width_margin=0.006)))
+    assert wide.grasp.width == pytest.approx(0.01725)
+    # faces of 30 degrees pinch under a 30-degree setting: the ridge is taken
+    lax = _act(_Fixed(RIDGE, [RIDGE, ROD_A], refine=RefineConfig(min_face_slope_deg=30.0)))
+    assert lax.grasp is RIDGE and "passed_over" not in lax.info
+    # beside the rod: the 4 mm fingers of the policy's gripper meet nothing there
+    d = _act(_Fixed(BESIDE, [BESIDE, ROD_A], gripper=GripperModel(finger_width=0.004)))
+    assert d.info["passed_over"] == 1 and d.grasp.v == 170.0
+    d = _act(_Fixed(BESIDE, [BESIDE, ROD_A]))
+    assert d.grasp is BESIDE and "passed_over" not in d.info

@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from conftest import ridge_and_rod
 from untwine.cell import Observation
 from untwine.errors import UntwineError
 from untwine.policies import make_policy
@@ -847,23 +848,11 @@ def test_refine_grasp_does_not_take_a_shallow_ridge_for_a_rod() -> None:
     assert _across(r.yaw, 0.0) < 25.0
 
 
-def _ridge_and_rod() -> DepthFrame:
-    """240 x 240 px at 0.5 mm: a 35-degree ridge along u (a box on its edge, 12 mm high)
-    in the upper left and a lone 5 mm rod along v in the lower middle."""
-    size = (240, 240)
-    v = np.arange(size[0], dtype=np.float64)[:, None]
-    u = np.arange(size[1])[None, :]
-    ridge = np.clip(0.012 - np.abs(v - 40.0) * PS * math.tan(math.radians(35.0)), 0.0, None)
-    ridge = ridge * ((u > 20) & (u < 100))
-    rod, _ = render_tubes([np.array([[0.0, -0.01], [0.0, -0.055]])], 0.0025, PS, size, base=[0.0])
-    return DepthFrame(np.maximum(ridge, rod).astype(np.float32), pixel_size=PS)
-
-
 def test_policy_passes_over_a_grasp_whose_pads_cannot_hold() -> None:
     """FGE ranks a grasp on the ridge's face first; refined, no grasp there holds, so the
     policy takes the next candidate that does: the rod, closed across. ``refine=False``
     keeps Domae's first grasp."""
-    obs = Observation(frame=_ridge_and_rod())
+    obs = Observation(frame=ridge_and_rod())
     raw = make_policy("fge", refine=False)
     raw.act(obs)
     first = raw.last.grasp

@@ -64,6 +64,40 @@ def test_a_swing_stops_at_the_joint_limits_and_a_bilateral_one_goes_both_ways() 
         spin_swing(SimCell(), motion.Trace(0.0), Swing(theta=(0.1, 0.0, 0.5)))
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"theta": (0.1, 0.2)}, r"^swing angles are three finite radians, got \(0.1, 0.2\)$"),
+        ({"theta": (0.1, 0.2, math.nan)}, "^swing angles are three finite radians"),
+        ({"theta": (0.1, 0.2, 0.3, 0.4)}, "^swing angles are three finite radians"),
+        ({"omega": 0.0}, r"^swing speed omega must be positive, got 0.0$"),
+        ({"omega": -1.0}, "^swing speed omega must be positive"),
+        ({"omega": math.inf}, "^swing speed omega must be positive"),
+        ({"n": 0}, r"^a swing repeats a positive whole number of times, got 0$"),
+        ({"n": 1.5}, "^a swing repeats a positive whole number of times, got 1.5$"),
+        ({"n": 2.0}, "^a swing repeats a positive whole number of times"),
+    ],
+)
+def test_a_swing_refuses_what_is_not_three_angles_a_speed_and_a_count(
+    kwargs: dict, message: str
+) -> None:
+    with pytest.raises(UntwineError, match=message):
+        Swing(**kwargs)
+
+
+@pytest.mark.parametrize("kwargs", [{"omega": 0.5}, {"n": 1}, {"theta": (0.0, 0.0, 0.0)}])
+def test_a_slow_single_or_still_swing_is_valid(kwargs: dict) -> None:
+    """The smallest valid values: omega under 1 rad/s, a single repetition, no angle."""
+    Swing(**kwargs)
+
+
+def test_a_spin_swing_names_its_rule_and_reports_its_settings() -> None:
+    with pytest.raises(
+        UntwineError, match=r"^a spin swing turns theta_5 only: theta_3 = theta_4 = 0$"
+    ):
+        spin_swing(SimCell(), motion.Trace(0.0), Swing(theta=(0.0, 0.1, 0.5)))
+
+
 def test_the_simulated_wrist_follows_the_swing_and_comes_back() -> None:
     """Nothing held: the servos follow the planned swing (J3, J4 within 0.02 rad of their
     peaks, the yaw, a softer servo, within 0.08 rad; no joint faster than omega by more
@@ -88,6 +122,9 @@ def test_the_simulated_wrist_follows_the_swing_and_comes_back() -> None:
     assert peak[4] == pytest.approx(math.pi / 3, abs=0.02)
     assert peak[5] == pytest.approx(math.pi / 3, abs=0.08)
     assert np.abs(s[:, 9:12]).max() < 1.1 * math.pi / 2
+    assert set(info) == {"theta", "omega", "n", "bilateral", "duration", "end_error"}
+    assert info["omega"] == pytest.approx(math.pi / 2) and info["n"] == 2
+    assert not info["bilateral"] and info["end_error"] < 0.05
     assert info["duration"] == pytest.approx(4 * ((1 / 1.5) + (math.pi / 2) / 12.0), rel=1e-3)
     assert trace.modelled == pytest.approx(info["duration"])
     joints.hold_still(cell, trace, 0.3)
@@ -95,7 +132,9 @@ def test_the_simulated_wrist_follows_the_swing_and_comes_back() -> None:
     # the spin before transport turns theta_5 alone, both ways (algorithm 3's two-way spin)
     seen.clear()
     cell.frame_callback = grab
+    before = trace.modelled
     spin = spin_swing(cell, trace, SPIN_HAT)["spin"]
+    assert before > 0.0 and spin["duration"] == pytest.approx(trace.modelled - before)
     cell.frame_callback = None
     assert spin["theta"] == [0.0, 0.0, pytest.approx(math.pi / 2)] and spin["bilateral"]
     s = np.array(seen)[:, :6] - q0

@@ -1,0 +1,215 @@
+"""The seam (``untwine.cell``): actions and their checks, outcomes, attempt records, the
+thesis's failure labels, exactly, without a simulator."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from untwine.cell import (
+    ACTION_KINDS,
+    GOAL_KINDS,
+    HARNESS_ACTIONS,
+    Action,
+    AttemptRecord,
+    LoopParams,
+    Outcome,
+    failure_label,
+    needs_recovery,
+)
+from untwine.errors import UntwineError
+from untwine.vision.depth import DepthFrame
+from untwine.vision.grasp import Grasp
+
+
+def test_the_seven_actions_are_table_4_1() -> None:
+    """Helix turns 0, pi, pi, 2pi, 2pi, 4pi, 4pi; a half-turn spin on every second one;
+    complexities 0..6; the real robot's times and successes of 80."""
+    rows = [(a.theta_h, a.theta_s, a.complexity, a.thesis_time, a.thesis_success)
+            for a in HARNESS_ACTIONS.values()]  # fmt: skip
+    p = math.pi
+    assert list(HARNESS_ACTIONS) == ["a_dl", "a_h", "a_hs", "a_f", "a_fs", "a_tf", "a_tfs"]
+    assert rows == [
+        (0.0, 0.0, 0, 1.2, 31),
+        (p, 0.0, 1, 2.3, 47),
+        (p, p / 2, 2, 2.8, 60),
+        (2 * p, 0.0, 3, 5.0, 65),
+        (2 * p, p / 2, 4, 5.5, 66),
+        (4 * p, 0.0, 5, 8.2, 70),
+        (4 * p, p / 2, 6, 8.7, 72),
+    ]
+    assert ("pick", "drop", "pull", *HARNESS_ACTIONS, "loop") == ACTION_KINDS
+    assert ("pick", "pull", *HARNESS_ACTIONS, "loop") == GOAL_KINDS
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"kind": "grab"}, r"^unknown action kind 'grab'; known: pick, drop, pull, a_dl, "),
+        ({"bin": "floor"}, r"^unknown bin 'floor'; known: main, buffer, goal$"),
+        ({"lift": "magnet"}, r"^unknown lift mode 'magnet'; known: gripper, weld$"),
+        ({"x": math.nan}, r"^action x must be finite, got nan$"),
+        ({"y": math.inf}, r"^action y must be finite, got inf$"),
+        ({"z": -math.inf}, r"^action z must be finite, got -inf$"),
+        ({"yaw": math.nan}, r"^action yaw must be finite"),
+        ({"pull_angle": math.inf}, r"^action pull_angle must be finite"),
+        ({"pull_distance": math.nan}, r"^action pull_distance must be finite"),
+        ({"x": 5.01}, r"^action x = 5.01 m is absurd \(more than 5 m\)$"),
+        ({"y": -5.01}, r"^action y = -5.01 m is absurd"),
+        ({"z": 6.0}, r"^action z = 6.0 m is absurd"),
+        ({"width": -0.001}, r"^action width must be in \[0, 1\] m, got -0.001$"),
+        ({"width": 1.001}, r"^action width must be in \[0, 1\] m"),
+        ({"pull_distance": -0.01}, r"^pull distance must be in \[0, 1\] m, got -0.01$"),
+        ({"pull_distance": 1.01}, r"^pull distance must be in \[0, 1\] m"),
+        ({"place_limit": 0.0}, r"^place limit must be in \(0, 1000\) N, got 0.0$"),
+        ({"place_limit": 1000.0}, r"^place limit must be in \(0, 1000\) N"),
+        ({"loop": LoopParams()}, r"^only a loop action has loop parameters, not 'pick'$"),
+    ],
+)
+def test_an_action_refuses_each_bad_field_with_its_own_message(kwargs: dict, message: str) -> None:
+    base = {"kind": "pick", "x": 0.0, "y": 0.0, "z": 0.0}
+    with pytest.raises(UntwineError, match=message):
+        Action(**{**base, **kwargs})
+
+
+def test_an_action_takes_every_value_at_its_bounds() -> None:
+    """Yaw and pull angle are not bounded (any finite angle), positions up to 5 m,
+    openings and pull lengths 0..1 m inclusive, a place limit just inside (0, 1000) N."""
+    for kw in (
+        {"x": 5.0, "y": -5.0, "z": 5.0},
+        {"yaw": 100.0, "pull_angle": -100.0},
+        {"width": 0.0, "pull_distance": 0.0},
+        {"width": 1.0, "pull_distance": 1.0},
+        {"place_limit": 1e-6},
+        {"place_limit": 999.9},
+        {"bin": "buffer", "lift": "weld"},
+        {"bin": "goal"},
+    ):
+        Action("pick", **{"x": 0.0, "y": 0.0, "z": 0.0, **kw})
+    for kind in ACTION_KINDS:
+        Action(kind, 0.0, 0.0, 0.0)
+
+
+def test_a_loop_action_gets_the_thesis_parameters_and_others_have_none() -> None:
+    loop = Action("loop", 0.1, 0.2, 0.01)
+    assert loop.loop == LoopParams() and loop.loop_params == LoopParams()
+    pick = Action("pick", 0.1, 0.2, 0.01)
+    assert pick.loop is None and pick.loop_params == LoopParams()
+    mine = LoopParams(f_stop=2.5, f_fail=0.8)
+    assert Action("loop", 0.0, 0.0, 0.0, loop=mine).loop_params is mine
+
+
+def test_an_action_goes_through_a_dict_and_back_unchanged() -> None:
+    a = Action("pull", 0.1, -0.2, 0.03, yaw=0.5, width=0.02, bin="buffer", pull_angle=1.2,
+               pull_distance=0.07, lift="weld", place_limit=2.5)  # fmt: skip
+    d = a.to_dict()
+    assert d == {
+        "kind": "pull", "x": 0.1, "y": -0.2, "z": 0.03, "yaw": 0.5, "width": 0.02,
+        "bin": "buffer", "pull_angle": 1.2, "pull_distance": 0.07, "lift": "weld",
+        "place_limit": 2.5,
+    }  # fmt: skip
+    assert Action.from_dict(d) == a
+    assert a.position == (0.1, -0.2, 0.03)
+    plain = Action("pick", 0.0, 0.0, 0.0)
+    assert "place_limit" not in plain.to_dict() and "loop" not in plain.to_dict()
+    assert plain.to_dict()["width"] is None
+    # the defaults of a dict that names only what must be there
+    assert Action.from_dict({"kind": "pick", "x": 0, "y": 0, "z": 0}) == plain
+    loop = Action("loop", 0.0, 0.0, 0.0, loop=LoopParams(f_stop=2.0))
+    assert Action.from_dict(loop.to_dict()) == loop
+
+
+@pytest.mark.parametrize(
+    ("d", "message"),
+    [
+        ({"kind": "pick", "x": 0, "y": 0}, r"^action is missing the field 'z'$"),
+        ({"x": 0, "y": 0, "z": 0}, r"^action is missing the field 'kind'$"),
+        ({"kind": "pick", "x": "left", "y": 0, "z": 0}, r"^action has a bad value: could not "),
+        ({"kind": "pick", "x": 0, "y": 0, "z": 0, "width": [1]}, r"^action has a bad value: "),
+    ],
+)
+def test_a_bad_action_dict_is_a_one_line_error(d: dict, message: str) -> None:
+    with pytest.raises(UntwineError, match=message):
+        Action.from_dict(d)
+
+
+def test_an_action_from_a_grasp_is_its_world_point_with_the_margin() -> None:
+    hm = DepthFrame(np.zeros((20, 30), np.float32), pixel_size=0.001)
+    g = Grasp(u=10.0, v=5.0, yaw=0.3, width=0.02, height=0.004, score=1.0)
+    p = hm.grasp_to_world(10.0, 5.0, 0.004)
+    a = Action.from_grasp(g, hm, kind="drop", bin="buffer", margin=0.002, lift="weld")
+    assert (a.kind, a.bin, a.lift) == ("drop", "buffer", "weld")
+    assert a.position == pytest.approx(tuple(float(c) for c in np.ravel(p)))
+    assert a.yaw == pytest.approx(0.3) and a.width == pytest.approx(0.024)
+    assert Action.from_grasp(g, hm, width=0.05).width == 0.05
+    assert Action.from_grasp(g, hm).kind == "pick"
+
+
+def test_an_outcome_reports_its_success_rate_and_dict() -> None:
+    a = Action("pick", 0.0, 0.0, 0.0)
+    force = np.zeros((5, 7), np.float32)
+    force[:, 0] = [0.0, 0.01, 0.02, 0.03, 0.04]
+    force[:, 3] = [0.0, 0.123456, 0.2, 0.3, 0.4]
+    out = Outcome(a, moved=[3], destinations={3: "goal", 4: "main"}, transported=[3],
+                  force=force, duration_s=2.5, info={"k": np.float32(1.5)})  # fmt: skip
+    assert out.success and out.force_rate_hz == pytest.approx(100.0)
+    d = out.to_dict()
+    assert d["destinations"] == {"3": "goal", "4": "main"} and d["transported"] == [3]
+    assert (d["moved"], d["duration_s"], d["failure"], d["valid"]) == ([3], 2.5, None, True)
+    assert d["info"] == {"k": 1.5} and d["action"] == a.to_dict()
+    assert d["force"]["columns"] == ["t", "fx", "fy", "fz", "tx", "ty", "tz"]
+    assert d["force"]["rate_hz"] == pytest.approx(100.0)
+    assert d["force"]["data"][1][3] == 0.12346  # rounded to five decimals
+    assert "force" not in out.to_dict(with_force=False)
+    assert not Outcome(a, failure="A").success
+    assert not Outcome(a, valid=False).success
+    assert Outcome(a, force=force[:1]).force_rate_hz == 0.0
+    still = force.copy()
+    still[:, 0] = 1.0  # every sample at one time: no rate
+    assert Outcome(a, force=still).force_rate_hz == 0.0
+
+
+def test_failure_labels_are_the_thesis_modes() -> None:
+    assert [failure_label(n) for n in (0, 1, 2, 5)] == ["A", None, "B", "B"]
+
+
+def test_an_attempt_record_counts_goals_as_thesis_3_5_1_does() -> None:
+    def rec(kind: str | None, n: int = 1, **info: object) -> AttemptRecord:
+        return AttemptRecord("e", 0, kind, n, failure_label(n), 1.0, 0.1, info=dict(info))
+
+    assert [rec(k).is_goal for k in ("pick", "pull", "a_dl", "a_tfs", "loop")] == [True] * 5
+    assert not rec("drop").is_goal and not rec(None).is_goal
+    assert not rec("a_dl", recovered=True).is_goal and not rec("a_dl", recovered=True).success
+    assert rec("pick").success and not rec("pick", 0).success and not rec("pick", 2).success
+    assert not rec("drop").success
+
+
+def test_an_attempt_record_goes_through_a_dict_and_back() -> None:
+    r = AttemptRecord("ep-1", 4, "pull", 1, None, 2.0, 0.05, bin="buffer",
+                      grasp={"u": 1.0, "v": 2.0}, action={"kind": "pull"}, moved=[2],
+                      info={"a": 1}, follow_ups=[{"kind": "pick"}], valid=False)  # fmt: skip
+    d = r.to_dict()
+    assert list(d) == ["episode", "index", "kind", "bin", "n_transported", "failure",
+                       "duration_s", "compute_s", "grasp", "action", "moved", "info",
+                       "follow_ups", "valid"]  # fmt: skip
+    assert AttemptRecord.from_dict(d) == r
+    short = AttemptRecord.from_dict({"episode": "e", "index": "3", "n_transported": "0",
+                                     "duration_s": "1", "compute_s": 0})  # fmt: skip
+    assert short == AttemptRecord("e", 3, None, 0, None, 1.0, 0.0)
+    assert short.valid and short.bin == "main" and short.follow_ups == []
+
+
+def test_force_recovery_reads_the_last_third_of_the_hold_as_the_sensor_does() -> None:
+    t = np.arange(0.0, 3.0, 0.002)
+    assert not needs_recovery(t[:0], t[:0], 1.0)  # no readings: nothing to put back
+    assert needs_recovery(t, np.full_like(t, 1.2), 1.0)
+    assert not needs_recovery(t, np.full_like(t, 1.0), 1.0)  # at the limit: one harness
+    # heavy for the first two thirds, light in the last: a snag that let go
+    let_go = np.where(t < 2.0, 3.0, 0.5)
+    assert not needs_recovery(t, let_go, 1.0)
+    # light at first, heavy in the last third: still hooked at the end
+    assert needs_recovery(t, np.where(t < 2.0, 0.5, 3.0), 1.0)
+    # a short hold: one reading decides
+    assert needs_recovery(np.array([0.0]), np.array([2.0]), 1.0)
