@@ -25,6 +25,14 @@ does not apply and leaves the count. It prints what still survives and records t
 score under ``recheck`` in ``scores.json``.
 
     .venv/bin/python benchmarks/mutation.py vision/fge.py --work DIR --recheck
+
+``--sample N`` tests a seeded random sample of N of a module's mutants (with mutmut, in its
+scratch folder) and reports the killed share with a 95 % (Wilson) interval, for a module
+whose every mutant runs minutes of simulation (``sim/primitives/regrasp.py``: about three
+hours for all of them on two cores). ``--recheck`` afterwards re-tests the sample's
+survivors only.
+
+    .venv/bin/python benchmarks/mutation.py sim/primitives/regrasp.py --work DIR --sample 150
 """
 
 from __future__ import annotations
@@ -32,7 +40,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
+import random
 import re
 import shutil
 import subprocess
@@ -120,7 +130,8 @@ def _scratch(work: Path, module: str, tests: list[str], fresh: bool) -> Path:
 
 
 def _counts(d: Path) -> dict[str, int]:
-    """Mutant statuses of the last run in ``d``, from ``mutmut results --all``."""
+    """Mutant statuses of the last run in ``d``, from ``mutmut results --all`` (of its
+    sample only, for a sampled module)."""
     out = subprocess.run(
         [sys.executable, "-m", "mutmut", "results", "--all", "true"],
         cwd=d,
@@ -128,9 +139,11 @@ def _counts(d: Path) -> dict[str, int]:
         text=True,
         check=True,
     ).stdout
+    sample = d / "sample.txt"
+    pick = set(sample.read_text().split()) if sample.exists() else None
     counts: dict[str, int] = {}
     for line in out.splitlines():
-        if ": " in line:
+        if ": " in line and (pick is None or line.split(":")[0].strip() in pick):
             status = line.rsplit(": ", 1)[1].strip()
             counts[status] = counts.get(status, 0) + 1
     return counts
@@ -144,11 +157,16 @@ def _survivors(d: Path) -> list[str]:
         capture_output=True,
         text=True,
     ).stdout
-    return [
+    names = [
         ln.split(":")[0].strip()
         for ln in out.splitlines()
         if ln.endswith(": survived") or ln.endswith(": not checked")
     ]
+    sample = d / "sample.txt"
+    if sample.exists():  # a sampled module: only the sample's survivors
+        pick = set(sample.read_text().split())
+        names = [n for n in names if n in pick]
+    return names
 
 
 def _function_start(source: str, name: str) -> int:
@@ -178,6 +196,68 @@ def _mutated(source: str, name: str, diff: str) -> str | None:
             at = min(hits, key=lambda h: abs(h - start))
             return source[:at] + after + source[at + len(before) :]
     return None
+
+
+def _all_mutants(d: Path) -> list[str]:
+    """Every mutant name of the scratch folder ``d`` (mutmut generates them on a first run:
+    one that asks for a mutant that does not exist stops right after generating)."""
+
+    def names() -> list[str]:
+        out = subprocess.run(
+            [sys.executable, "-m", "mutmut", "results", "--all", "true"],
+            cwd=d, capture_output=True, text=True,
+        ).stdout  # fmt: skip
+        return [ln.split(":")[0].strip() for ln in out.splitlines() if ": " in ln]
+
+    if not names():
+        subprocess.run([sys.executable, "-m", "mutmut", "run", "no-such-mutant"], cwd=d,
+                       capture_output=True)  # fmt: skip
+    return names()
+
+
+def _wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a proportion k / n."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    c = (p + z * z / (2 * n)) / (1 + z * z / n)
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, c - h), min(1.0, c + h))
+
+
+def _sample(work: Path, module: str, n: int, seed: int, children: int) -> dict:
+    """Test a seeded random sample of ``n`` of the module's mutants with mutmut."""
+    d = _scratch(work, module, MODULES[module], fresh=False)
+    names = _all_mutants(d)
+    if not names:
+        raise SystemExit(f"{module}: mutmut generated no mutants in {d}")
+    pick = sorted(random.Random(seed).sample(names, min(n, len(names))))
+    (d / "sample.txt").write_text("\n".join(pick) + "\n")
+    t0 = time.perf_counter()
+    subprocess.run(
+        [sys.executable, "-m", "mutmut", "run", "--max-children", str(children), *pick], cwd=d
+    )
+    out = subprocess.run(
+        [sys.executable, "-m", "mutmut", "results", "--all", "true"],
+        cwd=d, capture_output=True, text=True,
+    ).stdout  # fmt: skip
+    status = {ln.split(":")[0].strip(): ln.rsplit(": ", 1)[1].strip()
+              for ln in out.splitlines() if ": " in ln}  # fmt: skip
+    counts: dict[str, int] = {}
+    for name in pick:
+        counts[status.get(name, "missing")] = counts.get(status.get(name, "missing"), 0) + 1
+    killed = sum(counts.get(k, 0) for k in KILLED)
+    lo, hi = _wilson(killed, len(pick))
+    return {
+        "sample": len(pick),
+        "of": len(names),
+        "seed": seed,
+        "killed": killed,
+        "score": killed / len(pick),
+        "interval_95": [round(lo, 3), round(hi, 3)],
+        "statuses": counts,
+        "minutes": round((time.perf_counter() - t0) / 60, 1),
+    }
 
 
 def _ordered_tests(d: Path, tests: list[str]) -> list[str]:
@@ -311,6 +391,8 @@ def main(argv: list[str] | None = None) -> int:
         action="append",
         help="with --recheck: only mutants whose name contains this (repeatable)",
     )
+    ap.add_argument("--sample", type=int, help="test a seeded random sample of this many mutants")
+    ap.add_argument("--seed", type=int, default=0, help="the sample's seed (default 0)")
     ap.add_argument(
         "--recheck",
         action="store_true",
@@ -326,6 +408,16 @@ def main(argv: list[str] | None = None) -> int:
     if path.exists():
         scores = json.loads(path.read_text())
     for module in args.modules or list(MODULES):
+        if args.sample and not args.recheck:
+            res = _sample(args.work, module, args.sample, args.seed, max(args.children, 1))
+            scores[module] = {"sampled": res}
+            args.work.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(scores, indent=2) + "\n")
+            lo, hi = res["interval_95"]
+            share = f"{100 * res['score']:.0f}%, 95% interval {100 * lo:.0f}-{100 * hi:.0f}%"
+            print(f"{module}: {res['killed']}/{res['sample']} of a sample of {res['of']} mutants "
+                  f"killed ({share}) {res['statuses']}", flush=True)  # fmt: skip
+            continue
         if args.recheck:
             d = args.work / module.replace("/", "_").removesuffix(".py")
             if not (d / "mutants").exists():
@@ -376,9 +468,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{module}: {killed}/{total} killed ({pct}) {counts}", flush=True)
     print("\nmodule                 killed/mutants  score")
     for module, s in scores.items():
-        s = s.get("recheck", s)  # the recheck's score where there is one
+        s = s.get("recheck", s.get("sampled", s))  # the recheck's score where there is one
         pct = f"{100 * s['score']:.0f}%" if s.get("score") is not None else "-"
-        print(f"{module:22} {s['killed']:>6}/{s['mutants']:<7}  {pct}")
+        n = s.get("mutants", s.get("sample"))
+        print(f"{module:22} {s['killed']:>6}/{n:<7}  {pct}" + (" (sample)" if "of" in s else ""))
     return 0
 
 

@@ -111,3 +111,105 @@ def test_regrasp_needs_its_arms_and_sane_offsets() -> None:
     cell.reset_empty(["u_bolt:1"])
     with pytest.raises(UntwineError, match="support arm"):
         regrasp(cell, motion.Trace.start(cell))
+
+
+@pytest.mark.parametrize(
+    "name", ["below_main", "slide", "pull", "below_support", "settle", "approach"]
+)
+def test_each_regrasp_offset_lies_in_0_to_3(name: str) -> None:
+    low = 0.02 if name in ("below_main", "below_support") else 0.0
+    assert getattr(Regrasp(**{name: low}), name) == low
+    assert getattr(Regrasp(**{name: 3.0}), name) == 3.0
+    for bad in (-0.001, 3.001, float("nan"), float("inf")):
+        with pytest.raises(
+            UntwineError, match=rf"^regrasp {name} must lie in 0..3 \(m or s\), got "
+        ):
+            Regrasp(**{name: bad})
+
+
+def test_the_grippers_keep_2_cm_between_their_jaws() -> None:
+    for kw in ({"below_main": 0.0199}, {"below_support": 0.0199}):
+        with pytest.raises(
+            UntwineError, match=r"^the two grippers need at least 2 cm between their jaws$"
+        ):
+            Regrasp(**kw)
+
+
+def test_a_gripper_closed_to_less_than_a_cable_radius_holds_nothing() -> None:
+    """What a real gripper knows from its finger positions: the gap between the pads is the
+    opening less both fingers' travel; under the thinnest cable's radius, nothing is held."""
+    from untwine.sim.primitives.regrasp import _closed_on_nothing
+
+    cell = SimCell()
+    cell.reset_empty(["harness_45:1"])
+    r = get_harness("harness_45").radius
+    fq = cell.idx.finger_qpos
+    full = cell.cfg.gripper.model.max_opening
+    for gap, empty in ((r - 1e-4, True), (r + 1e-4, False), (0.01, False), (0.0, True)):
+        cell.data.qpos[fq] = 0.5 * (full - gap)
+        assert _closed_on_nothing(cell, fq) is empty
+
+
+def _tool_at(cell: SimCell, p: np.ndarray) -> None:
+    """The main fingertips at ``p`` (the wrist straight: the carriage is the tip)."""
+    import mujoco
+
+    cell.data.qpos[cell.idx.main_qpos()] = [p[0], p[1], p[2], 0.0, 0.0, 0.0]
+    mujoco.mj_forward(cell.model, cell.data)
+
+
+def test_where_the_fingertips_hold_a_cable_in_rest_lengths() -> None:
+    """harness_45 at rest (trunk 0.45 m, 16 vertices 3 cm apart; a 0.12 m branch of 4
+    vertices from 0.20 m): the tips at trunk vertex 5 hold the trunk 0.15 m from its start,
+    0.075 m from its middle; half way to vertex 6, 0.165 m; 1 cm beside the cable, 1 cm
+    away; at the branch's vertex 2, the branch 0.08 m out, 0.025 + 0.08 m from the middle."""
+    from untwine.sim.harness_model import vertex_positions
+
+    cell = SimCell()
+    cell.reset_empty(["harness_45:1"])
+    trunk, branch = vertex_positions(cell.data, cell.idx.harnesses[0])
+    _tool_at(cell, trunk[5])
+    g = grasp_on_cable(cell, 0)
+    assert g["cable"] == 0 and g["distance"] < 1e-9
+    assert g["s"] == pytest.approx(0.15, abs=1e-4) and g["to_middle"] == pytest.approx(
+        0.075, abs=1e-4
+    )
+    _tool_at(cell, 0.5 * (trunk[5] + trunk[6]) + [0.0, 0.0, 0.01])
+    g = grasp_on_cable(cell, 0)
+    assert g["s"] == pytest.approx(0.165, abs=1e-4) and g["distance"] == pytest.approx(
+        0.01, abs=1e-6
+    )
+    _tool_at(cell, branch[2])
+    g = grasp_on_cable(cell, 0)
+    assert g["cable"] == 1 and g["s"] == pytest.approx(0.08, abs=1e-4)
+    assert g["to_middle"] == pytest.approx(0.025 + 0.08, abs=1e-4)
+
+
+def test_the_long_part_s_side_is_the_first_9_cm_beyond_the_grasp() -> None:
+    """Held half way between trunk vertices 5 and 6 (0.165 m of 0.45), the longer part runs
+    to the trunk's end: its vertices 1.5, 4.5 and 7.5 cm on (6, 7, 8) give the mean x from
+    the tips; half way between 11 and 12 (0.345 m), it runs back to the start (11, 10, 9)."""
+    from untwine.sim.harness_model import vertex_positions
+    from untwine.sim.primitives.regrasp import _long_side
+
+    cell = SimCell()
+    cell.reset_empty(["harness_45:1"])
+    trunk, _ = vertex_positions(cell.data, cell.idx.harnesses[0])
+    for a, near in ((5, [6, 7, 8]), (11, [11, 10, 9])):
+        tip = 0.5 * (trunk[a] + trunk[a + 1])
+        _tool_at(cell, tip)
+        assert _long_side(cell, 0) == pytest.approx(trunk[near, 0].mean() - tip[0], abs=1e-6)
+
+
+def test_the_support_s_free_moves_take_the_time_of_its_slowest_joint() -> None:
+    """Slides at 0.5 m/s, the yaw at pi rad/s: the longest of the joints' times."""
+    from untwine.sim.primitives.regrasp import _free_time
+
+    cell = SimCell()
+    cell.reset_empty(["harness_45:1"])
+    a = np.array([0.6, 0.0, 0.4, 0.0])
+    assert _free_time(cell, a, a + [0.5, 0.0, 0.0, 0.0]) == pytest.approx(1.0)
+    assert _free_time(cell, a, a - [0.0, 0.25, 0.0, 0.0]) == pytest.approx(0.5)
+    assert _free_time(cell, a, a + [0.0, 0.0, 0.1, np.pi]) == pytest.approx(1.0)
+    assert _free_time(cell, a, a + [0.1, 0.2, 0.3, 0.0]) == pytest.approx(0.6)
+    assert _free_time(cell, a, a) == 0.0
