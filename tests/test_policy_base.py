@@ -234,3 +234,33 @@ def test_the_policy_s_own_gripper_and_settings_decide_the_refinement() -> None:
     assert d.info["passed_over"] == 1 and d.grasp.v == 170.0
     d = _act(_Fixed(BESIDE, [BESIDE, ROD_A]))
     assert d.grasp is BESIDE and "passed_over" not in d.info
+
+
+def test_a_candidate_whose_refinement_falls_into_a_miss_is_taken_as_detected() -> None:
+    """A miss 19.5 px from ROD_A's refined centre, 20.75 px from ROD_A itself (the disc is
+    20 px): the refined grasp is not taken, ROD_A as detected is (and the action goes
+    there)."""
+    p = _Fixed(RIDGE, [RIDGE, ROD_A, ROD_B])
+    _miss(p, 119.75 - 19.5, 170.0)
+    d = _act(p)
+    assert d.info["passed_over"] == 1 and d.grasp is ROD_A
+    x, y, z = (float(c) for c in np.ravel(d.height_map.grasp_to_world(121.0, 170.0, 0.001)))
+    assert (d.action.x, d.action.y, d.action.z) == (x, y, z)
+    assert d.action.yaw == ROD_A.yaw and "detected_grasp" not in d.info
+
+
+def test_the_candidates_are_judged_with_the_policy_s_gripper_and_settings() -> None:
+    """4 mm fingers and 30-degree faces: BESIDE (first) cannot pinch, the ridge (second)
+    can under 30 degrees; with 10 mm fingers BESIDE could, under 55 degrees the ridge
+    could not."""
+    p = _Fixed(
+        BESIDE,
+        [BESIDE, RIDGE, ROD_A],
+        gripper=GripperModel(finger_width=0.004),
+        refine=RefineConfig(min_face_slope_deg=30.0),
+    )
+    d = _act(p)
+    assert d.info["passed_over"] == 1 and d.grasp is RIDGE
+    q = _Fixed(RIDGE, [RIDGE, BESIDE, ROD_A], gripper=GripperModel(finger_width=0.004))
+    d = _act(q)
+    assert d.info["passed_over"] == 2 and d.grasp.v == 170.0
