@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 
@@ -958,3 +959,113 @@ def test_pads_hold_sees_a_rod_under_either_edge_of_the_pad() -> None:
     for sign in (1.0, -1.0):
         frame = _rods([np.array([[sign * 0.003, 0.0], [sign * 0.023, 0.0]])])
         assert pads_hold(Grasp(CENTRE[0], CENTRE[1], math.pi / 2, 0.014, 0.0015, 0.7), frame)
+
+
+# Exact cases for the pad test's survivors of the 2026-12-23 run (issue 18): where the
+# pads start and stop, the band's edges, levels met at float equality.
+
+
+def _flat_map(data: np.ndarray) -> DepthFrame:
+    return DepthFrame(np.asarray(data, np.float32), pixel_size=PS)
+
+
+def _pads(u: float = 50.0, v: float = 30.0, width: float = 0.02, tip: float = 0.002) -> Grasp:
+    """Closing along u (yaw 0), the pads' band along v."""
+    return Grasp(u=u, v=v, yaw=0.0, width=width, height=tip, score=1.0)
+
+
+def test_a_pad_that_meets_nothing_before_the_centre_cannot_pinch() -> None:
+    """A wall whose face lies one pixel past the centre (pixels u >= 51): the pad on the
+    other side sweeps to the centre over bare floor, so nothing is pinched; the wall on the
+    near side of the centre is the mirror case."""
+    d = np.zeros((60, 100))
+    d[:, 51:] = 0.010
+    assert not pads_hold(_pads(), _flat_map(d))
+    d = np.zeros((60, 100))
+    d[:, :50] = 0.010
+    assert not pads_hold(_pads(), _flat_map(d))
+
+
+def test_the_pads_meet_a_wall_exactly_under_the_centre() -> None:
+    """A one-pixel wall at the centre (10 mm, tips at 8 mm): both pads reach it only at the
+    centre itself, where the profile is already 1.5 mm over the tips."""
+    d = np.zeros((60, 100))
+    d[:, 50] = 0.010
+    assert pads_hold(_pads(tip=0.008), _flat_map(d))
+
+
+@pytest.mark.parametrize(("row", "held"), [(40, True), (41, False), (20, True), (19, False)])
+def test_the_pads_band_reaches_half_a_finger_either_side(row: int, held: bool) -> None:
+    """A 10 mm finger's band spans v = 30 +- 10 px inclusive: a bar along u in row 40 or 20
+    is under the pads, one in row 41 or 19 is not."""
+    d = np.zeros((60, 100))
+    d[row, :] = 0.010
+    assert pads_hold(_pads(tip=0.007), _flat_map(d)) is held
+
+
+def _bar_between_ridges(
+    shape: tuple[int, int], bar: tuple[int, int], ridges: list[float]
+) -> np.ndarray:
+    """A 5 mm flat-topped bar along v over columns ``bar`` (end exclusive) between
+    35-degree ridges 4 mm high along v at columns ``ridges``."""
+    u = np.arange(float(shape[1]))[None, :]
+    d = np.zeros(shape)
+    for c in ridges:
+        d = np.maximum(
+            d, np.clip(0.004 - np.abs(u - c) * PS * math.tan(math.radians(35.0)), 0.0, None)
+        )
+    d[:, bar[0] : bar[1]] = np.maximum(d[:, bar[0] : bar[1]], 0.005)
+    return d
+
+
+def test_the_pads_start_at_the_grasp_s_opening() -> None:
+    """Opened 13 mm around the bar the pads start clear of the ridges 15 mm to either side
+    and meet the bar's faces; opened 45 mm they meet the ridges' 35-degree faces first."""
+    frame = _flat_map(_bar_between_ridges((60, 100), (45, 56), [20.0, 80.0]))
+    assert pads_hold(_pads(width=0.013, tip=0.001), frame)
+    assert not pads_hold(_pads(width=0.045, tip=0.001), frame)
+
+
+def test_the_refined_grasp_is_tested_at_its_own_opening() -> None:
+    """Between ridges 20 mm to either side the bar (5.5 mm) is refined to the snug opening,
+    13.5 mm, at which the pads pinch it; fully open they would not."""
+    frame = _flat_map(_bar_between_ridges((160, 160), (75, 86), [40.0, 120.0]))
+    g = refine_grasp(_pads(u=81.0, v=80.0), frame)
+    assert (g.u, g.v, g.yaw, g.width) == (80.0, 80.0, 0.0, pytest.approx(0.0135))
+    assert g.height == pytest.approx(0.000875, abs=1e-6)
+    assert pads_hold(g, frame) and not pads_hold(dataclasses.replace(g, width=0.045), frame)
+
+
+def test_a_grasp_closing_along_the_rod_is_turned_across_it() -> None:
+    """The rod of ``ridge_and_rod`` (along v at u = 119.5): a grasp closing along it, 1.25 px
+    off its centre line, comes out closing across it (yaw 0), centred, snug."""
+    g = Grasp(u=121.0, v=170.0, yaw=math.pi / 2, width=0.02, height=0.001, score=0.8)
+    r = refine_grasp(g, ridge_and_rod())
+    assert (r.u, r.v, r.yaw) == (pytest.approx(119.75), 170.0, 0.0)
+    assert r.width == pytest.approx(0.01325) and r.height == pytest.approx(0.001)
+
+
+def test_a_plateau_level_with_the_tips_gives_the_pads_nothing_to_rise_on() -> None:
+    top = float(np.float32(0.005))
+    assert not pads_hold(_pads(tip=top), _flat_map(np.full((60, 100), top)))
+
+
+def _stair(step: float) -> np.ndarray:
+    """A wall 8 mm high over |u - 50| <= 5 px on a step of ``step`` m over 5 < |u - 50| <= 12."""
+    u = np.abs(np.arange(100.0) - 50.0)[None, :]
+    d = np.where(u <= 5, 0.008, np.where(u <= 12, step, 0.0))
+    return np.broadcast_to(d, (60, 100)).copy()
+
+
+def test_a_step_exactly_at_the_tips_height_is_where_the_pads_meet_material() -> None:
+    """The pads meet the step (level with the tips) 7 px before the wall: the profile then
+    rises 3 mm only 3.5 mm further in, too shallow to pinch."""
+    tip = float(np.float32(0.002))
+    assert not pads_hold(_pads(tip=tip), _flat_map(_stair(tip)))
+
+
+def test_a_step_exactly_at_the_rise_counts_as_the_face() -> None:
+    """Tips at 2^-9 m with a face rise of 2^-9 m: a step at exactly 2^-8 m is the rise,
+    reached half a pixel after the pads meet it (exact floats)."""
+    cfg = RefineConfig(face_rise=2.0**-9)
+    assert pads_hold(_pads(tip=2.0**-9), _flat_map(_stair(2.0**-8)), config=cfg)
