@@ -29,8 +29,8 @@ score under ``recheck`` in ``scores.json``.
 ``--sample N`` tests a seeded random sample of N of a module's mutants (with mutmut, in its
 scratch folder) and reports the killed share with a 95 % (Wilson) interval, for a module
 whose every mutant runs minutes of simulation (``sim/primitives/regrasp.py``: about three
-hours for all of them on two cores). ``--recheck`` afterwards re-tests the sample's
-survivors only.
+hours for all of them on two cores; ``SAMPLED`` names it, so that it is sampled unless
+``--full``). ``--recheck`` afterwards re-tests the sample's survivors only.
 
     .venv/bin/python benchmarks/mutation.py sim/primitives/regrasp.py --work DIR --sample 150
 """
@@ -89,6 +89,10 @@ MODULES: dict[str, list[str]] = {
     "policies/closed_loop.py": ["tests/test_closed_loop.py"],
 }
 """Module (under src/untwine) -> the tests that run against its mutants."""
+
+SAMPLED: dict[str, int] = {"sim/primitives/regrasp.py": 150}
+"""Modules tested on a seeded sample of their mutants unless ``--full`` (each of
+regrasp.py's 1087 mutants runs up to four simulated regrasps, about 50 s)."""
 
 KILLED = ("killed", "timeout", "caught by type check")
 
@@ -225,9 +229,9 @@ def _wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return (max(0.0, c - h), min(1.0, c + h))
 
 
-def _sample(work: Path, module: str, n: int, seed: int, children: int) -> dict:
+def _sample(work: Path, module: str, n: int, seed: int, children: int, fresh: bool) -> dict:
     """Test a seeded random sample of ``n`` of the module's mutants with mutmut."""
-    d = _scratch(work, module, MODULES[module], fresh=False)
+    d = _scratch(work, module, MODULES[module], fresh)
     names = _all_mutants(d)
     if not names:
         raise SystemExit(f"{module}: mutmut generated no mutants in {d}")
@@ -393,6 +397,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--sample", type=int, help="test a seeded random sample of this many mutants")
     ap.add_argument("--seed", type=int, default=0, help="the sample's seed (default 0)")
+    ap.add_argument("--full", action="store_true", help=f"every mutant of {list(SAMPLED)} too")
     ap.add_argument(
         "--recheck",
         action="store_true",
@@ -408,8 +413,9 @@ def main(argv: list[str] | None = None) -> int:
     if path.exists():
         scores = json.loads(path.read_text())
     for module in args.modules or list(MODULES):
-        if args.sample and not args.recheck:
-            res = _sample(args.work, module, args.sample, args.seed, max(args.children, 1))
+        n_sample = args.sample or (None if args.full else SAMPLED.get(module))
+        if n_sample and not args.recheck:
+            res = _sample(args.work, module, n_sample, args.seed, max(args.children, 1), args.fresh)
             scores[module] = {"sampled": res}
             args.work.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(scores, indent=2) + "\n")
