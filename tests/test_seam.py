@@ -17,7 +17,9 @@ from untwine.cell import (
     LoopParams,
     Outcome,
     failure_label,
+    lift_check,
     needs_recovery,
+    sensor_fz,
 )
 from untwine.errors import UntwineError
 from untwine.vision.depth import DepthFrame
@@ -187,7 +189,7 @@ def test_an_attempt_record_counts_goals_as_thesis_3_5_1_does() -> None:
 
 
 def test_an_attempt_record_goes_through_a_dict_and_back() -> None:
-    r = AttemptRecord("ep-1", 4, "pull", 1, None, 2.0, 0.05, bin="buffer",
+    r = AttemptRecord("ep-1", 4, "pull", 2, "B", 2.0, 0.05, bin="buffer",
                       grasp={"u": 1.0, "v": 2.0}, action={"kind": "pull"}, moved=[2],
                       info={"a": 1}, follow_ups=[{"kind": "pick"}], valid=False)  # fmt: skip
     d = r.to_dict()
@@ -213,3 +215,57 @@ def test_force_recovery_reads_the_last_third_of_the_hold_as_the_sensor_does() ->
     assert needs_recovery(t, np.where(t < 2.0, 0.5, 3.0), 1.0)
     # a short hold: one reading decides
     assert needs_recovery(np.array([0.0]), np.array([2.0]), 1.0)
+
+
+def test_the_last_third_of_a_short_hold_is_at_least_one_reading() -> None:
+    """Readings at the sensor's 20 Hz are filtered by the causal median of 11: raw 0, 0, 2,
+    2, 2 read 0, 0, 0, 1, 2 (five readings: the last one decides); six raw 0, 0, 0, 2, 2,
+    2 read 0, 0, 0, 0, 0, 1 (the last two decide: their median is 0.5)."""
+    t = np.arange(6) * 0.05
+    five = np.array([0.0, 0.0, 2.0, 2.0, 2.0])
+    assert sensor_fz(t[:5], five)[1].tolist() == [0.0, 0.0, 0.0, 1.0, 2.0]
+    assert needs_recovery(t[:5], five, 1.5)
+    six = np.array([0.0, 0.0, 0.0, 2.0, 2.0, 2.0])
+    assert sensor_fz(t, six)[1].tolist() == [0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+    assert not needs_recovery(t, six, 0.7)
+
+
+def test_an_empty_trace_reads_nothing_and_times_must_go_forwards() -> None:
+    ts, f = sensor_fz(np.zeros(0), np.zeros(0))
+    assert ts.shape == (0,) and f.shape == (0,)
+    ts, f = sensor_fz([np.nan, 1.0], [0.0, np.nan])  # no finite pair
+    assert ts.shape == (0,) and f.shape == (0,)
+    with pytest.raises(UntwineError, match=r"^a force trace's times must not go backwards$"):
+        sensor_fz([0.0, 0.2, 0.1], [0.0, 0.0, 0.0])
+
+
+def test_a_lift_read_twice_fits_its_slope() -> None:
+    """Two readings 50 ms apart, 0 then 0.25 N raw (filtered 0, 0.125): a slope of 2.5 N/s,
+    so the lift is loading something (ok), not flat."""
+    assert lift_check(np.array([0.0, 0.05]), np.array([0.0, 0.25]), LoopParams()) == ("ok", None)
+    assert lift_check(np.array([0.0]), np.array([0.25]), LoopParams()) == ("regrasp", None)
+
+
+def test_a_flat_lift_s_load_is_read_at_its_start() -> None:
+    """A lift that starts 10 s into the trace, its F_z falling from 0.29 to 0.2 N over 2.5 s
+    (a slope of -0.036 N/s, under flat_slope): light at its start and at its end, so the
+    gripper holds the end of a long harness (regrasp). Extrapolated back to t = 0 the line
+    would read over 1 N."""
+    t = np.arange(10.0, 12.5001, 0.01)
+    fz = 0.29 - 0.036 * (t - 10.0)
+    assert lift_check(t, fz, LoopParams()) == ("regrasp", None)
+
+
+def test_loop_parameters_go_through_a_dict_and_back() -> None:
+    p = LoopParams(f_stop=2.5, f_fail=0.8, swing=(0.5, 0.6, 0.7), omega=1.2, repeats=3,
+                   d_f=0.2, d_theta=0.1, swing_limit=(1.0, 1.1, 2.0), flat_slope=0.04,
+                   flat_load=0.25)  # fmt: skip
+    d = p.to_dict()
+    assert d == {
+        "f_stop": 2.5, "f_fail": 0.8, "swing": [0.5, 0.6, 0.7], "omega": 1.2, "repeats": 3,
+        "d_f": 0.2, "d_theta": 0.1, "swing_limit": [1.0, 1.1, 2.0], "flat_slope": 0.04,
+        "flat_load": 0.25,
+    }  # fmt: skip
+    assert LoopParams.from_dict(d) == p
+    assert LoopParams.from_dict({"repeats": "3"}).repeats == 3
+    assert LoopParams.from_dict({}) == LoopParams()
