@@ -15,6 +15,7 @@ from untwine.cell import (
     Action,
     AttemptRecord,
     LoopParams,
+    Observation,
     Outcome,
     failure_label,
     lift_check,
@@ -269,3 +270,17 @@ def test_loop_parameters_go_through_a_dict_and_back() -> None:
     assert LoopParams.from_dict(d) == p
     assert LoopParams.from_dict({"repeats": "3"}).repeats == 3
     assert LoopParams.from_dict({}) == LoopParams()
+
+
+def test_an_observation_s_height_map_stands_on_its_known_floor() -> None:
+    """A camera frame 0.60-0.61 m deep with the floor known at 0.65 m: heights 4-5 cm (not
+    measured from the frame's own farthest depth, which would put them at 0-1 cm)."""
+    from untwine.vision.depth import CameraIntrinsics
+
+    k = CameraIntrinsics(fx=500.0, fy=500.0, cx=16.0, cy=12.0, width=32, height=24)
+    rng = np.random.default_rng(0)
+    frame = DepthFrame(0.6 + 0.01 * rng.random((24, 32)).astype(np.float32), intrinsics=k)
+    hm = Observation(frame=frame, floor_depth=0.65).height_map()
+    assert float(np.nanmin(hm.data)) > 0.039 and float(np.nanmax(hm.data)) < 0.051
+    assert hm.pixel_size == pytest.approx(0.65 / 500.0)
+    assert float(np.nanmax(Observation(frame=frame).height_map().data)) < 0.011
