@@ -61,6 +61,12 @@ MODULES: dict[str, list[str]] = {
         "tests/test_policies.py",
         "tests/test_oracle.py::test_oracle_pdp_drops_where_rule_d_would_lift_and_picks_after_three_drops",
     ],
+    "policies/learned.py": [
+        "tests/test_learned_policies.py",
+        "tests/test_policies.py",
+        "tests/test_harness_policies.py",
+        "tests/test_loop_policies.py",
+    ],
     "vision/fge.py": ["tests/test_fge.py", "tests/test_first_grasp.py"],
     "vision/topology.py": ["tests/test_topology.py"],
     "vision/emap.py": ["tests/test_emap.py"],
