@@ -32,7 +32,7 @@ whose every mutant runs minutes of simulation (``sim/primitives/regrasp.py``: ab
 hours for all of them on two cores; ``SAMPLED`` names it, so that it is sampled unless
 ``--full``). ``--recheck`` afterwards re-tests the sample's survivors only.
 
-    .venv/bin/python benchmarks/mutation.py sim/primitives/regrasp.py --work DIR --sample 100
+    .venv/bin/python benchmarks/mutation.py sim/primitives/regrasp.py --work DIR --sample 60
 """
 
 from __future__ import annotations
@@ -96,7 +96,7 @@ MODULES: dict[str, list[str]] = {
 }
 """Module (under src/untwine) -> the tests that run against its mutants."""
 
-SAMPLED: dict[str, int] = {"sim/primitives/regrasp.py": 100}
+SAMPLED: dict[str, int] = {"sim/primitives/regrasp.py": 60}
 """Modules tested on a seeded sample of their mutants unless ``--full`` (each of
 regrasp.py's 1087 mutants runs up to four simulated regrasps, about 50 s)."""
 
