@@ -1004,15 +1004,15 @@ def test_the_pads_band_reaches_half_a_finger_either_side(row: int, held: bool) -
 
 
 def _bar_between_ridges(
-    shape: tuple[int, int], bar: tuple[int, int], ridges: list[float]
+    shape: tuple[int, int], bar: tuple[int, int], ridges: list[float], slope: float = 35.0
 ) -> np.ndarray:
-    """A 5 mm flat-topped bar along v over columns ``bar`` (end exclusive) between
-    35-degree ridges 4 mm high along v at columns ``ridges``."""
+    """A 5 mm flat-topped bar along v over columns ``bar`` (end exclusive) between ridges
+    4 mm high along v at columns ``ridges``, their faces ``slope`` degrees steep."""
     u = np.arange(float(shape[1]))[None, :]
     d = np.zeros(shape)
     for c in ridges:
         d = np.maximum(
-            d, np.clip(0.004 - np.abs(u - c) * PS * math.tan(math.radians(35.0)), 0.0, None)
+            d, np.clip(0.004 - np.abs(u - c) * PS * math.tan(math.radians(slope)), 0.0, None)
         )
     d[:, bar[0] : bar[1]] = np.maximum(d[:, bar[0] : bar[1]], 0.005)
     return d
@@ -1027,10 +1027,11 @@ def test_the_pads_start_at_the_grasp_s_opening() -> None:
 
 
 def test_the_refined_grasp_is_tested_at_its_own_opening() -> None:
-    """Between ridges 20 mm to either side the bar (5.5 mm) is refined to the snug opening,
-    13.5 mm, at which the pads pinch it; fully open they would not."""
+    """Between ridges 20 mm to either side the bar (5.5 mm) is refined from a fully open
+    grasp to the snug opening, 13.5 mm, at which the pads pinch it; fully open they would
+    not."""
     frame = _flat_map(_bar_between_ridges((160, 160), (75, 86), [40.0, 120.0]))
-    g = refine_grasp(_pads(u=81.0, v=80.0), frame)
+    g = refine_grasp(_pads(u=81.0, v=80.0, width=0.045), frame)
     assert (g.u, g.v, g.yaw, g.width) == (80.0, 80.0, 0.0, pytest.approx(0.0135))
     assert g.height == pytest.approx(0.000875, abs=1e-6)
     assert pads_hold(g, frame) and not pads_hold(dataclasses.replace(g, width=0.045), frame)
@@ -1069,3 +1070,19 @@ def test_a_step_exactly_at_the_rise_counts_as_the_face() -> None:
     reached half a pixel after the pads meet it (exact floats)."""
     cfg = RefineConfig(face_rise=2.0**-9)
     assert pads_hold(_pads(tip=2.0**-9), _flat_map(_stair(2.0**-8)), config=cfg)
+
+
+def test_the_refinement_s_pad_test_uses_its_own_settings_and_gripper() -> None:
+    """Ridges 12.5 mm either side of the bar: with 30-degree faces allowed the pads may
+    close on the ridges' 35-degree faces, and a 35.5 mm grasp takes bar and ridges; under
+    the default 55 degrees no opening holds. With 50-degree ridges 10 mm either side, a
+    gripper of 4 mm fingers finds no opening whose pads pinch (the default 10 mm ones
+    would, at 29.5 mm)."""
+    g = _pads(u=81.0, v=80.0)
+    frame = _flat_map(_bar_between_ridges((160, 160), (75, 86), [55.0, 105.0]))
+    lax = refine_grasp(g, frame, config=RefineConfig(min_face_slope_deg=30.0))
+    assert lax is not g and lax.width == pytest.approx(0.0355)
+    assert refine_grasp(g, frame) is g
+    frame = _flat_map(_bar_between_ridges((160, 160), (75, 86), [60.0, 100.0], slope=50.0))
+    assert refine_grasp(g, frame, gripper=GripperModel(finger_width=0.004)) is g
+    assert refine_grasp(g, frame).width == pytest.approx(0.0295)
