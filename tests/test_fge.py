@@ -893,3 +893,24 @@ def test_the_maps_have_the_documented_types() -> None:
         assert maps.score.dtype == np.float32 and maps.level.dtype == np.float32
         assert maps.orientation.dtype.kind == "i" and maps.height.dtype == np.float32
         assert maps.score.max() > 0
+
+
+def test_peaks_are_maxima_within_a_disc_not_a_square() -> None:
+    """Peaks 4 px apart in rows and columns (5.7 px) with a 5 px radius: both are local
+    maxima of a disc (a square window would hide the lower one) and both are kept."""
+    s = np.zeros((40, 40), np.float32)
+    s[10, 10], s[14, 14] = 1.0, 0.9
+    assert fge._peaks(s, 5.0, 0.25, 10).tolist() == [[10, 10], [14, 14]]
+
+
+def test_equal_peaks_keep_their_row_order_among_many() -> None:
+    """289 peaks of two scores, shuffled: the higher ones first, each score's peaks in row
+    order (a stable sort; NumPy's default quicksort is not stable for so many)."""
+    pts = [(r, c) for r in range(5, 200, 12) for c in range(5, 200, 12)]
+    levels = np.random.default_rng(0).choice([1.0, 0.5], len(pts))
+    s = np.zeros((200, 200), np.float32)
+    for (r, c), level in zip(pts, levels, strict=True):
+        s[r, c] = level
+    want = [list(p) for p, lv in zip(pts, levels, strict=True) if lv == 1.0]
+    want += [list(p) for p, lv in zip(pts, levels, strict=True) if lv == 0.5]
+    assert fge._peaks(s, 3.0, 0.25, 1000).tolist() == want
