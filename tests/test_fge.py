@@ -914,3 +914,41 @@ def test_equal_peaks_keep_their_row_order_among_many() -> None:
     want = [list(p) for p, lv in zip(pts, levels, strict=True) if lv == 1.0]
     want += [list(p) for p, lv in zip(pts, levels, strict=True) if lv == 0.5]
     assert fge._peaks(s, 3.0, 0.25, 1000).tolist() == want
+
+
+@pytest.mark.parametrize(
+    ("ps", "inside", "outside"), [(0.001, (26, 34), (25, 35)), (0.0005, (20, 40), (19, 41))]
+)
+def test_the_opening_s_band_across_the_jaw_ends_where_its_half_pixel_samples_round(
+    ps: float, inside: tuple[int, int], outside: tuple[int, int]
+) -> None:
+    """The band across the jaw is sampled every half pixel from -(w - 1) / 2 to (w - 1) / 2
+    and rounded to rows (ties to even): a 10 px finger (1 mm pixels) covers rows 30 +- 4,
+    a 20 px one (0.5 mm) rows 30 +- 10. A one-row strip between the jaws counts inside the
+    band and not beyond it."""
+    g = fge._PixelGripper.of(GripperModel(), ps)
+    cfg = fge.FGEConfig()
+
+    def opening(row: int) -> float:
+        h = np.zeros((60, 200), np.float32)
+        h[row, 38:43] = 0.01
+        return fge._opening(h, 30, 40, 0.0, 0.0, g, ps, cfg, 0.1)
+
+    for row in inside:
+        assert opening(row) < 0.1, row
+    for row in outside:
+        assert opening(row) == 0.1, row
+
+
+def test_the_opening_counts_material_in_the_image_s_first_row_and_column() -> None:
+    """Centres 3 px from the left and top edges, closing towards them: a strip in column 0
+    (row 0) lies 3 px from the centre, between the jaws."""
+    g = fge._PixelGripper.of(GripperModel(), 0.001)
+    cfg = fge.FGEConfig()
+    width = 2 * 3 * 0.001 + 0.001 + 2 * cfg.width_margin
+    h = np.zeros((60, 80), np.float32)
+    h[28:33, 0] = 0.01
+    assert fge._opening(h, 30, 3, 0.0, 0.0, g, 0.001, cfg, 0.1) == pytest.approx(width)
+    h = np.zeros((60, 80), np.float32)
+    h[0, 38:43] = 0.01
+    assert fge._opening(h, 3, 40, math.pi / 2, 0.0, g, 0.001, cfg, 0.1) == pytest.approx(width)
