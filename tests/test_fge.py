@@ -942,13 +942,13 @@ def test_the_opening_s_band_across_the_jaw_ends_where_its_half_pixel_samples_rou
 
 def test_the_opening_counts_material_in_the_image_s_first_row_and_column() -> None:
     """Centres 3 px from the left and top edges, closing towards them: a strip in column 0
-    (row 0) lies 3 px from the centre, between the jaws."""
+    (row 0) is met by the half-pixel sample 3.5 px out (it rounds to the edge pixel)."""
     g = fge._PixelGripper.of(GripperModel(), 0.001)
     cfg = fge.FGEConfig()
-    width = 2 * 3 * 0.001 + 0.001 + 2 * cfg.width_margin
+    width = 2 * 3.5 * 0.001 + 0.001 + 2 * cfg.width_margin
     h = np.zeros((60, 80), np.float32)
     h[28:33, 0] = 0.01
     assert fge._opening(h, 30, 3, 0.0, 0.0, g, 0.001, cfg, 0.1) == pytest.approx(width)
     h = np.zeros((60, 80), np.float32)
     h[0, 38:43] = 0.01
-    assert fge._opening(h, 3, 40, math.pi / 2, 0.0, g, 0.001, cfg, 0.1) == pytest.approx(width)
+    assert fge._opening(h, 3, 40, np.pi / 2, 0.0, g, 0.001, cfg, 0.1) == pytest.approx(width)
