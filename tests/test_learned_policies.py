@@ -11,6 +11,7 @@ from untwine.learn.infer import PullChoice
 from untwine.policies import make_policy
 from untwine.policies.base import Policy
 from untwine.policies.learned import PDPolicy, PDPPolicy, PickNetPolicy
+from untwine.vision.depth import DepthFrame
 from untwine.vision.fge import FGEConfig
 from untwine.vision.synthetic import random_scene
 
@@ -173,3 +174,167 @@ def test_pdp_pull_angle_follows_the_pixel_direction(
     a = p.act(Observation(frame=obs.frame, bin="buffer"))
     assert a is not None and a.kind == "pull"
     assert np.cos(a.pull_angle - angle) == pytest.approx(1.0, abs=1e-9)
+
+
+# Exact cases for the survivors of policies/learned.py's mutation run (issue 18): two bars
+# A (left) and B (right), stand-in maps that tell them apart, the pull's region and spot.
+
+PS = 0.001
+
+
+def _two_bars() -> DepthFrame:
+    d = np.zeros((160, 200), np.float32)
+    d[60:100, 40:46] = 0.005  # A: 6 mm wide, 5 mm high, along v
+    d[60:100, 150:156] = 0.005  # B
+    return DepthFrame(d, pixel_size=PS)
+
+
+def _on(g, cols: tuple[int, int]) -> bool:  # noqa: ANN001
+    return g is not None and cols[0] - 1 <= g.u <= cols[1] + 1
+
+
+A, B = (40, 46), (150, 156)
+
+
+class _Split:
+    """A stand-in PickNet: PickMap ``pick`` on bar A, SepMap ``sep`` on bar B."""
+
+    def __init__(self, pick: float, sep: float) -> None:
+        self.pick, self.sep = pick, sep
+
+    def maps(self, hmap):  # noqa: ANN001
+        p = np.zeros(hmap.shape, np.float32)
+        s = np.zeros(hmap.shape, np.float32)
+        p[60:100, 40:46] = self.pick
+        s[60:100, 150:156] = self.sep
+        return p, s
+
+
+def _split(cls, pick: float, sep: float):  # noqa: ANN001
+    p = _make(cls, pick, sep)
+    p.picknet = _Split(pick, sep)
+    return p
+
+
+def test_pd_picks_on_a_tie_and_on_sepmap_when_pickmap_is_empty() -> None:
+    obs = Observation(frame=_two_bars())
+    p = _split(PDPolicy, 0.5, 0.5)
+    assert p.act(obs).kind == "pick" and _on(p.last.grasp, A)  # type: ignore[union-attr]
+    p = _split(PDPolicy, 0.5, 0.9)
+    p.drops = 3  # three drops: a pick, where PickMap points
+    assert p.act(obs).kind == "pick" and _on(p.last.grasp, A)  # type: ignore[union-attr]
+    p = _split(PDPolicy, 0.0, 0.9)
+    p.drops = 3  # PickMap empty: the pick goes where SepMap points
+    assert p.act(obs).kind == "pick" and _on(p.last.grasp, B)  # type: ignore[union-attr]
+
+
+def test_the_maps_are_cut_to_the_grasp_region_and_kept_in_the_decision() -> None:
+    roi = np.zeros((160, 200), bool)
+    roi[:, 100:] = True  # B only
+    obs = Observation(frame=_two_bars(), roi=roi)
+    p = _split(PDPolicy, 0.9, 0.4)
+    p.act(obs)
+    d = p.last
+    assert set(d.maps) == {"pick", "sep"} and float(d.maps["pick"].max()) == 0.0
+    assert d.info["pick_max"] == 0.0 and d.info["sep_max"] == pytest.approx(0.4)
+    assert d.roi is roi and d.height_map is not None and d.height_map.shape == (160, 200)
+    assert d.action.kind == "drop" and _on(d.grasp, B)  # type: ignore[union-attr]
+    whole = _split(PDPolicy, 0.9, 0.4)
+    whole.act(Observation(frame=_two_bars()))
+    assert whole.last.info["pick_max"] == pytest.approx(0.9) and _on(whole.last.grasp, A)
+
+
+def test_the_affordance_s_peak_is_weighted_by_graspability_and_avoids_blocked_pixels() -> None:
+    from untwine.policies.learned import grasp_on_affordance
+    from untwine.vision.grasp import GripperModel
+
+    hm = _two_bars()
+    cfg, gm = FGEConfig(), GripperModel()
+    aff = np.zeros(hm.shape, np.float32)
+    aff[60:100, 40:46], aff[60:100, 150:156] = 1.0, 0.5
+    g, maps = grasp_on_affordance(hm, aff, None, gm, cfg)
+    assert _on(g, A) and maps.score.shape == (160, 200)
+    blocked = np.zeros(hm.shape, bool)
+    blocked[:, :100] = True
+    assert _on(grasp_on_affordance(hm, aff, None, gm, cfg, blocked)[0], B)
+    nan = aff.copy()
+    nan[60:100, 40:46] = np.nan  # unknown affordance counts as none
+    assert _on(grasp_on_affordance(hm, nan, None, gm, cfg)[0], B)
+    roi = ~blocked
+    assert _on(grasp_on_affordance(hm, aff, roi, gm, cfg)[0], B)
+    assert grasp_on_affordance(hm, np.zeros(hm.shape, np.float32), None, gm, cfg)[0] is None
+    # the policy's gripper decides the opening: a 20 mm jaw, not the default 45 mm
+    narrow = GripperModel(max_opening=0.02)
+    g = grasp_on_affordance(hm, aff, None, narrow, cfg)[0]
+    assert g is not None and g.width <= 0.02
+    # equal affordance: the pixel FGE grades higher wins (B made harder: a neighbour)
+    hm2 = DepthFrame(hm.data.copy(), pixel_size=PS)
+    hm2.data[60:100, 162:168] = 0.012
+    even = np.zeros(hm.shape, np.float32)
+    even[60:100, 40:46] = even[60:100, 150:156] = 1.0
+    g, maps = grasp_on_affordance(hm2, even, None, gm, cfg)
+    assert _on(g, A)
+
+
+def test_the_pull_asks_pullnet_where_no_miss_is_and_marks_its_point() -> None:
+    from untwine.vision.depth import DepthFrame as DF
+
+    class _Ask(_PullAt):
+        def choose(self, hmap, mask=None):  # noqa: ANN001
+            self.mask = mask
+            return super().choose(hmap, mask)
+
+    for ps, r in ((0.001, 4), (0.0005, 8), (0.004, 2)):
+        frame = DF(_two_bars().data, pixel_size=ps)
+        p = _split(PDPPolicy, 0.2, 0.9)
+        p.pullnet = _Ask(43.0, 80.0, (1.0, 0.0))
+        d = p.pull_decision(Observation(frame=frame, bin="buffer"))
+        assert d.action is not None and d.action.kind == "pull" and d.grasp is not None
+        spot = d.maps["pull"]
+        assert spot.dtype == np.float32 and float(spot.max()) == 1.0 and spot[80, 43] == 1.0
+        assert spot[80, 43 + r] == 1.0 and spot[80, 43 + r + 1] == 0.0, (ps, r)
+        assert p.pullnet.mask is None  # no miss, no region: PullNet looks everywhere
+    roi = np.ones((160, 200), bool)
+    roi[:, :10] = False
+    p = _split(PDPPolicy, 0.2, 0.9)
+    p.pullnet = _Ask(43.0, 80.0, (1.0, 0.0))
+    p.act(Observation(frame=_two_bars(), bin="buffer", roi=roi))
+    assert p.pullnet.mask is roi
+    p.misses = {"buffer": [(43.0, 80.0)]}
+    p.act(Observation(frame=_two_bars(), bin="buffer", roi=roi))
+    m = p.pullnet.mask
+    assert not m[80, 43] and not m[0, 0] and m[0, 100]  # the miss's disc and the roi cut
+    p.act(Observation(frame=_two_bars(), bin="buffer"))
+    assert not p.pullnet.mask[80, 43] and p.pullnet.mask[0, 0]
+    # a miss in the other bin does not narrow the buffer's pull
+    p.misses = {"main": [(43.0, 80.0)]}
+    p.act(Observation(frame=_two_bars(), bin="buffer"))
+    assert p.pullnet.mask is None
+
+
+def test_pdp_loads_the_shipped_pullnet_and_names_a_missing_one(tmp_path) -> None:  # noqa: ANN001
+    from untwine.learn.infer import PullNetModel
+    from untwine.policies.learned import WEIGHTS, _weights
+
+    p = make_policy("pdp")
+    assert isinstance(p.pullnet, PullNetModel) and p.config == FGEConfig()
+    with pytest.raises(
+        UntwineError,
+        match=r"^no trained pullnet weights at .*none.safetensors: train them with "
+        r"`untwine train pullnet --data DIR` or pass pullnet=PATH$",
+    ):
+        make_policy("pdp", pullnet=tmp_path / "none.safetensors")
+    assert _weights(None, "picknet") == WEIGHTS / "picknet.safetensors"
+    with pytest.raises(UntwineError, match=r"aspnet_initial\.safetensors"):
+        _weights(None, "aspnet", "aspnet_initial")
+    mine = tmp_path / "mine.safetensors"
+    mine.write_bytes(b"")
+    assert _weights(mine, "picknet") == mine
+
+
+def test_a_learned_policy_runs_torch_on_one_thread() -> None:
+    import torch
+
+    torch.set_num_threads(2)
+    make_policy("picknet")
+    assert torch.get_num_threads() == 1
