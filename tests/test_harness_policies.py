@@ -13,6 +13,7 @@ from untwine.errors import UntwineError
 from untwine.policies import make_policy
 from untwine.policies.harness import candidates
 from untwine.policies.registry import needs_torch
+from untwine.vision.fge import FGEConfig
 from untwine.vision.grasp import GripperModel
 from untwine.vision.refine import RefineConfig
 from untwine.vision.synthetic import random_scene
@@ -198,3 +199,48 @@ def test_the_cell_puts_a_load_over_the_limit_back(harness_cell) -> None:  # noqa
     cell.set_state(state)
     on = cell.execute(dataclasses.replace(a, place_limit=100.0))
     assert on.info["recovered"] is False and on.transported
+
+
+def test_aspnet_policy_settings_are_checked_and_its_defaults_kept(tmp_path: Path) -> None:
+    w = _weights(tmp_path, 0.0)
+    p = make_policy("asp_fm", aspnet=w)
+    assert p.n_grasps == 10 and p.p_thld == 0.5 and p.config == FGEConfig()
+    assert p.place_limit is None
+    assert make_policy("asp_fm", aspnet=w, grasps=1).n_grasps == 1
+    with pytest.raises(
+        UntwineError, match=r"^the ASPNet policy needs at least 1 grasp candidate, not 0$"
+    ):
+        make_policy("asp_fm", aspnet=w, grasps=0)
+    msg = r"^force recovery needs a harness weight > 0 and recover_weights > 1$"
+    for kw in ({"harness_weight": 0.0}, {"recover_weights": 1.0}, {"harness_weight": -1.0}):
+        with pytest.raises(UntwineError, match=msg):
+            make_policy("asp_fm", aspnet=w, **kw)
+    make_policy("asp_fm", aspnet=w, harness_weight=0.5, recover_weights=1.01)
+    r = make_policy("asp_fm_r", aspnet=w, harness_weight=1.0, recover_weights=1.5)
+    assert r.place_limit == pytest.approx(1.5)
+    # each ASPNet policy's own default weights file
+    with pytest.raises(UntwineError, match=r"aspnet_initial\.safetensors: train them"):
+        make_policy("asp_im")
+
+
+def test_aspnet_policy_decides_on_its_own_candidates_and_keeps_its_maps(tmp_path: Path) -> None:
+    """The candidates come from the policy's gripper, FGE settings and refinement: a 25 mm
+    jaw opens no wider; the decision keeps the grasp region and the graspability map."""
+    w = _weights(tmp_path, 0.0)
+    roi = np.ones((240, 240), bool)
+    roi[:, :60] = False
+    obs = Observation(frame=_obs().frame, roi=roi)
+    narrow = make_policy("asp_fm", aspnet=w, gripper=GripperModel(max_opening=0.025))
+    narrow.act(obs)
+    d = narrow.last
+    assert d.roi is roi and set(d.maps) == {"graspability"} and d.candidates
+    assert all(g.width <= 0.025 + 1e-9 for g in d.candidates)
+    assert all(roi[int(round(g.v)), int(round(g.u))] for g in d.candidates)
+    raw = make_policy("asp_fm", aspnet=w, refine=False)
+    raw.act(obs)
+    fine = make_policy("asp_fm", aspnet=w)
+    fine.act(obs)
+    assert [g.to_dict() for g in raw.last.candidates] != [g.to_dict() for g in fine.last.candidates]
+    few = make_policy("asp_fm", aspnet=w, config=FGEConfig(top_k=2))
+    few.act(obs)
+    assert len(few.last.candidates) <= 2
