@@ -53,7 +53,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 MODULES: dict[str, list[str]] = {
-    "bench/metrics.py": ["tests/test_metrics.py"],
+    "bench/metrics.py": [
+        "tests/test_metrics.py",
+        "tests/test_loop_tasks.py::test_primitives_and_failure_modes_are_counted_per_attempt",
+        "tests/test_loop_tasks.py::test_table_5_1_and_5_3_figures",
+    ],
     "oracle/supervisor.py": ["tests/test_oracle.py"],
     "policies/base.py": [
         "tests/test_policy_base.py",
@@ -92,7 +96,7 @@ MODULES: dict[str, list[str]] = {
         "tests/test_harness_policies.py",
     ],
     "learn/asp.py": ["tests/test_asp.py"],
-    "policies/closed_loop.py": ["tests/test_closed_loop.py"],
+    "policies/closed_loop.py": ["tests/test_closed_loop.py", "tests/test_loop_policies.py"],
 }
 """Module (under src/untwine) -> the tests that run against its mutants."""
 
