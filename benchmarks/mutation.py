@@ -164,7 +164,8 @@ def _counts(d: Path) -> dict[str, int]:
 
 
 def _survivors(d: Path) -> list[str]:
-    """The mutants of the last run that survived, or that it did not reach (stopped)."""
+    """The mutants of the last run that survived, that it did not reach (stopped), or that
+    no test covered (the module's test list may have grown since)."""
     out = subprocess.run(
         [sys.executable, "-m", "mutmut", "results", "--all", "true"],
         cwd=d,
@@ -174,7 +175,7 @@ def _survivors(d: Path) -> list[str]:
     names = [
         ln.split(":")[0].strip()
         for ln in out.splitlines()
-        if ln.endswith(": survived") or ln.endswith(": not checked")
+        if ln.endswith((": survived", ": not checked", ": no tests"))
     ]
     sample = d / "sample.txt"
     if sample.exists():  # a sampled module: only the sample's survivors
