@@ -116,3 +116,35 @@ def test_counts_by_kind_and_the_dict_form() -> None:
 
 def test_failure_labels() -> None:
     assert [failure_label(n) for n in range(4)] == ["A", None, "B", "B"]
+
+
+def test_harness_metrics_count_recoveries_grasps_dragged_out_parts_and_complexity() -> None:
+    """Four harness attempts (each counted by hand): an a_dl success that dragged two
+    harnesses out, an a_tfs that lifted two (B), an a_h whose load force recovery put back
+    (not a goal attempt, but a grasp that took something), an a_f that took nothing (A)."""
+
+    def rec(kind: str, n: int, **info: object) -> AttemptRecord:
+        return AttemptRecord("e", 0, kind, n, None, 2.0, 0.5, info=dict(info))
+
+    records = [
+        rec("a_dl", 1, outside=2),
+        rec("a_tfs", 2),
+        rec("a_h", 2, recovered=True),
+        rec("a_f", 0, outside=1),
+    ]
+    m = compute_metrics(records, parts_at_start=1)
+    assert (m.goal_attempts, m.successes, m.recovered) == (3, 1, 1)
+    assert m.grasp_successes == 1 + 2  # the recovered one, and the two goal attempts with a load
+    assert m.dragged_out == 3 and m.failures == {"A": 1, "B": 1}
+    assert m.mean_complexity == pytest.approx((0 + 6 + 1 + 3) / 4)
+    assert m.primitives == {"lift": 1, "circle": 3, "swing": 0, "regrasp": 0}
+    assert m.loop_steps == {} and m.loop_failures == {
+        "grasp": 1,
+        "swing": 0,
+        "regrasp": 0,
+        "recovery": 1,
+    }
+    assert m.completion == 1.0
+    assert compute_metrics(records, parts_at_start=0).completion is None
+    assert compute_metrics(records[:1], parts_at_start=1).completion == 1.0
+    assert compute_metrics([rec("pick", 1)], 1).mean_complexity is None
