@@ -244,3 +244,24 @@ def test_an_empty_gripper_teaches_f_fail_nothing() -> None:
         p = tune(tuning, False, False, f, False)
     assert tuning.finals == [1.08, 1.09, 1.085]
     assert 1.09 < p.f_fail < 1.4
+
+
+def test_a_final_force_of_exactly_the_flat_load_is_an_empty_gripper() -> None:
+    """F_z before release exactly at ``flat_load`` (0.3 N) is no load: it is not recorded."""
+    tuning = Tuning(LoopParams())
+    for _ in range(4):
+        tune(tuning, False, False, 0.3, False)
+    assert tuning.finals == []
+    tune(tuning, False, False, 0.30001, False)
+    assert tuning.finals == [0.30001]
+
+
+def test_an_f_fail_estimate_of_exactly_the_flat_load_is_not_taken() -> None:
+    """F_fail must come out above ``flat_load``: with ``flat_load`` set to exactly the
+    estimate of the finals 0.25, 0.25, 0.27 it stays at 1 N; just below, it is taken."""
+    est = f_fail_from([0.25, 0.25, 0.27])
+    assert est is not None and 0.25 < est < 0.27
+    for flat, want in ((est, 1.0), (est - 0.001, est)):
+        tuning = Tuning(LoopParams(flat_load=flat))
+        tuning.finals = [0.25, 0.25]
+        assert tune(tuning, False, False, 0.27, False).f_fail == pytest.approx(want)
