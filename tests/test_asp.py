@@ -519,3 +519,13 @@ def test_inference_ties_by_fge_then_score_and_the_fallback_reports_its_score() -
 def test_logical_ratios_count_hits_not_misses() -> None:
     s = [AspSample(0, 0, "a_f", True)] * 3
     assert logical_ratios(s, ["a_h", "a_dl", "a_tfs"])[0] == pytest.approx(2 / 3)
+
+
+def test_action_grasp_inference_s_errors_are_exact() -> None:
+    with pytest.raises(
+        UntwineError, match=r"^action-grasp inference needs at least one grasp candidate$"
+    ):
+        action_grasp_inference(np.zeros((0, 7)), np.zeros(0))
+    for p, f in ((np.full((1, 7), np.nan), np.ones(1)), (np.zeros((1, 7)), np.array([np.inf]))):
+        with pytest.raises(UntwineError, match=r"^action scores and FGE scores must be finite$"):
+            action_grasp_inference(p, f)
