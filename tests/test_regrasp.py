@@ -199,6 +199,13 @@ def test_the_long_part_s_side_is_the_first_9_cm_beyond_the_grasp() -> None:
         tip = 0.5 * (trunk[a] + trunk[a + 1])
         _tool_at(cell, tip)
         assert _long_side(cell, 0) == pytest.approx(trunk[near, 0].mean() - tip[0], abs=1e-6)
+    # on the 0.12 m branch, 0.07 m out: the longer part runs back to the junction, whose
+    # vertex (0.07 m away) is within the 9 cm
+    _, branch = vertex_positions(cell.data, cell.idx.harnesses[0])
+    tip = branch[1] + 0.75 * (branch[2] - branch[1])
+    _tool_at(cell, tip)
+    assert grasp_on_cable(cell, 0)["cable"] == 1
+    assert _long_side(cell, 0) == pytest.approx(branch[[0, 1], 0].mean() - tip[0], abs=1e-6)
 
 
 def test_the_support_s_free_moves_take_the_time_of_its_slowest_joint() -> None:
