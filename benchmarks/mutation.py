@@ -285,7 +285,7 @@ def _ordered_tests(d: Path, tests: list[str]) -> list[str]:
     )  # fmt: skip
     took: dict[str, float] = {}
     for line in report.read_text().splitlines():
-        m = re.match(r"([0-9.]+)s (setup|call|teardown) +(\S+)", line)
+        m = re.match(r"([0-9.]+)s (setup|call|teardown) +(tests/\S.*?)\s*$", line)
         if m:
             took[m.group(3)] = took.get(m.group(3), 0.0) + float(m.group(1))
     return sorted(took, key=took.__getitem__)
@@ -338,8 +338,10 @@ def _recheck_chunk(job: tuple) -> list[tuple[str, str]]:
             target.write_text(mutated)
             code = _fork_pytest(tree, ["-q", "-x", "-p", "no:cacheprovider", *order], 900.0)
             target.write_text(original)
-            # a timeout counts as killed, as mutmut counts it
-            out.append((name, "survived" if code == 0 else "killed"))
+            # a timeout counts as killed, as mutmut counts it; pytest's usage and internal
+            # errors (exit codes 2-5) are not a test failing on the mutant
+            status = "survived" if code == 0 else "killed" if code in (1, None) else "error"
+            out.append((name, status))
         with log.open("a") as f:  # kept: a stopped recheck goes on from here
             f.write(f"{name} {out[-1][1]}\n")
     return out
@@ -376,6 +378,10 @@ def _recheck(
     order = _ordered_tests(base, tests)
     if not order:  # pytest without test ids would run the whole suite on every mutant
         raise SystemExit(f"{module}: its tests {tests} did not run on the unmutated code")
+    # the ids as pytest gets them must pass on the unmutated code (an id it cannot find, a
+    # parametrized one cut at a space, would fail every mutant and count it as killed)
+    if _fork_pytest(base, ["-q", "-x", "-p", "no:cacheprovider", *order], 900.0) != 0:
+        raise SystemExit(f"{module}: its tests do not pass on the unmutated code as ordered")
     original = (ROOT / "src" / "untwine" / module).read_text()
     jobs = []
     for k in range(children):
