@@ -148,3 +148,29 @@ def test_harness_metrics_count_recoveries_grasps_dragged_out_parts_and_complexit
     assert compute_metrics(records, parts_at_start=0).completion is None
     assert compute_metrics(records[:1], parts_at_start=1).completion == 1.0
     assert compute_metrics([rec("pick", 1)], 1).mean_complexity is None
+
+
+def test_loop_counts_without_a_primitive_s_key_mean_none_of_it() -> None:
+    """Closed-loop records whose counts name only what they did: a plain lift ({}), a swing
+    alone, a regrasp alone; failures by mode, two of each counted twice."""
+
+    def loop(n: int, counts: dict) -> AttemptRecord:
+        return AttemptRecord(
+            "e", 0, "loop", n, None, 1.0, 0.0, info={"closed_loop": {"counts": counts}}
+        )
+
+    records = [
+        loop(1, {}),
+        loop(0, {"swing": 1}),
+        loop(0, {"swing": 2}),
+        loop(0, {"regrasp": 1}),
+        loop(0, {"regrasp": 1}),
+        loop(0, {}),
+        loop(0, {}),
+        loop(2, {}),
+        loop(3, {}),
+    ]
+    m = compute_metrics(records, parts_at_start=9)
+    assert m.primitives == {"lift": 5, "circle": 0, "swing": 2, "regrasp": 2}
+    assert m.loop_failures == {"grasp": 2, "swing": 2, "regrasp": 2, "recovery": 2}
+    assert m.loop_steps == {"swing": 3, "regrasp": 2}
