@@ -96,7 +96,11 @@ MODULES: dict[str, list[str]] = {
         "tests/test_harness_policies.py",
     ],
     "learn/asp.py": ["tests/test_asp.py"],
-    "policies/closed_loop.py": ["tests/test_closed_loop.py", "tests/test_loop_policies.py"],
+    "policies/closed_loop.py": [
+        "tests/test_closed_loop.py",
+        "tests/test_loop_policies.py",
+        "tests/test_harness_policies.py",
+    ],
 }
 """Module (under src/untwine) -> the tests that run against its mutants."""
 
