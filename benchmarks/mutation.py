@@ -147,45 +147,43 @@ def _scratch(work: Path, module: str, tests: list[str], fresh: bool) -> Path:
     return d
 
 
-def _counts(d: Path) -> dict[str, int]:
-    """Mutant statuses of the last run in ``d``, from ``mutmut results --all`` (of its
-    sample only, for a sampled module)."""
+def _statuses(d: Path, check: bool = False) -> dict[str, str]:
+    """Every mutant of the scratch folder ``d`` and its status (``mutmut results --all``)."""
     out = subprocess.run(
         [sys.executable, "-m", "mutmut", "results", "--all", "true"],
-        cwd=d,
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout
+        cwd=d, capture_output=True, text=True, check=check,
+    ).stdout  # fmt: skip
+    return {
+        ln.split(":")[0].strip(): ln.rsplit(": ", 1)[1].strip()
+        for ln in out.splitlines()
+        if ": " in ln
+    }
+
+
+def _sampled(d: Path, names: list[str]) -> list[str]:
+    """``names`` within the folder's sample, for a sampled module (all of them otherwise)."""
     sample = d / "sample.txt"
-    pick = set(sample.read_text().split()) if sample.exists() else None
+    if not sample.exists():
+        return names
+    pick = set(sample.read_text().split())
+    return [n for n in names if n in pick]
+
+
+def _counts(d: Path) -> dict[str, int]:
+    """Mutant statuses of the last run in ``d`` (of its sample only, for a sampled
+    module)."""
+    status = _statuses(d, check=True)
     counts: dict[str, int] = {}
-    for line in out.splitlines():
-        if ": " in line and (pick is None or line.split(":")[0].strip() in pick):
-            status = line.rsplit(": ", 1)[1].strip()
-            counts[status] = counts.get(status, 0) + 1
+    for name in _sampled(d, list(status)):
+        counts[status[name]] = counts.get(status[name], 0) + 1
     return counts
 
 
 def _survivors(d: Path) -> list[str]:
     """The mutants of the last run that survived, that it did not reach (stopped), or that
     no test covered (the module's test list may have grown since)."""
-    out = subprocess.run(
-        [sys.executable, "-m", "mutmut", "results", "--all", "true"],
-        cwd=d,
-        capture_output=True,
-        text=True,
-    ).stdout
-    names = [
-        ln.split(":")[0].strip()
-        for ln in out.splitlines()
-        if ln.endswith((": survived", ": not checked", ": no tests"))
-    ]
-    sample = d / "sample.txt"
-    if sample.exists():  # a sampled module: only the sample's survivors
-        pick = set(sample.read_text().split())
-        names = [n for n in names if n in pick]
-    return names
+    again = ("survived", "not checked", "no tests")
+    return _sampled(d, [n for n, st in _statuses(d).items() if st in again])
 
 
 def _function_start(source: str, name: str) -> int:
@@ -220,18 +218,10 @@ def _mutated(source: str, name: str, diff: str) -> str | None:
 def _all_mutants(d: Path) -> list[str]:
     """Every mutant name of the scratch folder ``d`` (mutmut generates them on a first run:
     one that asks for a mutant that does not exist stops right after generating)."""
-
-    def names() -> list[str]:
-        out = subprocess.run(
-            [sys.executable, "-m", "mutmut", "results", "--all", "true"],
-            cwd=d, capture_output=True, text=True,
-        ).stdout  # fmt: skip
-        return [ln.split(":")[0].strip() for ln in out.splitlines() if ": " in ln]
-
-    if not names():
+    if not _statuses(d):
         subprocess.run([sys.executable, "-m", "mutmut", "run", "no-such-mutant"], cwd=d,
                        capture_output=True)  # fmt: skip
-    return names()
+    return list(_statuses(d))
 
 
 def _wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -256,12 +246,7 @@ def _sample(work: Path, module: str, n: int, seed: int, children: int, fresh: bo
     subprocess.run(
         [sys.executable, "-m", "mutmut", "run", "--max-children", str(children), *pick], cwd=d
     )
-    out = subprocess.run(
-        [sys.executable, "-m", "mutmut", "results", "--all", "true"],
-        cwd=d, capture_output=True, text=True,
-    ).stdout  # fmt: skip
-    status = {ln.split(":")[0].strip(): ln.rsplit(": ", 1)[1].strip()
-              for ln in out.splitlines() if ": " in ln}  # fmt: skip
+    status = _statuses(d)
     counts: dict[str, int] = {}
     for name in pick:
         counts[status.get(name, "missing")] = counts.get(status.get(name, "missing"), 0) + 1
