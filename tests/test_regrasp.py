@@ -135,13 +135,20 @@ def test_the_grippers_keep_2_cm_between_their_jaws() -> None:
             Regrasp(**kw)
 
 
-def test_a_gripper_closed_to_less_than_a_cable_radius_holds_nothing() -> None:
+@pytest.fixture(scope="module")
+def cell() -> SimCell:
+    """An empty harness cell with one harness_45 (its arms and the harness at rest): the
+    fast tests below set joint values on it and read, they do not simulate."""
+    c = SimCell()
+    c.reset_empty(["harness_45:1"])
+    return c
+
+
+def test_a_gripper_closed_to_less_than_a_cable_radius_holds_nothing(cell: SimCell) -> None:
     """What a real gripper knows from its finger positions: the gap between the pads is the
     opening less both fingers' travel; under the thinnest cable's radius, nothing is held."""
     from untwine.sim.primitives.regrasp import _closed_on_nothing
 
-    cell = SimCell()
-    cell.reset_empty(["harness_45:1"])
     r = get_harness("harness_45").radius
     fq = cell.idx.finger_qpos
     full = cell.cfg.gripper.model.max_opening
@@ -158,15 +165,13 @@ def _tool_at(cell: SimCell, p: np.ndarray) -> None:
     mujoco.mj_forward(cell.model, cell.data)
 
 
-def test_where_the_fingertips_hold_a_cable_in_rest_lengths() -> None:
+def test_where_the_fingertips_hold_a_cable_in_rest_lengths(cell: SimCell) -> None:
     """harness_45 at rest (trunk 0.45 m, 16 vertices 3 cm apart; a 0.12 m branch of 4
     vertices from 0.20 m): the tips at trunk vertex 5 hold the trunk 0.15 m from its start,
     0.075 m from its middle; half way to vertex 6, 0.165 m; 1 cm beside the cable, 1 cm
     away; at the branch's vertex 2, the branch 0.08 m out, 0.025 + 0.08 m from the middle."""
     from untwine.sim.harness_model import vertex_positions
 
-    cell = SimCell()
-    cell.reset_empty(["harness_45:1"])
     trunk, branch = vertex_positions(cell.data, cell.idx.harnesses[0])
     _tool_at(cell, trunk[5])
     g = grasp_on_cable(cell, 0)
@@ -185,15 +190,13 @@ def test_where_the_fingertips_hold_a_cable_in_rest_lengths() -> None:
     assert g["to_middle"] == pytest.approx(0.025 + 0.08, abs=1e-4)
 
 
-def test_the_long_part_s_side_is_the_first_9_cm_beyond_the_grasp() -> None:
+def test_the_long_part_s_side_is_the_first_9_cm_beyond_the_grasp(cell: SimCell) -> None:
     """Held half way between trunk vertices 5 and 6 (0.165 m of 0.45), the longer part runs
     to the trunk's end: its vertices 1.5, 4.5 and 7.5 cm on (6, 7, 8) give the mean x from
     the tips; half way between 11 and 12 (0.345 m), it runs back to the start (11, 10, 9)."""
     from untwine.sim.harness_model import vertex_positions
     from untwine.sim.primitives.regrasp import _long_side
 
-    cell = SimCell()
-    cell.reset_empty(["harness_45:1"])
     trunk, _ = vertex_positions(cell.data, cell.idx.harnesses[0])
     for a, near in ((5, [6, 7, 8]), (11, [11, 10, 9])):
         tip = 0.5 * (trunk[a] + trunk[a + 1])
@@ -208,12 +211,10 @@ def test_the_long_part_s_side_is_the_first_9_cm_beyond_the_grasp() -> None:
     assert _long_side(cell, 0) == pytest.approx(branch[[0, 1], 0].mean() - tip[0], abs=1e-6)
 
 
-def test_the_support_s_free_moves_take_the_time_of_its_slowest_joint() -> None:
+def test_the_support_s_free_moves_take_the_time_of_its_slowest_joint(cell: SimCell) -> None:
     """Slides at 0.5 m/s, the yaw at pi rad/s: the longest of the joints' times."""
     from untwine.sim.primitives.regrasp import _free_time
 
-    cell = SimCell()
-    cell.reset_empty(["harness_45:1"])
     a = np.array([0.6, 0.0, 0.4, 0.0])
     assert _free_time(cell, a, a + [0.5, 0.0, 0.0, 0.0]) == pytest.approx(1.0)
     assert _free_time(cell, a, a - [0.0, 0.25, 0.0, 0.0]) == pytest.approx(0.5)
