@@ -529,3 +529,34 @@ def test_action_grasp_inference_s_errors_are_exact() -> None:
     for p, f in ((np.full((1, 7), np.nan), np.ones(1)), (np.zeros((1, 7)), np.array([np.inf]))):
         with pytest.raises(UntwineError, match=r"^action scores and FGE scores must be finite$"):
             action_grasp_inference(p, f)
+
+
+def test_initial_selection_takes_the_pool_s_remainder_when_successes_are_short() -> None:
+    """One success and three failures for four places: the success, two failures, and the
+    third failure from the remainder (every sample taken)."""
+    samples = [AspSample(0, 0, "a_f", True)] + [AspSample(k, 0, "a_f", False) for k in (1, 2, 3)]
+    assert initial_selection(samples, 4, np.random.default_rng(0)) == [0, 1, 2, 3]
+
+
+def test_initial_selection_reads_a_grasp_missing_from_the_truth_as_nothing_succeeded() -> None:
+    truth = {(0, 0): {"a_dl": True}}
+    samples = [
+        AspSample(0, 0, "a_dl", True),  # the optimum: in
+        AspSample(3, 1, "a_h", False),  # no labels for (3, 1): a failure is in
+        AspSample(3, 1, "a_f", True),  # a success is not the optimum (there is none): out
+    ]
+    assert initial_selection(samples, 1, np.random.default_rng(0), truth) == [0, 1]
+
+
+def test_active_learning_a_loss_equal_to_the_best_is_no_improvement() -> None:
+    samples, _ = _pool(14)
+    rounds = active_learning(
+        samples,
+        [0],
+        lambda t, r: {"val_loss": 1.0},
+        lambda ids: ["a_dl"] * len(ids),
+        0.1,
+        seed=0,
+        patience=1,
+    )
+    assert [r.round for r in rounds] == [0, 1]
