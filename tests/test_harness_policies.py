@@ -244,3 +244,49 @@ def test_aspnet_policy_decides_on_its_own_candidates_and_keeps_its_maps(tmp_path
     few = make_policy("asp_fm", aspnet=w, config=FGEConfig(top_k=2))
     few.act(obs)
     assert len(few.last.candidates) <= 2
+
+
+def test_aspnet_policy_records_its_choice_and_honours_its_threshold(tmp_path: Path) -> None:
+    """Scores sigmoid(-2.5 + k) for the k-th action: at the default threshold 0.5 the first
+    above is a_f (k = 3, 0.6225); at 0.7 it is the k = 4 action (0.8176). The decision
+    records the action, its score and every score to four decimals."""
+    from untwine.learn.asp import ACTIONS
+
+    w = _weights(tmp_path, -2.5)
+    policy = make_policy("asp_fm", aspnet=w, grasps=3)
+    policy.act(_obs())
+    info = policy.last.info
+    assert info["action"] == "a_f" == policy.last.action.kind
+    assert info["score"] == pytest.approx(1 / (1 + np.exp(-0.5)), abs=1e-6)
+    assert info["scores"][0][3] == pytest.approx(0.6225, abs=1e-6)  # rounded to 4 decimals
+    high = make_policy("asp_fm", aspnet=w, grasps=3, p_thld=0.7)
+    assert high.act(_obs()).kind == ACTIONS[4] and high.last.info["action"] == ACTIONS[4]
+
+
+def test_aspnet_policy_takes_candidates_with_its_own_gripper(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from untwine.policies import harness
+
+    seen = []
+    real = harness.candidates
+
+    def spy(obs, n, gripper, config=None, refine=None):  # noqa: ANN001, ANN202
+        seen.append((n, gripper, config, refine))
+        return real(obs, n, gripper, config, refine)
+
+    monkeypatch.setattr(harness, "candidates", spy)
+    p = make_policy("asp_fm", aspnet=_weights(tmp_path, 0.0), grasps=3,
+                    gripper=GripperModel(max_opening=0.03), config=FGEConfig(top_k=5))  # fmt: skip
+    p.act(_obs())
+    assert seen == [(3, p.gripper, p.config, p.refine)]
+    assert seen[0][1].max_opening == 0.03
+
+
+def test_the_initial_model_s_missing_weights_say_to_train_aspnet(tmp_path: Path) -> None:
+    with pytest.raises(
+        UntwineError,
+        match=r"^no trained aspnet weights at .*none\.safetensors: train them with "
+        r"`untwine train aspnet --data DIR` or pass aspnet=PATH$",
+    ):
+        make_policy("asp_im", aspnet=tmp_path / "none.safetensors")

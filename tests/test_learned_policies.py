@@ -338,3 +338,118 @@ def test_a_learned_policy_runs_torch_on_one_thread() -> None:
     torch.set_num_threads(2)
     make_policy("picknet")
     assert torch.get_num_threads() == 1
+
+
+# Exact cases for the survivors not pinned after the 2026-12-23 recheck: what the policies
+# hand FGE, the region's cut of PickMap, the resampling of a fine affordance, the pull's
+# record.
+
+
+def test_the_affordance_hands_fge_the_gripper_settings_and_region_it_is_given(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from untwine.policies import learned
+    from untwine.vision.grasp import GripperModel
+
+    seen: dict = {}
+    real_g, real_m = learned.graspability, learned.grasps_from_maps
+
+    def graspability(hmap, gripper, config, roi):  # noqa: ANN001, ANN202
+        seen["graspability"] = (hmap, gripper, config, roi)
+        return real_g(hmap, gripper, config, roi)
+
+    def grasps_from_maps(maps, hmap, scale, gripper, config, score):  # noqa: ANN001, ANN202
+        seen["grasps"] = (gripper, config)
+        return real_m(maps, hmap, scale, gripper, config, score=score)
+
+    monkeypatch.setattr(learned, "graspability", graspability)
+    monkeypatch.setattr(learned, "grasps_from_maps", grasps_from_maps)
+    hm, gm = _two_bars(), GripperModel(max_opening=0.03)
+    cfg = FGEConfig(top_k=7, min_score=0.2, min_contact=0.002)
+    roi = np.ones(hm.shape, bool)
+    aff = np.zeros(hm.shape, np.float32)
+    aff[60:100, 40:46] = 1.0
+    g, _ = learned.grasp_on_affordance(hm, aff, roi, gm, cfg)
+    assert _on(g, A)
+    h, grip, conf, r = seen["graspability"]
+    assert h is hm and grip is gm and conf is cfg and r is roi
+    grip, conf = seen["grasps"]
+    assert grip is gm and conf == FGEConfig(top_k=1, min_score=0.0, min_contact=0.002)
+
+
+def test_a_one_pixel_affordance_on_a_fine_map_survives_the_resampling() -> None:
+    """At 0.4 mm pixels FGE works on 1 mm ones: the affordance is averaged over each work
+    pixel's footprint (a lone pixel of 1.0 keeps 0.16 there and beats 0.05 over all of B);
+    sampled, it would fall between the samples and B would win."""
+    from untwine.policies.learned import grasp_on_affordance
+    from untwine.vision.grasp import GripperModel
+
+    d = np.zeros((400, 500), np.float32)
+    d[150:250, 100:115] = 0.005  # A: 6 mm wide
+    d[150:250, 375:390] = 0.005  # B
+    hm = DepthFrame(d, pixel_size=0.0004)
+    aff = np.zeros(d.shape, np.float32)
+    aff[200, 107] = 1.0
+    aff[150:250, 375:390] = 0.05
+    g, maps = grasp_on_affordance(hm, aff, None, GripperModel(), FGEConfig())
+    assert maps.score.shape == (160, 200)
+    assert g is not None and 99 <= g.u <= 116  # on A, in input pixels
+
+
+class _Spy:
+    """Records the arguments of each ``grasp_on_affordance`` call and passes them on."""
+
+    def __init__(self, real) -> None:  # noqa: ANN001
+        self.real, self.calls = real, []
+
+    def __call__(self, hmap, affordance, roi, gripper, config, blocked=None):  # noqa: ANN001, ANN204
+        self.calls.append((roi, gripper, config, blocked))
+        return self.real(hmap, affordance, roi, gripper, config, blocked)
+
+
+def test_pd_and_pdp_hand_fge_their_gripper_settings_region_and_misses(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from untwine.policies import learned
+    from untwine.vision.grasp import GripperModel
+
+    spy = _Spy(learned.grasp_on_affordance)
+    monkeypatch.setattr(learned, "grasp_on_affordance", spy)
+    roi = np.ones((160, 200), bool)
+    roi[:, :10] = False
+    for cls, bin in ((PDPolicy, "main"), (PDPPolicy, "buffer")):
+        p = _split(cls, 0.9, 0.4)  # pd picks on A
+        if cls is PDPPolicy:  # pdp pulls in the buffer
+            p.picknet, p.pullnet = _Split(0.2, 0.9), _PullAt(43.0, 80.0, (1.0, 0.0))
+        p.gripper, p.config = GripperModel(max_opening=0.03), FGEConfig(min_contact=0.002)
+        p.misses = {bin: [(150.0, 10.0)]}
+        obs = Observation(frame=_two_bars(), bin=bin, roi=roi)
+        spy.calls.clear()
+        p.act(obs)
+        assert p.last.action is not None and p.last.action.kind == (
+            "pick" if cls is PDPolicy else "pull"
+        )
+        r, grip, conf, blocked = spy.calls[0]
+        assert r is roi and grip is p.gripper and conf is p.config
+        assert blocked is not None and np.array_equal(blocked, p.blocked(bin, obs.height_map()))
+
+
+def test_pd_s_pickmap_is_cut_to_the_region_that_holds_its_peak() -> None:
+    roi = np.zeros((160, 200), bool)
+    roi[:, :100] = True  # A only
+    p = _split(PDPolicy, 0.9, 0.4)
+    p.act(Observation(frame=_two_bars(), roi=roi))
+    d = p.last
+    assert d.info["pick_max"] == pytest.approx(0.9) and d.info["sep_max"] == 0.0
+    assert d.action is not None and d.action.kind == "pick" and _on(d.grasp, A)
+
+
+def test_the_pull_records_pullnet_s_choice() -> None:
+    class _Chosen(_PullAt):
+        def choose(self, hmap, mask=None):  # noqa: ANN001
+            return PullChoice(self.u, self.v, self.direction, 5, 0.375, np.zeros((8, 4, 4)))
+
+    p = _split(PDPPolicy, 0.2, 0.9)
+    p.pullnet = _Chosen(43.0, 80.0, (1.0, 0.0))
+    d = p.pull_decision(Observation(frame=_two_bars(), bin="buffer"))
+    assert d.info["pull_index"] == 5 and d.info["pull_score"] == 0.375

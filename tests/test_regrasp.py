@@ -3,6 +3,8 @@ picked at its end is handed over and taken back nearer its middle."""
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -86,6 +88,16 @@ def test_a_longer_slide_takes_the_harness_at_its_middle() -> None:
     _, info, res, _ = _run(Regrasp(slide=0.40))
     assert info["ok"]
     assert res["after"]["to_middle"] < 0.1
+
+
+@pytest.mark.slow
+def test_when_the_main_arm_closes_on_nothing_it_opens_and_feels_on() -> None:
+    """A first search depth of 0.15 m: the support (its fingertips 0.15 m deeper along -x)
+    still sweeps the cable into its jaws, the main arm (0.15 m along +x) closes on nothing,
+    opens and takes the harness at the next depth (0)."""
+    _, info, _, _ = _run(Regrasp(search=(-0.15, 0.0)))
+    assert info["support_tries"] == 1 and info["main_tries"] == 2
+    assert info["ok"] and info["main_held"] == [0]
 
 
 @pytest.mark.slow
@@ -221,3 +233,82 @@ def test_the_support_s_free_moves_take_the_time_of_its_slowest_joint(cell: SimCe
     assert _free_time(cell, a, a + [0.0, 0.0, 0.1, np.pi]) == pytest.approx(1.0)
     assert _free_time(cell, a, a + [0.1, 0.2, 0.3, 0.0]) == pytest.approx(0.6)
     assert _free_time(cell, a, a) == 0.0
+
+
+def _support_cell(cables: dict[int, np.ndarray], yaw: float = 0.0) -> SimpleNamespace:
+    """What :func:`tie_support` reads of a cell, without the simulator: a support hand at
+    (0.3, 0.1, 0.5) turned ``yaw`` about z, two pinch connects (equalities 2 and 3), and
+    one cable per harness with vertices ``P`` given in the hand's frame (bodies from 2 on)."""
+    n = 2 + sum(len(P) for P in cables.values())
+    hand = np.array([0.3, 0.1, 0.5])
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    xpos = np.zeros((n, 3))
+    xmat = np.tile(np.eye(3).ravel(), (n, 1))
+    xpos[1], xmat[1] = hand, R.ravel()
+    harnesses, b = {}, 2
+    for i, P in cables.items():
+        ids = np.arange(b, b + len(P))
+        xpos[ids] = hand + np.asarray(P) @ R.T
+        b += len(P)
+        harnesses[i] = SimpleNamespace(cable_bodies=[ids], spec=SimpleNamespace(radius=0.005))
+    gripper = SimpleNamespace(finger_length=0.045, model=SimpleNamespace(finger_width=0.01))
+    return SimpleNamespace(
+        model=SimpleNamespace(eq_obj2id=np.zeros(4, int), eq_data=np.full((4, 11), 7.0)),
+        data=SimpleNamespace(xpos=xpos, xmat=xmat, eq_active=np.zeros(4, bool)),
+        idx=SimpleNamespace(
+            support=SimpleNamespace(hand_body=1, pinches=[2, 3]), harnesses=harnesses
+        ),
+        cfg=SimpleNamespace(gripper=gripper),
+    )
+
+
+def _hanging(x: float = 0.0, z: float = -0.04) -> np.ndarray:
+    """A cable along the pads' width (hand y) at ``x`` across the jaws, ``z`` down the
+    fingers (their zone: 2 to 6.5 cm below the hand); its edge 2-3 crosses the jaws' centre
+    line 60 % of the way (y from -12 to 8 mm)."""
+    y = np.array([-0.05, -0.03, -0.012, 0.008, 0.028])
+    return np.stack([np.full(5, x), y, np.full(5, z)], axis=1)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7])
+def test_the_support_ties_the_edge_that_crosses_its_jaws(yaw: float) -> None:
+    """The edge nearest the jaws' centre line is edge 2-3 (the one that crosses it), not
+    3-4, whose first vertex is nearer (8 mm) than edge 2-3's (12 mm): the edges are sampled
+    along their length. Both connects get its two vertices in the hand's frame."""
+    from untwine.sim.primitives.regrasp import tie_support
+
+    P = _hanging()
+    cell = _support_cell({0: P}, yaw)
+    assert tie_support(cell, [0]) == [0]
+    assert list(cell.model.eq_obj2id[2:]) == [2 + 2, 2 + 3]
+    assert np.allclose(cell.model.eq_data[2, :3], P[2])
+    assert np.allclose(cell.model.eq_data[3, :3], P[3])
+    assert not cell.model.eq_data[2:, 3:].any() and (cell.model.eq_data[:2] == 7.0).all()
+    assert list(cell.data.eq_active) == [False, False, True, True]
+
+
+def test_the_support_ties_only_the_first_harness_it_holds() -> None:
+    """Its two connects hold one edge: with two harnesses between its pads it ties the first
+    held (the second's edge would take the same connects)."""
+    from untwine.sim.primitives.regrasp import tie_support
+
+    cell = _support_cell({0: _hanging(0.002), 1: _hanging(-0.002)})
+    assert tie_support(cell, [1, 0]) == [1]
+    assert list(cell.model.eq_obj2id[2:]) == [7 + 2, 7 + 3]  # harness 1's bodies: 7 to 11
+    assert tie_support(cell, []) == [] and tie_support(cell, [5]) == []
+
+
+def test_the_support_ties_nothing_outside_its_pads() -> None:
+    """Within half a finger's width and two radii (15 mm) of the centre line, at the
+    fingers' height; not 16 mm off, nor above the fingers (1 cm below the hand), nor
+    without connects."""
+    from untwine.sim.primitives.regrasp import tie_support
+
+    assert tie_support(_support_cell({0: _hanging(0.014)}), [0]) == [0]
+    for far in (_hanging(0.016), _hanging(0.0, z=-0.004)):
+        cell = _support_cell({0: far})
+        assert tie_support(cell, [0]) == [] and not cell.data.eq_active.any()
+    cell = _support_cell({0: _hanging()})
+    cell.idx.support.pinches = []
+    assert tie_support(cell, [0]) == []

@@ -284,3 +284,32 @@ def test_an_observation_s_height_map_stands_on_its_known_floor() -> None:
     assert float(np.nanmin(hm.data)) > 0.039 and float(np.nanmax(hm.data)) < 0.051
     assert hm.pixel_size == pytest.approx(0.65 / 500.0)
     assert float(np.nanmax(Observation(frame=frame).height_map().data)) < 0.011
+
+
+def test_a_lift_at_exactly_the_flat_thresholds_is_not_flat() -> None:
+    """Strict bounds: one reading (a slope of exactly 0) against a flat slope of 0, and a
+    load of exactly the flat load (0.25 N, binary-exact), are not a flat, light lift."""
+    from untwine.cell import lift_check
+
+    short = np.arange(0.0, 0.03, 0.002)  # one 20 Hz reading
+    assert lift_check(short, np.full_like(short, 0.1), LoopParams(flat_slope=0.0))[0] == "ok"
+    assert lift_check(short, np.full_like(short, 0.1), LoopParams())[0] == "regrasp"
+    for t in (short, np.arange(0.0, 2.0, 0.002)):
+        at = np.full_like(t, 0.25)
+        assert lift_check(t, at, LoopParams(flat_load=0.25))[0] == "ok"
+        assert lift_check(t, at, LoopParams(flat_load=0.2500001))[0] == "regrasp"
+
+
+def test_a_lift_s_fitted_load_is_read_at_its_first_reading() -> None:
+    """A lift that rises 30 mN/s for 2.4 s, then falls to 0.15 N: its fitted line rises 2 mN/s
+    (flat); the flat load is set between the line's value at the first reading and 50 ms
+    later: read at the first, the lift is flat and light."""
+    from untwine.cell import lift_check, sensor_fz
+
+    t = np.arange(0.0, 3.0, 0.002)
+    fz = np.where(t < 2.4, 0.2 + 0.03 * t, 0.15)
+    ts, f = sensor_fz(t, fz)
+    slope, start = np.polyfit(ts - ts[0], f, 1)
+    later = start + slope * (ts[1] - ts[0])
+    assert 0 < slope < 0.05 and f[-1] < start < later  # the case as built
+    assert lift_check(t, fz, LoopParams(flat_load=0.5 * (start + later)))[0] == "regrasp"

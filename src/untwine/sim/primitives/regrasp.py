@@ -32,6 +32,7 @@ miss it: the thesis's failure mode C, reported as ``info["regrasp"]["ok"] = Fals
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -123,18 +124,22 @@ def support_pinched(cell: SimCell) -> list[int]:
     return sorted(touch[0] & touch[1])
 
 
-def tie_support(cell: SimCell, i: int) -> bool:
-    """Tie the cable edge of harness ``i`` nearest the support jaws' centre line to the
-    support hand (its two ``sup_pinch`` connects), as the main gripper's pinch ties do;
-    False when no edge lies between the pads. No slip model: in a regrasp the support
+def tie_support(cell: SimCell, held: Sequence[int]) -> list[int]:
+    """Tie the cable edge of the first harness of ``held`` nearest the support jaws' centre
+    line to the support hand (its two ``sup_pinch`` connects hold one edge), as the main
+    gripper's pinch ties do; returns ``[i]`` of the harness tied, ``[]`` when nothing is held
+    or none of its edges lies between the pads. No slip model: in a regrasp the support
     carries the harness's weight, a tenth of what its pads hold by friction (2 x 1.0 x
     10 N)."""
     m, d, idx = cell.model, cell.data, cell.idx
     assert m is not None and d is not None and idx is not None and idx.support is not None
     s, gr = idx.support, cell.cfg.gripper
+    if not held or not s.pinches:
+        return []
+    i = int(held[0])
     hi = idx.harnesses.get(i)
-    if hi is None or not s.pinches:
-        return False
+    if hi is None:
+        return []
     h = s.hand_body
     R = d.xmat[h].reshape(3, 3)
     z_lo, z_hi = -(PALM_HEIGHT + gr.finger_length), -PALM_HEIGHT
@@ -149,13 +154,13 @@ def tie_support(cell: SimCell, i: int) -> bool:
             if best is None or dist < best[0]:
                 best = (dist, int(bodies[e]), int(bodies[e + 1]), P[e], P[e + 1])
     if best is None or best[0] > 0.5 * gr.model.finger_width + 2.0 * hi.spec.radius:
-        return False
+        return []
     for eq, body, local in zip(s.pinches, best[1:3], best[3:5], strict=True):
         m.eq_obj2id[eq] = body
         m.eq_data[eq, :] = 0.0
         m.eq_data[eq, 0:3] = local
         d.eq_active[eq] = 1
-    return True
+    return [i]
 
 
 def untie_support(cell: SimCell) -> None:
@@ -242,7 +247,7 @@ def regrasp(cell: SimCell, trace: Trace, spec: Regrasp | None = None) -> dict:
         hold_still(cell, trace, 0.3)
     info["support_tries"] = tries
     info["support_held"] = support_pinched(cell)
-    info["support_tied"] = [i for i in info["support_held"][:1] if tie_support(cell, i)]
+    info["support_tied"] = tie_support(cell, info["support_held"])
     if not info["support_held"]:  # the main arm keeps the harness (failure mode C)
         _set_support_fingers(cell, 0.0)
         hold_still(cell, trace, 0.3)
