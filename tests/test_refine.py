@@ -1085,3 +1085,34 @@ def test_the_refinement_s_pad_test_uses_its_own_settings_and_gripper() -> None:
     assert refine_grasp(g, frame) is g
     frame = _flat_map(_bar_between_ridges((160, 160), (75, 86), [60.0, 100.0], slope=50.0))
     assert refine_grasp(g, frame, gripper=GripperModel(finger_width=0.004)) is g
+
+
+def test_a_grasp_at_the_bar_s_edge_is_tested_on_the_centre_line() -> None:
+    """Detected 6 px off the bar's centre line (row 86, its edge), the grasp is refined onto
+    the centre line (row 80) straight across, its pads tested there: where it was detected
+    the far pad would meet nothing before the grasp's centre."""
+    d = np.zeros(SIZE, np.float32)
+    d[75:86] = 0.0055  # rows 75-85
+    g = Grasp(80.0, 86.0, math.pi / 2, 0.04, 0.003, 0.6)
+    r = refine_grasp(g, DepthFrame(d, pixel_size=PS))
+    assert (r.u, r.v, r.yaw) == (80.0, 80.0, pytest.approx(math.pi / 2))
+    assert r.width == pytest.approx(SNUG)
+
+
+def test_a_trial_whose_pads_fail_goes_on_to_wider_openings() -> None:
+    """A bar along v (columns 75-85) with a shallow wedge (2 mm over 4.5 mm: 24 degrees)
+    leaning on its right side and a 4 mm wall at columns 110-112: straight across, the snug
+    opening's right pad meets the wedge's shallow face, openings that put a finger on the
+    wall collide, and the first opening past the wall (32.25 mm) pinches bar, wedge and wall.
+    Only the straight turn is allowed here."""
+    u = np.arange(float(SIZE[1]))[None, :]
+    d = np.zeros(SIZE)
+    d[:, 75:86] = 0.005
+    wedge = np.clip(0.002 * (95 - u) / 9.0, 0.0, 0.002)
+    wedge[:, :86] = 0.0
+    d = np.maximum(d, np.broadcast_to(wedge, SIZE))
+    d[:, 110:113] = 0.004
+    g = Grasp(80.0, 80.0, 0.0, 0.045, 0.003, 0.6)
+    r = refine_grasp(g, _flat_map(d), config=RefineConfig(yaw_offsets_deg=(0.0,)))
+    assert r is not g and r.yaw == 0.0 and r.width == pytest.approx(0.03225)
+    assert not pads_hold(dataclasses.replace(r, width=SNUG), _flat_map(d))

@@ -387,7 +387,8 @@ def refine_grasp(
     # as deep as the detected grasp when that is deeper (a rod rising out of the pile is
     # held over more of its length), but never above the wanted height
     deepest = min(wanted, max(float(grasp.height), cfg.floor_margin))
-    best: tuple[float, float, float, float] | None = None  # (cost, yaw, width, tip)
+    best: Grasp | None = None  # the trial that passed at the lowest cost
+    best_cost = math.inf
     thick, fw = gm.finger_thickness / ps, gm.finger_width / ps
     palm_len = (gm.footprint + 2 * cfg.palm_margin) / ps
     palm_w = max(gm.finger_width, cfg.palm_width) / ps
@@ -395,7 +396,7 @@ def refine_grasp(
         yaw = rod.yaw + math.radians(off)
         for width in widths:
             cost = width + cfg.yaw_cost * abs(off)
-            if best is not None and cost >= best[0]:
+            if cost >= best_cost:
                 break
             half = 0.5 * width / ps
             fingers = [
@@ -416,21 +417,19 @@ def refine_grasp(
             trial = dataclasses.replace(grasp, u=rod.u, v=rod.v, yaw=yaw, width=width, height=tip)
             if not pads_hold(trial, hm, gm, cfg):
                 continue
-            best = (cost, yaw, width, tip)
+            best, best_cost = trial, cost
             break
     if best is None:
         return grasp
-    _, yaw, width, tip = best
-    yaw = math.fmod(yaw, math.pi)
+    # the grasp is the trial whose fingers, palm and pads were checked, its yaw in [0, pi)
+    yaw = math.fmod(best.yaw, math.pi)
     if yaw < 0:
         yaw += math.pi
-    pos = hm.grasp_to_world(rod.u, rod.v, tip) if hm.knows_world else None
+    pos = hm.grasp_to_world(best.u, best.v, best.height) if hm.knows_world else None
     return dataclasses.replace(
-        grasp,
-        u=rod.u,
-        v=rod.v,
+        best,
         yaw=yaw,
-        width=float(width),
-        height=float(tip),
+        width=float(best.width),
+        height=float(best.height),
         position=None if pos is None else tuple(float(x) for x in pos),  # type: ignore[arg-type]
     )
