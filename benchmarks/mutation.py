@@ -134,6 +134,9 @@ def _scratch(work: Path, module: str, tests: list[str], fresh: bool) -> Path:
     d = work / module.replace("/", "_").removesuffix(".py")
     if fresh and d.exists():
         shutil.rmtree(d)
+    if fresh:  # an earlier recheck's logs name the mutants of the run forgotten here
+        for log in (work / "recheck").glob(f"{d.name}-*.log"):
+            log.unlink()
     d.mkdir(parents=True, exist_ok=True)
     for name in ("src", "tests"):
         shutil.copytree(
