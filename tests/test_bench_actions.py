@@ -57,6 +57,8 @@ def test_a_run_writes_pile_log_report_and_frames(done_run: Path) -> None:
         assert sorted(a["goal"] + a["main"] + a["outside"]) == [0, 1]
         assert a["modelled_s"] > 0 and a["cpu_s"] > 0 and a["peak_fz"] is not None
         assert set(a["jaws"]) <= {0, 1}
+        spilled = a["spilled"]["floor"] + a["spilled"]["rim"]
+        assert set(spilled) <= set(a["outside"])  # (outside counts the buffer bin too)
     report = (done_run / "report" / "README.md").read_text()
     assert "(31/80)" in report and "(47/80)" in report
     assert "frames/harness_45-000-a_dl.png" in report
@@ -359,3 +361,17 @@ def test_two_in_the_jaws_counts_double_grasps_and_is_unknown_for_old_logs() -> N
     (row,) = table_4_1([old], ["a_tfs"], weight=1.0)["rows"]
     assert row["jaws_many"] is None
     assert cells(row)[COLUMNS.index("2+ in jaws")] == "-"
+
+
+def test_the_report_counts_where_the_harnesses_outside_lay() -> None:
+    piles = _piles({"a_dl": [1, 1, 0]})
+    a, b, c = (p["attempts"][0] for p in piles)
+    a.update(outside=[3], spilled={"floor": [3], "rim": []})
+    b.update(outside=[4, 5], spilled={"floor": [5], "rim": [4]})
+    c.update(outside=[], spilled={"floor": [], "rim": []})
+    row = table_4_1(piles, ["a_dl"])["rows"][0]
+    assert (row["outside"], row["outside_floor"], row["outside_rim"]) == (2, 2, 1)
+    assert cells(row)[COLUMNS.index("outside")] == "2 (2 floor, 1 rim)"
+    del c["spilled"]  # a run from before where was recorded: the count alone
+    row = table_4_1(piles, ["a_dl"])["rows"][0]
+    assert row["outside_floor"] is None and cells(row)[COLUMNS.index("outside")] == "2"

@@ -534,3 +534,22 @@ def test_an_action_does_not_depend_on_the_actions_before_it() -> None:
     first = run("a_tfs")
     run("a_dl")
     assert run("a_tfs") == first
+
+
+def test_a_harness_outside_the_bins_lies_over_a_wall_or_clear_of_them() -> None:
+    """Parked far off, harness_45 is outside every bin and clear of them ('floor'); posed
+    with its centre over the main bin's wall, part of it lies over the bin ('rim')."""
+    from untwine.sim.cell import spill_of
+
+    cell = SimCell()
+    cell.reset_empty(["harness_45"])
+    assert cell.part_locations() == ["outside"] and cell.spills() == {0: "floor"}
+    b = cell.cfg.bin("main")
+    cell.set_part_pose(0, (b.center[0] + 0.5 * b.inner[0], b.center[1], 0.2))
+    mujoco.mj_forward(cell.model, cell.data)
+    assert cell.part_locations() == ["outside"] and cell.spills() == {0: "rim"}
+    assert cell.spills(["main"]) == {}  # only parts outside every bin
+    inside = np.array([[b.center[0], b.center[1], 0.01]])
+    assert spill_of(inside + [[2.0, 0.0, 0.0]], cell.cfg.bins) == "floor"
+    assert spill_of(np.vstack([inside, inside + [[2.0, 0.0, 0.0]]]), cell.cfg.bins) == "rim"
+    cell.close()

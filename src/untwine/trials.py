@@ -250,6 +250,10 @@ def attempt(
             peak_fz=float(fz.max()) if len(fz) else None,
             fz_lifted=_finite(lifted),
             jaws=[int(i) for i in out.info.get("pinch_tied", [])],
+            spilled={
+                on: sorted(int(i) for i, w in out.info.get("spilled", {}).items() if w == on)
+                for on in ("floor", "rim")
+            },
         )
     if strip is not None and spec.frames:
         try:

@@ -124,6 +124,14 @@ def table_4_1(
                 "goal_1": sum(1 for g in goal if g == 1),
                 "goal_many": sum(1 for g in goal if g > 1),
                 "outside": sum(1 for a in valid if a["outside"]),
+                # harnesses left outside, on the floor or over a wall (runs before 2026-12-24
+                # did not record where: None)
+                **{
+                    f"outside_{on}": None
+                    if any("spilled" not in a for a in valid) or not valid
+                    else sum(len(a["spilled"][on]) for a in valid)
+                    for on in ("floor", "rim")
+                },
                 "lifted_alone": None
                 if weight is None
                 else sum(
@@ -203,7 +211,9 @@ def cells(r: dict[str, Any]) -> list[str]:
         _f(r["alone_rate"]),
         f"{_f(r['modelled_s'])} ({r['thesis_time_s']:g})",
         f"{r['goal_0']} / {r['goal_1']} / {r['goal_many']}",
-        str(r["outside"]),
+        str(r["outside"])
+        if r.get("outside_floor") is None
+        else f"{r['outside']} ({r['outside_floor']} floor, {r['outside_rim']} rim)",
         "-" if r.get("lifted_alone") is None else str(r["lifted_alone"]),
         "-" if r.get("jaws_many") is None else str(r["jaws_many"]),
         str(r["invalid"]),
@@ -329,7 +339,8 @@ def write_report(by_shape: dict[str, dict[str, Any]], config: dict[str, Any], fo
         "harness outside the bins either (only the one in the goal bin left the main bin: "
         "the strict reading of the thesis's 'picks a single wire harness'), % of the "
         "attempts; outside: attempts that left a harness "
-        "outside both bins (dragged out, or draped over a wall); lifted alone: attempts whose "
+        "outside both bins (dragged out, or draped over a wall), and how many harnesses lay "
+        "on the floor or over a wall; lifted alone: attempts whose "
         f"wrist read one harness's weight (within {100 * LIFTED_ALONE:.0f} %) at the top of "
         "the lift, i.e. the action separated one harness, wherever it then landed; 2+ in jaws: "
         "attempts whose closed jaws held two or more harnesses between the pads' faces "

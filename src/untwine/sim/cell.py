@@ -29,7 +29,7 @@ from untwine.sim.harness import HarnessSpec
 from untwine.sim.harness_model import tune_twist, vertex_positions
 from untwine.sim.parts import PartModel, expand_parts
 from untwine.sim.primitives import Primitive, closed_loop, grasp, helix, motion, weld
-from untwine.sim.world import CellConfig, ModelIndex, compile_cell, index_model
+from untwine.sim.world import BinSpec, CellConfig, ModelIndex, compile_cell, index_model
 from untwine.vision.depth import DepthFrame
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -37,6 +37,16 @@ STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 HARNESS_IN_BIN = 0.8
 """Fraction of a harness's vertices that must lie in a bin for it to be in that bin."""
 _EMPTY = "the cell is empty: call reset(parts, seed) first"
+
+
+def spill_of(points: np.ndarray, bins: Sequence[BinSpec]) -> str:
+    """Where a part that lies in no bin is, from its points (N, 3): ``rim`` when some of them
+    are over a bin (a harness draped over a wall, caught on a rim, half out), ``floor`` when
+    none are (it fell clear of every bin)."""
+    for b in bins:
+        if b.holds(points, margin=0.005).any():
+            return "rim"
+    return "floor"
 
 
 class SimCell:
@@ -379,6 +389,25 @@ class SimCell:
             locs.append(where)
         return locs
 
+    def spills(self, locations: Sequence[str] | None = None) -> dict[int, str]:
+        """Where each part outside every bin lies (``locations``: :meth:`part_locations`,
+        computed when not given): ``rim`` or ``floor`` (:func:`spill_of`), by a harness's
+        vertices or a rigid part's skeleton."""
+        assert self.data is not None and self.idx is not None
+        locs = self.part_locations() if locations is None else locations
+        out: dict[int, str] = {}
+        skeletons: list[np.ndarray] | None = None
+        for i, where in enumerate(locs):
+            if where != "outside":
+                continue
+            if i in self.idx.harnesses:
+                pts = np.vstack(vertex_positions(self.data, self.idx.harnesses[i]))
+            else:
+                skeletons = skeletons if skeletons is not None else self.part_skeletons()
+                pts = skeletons[i]
+            out[i] = spill_of(pts, self.cfg.bins)
+        return out
+
     def _harness_location(self, i: int) -> str:
         assert self.data is not None and self.idx is not None
         pts = np.vstack(vertex_positions(self.data, self.idx.harnesses[i]))
@@ -494,6 +523,9 @@ class SimCell:
         ]
         transported = [i for i in range(self.n_parts) if after[i] == target and before[i] != target]
         force = trace.force_array()
+        spilled = self.spills(after)
+        if spilled:  # where the parts outside every bin lie: over a wall or on the floor
+            info["spilled"] = spilled
         info["wall_s"] = time.perf_counter() - t_wall
         return Outcome(
             action=action,
