@@ -298,17 +298,13 @@ def test_edge_segments_are_lifted_on_the_object_side() -> None:
     assert np.all(on_x | on_y)
 
 
-def test_edge_segments_fallback_detector_and_caps() -> None:
+def test_edge_segments_caps() -> None:
     from untwine.vision.topology import SegmentConfig, detect_edge_segments
 
     h = np.zeros((120, 120), np.float32)
     h[30:90, 40:80] = 0.02
-    hough = detect_edge_segments(_frame(h), SegmentConfig(detector="hough"))
-    assert len(hough) >= 4 and np.allclose(hough.points[..., 2], 0.02)
     assert len(detect_edge_segments(_frame(h), SegmentConfig(max_segments=2))) <= 2
     assert len(detect_edge_segments(_frame(h), SegmentConfig(min_length=1.0))) == 0
-    with pytest.raises(UntwineError):
-        SegmentConfig(detector="canny")
     with pytest.raises(UntwineError):
         SegmentConfig(lsd_scale=0.0)
 
@@ -373,11 +369,9 @@ def test_segment_config_bounds_and_the_empty_segment_set() -> None:
         dict(fill_holes=0.0),
         dict(lsd_scale=1.0),
         dict(max_segments=0),
-        dict(detector="hough"),
     ):
         SegmentConfig(**ok)  # type: ignore[arg-type]
     for bad, message in (
-        (dict(detector="canny"), r"unknown detector 'canny' \(known: lsd, hough\)"),
         (dict(min_length=-0.001), "min_length must be >= 0 metres, got -0.001"),
         (dict(fill_holes=float("nan")), "fill_holes must be >= 0 metres"),
         (dict(lsd_scale=0.0), r"lsd_scale must be in \(0, 1\], got 0.0"),
@@ -614,23 +608,18 @@ def _box(ps: float = 5e-4):
     return _frame(h, ps)
 
 
-@pytest.mark.parametrize(
-    ("detector", "scale"), [("lsd", 1.0), ("lsd", 0.8), ("lsd", 0.6), ("lsd", 0.5), ("hough", 1.0)]
-)
-def test_edge_segments_lie_on_the_outline(detector: str, scale: float) -> None:
+@pytest.mark.parametrize("scale", [1.0, 0.8, 0.6, 0.5])
+def test_edge_segments_lie_on_the_outline(scale: float) -> None:
     from untwine.vision.topology import SegmentConfig, detect_edge_segments
 
     # the box's sides lie between pixel centres 29|30, 89|90 (rows), 39|40, 79|80 (columns)
-    segs = detect_edge_segments(_box(), SegmentConfig(detector=detector, lsd_scale=scale))
+    segs = detect_edge_segments(_box(), SegmentConfig(lsd_scale=scale))
     u, v = segs.pixels[..., 0], segs.pixels[..., 1]
     along_v = np.abs(u[:, 0] - u[:, 1]) < np.abs(v[:, 0] - v[:, 1])
     side = np.where(along_v[:, None], u, v)
     truth = np.where(along_v[:, None], np.where(u < 60, 39.5, 79.5), np.where(v < 60, 29.5, 89.5))
-    tol = 0.15 if detector == "lsd" else 0.55  # Hough's vertical segment may slant a pixel
-    assert np.abs(side - truth).mean() <= tol, (detector, scale, side)
+    assert np.abs(side - truth).mean() <= 0.15, (scale, side)
     assert segs.pixels.dtype == np.float32 and segs.points.dtype == np.float64
-    if detector == "hough":  # Canny's edge pixels, half a pixel on: half-integers
-        assert np.array_equal(segs.pixels - 0.5, np.rint(segs.pixels - 0.5))
     mids = segs.midpoints
     key = np.floor(mids[:, 1]) * 1e4 + mids[:, 0]
     assert np.all(np.diff(key) >= 0)  # raster order: rows, then columns
@@ -684,7 +673,7 @@ def test_edge_segments_of_thin_images() -> None:
         assert (len(detect_edge_segments(_frame(h), cfg)) > 0) == found, shape
 
 
-def test_detector_falls_back_to_hough_where_opencv_lacks_lsd(monkeypatch) -> None:
+def test_an_opencv_without_lsd_says_what_to_install(monkeypatch) -> None:
     import untwine.vision.topology as topo
 
     def missing(*args, **kwargs):
@@ -692,8 +681,8 @@ def test_detector_falls_back_to_hough_where_opencv_lacks_lsd(monkeypatch) -> Non
 
     monkeypatch.setattr(topo, "_LSD_CACHE", {})
     monkeypatch.setattr(topo.cv2, "createLineSegmentDetector", missing)
-    segs = topo.detect_edge_segments(_box())
-    assert len(segs) >= 4 and np.array_equal(segs.pixels - 0.5, np.rint(segs.pixels - 0.5))
+    with pytest.raises(UntwineError, match=r"no line segment detector: install opencv-python"):
+        topo.detect_edge_segments(_box())
 
 
 def test_as_height_map_names_what_it_got() -> None:
@@ -784,23 +773,11 @@ def test_edge_segments_come_in_raster_order_of_their_midpoints(monkeypatch) -> N
         ],
         np.float32,
     )
-    monkeypatch.setattr(topo, "_detect_lines", lambda grey, cfg, ps: lines)
+    monkeypatch.setattr(topo, "_detect_lines", lambda grey, cfg: lines)
     segs = topo.detect_edge_segments(_frame(np.full((80, 100), 0.01)))
     np.testing.assert_allclose(
         segs.midpoints, [[20, 5], [20, 20.1], [50, 20.9], [80, 20], [10, 50]]
     )
-
-
-def test_the_hough_detector_is_the_one_that_runs_when_asked(monkeypatch) -> None:
-    import untwine.vision.topology as topo
-
-    calls = []
-    real = topo._hough_segments
-    monkeypatch.setattr(topo, "_hough_segments", lambda *a: calls.append(1) or real(*a))
-    topo.detect_edge_segments(_box(), topo.SegmentConfig(detector="lsd"))
-    assert calls == []
-    topo.detect_edge_segments(_box(), topo.SegmentConfig(detector="hough"))
-    assert calls == [1]
 
 
 def test_two_segments_have_a_writhe_a_density_and_a_centre() -> None:
@@ -832,12 +809,12 @@ def test_hole_filling_leaves_gaps_between_objects_open() -> None:
     assert g[10, 8] == 255 and not g[5:25, 14:16].any()
 
 
-def test_featureless_grey_with_the_hough_detector_gives_no_segments() -> None:
+def test_a_single_raised_pixel_gives_no_segments() -> None:
     from untwine.vision.topology import SegmentConfig, centre_mask, detect_edge_segments
 
     h = np.zeros((30, 30), np.float32)
     h[15, 15] = 0.02  # a single raised pixel: no line anywhere
-    assert len(detect_edge_segments(_frame(h), SegmentConfig(detector="hough"))) == 0
+    assert len(detect_edge_segments(_frame(h), SegmentConfig())) == 0
     from untwine.vision.topology import EdgeSegments
 
     assert centre_mask(EdgeSegments.empty(), None, (4, 4)).dtype == bool
@@ -847,5 +824,5 @@ def test_a_detector_that_finds_nothing_gives_no_segments(monkeypatch) -> None:
     import untwine.vision.topology as topo
 
     for nothing in (None, np.zeros((0, 4), np.float32)):
-        monkeypatch.setattr(topo, "_detect_lines", lambda grey, cfg, ps, r=nothing: r)
+        monkeypatch.setattr(topo, "_detect_lines", lambda grey, cfg, r=nothing: r)
         assert len(topo.detect_edge_segments(_box())) == 0

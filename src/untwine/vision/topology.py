@@ -57,7 +57,8 @@ _REL_EPS = 1e-12
 
 _NEAR = 1e-3
 """writhe_matrix recomputes directly the pairs whose endpoints come closer than
-this fraction of the segments' extent (the Gram-matrix path loses precision)."""
+this fraction of the segments' extent, and those with a segment shorter than it (the
+Gram-matrix path loses precision)."""
 
 
 # --------------------------------------------------------------------------- GLI
@@ -165,7 +166,8 @@ def writhe_matrix(segments: np.ndarray, block: int = 128) -> np.ndarray:
     with the formula of Van Oosterom & Strackee (1983),
     ``tan(Omega / 2) = N / (|r1||r2||r3| + (r1.r2)|r3| + (r1.r3)|r2| + (r2.r3)|r1|)``.
     Only the upper triangle is computed, in row blocks of ``block`` rows;
-    pairs whose endpoints nearly meet are recomputed with the direct form.
+    pairs whose endpoints nearly meet, or with a segment shorter than ``_NEAR`` of the
+    extent, are recomputed with the direct form.
     Pairs within 1e-10 (relative to the segments' lengths and extent) of
     coplanarity count as coplanar (0), a slightly wider band than :func:`gli`'s,
     where the integral jumps anyway.
@@ -189,6 +191,7 @@ def writhe_matrix(segments: np.ndarray, block: int = 128) -> np.ndarray:
     c = np.einsum("ij,ij->i", p0, p1)
     length = np.sqrt(np.einsum("ij,ij->i", d, d))
     radius = float(np.sqrt(max(q0.max(), q1.max())))
+    short = length < _NEAR * radius
     scale = 2.0 / FOUR_PI
     for s in range(0, n, block):
         e = min(n, s + block)
@@ -220,9 +223,12 @@ def writhe_matrix(segments: np.ndarray, block: int = 128) -> np.ndarray:
         reach = np.sqrt(np.maximum(np.maximum(s00, s01), np.maximum(np.maximum(s11, s10), 0.0)))
         tol = 1e-10 * length[rows, None] * length[None, cols] * (reach + radius)
         block_out = np.where(np.abs(triple) <= tol, 0.0, -scale * omega)
-        # Gram-matrix distances lose precision when two endpoints nearly meet:
-        # redo those (few) pairs with the direct closed form
+        # Gram-matrix distances lose precision when two endpoints nearly meet, and a short
+        # segment's moment p0 x p1 when it lies far from the centre (a 4e-13 segment
+        # touching another's middle read 0.97, above any GLI's 0.5): redo those (few) pairs
+        # with the direct closed form
         near = np.minimum(np.minimum(s00, s01), np.minimum(s11, s10)) < (_NEAR * radius) ** 2
+        near |= short[rows, None] | short[None, cols]
         if near.any():
             ii, jj = np.nonzero(near)
             ii, jj = ii + s, jj + s
@@ -243,9 +249,7 @@ class SegmentConfig:
     ``fill_holes``: missing pixels inside a disc of this diameter are filled
     from their neighbourhood (grey closing) before detection, so sensor
     speckle does not make edges. ``lsd_scale``: image scale at which OpenCV's
-    line segment detector runs (1 = full resolution). ``detector``: "lsd"
-    (OpenCV's line segment detector; where an OpenCV build lacks it, the
-    fallback is used) or "hough" (Canny edges + probabilistic Hough).
+    line segment detector (LSD) runs (1 = full resolution).
     """
 
     min_length: float = 0.004
@@ -253,13 +257,8 @@ class SegmentConfig:
     sample_reach: float = 0.0015
     fill_holes: float = 0.003
     lsd_scale: float = 0.6
-    detector: str = "lsd"
 
     def __post_init__(self) -> None:
-        if self.detector not in ("lsd", "hough"):
-            raise UntwineError(
-                f"segment config: unknown detector {self.detector!r} (known: lsd, hough)"
-            )
         for name in ("min_length", "sample_reach", "fill_holes"):
             v = float(getattr(self, name))
             if not np.isfinite(v) or v < 0:
@@ -301,39 +300,23 @@ class EdgeSegments:
 _LSD_CACHE: dict[float, object] = {}
 
 
-def _lsd(scale: float) -> object | None:
-    """OpenCV's LSD at ``scale``, or None where this OpenCV build lacks it."""
+def _lsd(scale: float) -> object:
+    """OpenCV's LSD at ``scale`` (opencv-python-headless >= 4.8 has it; OpenCV 4.1-4.5.0
+    builds left it out)."""
     if scale in _LSD_CACHE:
         return _LSD_CACHE[scale]
     try:
-        det: object | None = cv2.createLineSegmentDetector(cv2.LSD_REFINE_STD, scale)
-    except (AttributeError, cv2.error):  # removed from some OpenCV 4.x builds
-        det = None
+        det: object = cv2.createLineSegmentDetector(cv2.LSD_REFINE_STD, scale)
+    except (AttributeError, cv2.error):
+        raise UntwineError(
+            f"this OpenCV ({cv2.__version__}) has no line segment detector: install "
+            "opencv-python-headless>=4.8 (`make setup` does)"
+        ) from None
     _LSD_CACHE[scale] = det
     return det
 
 
-def _hough_segments(grey: np.ndarray, min_length_px: float) -> np.ndarray | None:
-    """Fallback detector: Canny edges + probabilistic Hough, (n, 4) u0, v0, u1, v1.
-
-    In pixel-index coordinates (pixel centres at integers): Canny marks the
-    pixel on the low-index side of a step, so the edge lies half a pixel on.
-    """
-    edges = cv2.Canny(cv2.GaussianBlur(grey, (5, 5), 1.0), 20, 60)
-    lines = cv2.HoughLinesP(
-        edges,
-        1.0,
-        np.pi / 180.0,
-        threshold=15,
-        minLineLength=max(3.0, float(min_length_px)),
-        maxLineGap=2.0,
-    )
-    if lines is None:
-        return None
-    return np.asarray(lines, dtype=np.float32).reshape(-1, 4) + np.float32(0.5)
-
-
-def _detect_lines(grey: np.ndarray, cfg: SegmentConfig, pixel_size: float) -> np.ndarray | None:
+def _detect_lines(grey: np.ndarray, cfg: SegmentConfig) -> np.ndarray | None:
     """Line segments (n, 4) u0, v0, u1, v1 in pixel-index coordinates (centres at integers).
 
     OpenCV's LSD at scale 1 reports index coordinates; at scale ``s`` it works
@@ -343,16 +326,14 @@ def _detect_lines(grey: np.ndarray, cfg: SegmentConfig, pixel_size: float) -> np
     0.6, 0.5 px at 0.5); that offset is added back.
     """
     scale = float(cfg.lsd_scale)
-    det = None if cfg.detector == "hough" else _lsd(scale)
+    det = _lsd(scale)
     try:
-        if det is not None:
-            lines = det.detect(grey)[0]  # type: ignore[attr-defined]
-            if lines is None:
-                return None
-            return np.asarray(lines, np.float32).reshape(-1, 4) + np.float32(0.5 / scale - 0.5)
-        return _hough_segments(grey, cfg.min_length / pixel_size)
+        lines = det.detect(grey)[0]  # type: ignore[attr-defined]
     except cv2.error:
         return None
+    if lines is None:
+        return None
+    return np.asarray(lines, np.float32).reshape(-1, 4) + np.float32(0.5 / scale - 0.5)
 
 
 def as_height_map(hmap: DepthFrame) -> DepthFrame:
@@ -409,7 +390,7 @@ def detect_edge_segments(hmap: DepthFrame, config: SegmentConfig | None = None) 
     grey = height_grey(hmap, cfg.fill_holes)
     if not grey.any():
         return EdgeSegments.empty()
-    lines = _detect_lines(grey, cfg, ps)
+    lines = _detect_lines(grey, cfg)
     if lines is None or len(lines) == 0:
         return EdgeSegments.empty()
     px = np.asarray(lines, dtype=np.float32).reshape(-1, 2, 2)
