@@ -523,6 +523,23 @@ def test_object_mask_floor_and_parts() -> None:
     assert object_mask(DepthFrame(h, pixel_size=PS), 0.0049)[20:100, 50:66].all()
 
 
+def test_object_mask_s_floor_square_is_exactly_the_kernel() -> None:
+    """At 1 mm pixels the 30 mm square is 30 px: a plateau 29 px wide is a part (no square
+    fits on it), one 30 px wide is floor; so are both with a 29 mm square, and neither with
+    a 31 mm one. The whole plateau, to its last pixel: the opening is taken at the map's own
+    resolution, an even square not shifted."""
+    h = np.zeros((120, 120), np.float32)
+    h[20:100, 10:39] = 0.01  # 29 px
+    h[20:100, 60:90] = 0.01  # 30 px
+    frame = DepthFrame(h, pixel_size=0.001)
+    mask = object_mask(frame, 0.005)
+    assert mask[20:100, 10:39].all() and not mask[:, 60:90].any()
+    assert mask.sum() == 80 * 29
+    assert not object_mask(frame, 0.005, floor_kernel=0.029).any()
+    odd = object_mask(frame, 0.005, floor_kernel=0.031)  # 31 px: both plateaus are parts
+    assert odd[20:100, 10:39].all() and odd[20:100, 60:90].all()
+
+
 def test_object_mask_missing_pixels() -> None:
     # a bar right beside a wide band of missing pixels is still an object
     h = np.zeros((200, 200), np.float32)

@@ -284,23 +284,21 @@ def entanglement_map(hmap: DepthFrame, config: EmapConfig | None = None) -> Emap
 def object_mask(hmap: DepthFrame, object_height: float, floor_kernel: float = 0.03) -> np.ndarray:
     """Pixels more than ``object_height`` above the local floor.
 
-    The floor is the grey opening of the heights with a square of
-    ``floor_kernel`` metres (computed at a quarter of the resolution): it
-    removes parts narrower than the square and follows a sloped or warped
-    bin floor. Parts wider than the square count as floor inside.
+    The floor is the grey opening of the heights (missing pixels as 0) with a square of
+    ``floor_kernel`` metres: it removes parts narrower than the square and follows a
+    sloped or warped bin floor. Parts wider than the square count as floor inside.
     """
     frame = as_height_map(hmap)
     h = frame.data
     valid = np.isfinite(h)
     if not valid.any():
         return np.zeros(h.shape, dtype=bool)
-    rows, cols = h.shape
-    f = 4 if min(rows, cols) >= 16 else 1
     filled = np.where(valid, h, np.float32(0.0)).astype(np.float32)
-    small = cv2.resize(filled, (max(1, cols // f), max(1, rows // f)), interpolation=cv2.INTER_AREA)
-    k = max(1, int(round(floor_kernel / (float(frame.pixel_size) * f))))  # type: ignore[arg-type]
-    floor = cv2.morphologyEx(small, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
-    floor = cv2.resize(floor, (cols, rows), interpolation=cv2.INTER_LINEAR)
+    k = max(1, int(round(floor_kernel / float(frame.pixel_size))))  # type: ignore[arg-type]
+    # the opening: the highest of the minima over every k x k square holding the pixel (the
+    # dilation's anchor mirrors the erosion's, so that an even square is not shifted)
+    square, a = np.ones((k, k), np.uint8), k // 2
+    floor = cv2.dilate(cv2.erode(filled, square, anchor=(a, a)), square, anchor=(k - 1 - a,) * 2)
     return valid & (filled > floor + np.float32(object_height))
 
 
