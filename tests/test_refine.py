@@ -1116,3 +1116,17 @@ def test_a_trial_whose_pads_fail_goes_on_to_wider_openings() -> None:
     r = refine_grasp(g, _flat_map(d), config=RefineConfig(yaw_offsets_deg=(0.0,)))
     assert r is not g and r.yaw == 0.0 and r.width == pytest.approx(0.03225)
     assert not pads_hold(dataclasses.replace(r, width=SNUG), _flat_map(d))
+
+
+def test_a_palm_that_collides_at_one_opening_may_clear_at_a_wider_one() -> None:
+    """Posts 21.4 mm high 58-63 px either side of the bar, in the palm's reach (65 px) but
+    beyond every finger (57 px): at the snug opening the tips sit at 1.375 mm and the palm,
+    20 mm above them, would hit the posts; at 15.5 mm both fingers stand on 1 mm plateaus
+    (from 27 px out), the tips rise to 1.5 mm, and the palm clears them (21.5 mm)."""
+    d = _bar()  # rows 75-85
+    d[:53], d[108:] = 0.001, 0.001
+    d[17:21, 70:90] = d[140:144, 70:90] = 0.0214
+    g = Grasp(80.0, 80.0, 0.0, 0.04, 0.003, 0.6)
+    r = refine_grasp(g, DepthFrame(d, pixel_size=PS))
+    assert r is not g and r.yaw == pytest.approx(math.pi / 2)
+    assert r.width == pytest.approx(SNUG + 0.002) and r.height == pytest.approx(0.0015)

@@ -429,7 +429,5 @@ def refine_grasp(
     return dataclasses.replace(
         best,
         yaw=yaw,
-        width=float(best.width),
-        height=float(best.height),
         position=None if pos is None else tuple(float(x) for x in pos),  # type: ignore[arg-type]
     )
