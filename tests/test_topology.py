@@ -826,3 +826,84 @@ def test_a_detector_that_finds_nothing_gives_no_segments(monkeypatch) -> None:
     for nothing in (None, np.zeros((0, 4), np.float32)):
         monkeypatch.setattr(topo, "_detect_lines", lambda grey, cfg, r=nothing: r)
         assert len(topo.detect_edge_segments(_box())) == 0
+
+
+# Exact cases for the survivors of the 2026-12-24 run of vision/topology.py.
+
+
+def test_a_tiny_segment_touching_another_s_middle_links_nothing() -> None:
+    """The example hypothesis found: a segment 4e-13 long whose end lies on another's
+    middle (and 4e-13 off every other coordinate). Both forms must give no linking (the
+    fast path read -0.97 before short segments were recomputed directly)."""
+    from untwine.vision.topology import writhe_matrix
+
+    e = 3.87332356e-13
+    seg = np.full((6, 2, 3), e)
+    seg[0, 0, 1], seg[1, 0, 1], seg[2, 1, 2] = 7.75, 0.0, 1.5
+    seg[4, 0, 0], seg[4, 1, 0] = -1.0, 1.0
+    assert np.abs(writhe_matrix(seg)).max() == 0.0
+
+
+def test_end_heights_sample_exactly_their_grid() -> None:
+    """A segment along u from (10, 20) to (30, 20), reach 3: each end samples 1..3 px
+    inwards times -3..3 px across (v 17..23). Tall pixels just outside the start's grid
+    (4 px across, the end pixel itself, 4 px inwards) are not seen."""
+    from untwine.vision.topology import _end_heights
+
+    h = np.zeros((40, 40), np.float32)
+    h[20, 12] = 0.001  # inward 2, across 0: in the start's grid
+    h[17, 28] = 0.002  # the far end: inward 2, across -3
+    h[24, 12] = 0.009  # across +4
+    h[22, 10] = 0.008  # inward 0
+    h[20, 14] = 0.007  # inward 4
+    seg = np.array([[[10.0, 20.0], [30.0, 20.0]]], np.float32)
+    np.testing.assert_array_equal(_end_heights(h, seg, 3), [[np.float32(0.001), np.float32(0.002)]])
+
+
+def test_end_heights_of_a_segment_under_a_pixel_sample_across_by_whole_pixels() -> None:
+    """Half a pixel long, the segment's direction is still a unit vector: 3 px across from
+    it lies row 23 (a direction of length 0.5 would reach row 21.5)."""
+    from untwine.vision.topology import _end_heights
+
+    h = np.zeros((40, 40), np.float32)
+    h[23, 20] = 0.005
+    seg = np.array([[[20.0, 20.0], [20.5, 20.0]]], np.float32)
+    np.testing.assert_array_equal(_end_heights(h, seg, 3), [[np.float32(0.005)] * 2])
+
+
+def test_the_longest_segments_kept_are_the_first_detected_among_equals(monkeypatch) -> None:
+    """A hundred segments 20 or 10 px long (a seeded mix), 25 kept: the first 25 of the
+    long ones in the order detected (a stable sort; an unstable one reorders equal keys
+    among others on arrays this long)."""
+    import untwine.vision.topology as topo
+
+    long = np.random.default_rng(0).random(100) < 0.5
+    lines = np.array(
+        [[5.0, 2.0 * k + 1, 25.0 if long[k] else 15.0, 2.0 * k + 1] for k in range(100)],
+        np.float32,
+    )
+    monkeypatch.setattr(topo, "_detect_lines", lambda grey, cfg: lines)
+    segs = topo.detect_edge_segments(
+        _frame(np.full((210, 40), 0.01)), topo.SegmentConfig(max_segments=25)
+    )
+    first = [2.0 * k + 1 for k in np.flatnonzero(long)[:25]]
+    assert sorted(segs.midpoints[:, 1].tolist()) == first
+
+
+def test_height_grey_fills_holes_up_to_its_odd_disc() -> None:
+    """3 mm at 0.5 mm is 6 px, made odd: a 7 px disc closes a 6 px wide stripe of missing
+    pixels across a plateau, not a 7 px one; and, a disc and not a square, not a diagonal
+    channel 8 px wide either (a 7 x 7 square would not fit in it, and would fill it). The
+    default fills 3 mm."""
+    from untwine.vision.topology import height_grey
+
+    for width, filled in ((6, True), (7, False)):
+        h = np.full((60, 60), 0.01, np.float32)
+        h[:, 20 : 20 + width] = np.nan
+        g = height_grey(_frame(h), fill_holes=0.003)
+        assert (g[30, 20 + width // 2] == 255) == filled, width
+        np.testing.assert_array_equal(height_grey(_frame(h)), g)
+    vv, uu = np.mgrid[0:80, 0:80]
+    h = np.full((80, 80), 0.01, np.float32)
+    h[np.abs(uu - vv) < 4 * np.sqrt(2)] = np.nan  # 8 px across the channel
+    assert height_grey(_frame(h), fill_holes=0.003)[40, 40] == 0
