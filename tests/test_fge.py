@@ -776,7 +776,8 @@ def test_prepare_resamples_a_fine_map_conservatively(pixel_size: float) -> None:
     mask by nearest pixel, and near-object judged at the input resolution (within 2 mm of
     material). A dilation and an area resize left a work pixel 18 % lower than an input
     pixel wholly inside it at 0.7 mm, and a nearest-pixel resize missed holes covered in
-    part; ``_block_max`` takes the cover exactly."""
+    part; ``_block_max`` takes the cover exactly. The mask is read at the input pixel nearest
+    each work pixel's centre (OpenCV's nearest-pixel resize read half a pixel off)."""
     rng = np.random.default_rng(int(pixel_size * 1e5))
     H, W = 150, 175
     fine = np.zeros((H, W), np.float32)
@@ -804,10 +805,7 @@ def test_prepare_resamples_a_fine_map_conservatively(pixel_size: float) -> None:
             assert p.missing[R, C] == np.isnan(fine[r0:r1, c0:c1]).any(), (R, C)
             cu, cv = (C + 0.5) * sx - 0.5, (R + 0.5) * sy - 0.5  # centre, input pixels
             assert p.mask is not None  # the mask is resampled too, not dropped
-            assert (
-                p.mask[R, C] == mask[int(round(cv)), int(round(cu))]
-                or abs(cu - (W // 2 - 0.5)) < sx  # the nearest pixel, at the mask's edge
-            ), (R, C)
+            assert p.mask[R, C] == mask[int(round(cv)), int(round(cu))], (R, C)
     # near an object: within object_radius (2 mm) of material 4 mm high, at input resolution
     solid = np.argwhere(filled >= 0.004)
     for R in range(h_):

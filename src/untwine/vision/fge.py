@@ -355,14 +355,16 @@ def _prepare(hmap: DepthFrame, config: FGEConfig, mask: np.ndarray | None) -> _P
         fine = np.nan_to_num(hmap.data, nan=0.0)
         frame = hmap.regridded(_block_max(fine, h, w))
         scale = w / hmap.width
-        if mask is not None:
-            mask = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
         if missing.any():  # a work pixel that touches a NaN one is missing
             missing = _block_max(missing, h, w)
-        # each work pixel's centre, in input pixels
+        # the input pixel nearest each work pixel's centre: the grasp mask and near-object
+        # are read there
         rows = np.clip(np.rint((np.arange(h) + 0.5) * hmap.height / h - 0.5), 0, hmap.height - 1)
         cols = np.clip(np.rint((np.arange(w) + 0.5) * hmap.width / w - 0.5), 0, hmap.width - 1)
-        near = near[np.ix_(rows.astype(int), cols.astype(int))]
+        at = np.ix_(rows.astype(int), cols.astype(int))
+        if mask is not None:
+            mask = mask[at]
+        near = near[at]
     height = np.nan_to_num(frame.data, nan=0.0).astype(np.float32)
     height = np.maximum(height, 0.0)
     assert frame.pixel_size is not None
