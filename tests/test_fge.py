@@ -785,8 +785,7 @@ def test_prepare_resamples_a_fine_map_conservatively(pixel_size: float) -> None:
         r, c = rng.integers(0, H - 12), rng.integers(0, W - 12)
         fine[r : r + rng.integers(2, 13), c : c + rng.integers(2, 13)] = rng.uniform(0.002, 0.02)
     fine[70, 90] = np.nan
-    mask = np.zeros((H, W), bool)
-    mask[:, : W // 2] = True
+    mask = rng.random((H, W)) < 0.5  # a speckled mask: every work pixel reads its own
     p = fge._prepare(DepthFrame(fine, pixel_size=pixel_size), fge.FGEConfig(), mask)
     h_, w_ = p.height.shape
     assert (h_, w_) == (round(H * pixel_size / 0.001), round(W * pixel_size / 0.001))
