@@ -665,6 +665,33 @@ def test_regions_skip_windows_overlapping_a_chosen_one_by_more_than_half() -> No
     ]
 
 
+def test_regions_of_equal_cost_are_taken_in_window_order() -> None:
+    """A hundred 4 x 4 px windows on one part, each E 0.1 or 0.2 (a seeded mix): the 30
+    calmest chosen are the first 30 of the 0.1 ones in the windows' order (a stable sort;
+    an unstable one reorders equal costs among others on arrays this long)."""
+    frame = _blocks_frame()
+    windows = [
+        (10 + 4 * i, 10 + 4 * j, 14 + 4 * i, 14 + 4 * j) for j in range(10) for i in range(10)
+    ]
+    calm = np.random.default_rng(0).random(100) < 0.5
+    emap = np.zeros(frame.shape, np.float32)
+    for (x0, y0, x1, y1), c in zip(windows, calm, strict=True):
+        emap[y0:y1, x0:x1] = 0.1 if c else 0.2
+    r = _with(frame, windows, emap=emap)
+    cfg = EmapConfig(regions=30, min_object_fraction=0.0, min_segments=0)
+    want = [list(w) for w, c in zip(windows, calm, strict=True) if c][:30]
+    assert select_regions(frame, r, cfg).tolist() == want
+
+
+def test_object_mask_s_square_of_one_pixel_is_the_heights_themselves() -> None:
+    """A floor square under 1.5 px rounds to one pixel: the opening changes nothing, so
+    nothing stands above the floor (a 2 px square would leave a lone raised pixel out of the
+    floor: an object)."""
+    h = np.zeros((20, 20), np.float32)
+    h[10, 10] = 0.01
+    assert not object_mask(DepthFrame(h, pixel_size=0.001), 0.005, floor_kernel=0.0012).any()
+
+
 def test_rank_grasps_reads_e_at_the_clamped_centre() -> None:
     emap = (np.arange(120, dtype=np.float32).reshape(12, 10) / 200).astype(np.float32)
     for (u, v), cell in {
