@@ -949,3 +949,13 @@ def test_the_opening_counts_material_in_the_image_s_first_row_and_column() -> No
     h = np.zeros((60, 80), np.float32)
     h[0, 38:43] = 0.01
     assert fge._opening(h, 3, 40, np.pi / 2, 0.0, g, 0.001, cfg, 0.1) == pytest.approx(width)
+
+
+def test_orientations_that_tie_keep_the_first() -> None:
+    """A 15 mm square block is symmetric under the mirror that maps yaw pi/8 to 7 pi/8: both
+    score alike at its best centre, and the first orientation of the sweep is kept (a later
+    one that only equals it does not take its place)."""
+    d = np.zeros((80, 80), np.float32)
+    d[33:48, 33:48] = 0.01
+    g = fge.detect_grasps(DepthFrame(d, pixel_size=0.001))[0]
+    assert (g.u, g.v) == (40.0, 40.0) and g.yaw == pytest.approx(np.pi / 8)
