@@ -959,3 +959,15 @@ def test_orientations_that_tie_keep_the_first() -> None:
     d[33:48, 33:48] = 0.01
     g = fge.detect_grasps(DepthFrame(d, pixel_size=0.001))[0]
     assert (g.u, g.v) == (40.0, 40.0) and g.yaw == pytest.approx(np.pi / 8)
+
+
+def test_graspability_s_stages_are_the_clock_s_intervals_in_milliseconds(monkeypatch) -> None:
+    """With a clock that reads 1.0 s, 1.5 s and 2.25 s at the stages' ends, the stages took
+    exactly 500 and 750 ms."""
+    frame, _ = random_scene(0, n_parts=3, size=(96, 96), pixel_size=0.001)
+    import itertools
+
+    ticks = itertools.chain([1.0, 1.5, 2.25], itertools.count(3.0))  # then on, for pytest
+    monkeypatch.setattr(fge.time, "perf_counter", lambda: next(ticks))
+    maps, _, _ = fge.graspability(frame, config=CFG)
+    assert maps.timing_ms == {"prepare": 500.0, "graspability": 750.0}
