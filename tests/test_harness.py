@@ -3,18 +3,28 @@ determinism, exact save/restore, physics failures."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import mujoco
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from conftest import across_trunk
 from untwine.cell import Action
 from untwine.errors import PhysicsError, UntwineError
 from untwine.sim import scene
 from untwine.sim.cell import SimCell
-from untwine.sim.harness import Branch, HarnessSpec, get_harness, harness_from_dict, harness_names
+from untwine.sim.harness import (
+    MAX_SLOPE,
+    Branch,
+    HarnessSpec,
+    get_harness,
+    harness_from_dict,
+    harness_names,
+)
 from untwine.sim.parts import expand_parts, parse_part_spec
 
 
@@ -55,6 +65,65 @@ def test_rise_lifts_the_rest_shape_out_of_its_plane() -> None:
 LOOPED = HarnessSpec(
     name="looped", trunk=0.74, branches=(Branch(0.20, 0.36, 0.40), Branch(0.55, 0.14)), curl=7.0
 )
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    variant=st.integers(0, 10_000),
+    kink=st.floats(0.0, 0.3),
+    pitch=st.floats(0.0, 0.3),
+)
+def test_a_kinked_harness_is_bent_its_own_way_per_variant(
+    variant: int, kink: float, pitch: float
+) -> None:
+    """``kink`` / ``kink_pitch``: each variant is its own seeded shape, the same every time;
+    its edges keep the shape's lengths, its cables keep clear of each other (sampled along
+    the edges), every slope stays under ``MAX_SLOPE``; without a variant, or without kinks,
+    the shape as drawn."""
+    base = get_harness("harness_74")
+    h = dataclasses.replace(base, kink=kink, kink_pitch=pitch)
+    a, again = h.cables(variant), h.cables(variant)
+    assert all(np.array_equal(x, y) for x, y in zip(a, again, strict=True))
+    plain = base.cables()
+    assert all(np.array_equal(x, y) for x, y in zip(h.cables(), plain, strict=True))
+    assert all(np.array_equal(x, y) for x, y in zip(base.cables(variant), plain, strict=True))
+    for x, y in zip(a, plain, strict=True):
+        assert x.shape == y.shape
+        e, e0 = (np.linalg.norm(np.diff(c, axis=0), axis=1) for c in (x, y))
+        assert np.allclose(e, e0, rtol=0, atol=1e-12)
+        rise = np.abs(np.diff(x[:, 2])) / e
+        assert np.all(rise <= np.sin(MAX_SLOPE) + 1e-12)
+    assert h._touching(a, fine=True) is None and h._connectors_clear(a)
+    if pitch == 0.0:
+        assert all(np.all(c[:, 2] == 0.0) for c in a)
+    if kink > 0.05 or pitch > 0.05:
+        b = h.cables(variant + 1)
+        assert not np.allclose(a[0], b[0])
+
+
+def test_kinked_instances_differ_in_the_cell_and_rest_unstressed(tmp_path) -> None:
+    f = tmp_path / "k.json"
+    kinked = get_harness("harness_74").to_dict() | {"kink": 0.12, "kink_pitch": 0.1}
+    f.write_text(json.dumps(kinked))
+    cell = SimCell()
+    cell.reset_empty([f"{f}:2"])
+    r = [cell.idx.harnesses[i].rest_vert - cell.idx.harnesses[i].centre for i in (0, 1)]
+    assert not np.allclose(r[0], r[1])  # each part is its own variant
+    assert np.ptp(r[0][:, 2]) > 0.005  # out of the plane
+    q = np.array([np.cos(0.4), 0.3 * np.sin(0.4), 0.0, np.sin(0.4)])
+    q /= np.linalg.norm(q)
+    for i in range(2):
+        scene.set_part_pose(cell, i, (0.4 * i - 0.2, 0.0, 0.4), q)
+    mujoco.mj_forward(cell.model, cell.data)
+    before = np.vstack([c for _, c in cell.cable_skeletons()])
+    cell.model.opt.gravity[:] = 0.0
+    cell.step(250)  # 0.5 s without gravity: bent as it is at rest, it keeps still
+    after = np.vstack([c for _, c in cell.cable_skeletons()])
+    assert np.abs(after - before).max() < 1e-3
+    # the JSON fields round-trip
+    h = harness_from_dict(json.loads(f.read_text()))
+    assert (h.kink, h.kink_pitch) == (0.12, 0.1)
+    assert h.to_dict()["kink"] == 0.12 and h.kinked
 
 
 def test_a_loop_rejoins_the_trunk_at_its_second_junction() -> None:
@@ -131,6 +200,13 @@ def test_harness_names_and_files_work_where_shape_names_do(tmp_path) -> None:
         ('{"trunk": 0.5, "young": 10}', "young and shear"),
         ('{"trunk": 0.5, "curl": 40}', "curl"),
         ('{"trunk": 0.5, "rise": 2}', "rise 2.0 m/m"),
+        ('{"trunk": 0.5, "kink": 0.6}', "kink and kink_pitch must lie in 0..0.5"),
+        ('{"trunk": 0.5, "kink_pitch": -0.1}', "kink and kink_pitch must lie in 0..0.5"),
+        ('{"trunk": 0.5, "kink": 0.1, "rise": 0.1}', "no rise and no loops"),
+        (
+            '{"trunk": 0.6, "kink": 0.1, "branches": [{"at": 0.1, "length": 0.4, "to": 0.3}]}',
+            "no rise and no loops",
+        ),
         ('{"trunk": 1.2, "curl": 6.5}', "cables touch"),
         (
             '{"trunk": 0.6, "branches": [{"at": 0.2, "length": 0.1}, {"at": 0.22, "length": 0.1}]}',

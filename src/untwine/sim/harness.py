@@ -15,8 +15,14 @@ and branches leave at ``BRANCH_ANGLE`` to the trunk, alternating sides,
 curling like the trunk; out of that plane the trunk may climb ``rise``
 metres per metre of cable (with ``curl`` a helix) and the branches climb or
 fall from their junction, alternately. MuJoCo 4 keeps that shape
-stress-free. The catalog's harnesses are planar: coiled ones (rise 0.25)
-came up alone from stacked piles as often, and in dumped piles FGE's top
+stress-free. With ``kink`` and ``kink_pitch`` (radians) every harness of a pile
+is bent its own way, as real harnesses are once handled: along each cable a
+correlated random turn (``kink``: its spread per edge) and slope out of the plane
+(``kink_pitch``), the curl scaled and its sense drawn per harness
+(:meth:`HarnessSpec.cables` with a ``variant``, the part's index in the cell).
+The catalog's harnesses are planar and unkinked: coiled ones (rise 0.25) came up
+alone from stacked piles as often, kinked ones (0.12 / 0.08 rad) as often too, and
+in dumped piles FGE's top
 grasp held nothing in 3 of 4 (docs/harness.md, "Dumped piles").
 
 Users describe harnesses in JSON, accepted wherever a shape name is
@@ -51,6 +57,12 @@ MIN_SPACING_FACTOR = 2.4  # vertex spacing must exceed a diameter plus margin
 MAX_TOTAL_LENGTH = 4.0
 MAX_BRANCHES = 6
 JUNCTION_MASS = 0.001  # kg, the rigid body at each branch's root (plus its cable stub)
+KINK_CORR = 0.8
+"""Correlation of a kinked cable's random turn and slope from one edge to the next."""
+KINK_CURL = (0.7, 1.0)
+"""A kinked harness's curl is ``curl`` times a factor drawn from this range, either sense."""
+MAX_KINK = 0.5  # rad
+MAX_SLOPE = 0.8  # rad, steepest edge of a kinked cable (a connector's frame needs it not vertical)
 
 
 @dataclass(frozen=True)
@@ -89,6 +101,8 @@ class HarnessSpec:
     connector_mass: float = 0.006  # kg each
     curl: float = 2.0  # 1/m, rest curvature of the trunk
     rise: float = 0.0  # m out of the curl's plane per m of cable (0: planar)
+    kink: float = 0.0  # rad, spread of each instance's random turn per edge (0: as drawn)
+    kink_pitch: float = 0.0  # rad, spread of each instance's slope out of the plane
     cable_friction: float = 1.0
     connector_friction: float = 0.9
     twist_damping: float = 1e-3  # N m s/rad on every twist DOF
@@ -113,6 +127,8 @@ class HarnessSpec:
             "connector_mass": self.connector_mass,
             "curl": self.curl,
             "rise": self.rise,
+            "kink": self.kink,
+            "kink_pitch": self.kink_pitch,
             "cable_friction": self.cable_friction,
             "connector_friction": self.connector_friction,
             "twist_damping": self.twist_damping,
@@ -195,6 +211,10 @@ class HarnessSpec:
             raise UntwineError(f"{what}: loops are planar; give rise 0 with loops")
         if not abs(self.rise) <= 1.0:
             raise UntwineError(f"{what}: rise {self.rise} m/m must lie in -1..1 (45 degrees)")
+        if not (0.0 <= self.kink <= MAX_KINK and 0.0 <= self.kink_pitch <= MAX_KINK):
+            raise UntwineError(f"{what}: kink and kink_pitch must lie in 0..{MAX_KINK} rad")
+        if self.kinked and (self.rise or self.n_loops):
+            raise UntwineError(f"{what}: a kinked harness has no rise and no loops")
         if not abs(self.curl) * self.spacing < 0.5:
             raise UntwineError(f"{what}: curl {self.curl} 1/m is too tight for the spacing")
         for key in ("cable_friction", "connector_friction"):
@@ -280,12 +300,37 @@ class HarnessSpec:
         """Trunk vertex index where each branch leaves."""
         return [self._junction_vertex(b.at) for b in self.branches]
 
-    def cables(self) -> list[np.ndarray]:
-        """Rest polylines (float64, harness frame, un-centred): the trunk, then each branch."""
+    @property
+    def kinked(self) -> bool:
+        """Whether each instance of this harness is bent its own way (``kink``, ``kink_pitch``)."""
+        return self.kink > 0.0 or self.kink_pitch > 0.0
+
+    def cables(self, variant: int | None = None) -> list[np.ndarray]:
+        """Rest polylines (float64, harness frame, un-centred): the trunk, then each branch.
+
+        ``variant`` (a kinked harness only; None: the shape as drawn): the instance, e.g. the
+        part's index in the cell; each variant is its own seeded draw of bends whose cables
+        keep clear of each other, the same every time."""
+        if variant is None or not self.kinked:
+            return self._cables(self.curl, None)
+        rng = np.random.default_rng([0x6B1E, int(variant)])
+        lo, hi = KINK_CURL
+        for _ in range(200):
+            curl = self.curl * float(rng.choice([-1.0, 1.0])) * float(rng.uniform(lo, hi))
+            cables = self._cables(curl, np.random.default_rng(rng.integers(1 << 62)))
+            if self._touching(cables, fine=True) is None and self._connectors_clear(cables):
+                return cables
+        raise UntwineError(
+            f"harness {self.name!r}: no kinked shape of variant {variant} keeps its cables "
+            "apart; reduce kink or kink_pitch"
+        )
+
+    def _cables(self, curl: float, rng: np.random.Generator | None) -> list[np.ndarray]:
         n = self._n_edges(self.trunk)
         k_xy = math.sqrt(1.0 + self.rise**2)  # the top view is shorter by this once climbed
         ds = self.trunk / n / k_xy
-        trunk = _curve(np.zeros(2), 0.0, self.curl, ds, n)
+        bends = None if rng is None else (rng, self.kink, self.kink_pitch)
+        trunk = _curve(np.zeros(3), 0.0, curl, ds, n, bends)
         out = [trunk]
         for k, b in enumerate(self.branches):
             j = self._junction_vertex(b.at)
@@ -296,15 +341,15 @@ class HarnessSpec:
             h0 = math.atan2(t[1], t[0]) + side * BRANCH_ANGLE
             nb = self._n_edges(b.length)
             dsb = b.length / nb / k_xy
-            start = trunk[j, :2] + dsb * np.array([math.cos(h0), math.sin(h0)])
+            start = trunk[j] + dsb * np.array([math.cos(h0), math.sin(h0), 0.0])
             if not b.is_loop:
-                pts = _curve(start, h0, self.curl, dsb, nb - 1)  # curling like the trunk
+                pts = _curve(start, h0, curl, dsb, nb - 1, bends)  # curling like the trunk
             else:  # an arc to the far junction, bulging to its side of the trunk
                 je = self._junction_vertex(b.to)
                 te = trunk[min(je + 1, n)] - trunk[max(je - 1, 0)]
                 he = math.atan2(te[1], te[0]) + side * (math.pi - BRANCH_ANGLE)
                 end = trunk[je, :2] + dsb * np.array([math.cos(he), math.sin(he)])
-                pts = _arc(start, end, dsb, nb - 2, side)
+                pts = _arc(start[:2], end, dsb, nb - 2, side)
             out.append(pts)
         if self.rise:
             self._climb(out)
@@ -324,31 +369,68 @@ class HarnessSpec:
 
     def _check_clearance(self) -> None:
         """Cables at rest must not touch each other (or themselves) except at junctions."""
-        what = f"harness {self.name!r}"
-        cables = self.cables()
-        indexed = list(enumerate(cables))
+        pair = self._touching(self.cables())
+        if pair is not None:
+            raise UntwineError(
+                f"harness {self.name!r}: at rest the cables touch (cable {pair[0]} and "
+                f"{pair[1]}); move the branches or reduce curl"
+            )
+
+    def _connectors_clear(self, cables: list[np.ndarray]) -> bool:
+        """Whether every connector box (taken as its bounding sphere, on the cable's axis past
+        the end vertex as the model puts it) keeps clear of the other cables and connectors."""
+        ends = [(0, 0, 1), (0, len(cables[0]) - 1, len(cables[0]) - 2)] + [
+            (k, len(c) - 1, len(c) - 2)
+            for k, c in enumerate(cables[1:], start=1)
+            if not self.branches[k - 1].is_loop
+        ]
+        dense = [_densify(c, 5) for c in cables]
+        spheres = []
+        for e, (k, v, w) in enumerate(ends):
+            size = self.connector_size(e)
+            t = cables[k][v] - cables[k][w]
+            t = t / np.linalg.norm(t)
+            centre = cables[k][v] + (size[0] + self.radius + 0.0015) * t
+            rad = float(np.linalg.norm(size))
+            for kb, pts in enumerate(dense):
+                own = pts[:-15] if (kb == k and v > 0) else pts[15:] if kb == k else pts
+                if len(own) and np.min(np.linalg.norm(own - centre, axis=1)) < rad + self.radius:
+                    return False
+            spheres.append((centre, rad))
+        return all(
+            np.linalg.norm(c1 - c2) > r1 + r2
+            for n, (c1, r1) in enumerate(spheres)
+            for c2, r2 in spheres[n + 1 :]
+        )
+
+    def _touching(self, cables: list[np.ndarray], fine: bool = False) -> tuple[int, int] | None:
+        """The first two cables (or one cable twice) that come within 2.2 radii of each other
+        at rest away from the junctions, or None. ``fine``: the edges are sampled every
+        fifth of an edge (a kinked harness: its edges cross at any height), not the
+        vertices alone."""
+        sub = 5 if fine else 1
+        dense = [_densify(c, sub) for c in cables]
+        indexed = list(enumerate(dense))
         for ka, a in indexed:
             for kb, b in indexed:
                 if kb < ka:
                     continue
                 d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
                 if ka == kb:
-                    i, j = np.triu_indices(len(a), k=3)
+                    i, j = np.triu_indices(len(a), k=3 * sub)
                     close = d[i, j] < 2.2 * self.radius
                 else:
                     close_m = d < 2.2 * self.radius
                     if ka == 0 and kb > 0:  # the branch's root is near its junction
                         jv = self.junctions()[kb - 1]
-                        close_m[max(jv - 2, 0) : jv + 3, :2] = False
+                        close_m[max(jv - 2, 0) * sub : (jv + 3) * sub, : 2 * sub] = False
                         if self.branches[kb - 1].is_loop:  # and a loop's end
                             je = self._junction_vertex(float(self.branches[kb - 1].to))
-                            close_m[max(je - 2, 0) : je + 3, -2:] = False
+                            close_m[max(je - 2, 0) * sub : (je + 3) * sub, -2 * sub :] = False
                     close = close_m.ravel()
                 if np.any(close):
-                    raise UntwineError(
-                        f"{what}: at rest the cables touch (cable {ka} and {kb}); "
-                        "move the branches or reduce curl"
-                    )
+                    return ka, kb
+        return None
 
     def to_dict(self) -> dict:
         return {
@@ -368,6 +450,8 @@ class HarnessSpec:
             "connector_mass": self.connector_mass,
             "curl": self.curl,
             "rise": self.rise,
+            "kink": self.kink,
+            "kink_pitch": self.kink_pitch,
             "cable_friction": self.cable_friction,
             "connector_friction": self.connector_friction,
             "twist_damping": self.twist_damping,
@@ -375,16 +459,40 @@ class HarnessSpec:
         }
 
 
-def _curve(start: np.ndarray, heading: float, curl: float, ds: float, n: int) -> np.ndarray:
-    """n + 1 points (z = 0) from ``start`` with edges of ``ds`` turning by ``curl * ds``."""
+def _curve(
+    start: np.ndarray,
+    heading: float,
+    curl: float,
+    ds: float,
+    n: int,
+    bends: tuple[np.random.Generator, float, float] | None = None,
+) -> np.ndarray:
+    """n + 1 points from ``start`` (x, y, z) with edges of ``ds`` turning by ``curl * ds``,
+    level; with ``bends`` (rng, turn spread, slope spread) each edge also turns and slopes
+    by a random amount correlated along the cable (``KINK_CORR``), its length still ``ds``."""
     pts = [np.asarray(start, dtype=np.float64)]
-    h = heading
+    h, turn, slope = heading, 0.0, 0.0
+    keep = math.sqrt(1.0 - KINK_CORR**2)
     for _ in range(n):
-        p = pts[-1] + ds * np.array([math.cos(h), math.sin(h)])
-        pts.append(p)
+        c = math.cos(slope)
+        pts.append(pts[-1] + ds * np.array([math.cos(h) * c, math.sin(h) * c, math.sin(slope)]))
         h += curl * ds
-    xy = np.array(pts)
-    return np.column_stack([xy, np.zeros(len(xy))])
+        if bends is not None:
+            rng, spread, pitch = bends
+            turn = KINK_CORR * turn + keep * float(rng.normal(0.0, spread))
+            slope = KINK_CORR * slope + keep * float(rng.normal(0.0, pitch))
+            slope = min(max(slope, -MAX_SLOPE), MAX_SLOPE)
+            h += turn
+    return np.array(pts)
+
+
+def _densify(p: np.ndarray, sub: int) -> np.ndarray:
+    """The polyline with ``sub`` evenly spaced samples per edge (its vertices among them)."""
+    if sub <= 1:
+        return p
+    t = np.arange(sub)[None, :, None] / sub
+    mid = p[:-1, None, :] + t * (p[1:, None, :] - p[:-1, None, :])
+    return np.vstack([mid.reshape(-1, 3), p[-1:]])
 
 
 def _arc(start: np.ndarray, end: np.ndarray, ds: float, n: int, side: float) -> np.ndarray:
@@ -492,6 +600,8 @@ _FLOAT_FIELDS = (
     "connector_mass",
     "curl",
     "rise",
+    "kink",
+    "kink_pitch",
     "cable_friction",
     "connector_friction",
     "twist_damping",

@@ -35,9 +35,12 @@ def park_position(i: int) -> np.ndarray:
     return np.array([6.0 + 2.0 * i, -6.0, 1.0])
 
 
-def _rest_geometry(h: HarnessSpec) -> tuple[list[np.ndarray], np.ndarray]:
-    """The cables' rest polylines centred on their vertex centroid, and that centroid."""
-    cables = h.cables()
+def _rest_geometry(
+    h: HarnessSpec, variant: int | None = None
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """The cables' rest polylines centred on their vertex centroid, and that centroid
+    (``variant``: a kinked harness's instance, :meth:`HarnessSpec.cables`)."""
+    cables = h.cables(variant)
     c = np.vstack(cables).mean(axis=0)
     return [p - c for p in cables], c
 
@@ -73,9 +76,12 @@ def _fmt(a: np.ndarray) -> str:
     return " ".join(f"{float(v):.6f}" for v in np.ravel(a))
 
 
-def harness_xml(h: HarnessSpec, origin: np.ndarray, rgba: list[float], group: int) -> str:
-    """One harness as a standalone MJCF model (worldbody only), at rest around ``origin``."""
-    cables, _ = _rest_geometry(h)
+def harness_xml(
+    h: HarnessSpec, origin: np.ndarray, rgba: list[float], group: int, variant: int | None = None
+) -> str:
+    """One harness as a standalone MJCF model (worldbody only), at rest around ``origin``
+    (``variant``: a kinked harness's instance)."""
+    cables, _ = _rest_geometry(h, variant)
     cables = [p + origin for p in cables]
     col = _fmt(np.asarray(rgba))
     lines = ["<mujoco>", "<worldbody>"]
@@ -145,8 +151,9 @@ def harness_xml(h: HarnessSpec, origin: np.ndarray, rgba: list[float], group: in
 
 
 def add_harness(spec: mujoco.MjSpec, i: int, h: HarnessSpec, rgba: list[float], group: int) -> None:
-    """Attach harness ``h`` as part ``i`` (prefix ``part{i}_``) to ``spec``."""
-    child = mujoco.MjSpec.from_string(harness_xml(h, park_position(i), rgba, group))
+    """Attach harness ``h`` as part ``i`` (prefix ``part{i}_``) to ``spec``; a kinked
+    harness is bent as its variant ``i``."""
+    child = mujoco.MjSpec.from_string(harness_xml(h, park_position(i), rgba, group, variant=i))
     frame = spec.worldbody.add_frame()
     spec.attach(child, frame=frame, prefix=f"part{i}_")
 
