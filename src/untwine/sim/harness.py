@@ -57,6 +57,7 @@ MIN_SPACING_FACTOR = 2.4  # vertex spacing must exceed a diameter plus margin
 MAX_TOTAL_LENGTH = 4.0
 MAX_BRANCHES = 6
 JUNCTION_MASS = 0.001  # kg, the rigid body at each branch's root (plus its cable stub)
+CONNECTOR_GAP = 0.0015  # m between a connector's face and its cable's end vertex (plus a radius)
 KINK_CORR = 0.8
 """Correlation of a kinked cable's random turn and slope from one edge to the next."""
 KINK_CURL = (0.7, 1.0)
@@ -376,25 +377,36 @@ class HarnessSpec:
                 f"{pair[1]}); move the branches or reduce curl"
             )
 
+    def connector_ends(self, cables: list[np.ndarray]) -> list[tuple[int, int, int]]:
+        """(cable, end vertex, the vertex before it) of each connector, in the order of
+        ``connectors``: the trunk's start and end, then each branch's end that is no loop's."""
+        ends = [(0, 0, 1), (0, len(cables[0]) - 1, len(cables[0]) - 2)]
+        for k in range(1, len(cables)):
+            if not self.branches[k - 1].is_loop:  # a loop's far end is a junction
+                n = len(cables[k])
+                ends.append((k, n - 1, n - 2))
+        return ends
+
+    def connector_offset(self, e: int) -> float:
+        """How far connector ``e``'s centre lies past its cable's end vertex along the cable (m)."""
+        return self.connector_size(e)[0] + self.radius + CONNECTOR_GAP
+
     def _connectors_clear(self, cables: list[np.ndarray]) -> bool:
-        """Whether every connector box (taken as its bounding sphere, on the cable's axis past
-        the end vertex as the model puts it) keeps clear of the other cables and connectors."""
-        ends = [(0, 0, 1), (0, len(cables[0]) - 1, len(cables[0]) - 2)] + [
-            (k, len(c) - 1, len(c) - 2)
-            for k, c in enumerate(cables[1:], start=1)
-            if not self.branches[k - 1].is_loop
-        ]
-        dense = [_densify(c, 5) for c in cables]
+        """Whether every connector box (taken as its bounding sphere, where the model puts it)
+        keeps clear of the other cables (its own cable's last edges aside) and connectors."""
+        sub = 5
+        near = 3 * sub  # samples of its own cable's last three edges
+        dense = [_densify(c, sub) for c in cables]
         spheres = []
-        for e, (k, v, w) in enumerate(ends):
-            size = self.connector_size(e)
+        for e, (k, v, w) in enumerate(self.connector_ends(cables)):
             t = cables[k][v] - cables[k][w]
             t = t / np.linalg.norm(t)
-            centre = cables[k][v] + (size[0] + self.radius + 0.0015) * t
-            rad = float(np.linalg.norm(size))
+            centre = cables[k][v] + self.connector_offset(e) * t
+            rad = float(np.linalg.norm(self.connector_size(e)))
             for kb, pts in enumerate(dense):
-                own = pts[:-15] if (kb == k and v > 0) else pts[15:] if kb == k else pts
-                if len(own) and np.min(np.linalg.norm(own - centre, axis=1)) < rad + self.radius:
+                if kb == k:
+                    pts = pts[:-near] if v > 0 else pts[near:]
+                if len(pts) and np.min(np.linalg.norm(pts - centre, axis=1)) < rad + self.radius:
                     return False
             spheres.append((centre, rad))
         return all(

@@ -47,21 +47,15 @@ def _rest_geometry(
 
 def _connector_frames(h: HarnessSpec, cables: list[np.ndarray]) -> list[tuple]:
     """(cable, end vertex, previous vertex, centre, rotation, half-sizes, offset) per connector."""
-    ends: list[tuple[int, int, int]] = [(0, 0, 1), (0, len(cables[0]) - 1, len(cables[0]) - 2)]
-    for k in range(1, len(cables)):
-        if h.branches[k - 1].is_loop:  # a loop's far end is a junction, not a connector
-            continue
-        n = len(cables[k])
-        ends.append((k, n - 1, n - 2))
     out = []
-    for e, (c, v, w) in enumerate(ends):
+    for e, (c, v, w) in enumerate(h.connector_ends(cables)):
         size = h.connector_size(e)
         t = cables[c][v] - cables[c][w]
         t /= np.linalg.norm(t)
         y = np.cross([0.0, 0.0, 1.0], t)  # level across the cable (t is never vertical:
         y /= np.linalg.norm(y)  # |rise| <= 1)
         R = np.column_stack([t, y, np.cross(t, y)])
-        off = size[0] + h.radius + 0.0015
+        off = h.connector_offset(e)
         out.append((c, v, w, cables[c][v] + off * t, R, size, off))
     return out
 
