@@ -29,16 +29,22 @@ from pathlib import Path
 
 _SITE = """
 import json, os
-_v = json.loads(os.environ["UNTWINE_VARIANT"])
-if _v.get("bin"):
-    import untwine.sim.world as _w
-    _w.HARNESS_BIN = tuple(float(x) for x in _v["bin"])
-if _v.get("harness"):
-    import untwine.sim.harness as _h
-    for _name, _fields in _v["harness"].items():
-        _h._CATALOG[_name].update(_fields)
-        _h._CACHE.pop(_name, None)
+import harness_variant
+harness_variant.apply(json.loads(os.environ["UNTWINE_VARIANT"]))
 """
+
+
+def apply(variant: dict) -> None:
+    """Put ``variant`` into this process's cell: the bins' size, the catalog's fields."""
+    if variant.get("bin"):
+        import untwine.sim.world as world
+
+        world.HARNESS_BIN = tuple(float(x) for x in variant["bin"])
+    import untwine.sim.harness as harness
+
+    for name, fields in variant.get("harness", {}).items():
+        harness._CATALOG[name].update(fields)
+        harness._CACHE.pop(name, None)
 
 
 def parse(argv: list[str]) -> tuple[dict, list[str]]:
@@ -79,17 +85,15 @@ def parse(argv: list[str]) -> tuple[dict, list[str]]:
             val = json.loads(value)
         except json.JSONDecodeError:
             raise SystemExit(f"harness_variant: the value of {key} is not JSON") from None
-        if fld == "connectors":
-            val = [tuple(c) for c in val]
         variant["harness"].setdefault(name, {})[fld] = val
-    for name, fields in variant["harness"].items():  # validate: a bad variant fails here
-        from untwine.errors import UntwineError
+    from untwine.errors import UntwineError
+    from untwine.sim.harness import get_harness
 
-        kw = dict(_CATALOG[name]) | fields
-        kw["tags"] = frozenset(kw["tags"])
+    apply(variant)  # here first: a bad variant fails before the command runs
+    for name in variant["harness"]:
         try:
-            HarnessSpec(name=name, **kw)
-        except (UntwineError, TypeError) as exc:
+            get_harness(name)
+        except (UntwineError, TypeError, ValueError) as exc:
             raise SystemExit(f"harness_variant: {exc}") from None
     return variant, argv[k + 1 :]
 
@@ -104,7 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as site:
         Path(site, "sitecustomize.py").write_text(_SITE)
         env = dict(os.environ, UNTWINE_VARIANT=json.dumps(variant))
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (site, env.get("PYTHONPATH")) if p)
+        here = str(Path(__file__).resolve().parent)  # for the sitecustomize's import
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (site, here, env.get("PYTHONPATH")) if p)
         cmd = [sys.executable, "-c", "import sys; from untwine.cli import main; sys.exit(main())"]
         return subprocess.call([*cmd, *command], env=env)
 
