@@ -88,3 +88,21 @@ def bar_dataset(
             {"pick_depth": depth, "pick_maps": maps, "pick_scene": maps},
             {"episode": shard},
         )
+
+
+def bullet_ended(folder: Path, name: str = "harness_74") -> str:
+    """A JSON copy of catalog harness ``name`` with every connector laid in line with its
+    cable (the same box turned: longest side along the cable, shortest up), the catalog's
+    connectors until the fourteenth session: a "bullet" end slides through a hook that a
+    T-shaped end (the catalog's now) locks. Returns the file's path, usable as a shape."""
+    import dataclasses
+    import json
+
+    from untwine.sim.harness import get_harness
+
+    spec = get_harness(name)
+    turned = tuple(tuple(sorted(c, reverse=True)) for c in spec.connectors)
+    bullets = dataclasses.replace(spec, name=f"{name}_bullets", connectors=turned)
+    path = folder / f"{name}_bullets.json"
+    path.write_text(json.dumps(bullets.to_dict()))
+    return str(path)

@@ -3,10 +3,12 @@ by the decisions of ``policies.closed_loop``."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from conftest import across_trunk
+from conftest import across_trunk, bullet_ended
 from untwine.cell import Action
 from untwine.policies.closed_loop import LoopParams, lift_check, transport_check
 from untwine.sim import scene
@@ -32,15 +34,16 @@ class Decisions:
 
 
 @pytest.mark.slow
-def test_the_loop_stops_swings_and_transports_one_of_a_hooked_pair() -> None:
+def test_the_loop_stops_swings_and_transports_one_of_a_hooked_pair(tmp_path: Path) -> None:
     """The hooked pair, thresholds at 1.5 and 1.3 harness weights (F_stop, F_fail; the
     thesis's 3 N and 1 N are for its lighter harness): the lift stops on the second
     harness and swings; the transport ends with one harness's weight (finish), the first
     harness in the goal bin and the second not. Grasped 4 cm from the crossing: a hook
     that holds while hanging still (tests/test_swing.py); at the default 6 cm it slid off
-    by itself on an AMD EPYC machine, so the pass said nothing about the swing."""
+    by itself on an AMD EPYC machine, so the pass said nothing about the swing. With bullet
+    ends: the catalog's T-shaped ends lock this hook and no swing sheds it."""
     cell = SimCell()
-    cell.reset_empty(["harness_74:2"])
+    cell.reset_empty([bullet_ended(tmp_path) + ":2"])
     info = scene.hook_pair(cell, grasp_offset=0.04)
     w = get_harness("harness_74").mass * 9.81
     decide = Decisions(LoopParams(f_stop=1.5 * w, f_fail=1.3 * w))
@@ -57,13 +60,14 @@ def test_the_loop_stops_swings_and_transports_one_of_a_hooked_pair() -> None:
 
 @pytest.mark.slow
 def test_a_flat_lift_regrasps_before_the_transport() -> None:
-    """harness_120 picked 15 cm from its end with a lift that asks for a regrasp: the loop
-    regrasps (the main arm holds it after), spins and transports it to the goal bin."""
+    """harness_120 picked 12 cm from its end with a lift that asks for a regrasp: the loop
+    regrasps (the main arm holds it after), spins and transports it to the goal bin (seed 12,
+    as in tests/test_regrasp.py: with T-shaped ends, seed 0's lift at 15 cm asked for no regrasp)."""
     cell = SimCell()
-    cell.reset("harness_120:1", seed=0)
+    cell.reset("harness_120:1", seed=12)
     w = get_harness("harness_120").mass * 9.81
     decide = Decisions(LoopParams(f_stop=1.5 * w, f_fail=1.3 * w), regrasp=True)
-    out = closed_loop_grasp(cell, across_trunk(cell, 5), motion.Trace.start(cell), decide)
+    out = closed_loop_grasp(cell, across_trunk(cell, 4), motion.Trace.start(cell), decide)
     loop = out["closed_loop"]
     steps = [e["step"] for e in loop["log"]]
     assert steps == ["lifted", "regrasp", "spin", "transport"]

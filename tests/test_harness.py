@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -12,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import across_trunk
+from conftest import across_trunk, bullet_ended
 from untwine.cell import Action
 from untwine.errors import PhysicsError, UntwineError
 from untwine.sim import scene
@@ -536,15 +537,16 @@ def test_a_direct_lift_brings_the_hooked_pair_up_together() -> None:
 
 
 @pytest.mark.slow
-def test_two_full_turns_and_a_spin_unhook_the_pair() -> None:
+def test_two_full_turns_and_a_spin_unhook_the_pair(tmp_path: Path) -> None:
     """a_tfs at the same grasp shakes the hooked harness off: one weight at the top and only
     the grasped harness in the goal bin (with independent force-limited fingers and no
     pinch the helix's drag pushed both fingers over and the grasp was lost, see
     docs/harness.md). The other is shed while the helix circles 0.75 m up and ends outside
     the main bin (less than 80 % of it over the floor; with the thesis's 0.32 m it stayed in
-    the main bin)."""
+    the main bin). With bullet ends: the catalog's T-shaped ends lock this hook (the second
+    harness can only leave by sliding off over a connector), and a_tfs brings both up."""
     cell = SimCell()
-    cell.reset_empty(["harness_74:2"])
+    cell.reset_empty([bullet_ended(tmp_path) + ":2"])
     info = scene.hook_pair(cell)
     out = cell.execute(across_trunk(cell, info["grasp_vertex"], kind="a_tfs"))
     weight = get_harness("harness_74").mass * 9.81

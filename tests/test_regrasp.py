@@ -3,12 +3,13 @@ picked at its end is handed over and taken back nearer its middle."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from conftest import across_trunk
+from conftest import across_trunk, bullet_ended
 from untwine.cell import Action
 from untwine.errors import UntwineError
 from untwine.sim.cell import SimCell
@@ -23,11 +24,17 @@ def _end_grasp(cell: SimCell, vertex: int = 4) -> Action:
     return across_trunk(cell, vertex)
 
 
-def _run(spec: Regrasp, vertex: int = 4, seed: int = 2) -> tuple[SimCell, dict, dict, np.ndarray]:
-    """harness_120 alone in the bin (seed 2: grasped 0.48 m from its trunk's middle, it
-    hangs below the jaws), regrasped from a jaw grasp at trunk ``vertex``."""
+def _run(
+    spec: Regrasp, vertex: int = 4, seed: int = 12, shape: str = "harness_120"
+) -> tuple[SimCell, dict, dict, np.ndarray]:
+    """harness_120 alone in the bin (seed 12: grasped 0.49 m from its trunk's middle, it
+    hangs below the jaws), regrasped from a jaw grasp at trunk ``vertex``.
+
+    With T-shaped ends the jaws at vertex 4 held the harness, and the regrasp took it, on 4
+    of seeds 0-13 (5, 7, 10, 12); on the others the support missed or the jaws held nothing
+    (on seed 2 the trunk's start lay up the bin's wall and the jaws jammed against it)."""
     cell = SimCell()
-    cell.reset("harness_120:1", seed=seed)
+    cell.reset(f"{shape}:1", seed=seed)
     res: dict = {}
     seen: list[np.ndarray] = []
 
@@ -51,8 +58,8 @@ def _run(spec: Regrasp, vertex: int = 4, seed: int = 2) -> tuple[SimCell, dict, 
 
 @pytest.mark.slow
 def test_regrasp_moves_the_grasp_from_the_end_towards_the_middle() -> None:
-    """With the thesis's offsets (0.03, 0.15, 0.08 m) the grasp moves about 0.26 m along the
-    trunk, from 0.48 m to 0.22 m from its middle; the wrist reads the harness's weight
+    """With the thesis's offsets (0.03, 0.15, 0.08 m) the grasp moves about 0.28 m along the
+    trunk, from 0.49 m to 0.20 m from its middle; the wrist reads the harness's weight
     before (3 %) and after (5 %); the spin's torques choose the pose with the cable's weight on
     the support's side (+x); every joint stays in range; the support ends parked and the
     main wrist straight."""
@@ -64,7 +71,7 @@ def test_regrasp_moves_the_grasp_from_the_end_towards_the_middle() -> None:
     assert res["after"]["cable"] == 0
     assert res["after"]["to_middle"] < res["before"]["to_middle"] - 0.2
     assert info["fz"] == pytest.approx(weight, rel=0.03)
-    # after the handback 3.4 % light on seed 2 (held nearer its middle it still swings)
+    # after the handback 0.7 % heavy on seed 12 (3.4 % light on seed 2 with bullet ends)
     assert info["fz_after"] == pytest.approx(weight, rel=0.05)
     # the torque decision: the smaller world T_y is the pose with the cable towards +x
     assert min(info["torque_y"]) < 0 < max(info["torque_y"])
@@ -91,11 +98,14 @@ def test_a_longer_slide_takes_the_harness_at_its_middle() -> None:
 
 
 @pytest.mark.slow
-def test_when_the_main_arm_closes_on_nothing_it_opens_and_feels_on() -> None:
+def test_when_the_main_arm_closes_on_nothing_it_opens_and_feels_on(tmp_path: Path) -> None:
     """A first search depth of 0.15 m: the support (its fingertips 0.15 m deeper along -x)
     still sweeps the cable into its jaws, the main arm (0.15 m along +x) closes on nothing,
-    opens and takes the harness at the next depth (0)."""
-    _, info, _, _ = _run(Regrasp(search=(-0.15, 0.0)))
+    opens and takes the harness at the next depth (0). On seed 2 with bullet ends (with
+    T-ends, on seeds 5, 7 and 12 the main arm's palm swept the cable into its jaws at the
+    first depth, at 0.20 m too)."""
+    shape = bullet_ended(tmp_path, "harness_120")
+    _, info, _, _ = _run(Regrasp(search=(-0.15, 0.0)), seed=2, shape=shape)
     assert info["support_tries"] == 1 and info["main_tries"] == 2
     assert info["ok"] and info["main_held"] == [0]
 

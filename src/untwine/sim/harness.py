@@ -30,7 +30,7 @@ Users describe harnesses in JSON, accepted wherever a shape name is
 
     {"name": "h", "trunk": 0.74, "branches": [{"at": 0.25, "length": 0.18}],
      "radius": 0.005, "linear_density": 0.08, "young": 1.6e7, "shear": 1e7,
-     "connectors": [[0.02, 0.012, 0.009]], "connector_mass": 0.006, "curl": 2.0}
+     "connectors": [[0.009, 0.02, 0.012]], "connector_mass": 0.006, "curl": 2.0}
 
 ``connectors`` lists half-sizes (metres) for the free ends in order (trunk
 start, trunk end, then each branch's end); a shorter list repeats its last
@@ -98,7 +98,7 @@ class HarnessSpec:
     # 3741; generating a pile took 31 instead of 47 CPU s with as many crossing and
     # interlocked pairs (docs/harness.md, Measured); 3 cm is 3 diameters of the 5 mm rod.
     spacing: float = 0.03
-    connectors: tuple[tuple[float, float, float], ...] = ((0.02, 0.012, 0.009),)
+    connectors: tuple[tuple[float, float, float], ...] = ((0.009, 0.02, 0.012),)
     connector_mass: float = 0.006  # kg each
     curl: float = 2.0  # 1/m, rest curvature of the trunk
     rise: float = 0.0  # m out of the curl's plane per m of cable (0: planar)
@@ -538,14 +538,19 @@ def _arc_length(p: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ catalog
-_BIG = (0.022, 0.013, 0.010)  # trunk-end connectors, half-sizes (m)
-_SMALL = (0.014, 0.009, 0.007)  # branch-end connectors
+# Half-sizes (m) along the cable, across it, up: every connector stands across its cable's
+# end like the bar of a T, as a plug with its pins in a row does. Laid in line with the
+# cable (the same boxes turned, "bullets", until the fourteenth session) they slipped
+# through a tangle's gaps: a direct lift came up alone from 60 % of 20 piles, with T-ends
+# from 35 % (docs/harness.md, "Kinks, dense bins and T-shaped connectors").
+_BIG = (0.010, 0.022, 0.013)  # trunk-end connectors
+_SMALL = (0.007, 0.014, 0.009)  # branch-end connectors
 _CATALOG: dict[str, dict] = {
     # chapter 4's 74 cm harness (seen): two branches
     "harness_74": dict(
         trunk=0.74,
         branches=(Branch(0.24, 0.18), Branch(0.50, 0.14)),
-        connectors=(_BIG, (0.018, 0.011, 0.008), _SMALL),
+        connectors=(_BIG, (0.008, 0.018, 0.011), _SMALL),
         curl=7.0,
         tags=("seen",),
     ),
@@ -553,7 +558,7 @@ _CATALOG: dict[str, dict] = {
     "harness_120": dict(
         trunk=1.20,
         branches=(Branch(0.30, 0.25), Branch(0.62, 0.20), Branch(0.92, 0.30)),
-        connectors=(_BIG, _BIG, _SMALL, (0.012, 0.008, 0.006), _SMALL),
+        connectors=(_BIG, _BIG, _SMALL, (0.006, 0.012, 0.008), _SMALL),
         curl=4.5,
         tags=("seen",),
     ),
@@ -561,14 +566,14 @@ _CATALOG: dict[str, dict] = {
     "harness_45": dict(
         trunk=0.45,
         branches=(Branch(0.20, 0.12),),
-        connectors=((0.016, 0.010, 0.008), (0.016, 0.010, 0.008), _SMALL),
+        connectors=((0.008, 0.016, 0.010), (0.008, 0.016, 0.010), _SMALL),
         curl=6.0,
         tags=("unseen",),
     ),
     "harness_115": dict(
         trunk=1.15,
         branches=(Branch(0.34, 0.28), Branch(0.80, 0.22)),
-        connectors=(_BIG, (0.025, 0.015, 0.012), _SMALL, _SMALL),
+        connectors=(_BIG, (0.012, 0.025, 0.015), _SMALL, _SMALL),
         curl=4.5,
         tags=("unseen",),
     ),

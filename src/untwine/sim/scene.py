@@ -343,7 +343,8 @@ def hook_pair(cell: SimCell, lift: float = 0.012, grasp_offset: float = 0.06) ->
     for i in range(cell.n_parts):
         park_far(cell, i)
     a, b = idx.harnesses[0], idx.harnesses[1]
-    z0 = 0.011  # the cables' centres: connectors (about 1 cm half-height) clear the floor
+    # the cables' centres: the tallest connector (up to 1.5 cm half-height) clears the floor
+    z0 = max(c[2] for h in (idx.harnesses[0], idx.harnesses[1]) for c in h.spec.connectors) + 0.001
     bin_ = cell.cfg.bin("main")
     centre = np.array(bin_.center)
     half = 0.5 * np.array(bin_.inner[:2]) - 0.02  # both 2 cm inside the walls
