@@ -61,8 +61,9 @@ def test_the_loop_stops_swings_and_transports_one_of_a_hooked_pair(tmp_path: Pat
 @pytest.mark.slow
 def test_a_flat_lift_regrasps_before_the_transport() -> None:
     """harness_120 picked 12 cm from its end with a lift that asks for a regrasp: the loop
-    regrasps (the main arm holds it after), spins and transports it to the goal bin (seed 12,
-    as in tests/test_regrasp.py: with T-shaped ends, seed 0's lift at 15 cm asked for no regrasp)."""
+    regrasps (the main arm holds it after), spins and transports it to the goal bin (seed
+    12, as in tests/test_regrasp.py: with T-shaped ends, seed 0's lift at 15 cm asked for
+    no regrasp)."""
     cell = SimCell()
     cell.reset("harness_120:1", seed=12)
     w = get_harness("harness_120").mass * 9.81

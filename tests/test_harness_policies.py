@@ -11,11 +11,11 @@ import pytest
 from untwine.cell import HARNESS_ACTIONS, Observation
 from untwine.errors import UntwineError
 from untwine.policies import make_policy
-from untwine.policies.harness import candidates
+from untwine.policies.harness import TYPICAL_OF, candidates
 from untwine.policies.registry import needs_torch
-from untwine.vision.fge import FGEConfig
+from untwine.vision.fge import FGEConfig, graspability, grasps_from_maps
 from untwine.vision.grasp import GripperModel
-from untwine.vision.refine import RefineConfig
+from untwine.vision.refine import RefineConfig, pads_hold, snug, typical_rod_width
 from untwine.vision.synthetic import random_scene
 
 
@@ -33,8 +33,23 @@ def test_candidates_are_spaced_ranked_and_refined() -> None:
         assert a.kind == "a_dl"
         for b in actions[:i]:
             assert np.hypot(a.x - b.x, a.y - b.y) >= 0.03 - 1e-9
-    scores = [g.score for g in grasps]
-    assert scores[0] == max(scores)
+    # snug grasps first, then those whose pads hold, then the rest; FGE's order in each
+    refine = RefineConfig()
+    maps, scale, _ = graspability(hmap, GripperModel(), FGEConfig())
+    ranked = grasps_from_maps(maps, hmap, scale, GripperModel(), FGEConfig())
+    typical = typical_rod_width(ranked[:TYPICAL_OF], hmap, refine)
+    tiers = [
+        0
+        if snug(g, hmap, typical, refine) and pads_hold(g, hmap, None, refine)
+        else 1
+        if pads_hold(g, hmap, None, refine)
+        else 2
+        for g in grasps
+    ]
+    assert tiers == sorted(tiers) and tiers[0] == 0
+    for t in set(tiers):
+        scores = [g.score for g, k in zip(grasps, tiers, strict=True) if k == t]
+        assert scores == sorted(scores, reverse=True)
 
 
 @pytest.mark.parametrize(("name", "kind"), [("dl", "a_dl"), ("tfs", "a_tfs")])

@@ -28,6 +28,8 @@ from untwine.vision.refine import (
     pads_hold,
     refine_grasp,
     rod_section,
+    snug,
+    typical_rod_width,
 )
 from untwine.vision.synthetic import SHAPES, render_tubes
 
@@ -190,9 +192,44 @@ def test_missing_pixels_on_the_rod() -> None:
     assert _offset_px(r, 1.0, 0.0) < 1.5
 
 
+@settings(max_examples=20, deadline=None)
+@given(angle=st.floats(0.0, math.pi), radius=st.floats(0.002, 0.006))
+def test_a_refined_grasp_on_a_lone_rod_is_snug(angle: float, radius: float) -> None:
+    """Refined onto a lone rod, the grasp is snug; opened 1 cm wider than the refinement
+    chose, or against an image whose typical rod is twice as wide, it is not."""
+    frame = _rods([_rod_line(angle)], radius=radius)
+    g = Grasp(CENTRE[0], CENTRE[1], (angle + math.pi / 2) % math.pi, 0.04, radius, 0.8)
+    r = refine_grasp(g, frame)
+    assert r is not g
+    sec = rod_section(frame, r.u, r.v)
+    assert sec is not None
+    assert snug(r, frame, None) and snug(r, frame, sec.width)
+    assert not snug(dataclasses.replace(r, width=r.width + 0.01), frame, sec.width)
+    assert not snug(r, frame, 2.0 * sec.width)
+    assert typical_rod_width([r, g], frame) == pytest.approx(sec.width, abs=2 * PS)
+
+
+def test_no_rod_is_never_snug_and_has_no_typical_width() -> None:
+    """On a block wider than any rod, or the bare floor, nothing is snug and the typical
+    rod width is None."""
+    block = np.zeros(SIZE, np.float32)
+    block[50:110, 50:110] = 0.01
+    g = Grasp(CENTRE[0], CENTRE[1], 0.3, 0.03, 0.005, 0.5)
+    for frame in (
+        DepthFrame(block, pixel_size=PS),
+        DepthFrame(np.zeros(SIZE, np.float32), pixel_size=PS),
+    ):
+        assert not snug(g, frame, None)
+        assert typical_rod_width([g], frame) is None
+
+
 def test_bad_config() -> None:
     with pytest.raises(UntwineError):
         RefineConfig(n_directions=1)
+    with pytest.raises(UntwineError):
+        RefineConfig(snug_slack=-0.001)
+    with pytest.raises(UntwineError):
+        RefineConfig(thin_rod=1.5)
     with pytest.raises(UntwineError):
         RefineConfig(rod_depth=-1.0)
     with pytest.raises(UntwineError):

@@ -8,8 +8,9 @@ For each pile index of each harness shape:
    as ``OUT/piles/NAME.npz`` (the format of ``untwine sim --save-pile``, so
    ``untwine sim --load-pile`` opens it). A rerun loads the saved pile instead
    of generating it again: every action of every run starts from the same pile;
-2. the pile is restored and the policy (``fge``: its top grasp on the depth
-   image) chooses one grasp;
+2. the pile is restored and the policy (``dl``: the top harness grasp on the depth
+   image, :func:`untwine.policies.harness.candidates`; ``fge`` until the fourteenth
+   session) chooses one grasp;
 3. each action (``a_dl`` ... ``a_tfs``) runs at that grasp on the restored pile;
    success is exactly one harness in the goal bin.
 
@@ -67,7 +68,7 @@ class ActionsConfig:
     piles: int = 80
     seed: int = 0
     actions: tuple[str, ...] = tuple(HARNESS_ACTIONS)
-    policy: str = "fge"
+    policy: str = "dl"
     harnesses: tuple[int, int] = DEFAULT_HARNESSES
     frames: int = 1
     """Piles (the first ones of each shape) that get a picture strip of every action."""

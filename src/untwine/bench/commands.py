@@ -187,7 +187,7 @@ def _bench_actions(args: argparse.Namespace) -> int:
             )
     if args.lift != "gripper":
         raise UntwineError("--task actions grasps with the gripper (no --lift weld)")
-    policies = args.policy or ["fge"]
+    policies = args.policy or [ActionsConfig.policy]
     if len(policies) != 1:
         raise UntwineError("--task actions takes one --policy (the grasp of every action)")
     options = RunOptions.from_args(args)

@@ -23,10 +23,18 @@ from untwine.policies.base import Decision, Policy
 from untwine.vision.depth import DepthFrame
 from untwine.vision.fge import FGEConfig, graspability, grasps_from_maps
 from untwine.vision.grasp import Grasp, GripperModel
-from untwine.vision.refine import RefineConfig, pads_hold, refine_grasp
+from untwine.vision.refine import (
+    RefineConfig,
+    pads_hold,
+    refine_grasp,
+    snug,
+    typical_rod_width,
+)
 
 SPACING = 0.03
 """Metres between the centres of two harness grasp candidates."""
+TYPICAL_OF = 20
+"""FGE's best grasps whose rods give the image's typical rod width (their median)."""
 
 
 def candidates(
@@ -40,24 +48,34 @@ def candidates(
     """(height map, grasps, their ``a_dl`` actions, FGE graspability map): the ``n`` best
     FGE grasps of the observed bin, refined, at least ``spacing`` apart, best first.
 
-    With ``refine``, grasps whose pads could not pinch what lies under them
-    (:func:`~untwine.vision.refine.pads_hold`: a tilted connector's ridge, the top of a
-    box) come after every grasp that holds, in FGE's order."""
+    With ``refine``, *snug* grasps come first (:func:`~untwine.vision.refine.snug`: refined
+    onto one rod of about the width of the image's typical rod, no wider open than that
+    rod needs, and the pads pinch it), then the others whose pads could pinch what lies
+    under them (:func:`~untwine.vision.refine.pads_hold`: not a tilted connector's ridge
+    or the top of a box), then the rest, each in FGE's order. Measured on 20 piles of
+    `harness_74`: the top grasp held exactly one harness in 20 (15 with the pads' test
+    alone: 3 held nothing, 2 two harnesses; docs/harness.md, "What the top grasp holds")."""
     config = config or FGEConfig()
     hmap = obs.height_map()
     maps, scale, _ = graspability(hmap, gripper, config, obs.roi)
-    held: list[tuple[Grasp, Action]] = []
-    rest: list[tuple[Grasp, Action]] = []
-    for g in grasps_from_maps(maps, hmap, scale, gripper, config):
+    ranked = grasps_from_maps(maps, hmap, scale, gripper, config)
+    typical = typical_rod_width(ranked[:TYPICAL_OF], hmap, refine) if refine else None
+    tiers: tuple[list[tuple[Grasp, Action]], ...] = ([], [], [])  # snug, pads hold, rest
+    for g in ranked:
         r = refine_grasp(g, hmap, gripper, refine) if refine is not None else g
         a = Action.from_grasp(r, hmap, kind="a_dl", bin=obs.bin)
-        if any(np.hypot(a.x - b.x, a.y - b.y) < spacing for _, b in held + rest):
+        if any(np.hypot(a.x - b.x, a.y - b.y) < spacing for t in tiers for _, b in t):
             continue
-        ok = refine is None or pads_hold(r, hmap, gripper, refine)
-        (held if ok else rest).append((r, a))
-        if len(held) >= n:
+        if refine is None:
+            tier = 0
+        elif not pads_hold(r, hmap, gripper, refine):
+            tier = 2
+        else:
+            tier = 0 if r is not g and snug(r, hmap, typical, refine) else 1
+        tiers[tier].append((r, a))
+        if len(tiers[0]) >= n:
             break
-    chosen = (held + rest)[:n]
+    chosen = (tiers[0] + tiers[1] + tiers[2])[:n]
     return hmap, [g for g, _ in chosen], [a for _, a in chosen], maps.ranking(config.prefer_high)
 
 

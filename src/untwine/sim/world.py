@@ -359,7 +359,11 @@ class CellConfig:
                 grip_force=10.0,
                 hold_impratio=10.0,
                 pinch=True,
-                extra_depth=0.016,
+                # fingertips 8 mm below FGE's height: at 16 mm (until the fourteenth
+                # session; chosen before the pinch tie) the pads reached a cable lying under
+                # the grasped one, and 14 of 160 closes on 20 piles held two harnesses; at
+                # 8 mm 1 of 160, as many holding one (136 against 125; docs/harness.md)
+                extra_depth=0.008,
                 # open 8 cm above the goal floor, inside it: opened at the rim, 1.2 m
                 # harnesses ended across it (harness_120 5/10 -> 6/10 with lift_hold 1.2)
                 release_clearance=-0.12,

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,6 +99,13 @@ class RefineConfig:
     face_rise: float = 0.003
     """The face's steepness is measured over this much rise above the fingertips (or three
     quarters of the material's height above them, when that is less)."""
+    snug_slack: float = 0.008
+    """A refined grasp is *snug* (:func:`snug`) when it opens at most this much wider than
+    its rod's snug opening: wider, the refinement widened it to clear neighbours and the
+    fingers go down into clutter."""
+    thin_rod: float = 0.75
+    """A snug grasp's rod is at least this share of the typical rod in the image (narrower,
+    the section is the edge of a box or of a connector, not a cable)."""
 
     def __post_init__(self) -> None:
         if not 2 <= int(self.n_directions) <= 360:
@@ -114,6 +122,10 @@ class RefineConfig:
             )
         if not math.isfinite(self.face_rise) or self.face_rise <= 0:
             raise UntwineError(f"refine face_rise must be a positive length, got {self.face_rise}")
+        if not math.isfinite(self.snug_slack) or self.snug_slack < 0:
+            raise UntwineError(f"refine snug_slack must be a length >= 0, got {self.snug_slack}")
+        if not 0.0 <= self.thin_rod <= 1.0:
+            raise UntwineError(f"refine thin_rod must be in 0..1, got {self.thin_rod}")
 
 
 @dataclass(frozen=True)
@@ -274,6 +286,37 @@ def rod_section(
     if np.isfinite(profile).any():
         top = max(top, float(np.nanmax(profile)))
     return RodSection(float(cu), float(cv), yaw, float(width), top)
+
+
+def snug(
+    grasp: Grasp,
+    hmap: DepthFrame,
+    typical: float | None,
+    config: RefineConfig | None = None,
+) -> bool:
+    """Whether ``grasp`` (refined) closes snugly on one rod: a rod lies under its centre,
+    at least ``thin_rod`` times as wide as ``typical`` (the image's usual rod width, m;
+    None: no floor), and the opening is at most ``snug_slack`` wider than the rod's snug
+    opening (the rod plus ``width_margin`` on each side). Judged on the height map alone.
+
+    On 20 piles of `harness_74` (8 FGE candidates each, every one closed in the simulator)
+    snug grasps held exactly one harness in 110 of 112; the others in 26 of 48, 23 of the
+    misses holding nothing (docs/harness.md, "What the top grasp holds")."""
+    cfg = config or RefineConfig()
+    rod = rod_section(hmap, grasp.u, grasp.v, cfg)
+    if rod is None:
+        return False
+    if typical is not None and rod.width < cfg.thin_rod * typical:
+        return False
+    return float(grasp.width) <= rod.width + 2.0 * cfg.width_margin + cfg.snug_slack + 1e-9
+
+
+def typical_rod_width(
+    grasps: Sequence[Grasp], hmap: DepthFrame, config: RefineConfig | None = None
+) -> float | None:
+    """The median width (m) of the rods under ``grasps`` (None when no rod is under any)."""
+    widths = [r.width for g in grasps if (r := rod_section(hmap, g.u, g.v, config)) is not None]
+    return float(np.median(widths)) if widths else None
 
 
 def _rect_max(
