@@ -18,18 +18,20 @@ from untwine.runs import preload_torch  # noqa: E402
 preload_torch()
 
 
-def across_trunk(cell: Any, k: int | None = None, kind: str = "a_dl", above: float = 0.005) -> Any:
+def across_trunk(
+    cell: Any, k: int | None = None, kind: str = "a_dl", tip_below: float = 0.011
+) -> Any:
     """A jaw grasp across harness 0's trunk at vertex ``k`` (its middle when None): the jaws
-    close across the cable, ``above`` m over the vertex, 3 cm open."""
+    close across the cable, 3 cm open, the fingertips ``tip_below`` m under the vertex
+    (the cell's ``extra_depth`` counted: the scenes were made with the tips there)."""
     from untwine.cell import Action
 
     trunk = cell.part_skeletons()[0].astype(np.float64)
     k = len(trunk) // 2 if k is None else k
     t, p = trunk[k + 1] - trunk[k - 1], trunk[k]
     yaw = float(np.arctan2(t[1], t[0]) + np.pi / 2)
-    return Action(
-        kind=kind, x=float(p[0]), y=float(p[1]), z=float(p[2]) + above, yaw=yaw, width=0.03
-    )
+    z = float(p[2]) - tip_below + cell.cfg.gripper.extra_depth
+    return Action(kind=kind, x=float(p[0]), y=float(p[1]), z=z, yaw=yaw, width=0.03)
 
 
 def ridge_and_rod() -> Any:

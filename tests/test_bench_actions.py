@@ -110,7 +110,7 @@ def test_saved_pile_gives_the_same_grasp_as_the_generated_one(done_run: Path) ->
     cell = SimCell()
     cell.reset(spec.parts, seed=spec.seed)
     assert np.array_equal(cell.get_state(), saved.state)
-    policy = make_policy("fge", seed=spec.seed)
+    policy = make_policy(spec.policy, seed=spec.seed)
     policy.reset(spec.seed)
     fresh = policy.act(cell.observation("main"))
     cell.close()

@@ -351,7 +351,7 @@ def test_isolated_harness_is_picked_and_weighs_its_weight() -> None:
     cell.reset_empty(["harness_45:1"])
     scene.rest_harness_on_floor(cell, 0)
     cell.settle(1.0)
-    out = cell.execute(across_trunk(cell, kind="pick", above=0.0))
+    out = cell.execute(across_trunk(cell, kind="pick", tip_below=0.016))
     assert out.transported == [0] and out.destinations[0] == "goal"
     weight = get_harness("harness_45").mass * 9.81
     assert out.info["fz_lifted"] == pytest.approx(weight, rel=0.03)
@@ -374,7 +374,7 @@ def test_the_pinch_ties_the_cable_between_the_pads_and_slips_past_its_friction_l
         scene.rest_harness_on_floor(cell, 0)
         cell.settle(1.0)
         assert cell.idx is not None and len(cell.idx.pinches) == 4
-        out = cell.execute(across_trunk(cell, kind="pick", above=0.0))
+        out = cell.execute(across_trunk(cell, kind="pick", tip_below=0.016))
         assert not cell.pinch_ties  # the jaws opened: every tie let go
         return out.info, out.transported
 
