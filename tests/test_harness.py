@@ -410,7 +410,7 @@ def test_cli_saves_and_loads_a_pile(tmp_path, capsys) -> None:
 
 
 def test_cli_runs_a_table_4_1_action_on_a_saved_pile(tmp_path, capsys) -> None:
-    """``untwine sim --load-pile P --action a_h``: the action at fge's top grasp, the same
+    """``untwine sim --load-pile P --action a_h``: the action at the top harness grasp, the same
     outcome on every run of the same pile, and where each harness ended; bad kinds, rigid
     parts and --pick with --action exit 2 with one line."""
     from untwine.cli import main

@@ -23,7 +23,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--action",
         metavar="KIND",
-        help="harness piles: one of table 4.1's actions (a_dl ... a_tfs) at fge's top grasp",
+        help="harness piles: one of table 4.1's actions (a_dl ... a_tfs) at the top harness grasp",
     )
     p.add_argument("--weld", action="store_true", help="lift by weld instead of the gripper")
     p.add_argument("--depth", metavar="OUT.png", help="save the depth image (16-bit mm PNG)")
@@ -229,15 +229,16 @@ def _one_attempt(cell: Any, lift: str, timing: dict[str, float]) -> Step:
 
 
 def _harness_action(cell: Any, kind: str, timing: dict[str, float]) -> Any:
-    """One of table 4.1's actions at the fge policy's top grasp of the main bin (as the
-    actions bench: the grasp's position, yaw and width with the action's motion)."""
+    """One of table 4.1's actions at the top harness grasp of the main bin (the ``dl``
+    policy's, as the actions bench takes it by default: the grasp's position, yaw and
+    width with the action's motion)."""
     import dataclasses
 
     from untwine.errors import PhysicsError
     from untwine.policies import make_policy
 
     t0 = time.perf_counter()
-    grasp = make_policy("fge").act(cell.observation("main"))
+    grasp = make_policy("dl").act(cell.observation("main"))
     timing["detect_s"] = time.perf_counter() - t0
     if grasp is None:
         raise UntwineError("FGE found no graspable point in the main bin")
