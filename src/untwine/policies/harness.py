@@ -52,9 +52,10 @@ def candidates(
     onto one rod of about the width of the image's typical rod, no wider open than that
     rod needs, and the pads pinch it), then the others whose pads could pinch what lies
     under them (:func:`~untwine.vision.refine.pads_hold`: not a tilted connector's ridge
-    or the top of a box), then the rest, each in FGE's order. Measured on 20 piles of
-    `harness_74`: the top grasp held exactly one harness in 20 (15 with the pads' test
-    alone: 3 held nothing, 2 two harnesses; docs/harness.md, "What the top grasp holds")."""
+    or the top of a box), then the rest, each in FGE's order. Measured on 45 piles of
+    `harness_74` in the harness cell (fingertips 8 mm under the grasp): the top grasp held
+    exactly one harness on 44 (the ``fge`` policy's at 16 mm on 37; docs/harness.md,
+    "T-ends in the catalog; what the top grasp holds")."""
     config = config or FGEConfig()
     hmap = obs.height_map()
     maps, scale, _ = graspability(hmap, gripper, config, obs.roi)

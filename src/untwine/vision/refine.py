@@ -299,9 +299,11 @@ def snug(
     None: no floor), and the opening is at most ``snug_slack`` wider than the rod's snug
     opening (the rod plus ``width_margin`` on each side). Judged on the height map alone.
 
-    On 20 piles of `harness_74` (8 FGE candidates each, every one closed in the simulator)
-    snug grasps held exactly one harness in 110 of 112; the others in 26 of 48, 23 of the
-    misses holding nothing (docs/harness.md, "What the top grasp holds")."""
+    On 20 piles of `harness_74` (FGE's 8 best grasps each, every one closed in the
+    simulator, fingertips 8 mm under the grasp) the rule this was made from (refined, pads
+    holding, opened 15-27 mm around a 10 mm cable) held exactly one harness in 110 of 112
+    closes and the other closes in 26 of 48 (docs/harness.md, "T-ends in the catalog;
+    what the top grasp holds")."""
     cfg = config or RefineConfig()
     rod = rod_section(hmap, grasp.u, grasp.v, cfg)
     if rod is None:
