@@ -33,34 +33,23 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def close_at(cell, a) -> list[int]:  # noqa: ANN001
-    """Descend at action ``a``, close the jaws and tie what they pinch; the harnesses tied."""
+    """Descend at action ``a``, close the jaws and tie what they pinch, as the first 0.1 s of
+    ``grasp.jaw_grasp`` does; the harnesses tied."""
+    from untwine.sim.primitives.grasp import descend
     from untwine.sim.primitives.motion import (
         Trace,
         Waypoint,
-        clip_to_workspace,
         engage_pinch,
         gripping,
         hold,
         pinched_parts,
         run_segment,
-        set_arm,
-        wrap_yaw,
     )
 
-    cfg = cell.cfg
-    gr = cfg.gripper
-    half_open = 0.5 * gr.model.max_opening
-    width = gr.model.max_opening if a.width is None else min(max(a.width, 0.0), 2 * half_open)
-    open_q = half_open - 0.5 * width
-    z = max(a.z - gr.extra_depth, 0.001)
-    yaw = wrap_yaw(a.yaw)
-    x, y, _ = clip_to_workspace(cfg, a.x, a.y, z)
-    z_pre = min(max(z + 0.05, 0.07), cfg.bin("main").inner[2] + 0.05)
     trace = Trace.start(cell)
-    set_arm(cell, (x, y, z_pre, yaw), open_q)
-    run_segment(cell, trace, Waypoint(x, y, z, yaw, open_q, (z_pre - z) / 0.15))
+    x, y, z, yaw, _, squeeze = descend(cell, a, trace)
     with gripping(cell):
-        run_segment(cell, trace, Waypoint(x, y, z, yaw, half_open + 0.02, gr.close_time))
+        run_segment(cell, trace, Waypoint(x, y, z, yaw, squeeze, cell.cfg.gripper.close_time))
         hold(cell, trace, 0.08)
         return engage_pinch(cell, pinched_parts(cell))
 

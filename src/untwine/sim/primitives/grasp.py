@@ -50,22 +50,8 @@ def jaw_grasp(
 ) -> dict:
     """Grasp at ``a`` with the jaws and carry what they hold to the goal (or buffer) bin."""
     cfg = cell.cfg
-    gm = cfg.gripper.model
     b = cfg.bin(a.bin)
-    half_open = 0.5 * gm.max_opening
-    width = gm.max_opening if a.width is None else min(max(a.width, 0.0), gm.max_opening)
-    open_q = half_open - 0.5 * width
-    z_grasp = max(a.z - cfg.gripper.extra_depth, 0.001)
-    yaw = wrap_yaw(a.yaw)
-    x, y, _ = clip_to_workspace(cfg, a.x, a.y, z_grasp)
-    rim = b.inner[2]
-    z_pre = min(max(z_grasp + 0.05, 0.07), rim + 0.05)
-    # approach in free air (not simulated, timed)
-    set_arm(cell, (x, y, z_pre, yaw), open_q)
-    trace.modelled += approach_time(cfg, x, y, z_pre, yaw)
-    descend_t = (z_pre - z_grasp) / 0.15
-    run_segment(cell, trace, Waypoint(x, y, z_grasp, yaw, open_q, descend_t))
-    squeeze = half_open + 0.02  # beyond closed: the force limit sets the grip
+    x, y, z_grasp, yaw, width, squeeze = descend(cell, a, trace)
     with gripping(cell):
         info = _grip_and_carry(cell, trace, a, x, y, z_grasp, yaw, width, squeeze, after_grasp)
     wait_landed(cell, trace, 1.0)
@@ -73,6 +59,28 @@ def jaw_grasp(
     dest = cfg.bin("buffer" if a.kind == "drop" else "goal")
     trace.modelled += approach_time(cfg, dest.center[0], dest.center[1], b.inner[2] + 0.08, 0.0)
     return info
+
+
+def descend(
+    cell: SimCell, a: Action, trace: Trace
+) -> tuple[float, float, float, float, float, float]:
+    """The open jaws put above ``a`` (in free air, timed) and lowered to the grasp height
+    (``a.z`` less the cell's ``extra_depth``, simulated); returns (x, y, z, yaw, opening,
+    the finger target that closes them: beyond closed, so the force limit sets the grip)."""
+    cfg = cell.cfg
+    gm = cfg.gripper.model
+    half_open = 0.5 * gm.max_opening
+    width = gm.max_opening if a.width is None else min(max(a.width, 0.0), gm.max_opening)
+    open_q = half_open - 0.5 * width
+    z_grasp = max(a.z - cfg.gripper.extra_depth, 0.001)
+    yaw = wrap_yaw(a.yaw)
+    x, y, _ = clip_to_workspace(cfg, a.x, a.y, z_grasp)
+    z_pre = min(max(z_grasp + 0.05, 0.07), cfg.bin(a.bin).inner[2] + 0.05)
+    set_arm(cell, (x, y, z_pre, yaw), open_q)
+    trace.modelled += approach_time(cfg, x, y, z_pre, yaw)
+    descend_t = (z_pre - z_grasp) / 0.15
+    run_segment(cell, trace, Waypoint(x, y, z_grasp, yaw, open_q, descend_t))
+    return x, y, z_grasp, yaw, width, half_open + 0.02
 
 
 def lift_height(cell: SimCell, rim: float) -> float:
