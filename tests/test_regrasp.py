@@ -3,13 +3,12 @@ picked at its end is handed over and taken back nearer its middle."""
 
 from __future__ import annotations
 
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from conftest import across_trunk, bullet_ended
+from conftest import across_trunk
 from untwine.cell import Action
 from untwine.errors import UntwineError
 from untwine.sim.cell import SimCell
@@ -30,9 +29,11 @@ def _run(
     """harness_120 alone in the bin (seed 12: grasped 0.49 m from its trunk's middle, it
     hangs below the jaws), regrasped from a jaw grasp at trunk ``vertex``.
 
-    With T-shaped ends the jaws at vertex 4 held the harness, and the regrasp took it, on 4
-    of seeds 0-13 (5, 7, 10, 12); on the others the support missed or the jaws held nothing
-    (on seed 2 the trunk's start lay up the bin's wall and the jaws jammed against it)."""
+    With T-shaped ends the jaws at vertex 4 held the harness on 16 of seeds 0-33 (on the
+    others ``across_trunk``'s grasp closed beside the cable: on seed 2 the trunk's start lay
+    up the bin's wall and the jaws jammed against it); the default regrasp took it on 15 of
+    those 16 (on seed 17 the support's slide knocked the short end and the harness fell),
+    the regrasp before 2026-12-24 (fifteenth session) on 10."""
     cell = SimCell()
     cell.reset(f"{shape}:1", seed=seed)
     res: dict = {}
@@ -98,30 +99,54 @@ def test_a_longer_slide_takes_the_harness_at_its_middle() -> None:
 
 
 @pytest.mark.slow
-def test_when_the_main_arm_closes_on_nothing_it_opens_and_feels_on(tmp_path: Path) -> None:
-    """A first search depth of 0.15 m: the support (its fingertips 0.15 m deeper along -x)
-    still sweeps the cable into its jaws, the main arm (0.15 m along +x) closes on nothing,
-    opens and takes the harness at the next depth (0). On seed 2 with bullet ends (with
-    T-ends, on seeds 5, 7 and 12 the main arm's palm swept the cable into its jaws at the
-    first depth, at 0.20 m too)."""
-    shape = bullet_ended(tmp_path, "harness_120")
-    _, info, _, _ = _run(Regrasp(search=(-0.15, 0.0)), seed=2, shape=shape)
-    assert info["support_tries"] == 1 and info["main_tries"] == 2
-    assert info["ok"] and info["main_held"] == [0]
+def test_when_a_gripper_closes_on_nothing_it_opens_and_feels_on() -> None:
+    """A first search depth 0.15 m short: the support's jaws (0.15 m out along +x) close on
+    nothing, it backs out and sweeps in at the next depth (0) and takes the cable; the main
+    arm's (0.15 m short along -x) close on nothing too, it opens and takes the harness at
+    the next depth (seed 12; seeds 5 and 7 alike)."""
+    _, info, res, _ = _run(Regrasp(search=(0.15, 0.0)))
+    assert info["support_tries"] == 2 and info["main_tries"] == 2
+    assert info["ok"] and info["main_held"] == [0] and info["support_sides"] == 1
+    assert res["after"]["to_middle"] < res["before"]["to_middle"] - 0.2
 
 
 @pytest.mark.slow
 def test_when_the_support_misses_the_main_arm_keeps_the_harness() -> None:
-    """Held 12 cm from its end as it lies in seed 3's bin, harness_120 does not hang below
-    the jaws where the support reaches (sliding 0.40 m down, it finds nothing; until the
-    rods' frames were kept in posing, 2026-12-15, seed 0 at 15 cm showed the same): the
-    support closes on nothing three times (its finger positions tell), gives up, and the
-    main arm still holds the harness (failure mode C of the thesis, without a drop)."""
-    _, info, res, _ = _run(Regrasp(slide=0.40), vertex=4, seed=3)
+    """Seed 10's torques choose the pose whose +x side holds only the short end (the long
+    part leaves the jaws towards -x, ``long_dx``): with one try and one side the support
+    closes on nothing (its finger positions tell), gives up, and the main arm still holds
+    the harness (failure mode C of the thesis, without a drop)."""
+    _, info, res, _ = _run(Regrasp(search=(0.0,), both_sides=False), seed=10)
     weight = get_harness("harness_120").mass * 9.81
-    assert not info["ok"] and info["support_tries"] == 3 and info["support_held"] == []
+    assert info["long_dx"] < 0.0
+    assert not info["ok"] and info["support_tries"] == 1 and info["support_held"] == []
+    assert info["support_sides"] == 1
     assert info["held_after"] == [0] and info["fz_after"] == pytest.approx(weight, rel=0.03)
     assert res["after"]["s"] == pytest.approx(res["before"]["s"], abs=0.03)
+
+
+@pytest.mark.slow
+def test_when_one_side_holds_nothing_the_support_tries_the_other() -> None:
+    """The same grasp with ``both_sides``: after the miss the main wrist turns to the other
+    pose, the support finds the cable there at its first try and the grasp moves to 0.21
+    m from the trunk's middle (from 0.48; with three tries on the first side instead, the
+    support's deepest sweep caught a loop and the grasp moved only to 0.41)."""
+    _, info, res, _ = _run(Regrasp(search=(0.0,)), seed=10)
+    assert info["ok"] and info["support_sides"] == 2 and info["support_tries"] == 2
+    assert res["after"]["to_middle"] < res["before"]["to_middle"] - 0.2
+
+
+@pytest.mark.slow
+def test_a_main_arm_that_misses_three_times_straightens_within_its_range() -> None:
+    """Held at trunk vertex 8 on seed 13 the support takes the cable, the main arm closes on
+    nothing at all three depths (the last 0.09 m out along +x) and the harness falls: the
+    regrasp reports it (not ok, nothing held, no load) and the main arm straightens its
+    wrist inside its carriage's range (it asked for x 0.255 m of -0.2..0.2 before)."""
+    cell, info, _, _ = _run(Regrasp(), vertex=8, seed=13)
+    assert info["support_held"] == [0] and info["main_tries"] == 3 and info["main_held"] == []
+    assert not info["ok"] and info["held_after"] == [] and abs(info["fz_after"]) < 0.05
+    lim = joints.main_limits(cell)[0]
+    assert lim.lower <= joints.main_joints(cell)[0] <= lim.upper
 
 
 def test_regrasp_needs_its_arms_and_sane_offsets() -> None:
@@ -136,7 +161,7 @@ def test_regrasp_needs_its_arms_and_sane_offsets() -> None:
 
 
 @pytest.mark.parametrize(
-    "name", ["below_main", "slide", "pull", "below_support", "settle", "approach"]
+    "name", ["below_main", "slide", "pull", "below_support", "settle", "approach", "reach"]
 )
 def test_each_regrasp_offset_lies_in_0_to_3(name: str) -> None:
     low = 0.02 if name in ("below_main", "below_support") else 0.0
@@ -147,6 +172,19 @@ def test_each_regrasp_offset_lies_in_0_to_3(name: str) -> None:
             UntwineError, match=rf"^regrasp {name} must lie in 0..3 \(m or s\), got "
         ):
             Regrasp(**{name: bad})
+
+
+def test_the_support_s_reach_cage_and_search_are_checked() -> None:
+    assert Regrasp(past=-0.045).past == -0.045 and Regrasp(cage=None).cage is None
+    for kw, msg in (
+        ({"past": -0.05}, r"^regrasp past must lie in -0\.045\.\.0\.5 m, got -0\.05$"),
+        ({"past": float("nan")}, r"^regrasp past must lie in"),
+        ({"cage": 0.031}, r"^regrasp cage must be None or lie in 0\.\.0\.03 m, got 0\.031$"),
+        ({"cage": -0.001}, r"^regrasp cage must be None"),
+        ({"search": ()}, r"^regrasp search needs at least one try$"),
+    ):
+        with pytest.raises(UntwineError, match=msg):
+            Regrasp(**kw)
 
 
 def test_the_grippers_keep_2_cm_between_their_jaws() -> None:

@@ -9,11 +9,16 @@ From a closed grasp (the harness held near its end, hanging below the main gripp
 2. it spins its wrist by pi and back, reading the wrist torque in both poses: the long
    part of the cable leaves the jaws on one side, its weight twists the wrist about world
    y; the pose with the smaller torque about world y (the long part towards +x, the
-   support arm's side) is kept, and the torque difference gives the long part's offset
-   from the jaws' centre (``lever``);
+   support arm's side) is kept;
 3. the support arm (parked at +x, its jaws pointing at -x and closing along y) comes in
-   ``below_main`` under the main fingertips with its jaws open around that vertical line,
-   slides ``slide`` further down along the cable, closes on it;
+   ``below_main`` under the main fingertips, its jaws spanning the side where the cable
+   leaves the main pads (``past``), closes them to a cage around the cable (``cage``),
+   slides ``slide`` further down along it and closes on it; when its fingers close on
+   nothing it sweeps in again at that depth from ``reach`` out (a stiff cable held
+   sideways hangs at a slant), then deeper along -x (``search``); when that side holds
+   nothing the main arm turns to the other pose and the support searches there
+   (``both_sides``: the torque of a curled harness's whole weight can point away from
+   where its cable leaves the jaws);
 4. the main gripper opens and backs off to -x; the support pulls the cable up by
    ``pull``;
 5. the main arm turns its wrist sideways (theta_4 = -pi/2, yaw pi/2: jaws pointing at +x,
@@ -75,20 +80,45 @@ class Regrasp:
     settle: float = 1.5
     """s the load hangs still before each torque reading (the mean of its last third)."""
     search: tuple[float, ...] = (0.0, -0.045, -0.09)
-    """m along x of each try of a gripper that closed on nothing (its finger positions
-    tell): the support moves its fingertips this far along -x, the main arm along +x, and
+    """m along x of each try of a gripper (the next after one that closed on nothing, as
+    its finger positions tell): the support's fingertips this far along -x from where
+    ``past`` puts them, the main arm's along +x from below the support's palm; each
     sweeps in again (its palm pushes a cable in its way into the jaws)."""
     approach: float = 0.12
     """m off the cable's line where each gripper turns and waits (the main arm's
     sideways carriage sits 0.12 m further back: within its x range from ``pose``)."""
+    past: float = -0.015
+    """m past the main fingertips' vertical line (towards -x) where the support's fingertips
+    stop below the main jaws: at -0.015 its jaws span 1.5-6 cm out on the +x side, where
+    a stiff cable held along x leaves the main pads and bends down (4-6 cm out at
+    ``below_main`` for harness_120; with the fingertips 2 cm inside the line it lay at the
+    support's palm and slid out past it)."""
+    reach: float = 0.30
+    """m past the main fingertips' line (+x) where the support starts each search sweep at
+    the slide's depth: a stiff cable leaving the jaws sideways hangs at a slant, up to
+    about 0.15 m out there (harness_120)."""
+    cage: float | None = 0.006
+    """m wider than the thickest cable's diameter the support's jaws stand while they
+    slide down along it (the thesis: the support "moves downward and ensures the object is
+    securely held in the gripper"); None: wide open."""
+    both_sides: bool = True
+    """When the support finds nothing on the side the torques chose, turn the main wrist to
+    the other pose and search there too (the torque of a curled harness's whole weight
+    can point the other way from where its cable leaves the jaws)."""
 
     def __post_init__(self) -> None:
-        for name in ("below_main", "slide", "pull", "below_support", "settle", "approach"):
+        for name in ("below_main", "slide", "pull", "below_support", "settle", "approach", "reach"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and 0.0 <= v <= 3.0):
                 raise UntwineError(f"regrasp {name} must lie in 0..3 (m or s), got {v}")
         if self.below_main < 0.02 or self.below_support < 0.02:
             raise UntwineError("the two grippers need at least 2 cm between their jaws")
+        if not (math.isfinite(self.past) and -0.045 <= self.past <= 0.5):
+            raise UntwineError(f"regrasp past must lie in -0.045..0.5 m, got {self.past}")
+        if self.cage is not None and not (math.isfinite(self.cage) and 0.0 <= self.cage <= 0.03):
+            raise UntwineError(f"regrasp cage must be None or lie in 0..0.03 m, got {self.cage}")
+        if not self.search:
+            raise UntwineError("regrasp search needs at least one try")
 
 
 def _squeeze(cell: SimCell) -> float:
@@ -215,36 +245,27 @@ def regrasp(cell: SimCell, trace: Trace, spec: Regrasp | None = None) -> dict:
     yaw = yaw_a if keep_a else yaw_a - math.pi
     if held:  # the simulator's truth, to check the decision: where the long part leaves
         info["long_dx"] = _long_side(cell, held[0])
-    # the long part's lever towards +x: |T_y| = lever * weight (the smaller torque is -l W)
-    weight = max(info["fz"], 1e-3)
-    lever = float(np.clip(0.5 * abs(ta[1] - tb[1]) / weight, 0.0, 0.02))
-    info["lever"] = lever
-    x_c = x_r + lever  # the cable's vertical line below the jaws
 
     # 3. the support comes in below the main jaws, slides down, closes; when its fingers
-    # close on nothing it feels farther along -x at that depth (its palm sweeps the way)
+    # close on nothing it sweeps in again from farther out, then deeper along -x; when it
+    # finds nothing on that side, the main arm turns to the other pose and it tries there
     sup_yaw = 0.0
-    z_s = z_r - spec.below_main
-    x_s = x_c - 0.02  # the support's fingertips: the cable's line 2 cm inside its jaws
-    _teleport_support(cell, trace, [x_s + spec.approach, y_r, z_s, sup_yaw])
-    move_support(cell, trace, [x_s, y_r, z_s, sup_yaw], close=0.0)
-    z_s -= spec.slide
-    move_support(cell, trace, [x_s, y_r, z_s, sup_yaw], close=0.0)
-    tries = 0
-    for k, dx in enumerate(spec.search):
-        if k:  # back out along +x, then sweep in again to the next depth in x
-            s_now = support_targets(cell)
-            far = max(s_now[0], x_s + dx) + spec.approach
-            move_support(cell, trace, [far, y_r, z_s, sup_yaw], close=0.0)
-            move_support(cell, trace, [x_s + dx, y_r, z_s, sup_yaw], close=0.0)
-        tries += 1
-        _set_support_fingers(cell, squeeze)
-        hold_still(cell, trace, gr.close_time + 0.1)
-        if not _closed_on_nothing(cell, idx.support.finger_qpos):
-            x_s += dx
+    tries, sides = 0, 0
+    other = yaw_a - math.pi if keep_a else yaw_a
+    for side in (yaw, other)[: 2 if spec.both_sides else 1]:
+        if sides:
+            _retreat_support(cell, trace, spec)
+            move_main(cell, trace, [x_r, y_r, z_r, 0.0, 0.0, side])
+            load = world_torque(cell, trace, spec.settle)[3]
+            if load < 0.5 * info["fz"] or _closed_on_nothing(cell, idx.finger_qpos):
+                break  # the load is gone (wrist) or never was (fingers): nothing to hand over
+        sides += 1
+        yaw = side
+        found, x_s, z_s, n = _support_search(cell, trace, spec)
+        tries += n
+        if found:
             break
-        _set_support_fingers(cell, 0.0)
-        hold_still(cell, trace, 0.3)
+    info["support_sides"] = sides
     info["support_tries"] = tries
     info["support_held"] = support_pinched(cell)
     info["support_tied"] = tie_support(cell, info["support_held"])
@@ -299,8 +320,57 @@ def regrasp(cell: SimCell, trace: Trace, spec: Regrasp | None = None) -> dict:
     hold_still(cell, trace, 0.3)
     _retreat_support(cell, trace, spec)
     tip = np.array(tip_grasp)
-    move_main(cell, trace, [tip[0], tip[1], tip[2] + 0.05, 0.0, 0.0, t5])
+    lim = joints.main_limits(cell)[0]  # straight, the carriage sits over the fingertips
+    x_up = float(np.clip(tip[0], lim.lower, lim.upper))
+    move_main(cell, trace, [x_up, tip[1], tip[2] + 0.05, 0.0, 0.0, t5])
     return _done(cell, trace, spec, info, held)
+
+
+def _support_search(cell: SimCell, trace: Trace, spec: Regrasp) -> tuple[bool, float, float, int]:
+    """Step 3 from the park pose: the support's fingertips come in ``spec.past`` past the
+    main fingertips' vertical line ``spec.below_main`` under them, the jaws cage the cable
+    and slide ``spec.slide`` down it, and close; each further try of ``spec.search`` backs
+    out to ``spec.reach`` past the line and sweeps in again at that depth (its palm pushing
+    a slanting cable into the jaws). Returns (closed on something, fingertip x, z, tries)."""
+    idx, gr = cell.idx, cell.cfg.gripper
+    assert idx is not None and idx.support is not None
+    x_r, y_r, z_r = spec.pose
+    sup_yaw = 0.0
+    z_s = z_r - spec.below_main
+    xs = [x_r - spec.past + dx for dx in spec.search]  # each try's fingertip x
+    _teleport_support(cell, trace, [xs[0] + spec.approach, y_r, z_s, sup_yaw])
+    move_support(cell, trace, [xs[0], y_r, z_s, sup_yaw], close=0.0)
+    cage = _cage(cell, spec)
+    if cage:
+        _set_support_fingers(cell, cage)
+        hold_still(cell, trace, gr.close_time)
+    z_s -= spec.slide
+    move_support(cell, trace, [xs[0], y_r, z_s, sup_yaw], close=cage)
+    for k, x_s in enumerate(xs):
+        if k:
+            s_now = support_targets(cell)
+            far = max(s_now[0] + spec.approach, x_r + spec.reach)
+            move_support(cell, trace, [far, y_r, z_s, sup_yaw], close=0.0)
+            move_support(cell, trace, [x_s, y_r, z_s, sup_yaw], close=0.0)
+        _set_support_fingers(cell, _squeeze(cell))
+        hold_still(cell, trace, gr.close_time + 0.1)
+        if not _closed_on_nothing(cell, idx.support.finger_qpos):
+            return True, x_s, z_s, k + 1
+        _set_support_fingers(cell, 0.0)
+        hold_still(cell, trace, 0.3)
+    return False, xs[-1], z_s, len(xs)
+
+
+def _cage(cell: SimCell, spec: Regrasp) -> float:
+    """Finger travel (each, m) that leaves the support's jaws ``spec.cage`` wider than the
+    thickest cable; 0.0 (open) without a cage."""
+    idx = cell.idx
+    assert idx is not None
+    if spec.cage is None:
+        return 0.0
+    radius = max((h.spec.radius for h in idx.harnesses.values()), default=0.005)
+    gap = 2.0 * radius + spec.cage
+    return max(0.0, 0.5 * (cell.cfg.gripper.model.max_opening - gap))
 
 
 def _closed_on_nothing(cell: SimCell, finger_qpos: list[int]) -> bool:
@@ -314,7 +384,12 @@ def _closed_on_nothing(cell: SimCell, finger_qpos: list[int]) -> bool:
 
 
 def _retreat_support(cell: SimCell, trace: Trace, spec: Regrasp) -> None:
+    """Back the open support off along +x and park it (nothing when it is parked)."""
+    sup = cell.cfg.support
+    assert sup is not None
     s = support_targets(cell)
+    if np.allclose(s, [*sup.park, 0.0]):
+        return
     move_support(cell, trace, [s[0] + spec.approach, s[1], s[2], s[3]], close=0.0)
     _park_support_timed(cell, trace)
 
