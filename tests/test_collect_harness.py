@@ -3,6 +3,7 @@ per pile in the format ASPNet trains from."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -145,3 +146,78 @@ def test_kill_9_mid_pile_then_rerun_equals_the_uninterrupted_run(
     assert [{k: v for k, v in t.items() if k not in strip} for t in meta_a["trials"]] == [
         {k: v for k, v in t.items() if k not in strip} for t in meta_b["trials"]
     ]
+
+
+def _bench(out: Path, *extra: str) -> None:
+    """A one-pile table 4.1 run on the collection's pile (the same seed and count)."""
+    args = ["bench", "--task", "actions", "--shapes", "harness_45", "--piles", "1",
+            "--harnesses", "1", "--seed", "2", "--actions", "a_dl", "--frames", "0",
+            "--workers", "1", "--out", str(out), *extra]  # fmt: skip
+    assert main(args) == 0
+
+
+def test_reuse_takes_a_table_4_1_runs_pile_and_top_grasp_trials(
+    collected: Path, tmp_path: Path, capsys
+) -> None:  # noqa: ANN001
+    """The reused trial is what the collector computes itself: the shard equals the one of
+    the plain collection, and only the trials the bench did not run are run."""
+    bench = tmp_path / "bench"
+    _bench(bench)
+    pile = bench / "piles" / "harness_45-000.npz"
+    before = pile.read_bytes()
+    capsys.readouterr()
+    out = tmp_path / "trials"
+    assert main(["collect", "--task", "harness", "--out", str(out), *ARGS,
+                 "--reuse", str(bench)]) == 0  # fmt: skip
+    assert ", 1 reused from" in capsys.readouterr().out
+    assert (out / "piles" / "harness_45-000.npz").read_bytes() == before == pile.read_bytes()
+    log = read_log(out / "piles" / "harness_45-000.jsonl")
+    assert log is not None and not log[0]["generated"]
+    reused = [(r["grasp"], r["action"]) for r in log[1:] if "reused" in r]
+    assert reused == [(0, "a_dl")]
+    a, meta_a = read_shard(out / "harness_45-000.npz")
+    b, _ = read_shard(collected / "harness_45-000.npz")
+    for key in ("outcome", "grasps", "fge", "height"):
+        np.testing.assert_array_equal(a[key], b[key])
+    assert len(meta_a["trials"]) == 2 * len(a["grasps"])
+
+
+def test_reuse_of_another_run_is_refused_before_any_work(tmp_path: Path) -> None:
+    cfg = HarnessCollectConfig(out=tmp_path / "o", shapes="harness_45", seed=2,
+                               harnesses=(1, 1), reuse=tmp_path / "none")  # fmt: skip
+    with pytest.raises(UntwineError, match="no config.json"):
+        plan_harness_collection(cfg)
+    bench = tmp_path / "bench"
+    bench.mkdir()
+    base = {"task": "actions", "format": "untwine-actions-1", "seed": 2,
+            "harnesses": [1, 1], "policy": "dl"}  # fmt: skip
+    for change, message in [
+        ({"format": "x"}, "not a table 4.1 run's"),
+        ({"policy": "fge"}, "only a run with the dl policy"),
+        ({"seed": 3}, "that run has seed 3, this collection 2"),
+        ({"harnesses": [10, 15]}, "that run has harnesses"),
+    ]:
+        (bench / "config.json").write_text(json.dumps({**base, **change}))
+        with pytest.raises(UntwineError, match=message):
+            plan_harness_collection(dataclasses.replace(cfg, reuse=bench))
+    (bench / "config.json").write_text(json.dumps(base))
+    plan_harness_collection(dataclasses.replace(cfg, reuse=bench))
+    assert not list((tmp_path / "o").rglob("*.npz"))  # planning did no work
+
+
+def test_reuse_skips_a_run_whose_grasp_differs(collected: Path, tmp_path: Path) -> None:
+    """A log whose grasp is not this pile's grasp 0 gives no trials."""
+    from untwine.collect.harness import reused_trials
+
+    log = read_log(collected / "piles" / "harness_45-000.jsonl")
+    assert log is not None
+    folder = tmp_path / "piles"
+    folder.mkdir()
+    head = {"type": "pile", "grasp": log[0]["grasps"][0]}
+    rec = {"type": "attempt", "action": "a_dl", "valid": True, "success": True}
+    bad = {**rec, "action": "a_h", "valid": False}
+    (folder / "p.jsonl").write_text("\n".join(json.dumps(r) for r in (head, rec, bad)))
+    assert [r["action"] for r in reused_trials(str(folder), "p", log[0]["grasps"][0])] == ["a_dl"]
+    other = {**log[0]["grasps"][0], "x": log[0]["grasps"][0]["x"] + 0.01}
+    assert reused_trials(str(folder), "p", other) == []
+    assert reused_trials(str(folder), "missing", other) == []

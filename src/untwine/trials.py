@@ -35,6 +35,8 @@ from untwine.cell import HARNESS_ACTIONS, Action
 from untwine.errors import PhysicsError, UntwineError
 from untwine.files import atomic_write
 
+ACTIONS_LOG_FORMAT = "untwine-actions-1"
+"""The ``format`` of a table 4.1 run's ``config.json`` (``untwine bench --task actions``)."""
 DEFAULT_HARNESSES = (10, 15)
 """Harnesses per pile (thesis 4.4.2: 10-15 in the bin), the count drawn from the seed."""
 FRAMES_PER_ACTION = 6

@@ -38,6 +38,7 @@ from untwine.cell import HARNESS_ACTIONS, Action
 from untwine.errors import UntwineError
 from untwine.files import check_folder, read_json_file, write_json_atomic
 from untwine.trials import (
+    ACTIONS_LOG_FORMAT,
     DEFAULT_HARNESSES,
     PileRun,
     PileSpec,
@@ -53,7 +54,7 @@ from untwine.trials import (
 TASK = "actions"
 """The pile file format of ``untwine sim --save-pile`` (``format``, ``parts``, ``seed``,
 ``state``)."""
-LOG_FORMAT = "untwine-actions-1"
+LOG_FORMAT = ACTIONS_LOG_FORMAT
 PILE_KEYS = ("seed", "harnesses", "policy")
 """The configuration that decides what a pile and its grasp are: a rerun into the same
 folder must keep it (more piles, shapes or actions are fine)."""

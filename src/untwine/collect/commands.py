@@ -76,6 +76,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         "action drawn per pile, as the thesis collected",
     )
     h.add_argument("--actions", default=None, help="comma-separated actions (default all)")
+    h.add_argument(
+        "--reuse",
+        type=Path,
+        default=None,
+        metavar="BENCH",
+        help="the --out folder of an `untwine bench --task actions` run with the same --seed "
+        "and --harnesses: its piles are copied and its attempts at the top grasp are this "
+        "collection's trials of grasp 0 (only read)",
+    )
     c.set_defaults(func=run_collect)
 
     d = sub.add_parser("data", help="verify or draw a collected dataset")
@@ -97,7 +106,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 PARTS_ONLY = ("parts", "episodes", "size", "lift", "max_attempts", "supervisor")
-HARNESS_ONLY = ("piles", "harnesses", "grasps", "spacing", "protocol", "actions")
+HARNESS_ONLY = ("piles", "harnesses", "grasps", "spacing", "protocol", "actions", "reuse")
 
 
 def run_collect_harness(args: argparse.Namespace) -> int:
@@ -121,6 +130,7 @@ def run_collect_harness(args: argparse.Namespace) -> int:
         spacing=args.spacing if args.spacing is not None else base.spacing,
         protocol=args.protocol or base.protocol,
         actions=parse_actions(args.actions),
+        reuse=args.reuse,
     )
     return run_harness_collection(cfg, RunOptions.from_args(args))
 

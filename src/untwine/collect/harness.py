@@ -54,6 +54,8 @@ class HarnessCollectConfig:
     protocol: str = "all"
     actions: tuple[str, ...] = ()
     """Actions tried (default: all seven)."""
+    reuse: Path | None = None
+    """A table 4.1 run's folder whose piles and top-grasp attempts are reused (or None)."""
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,8 @@ class TrialSpec:
     grasps: int
     spacing: float
     protocol: str
+    reuse: str | None = None
+    """The reused table 4.1 run's ``piles`` folder (or None)."""
 
     @property
     def key(self) -> str:
@@ -129,6 +133,7 @@ def plan_harness_collection(cfg: HarnessCollectConfig) -> PileRun:
                     f"{out} holds a harness collection with {k} {old.get(k)!r}, not "
                     f"{config[k]!r}: choose another --out (or give the same options)"
                 )
+    reuse = _check_reuse(Path(cfg.reuse), config) if cfg.reuse is not None else None
     specs = []
     for shape in shapes:
         for i in range(cfg.piles):
@@ -143,13 +148,77 @@ def plan_harness_collection(cfg: HarnessCollectConfig) -> PileRun:
                 folder=str(out.absolute() / "piles"),
             )
             specs.append(
-                TrialSpec(pile, str(out.absolute()), config["grasps"], cfg.spacing, cfg.protocol)
+                TrialSpec(
+                    pile,
+                    str(out.absolute()),
+                    config["grasps"],
+                    cfg.spacing,
+                    cfg.protocol,
+                    reuse,
+                )
             )
     col = PileRun(config, specs)
     for s in specs:
         if s.shard_path.exists():
             col.episodes[s.key] = {"key": s.key, "done": True}
     return col
+
+
+def _check_reuse(folder: Path, config: dict[str, Any]) -> str:
+    """The ``piles`` folder of the table 4.1 run in ``folder``, checked against this plan
+    (one line for a folder that is no such run, or one with other piles or another grasp)."""
+    from untwine.trials import ACTIONS_LOG_FORMAT
+
+    saved = folder / "config.json"
+    if not saved.is_file():
+        raise UntwineError(
+            f"--reuse {folder}: no config.json; give the --out folder of an "
+            "`untwine bench --task actions` run"
+        )
+    bench = read_json_file(saved, "actions run configuration")
+    if not isinstance(bench, dict) or bench.get("format") != ACTIONS_LOG_FORMAT:
+        raise UntwineError(f"--reuse {folder}: config.json is not a table 4.1 run's")
+    if bench.get("policy") != "dl":
+        raise UntwineError(
+            f"--reuse {folder}: its grasp is policy {bench.get('policy')!r}'s; only a run "
+            "with the dl policy (the top candidate) is this collector's grasp 0"
+        )
+    for k in ("seed", "harnesses"):
+        if bench.get(k) != config[k]:
+            raise UntwineError(
+                f"--reuse {folder}: that run has {k} {bench.get(k)!r}, this collection "
+                f"{config[k]!r}: its piles are other piles"
+            )
+    return str(folder.absolute() / "piles")
+
+
+def _copy_pile(src: Path, dst: Path) -> None:
+    """The reused run's pile file, copied whole (a kill leaves no half file)."""
+    import shutil
+
+    from untwine.files import atomic_write
+
+    try:
+        with atomic_write(dst) as tmp:
+            shutil.copyfile(src, tmp)
+    except OSError as exc:
+        raise UntwineError(f"cannot copy the pile {src} to {dst}: {exc}") from None
+
+
+def reused_trials(folder: str, name: str, grasp: dict[str, Any]) -> list[dict[str, Any]]:
+    """The valid attempts of the reused run's log of pile ``name``, as trials of grasp 0,
+    when that run's grasp is ``grasp`` (else none: another grasp's outcomes are not ours)."""
+    from untwine.trials import read_log
+
+    log = read_log(Path(folder) / f"{name}.jsonl")
+    if log is None or log[0].get("grasp") != grasp:
+        return []
+    src = str(Path(folder) / f"{name}.jsonl")
+    return [
+        {**r, "grasp": 0, "reused": src}
+        for r in log[1:]
+        if r["type"] == "attempt" and r.get("valid")
+    ]
 
 
 def planned_trials(spec: TrialSpec, n_grasps: int) -> list[tuple[int, str]]:
@@ -184,6 +253,10 @@ def collect_pile(spec: TrialSpec) -> dict[str, Any]:
     result: dict[str, Any] = {"key": spec.key, "done": False, "trials": 0, "successes": 0}
     with contained(ending):
         try:
+            if spec.reuse is not None and not pile.pile_path.exists():
+                src = Path(spec.reuse) / pile.pile_path.name
+                if src.is_file():
+                    _copy_pile(src, pile.pile_path)
             cell, state, facts = open_pile(pile)
             cell.set_state(state)
             hmap, grasps, actions, _ = candidates(
@@ -211,9 +284,19 @@ def collect_pile(spec: TrialSpec) -> dict[str, Any]:
                 for k in ("generate_wall_s", "generate_cpu_s", "generated"):
                     if k in log[0]:
                         head[k] = log[0][k]
-            write_log(pile.log_path, records)
             done = {(r["grasp"], r["action"]) for r in records[1:]}
-            for g, kind in planned_trials(spec, len(actions)):
+            planned = planned_trials(spec, len(actions))
+            if spec.reuse is not None and actions:
+                new = [
+                    r
+                    for r in reused_trials(spec.reuse, pile.name, head["grasps"][0])
+                    if (0, r["action"]) in planned and (0, r["action"]) not in done
+                ]
+                records += new
+                done |= {(0, r["action"]) for r in new}
+                result["reused"] = len(new)
+            write_log(pile.log_path, records)
+            for g, kind in planned:
                 if (g, kind) in done:
                     continue
                 rec = attempt(cell, state, actions[g], kind, pile)
@@ -275,7 +358,7 @@ def run_harness_collection(cfg: HarnessCollectConfig, options: Any) -> int:
     todo = col.missing
     n = len(col.specs)
     t0 = time.perf_counter()
-    totals = {"trials": 0, "successes": 0, "cpu_s": 0.0}
+    totals = {"trials": 0, "successes": 0, "reused": 0, "cpu_s": 0.0}
     with progress_bar(
         "{task.fields[trials]} trials", console=console, disable=not options.progress
     ) as progress:
@@ -300,10 +383,12 @@ def run_harness_collection(cfg: HarnessCollectConfig, options: Any) -> int:
             return 130
     wall = time.perf_counter() - t0
     shards = sum(s.shard_path.exists() for s in col.specs)
-    per_hour = 3600 * totals["trials"] / totals["cpu_s"] if totals["cpu_s"] else 0.0
+    run = totals["trials"] - totals["reused"]  # the reused ones cost this run nothing
+    per_hour = 3600 * run / totals["cpu_s"] if totals["cpu_s"] else 0.0
     Console().print(
         f"{shards} of {n} piles collected in {col.out}; this run: {totals['trials']} trials "
-        f"({totals['successes']} successes), {wall:.0f} s wall, {per_hour:.0f} trials per "
-        "core-hour (CPU time)"
+        f"({totals['successes']} successes"
+        + (f", {totals['reused']} reused from {cfg.reuse}" if cfg.reuse else "")
+        + f"), {wall:.0f} s wall, {per_hour:.0f} trials per core-hour (CPU time)"
     )
     return 0 if shards == n else 1
