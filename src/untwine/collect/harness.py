@@ -389,6 +389,7 @@ def run_harness_collection(cfg: HarnessCollectConfig, options: Any) -> int:
         f"{shards} of {n} piles collected in {col.out}; this run: {totals['trials']} trials "
         f"({totals['successes']} successes"
         + (f", {totals['reused']} reused from {cfg.reuse}" if cfg.reuse else "")
-        + f"), {wall:.0f} s wall, {per_hour:.0f} trials per core-hour (CPU time)"
+        + f"), {wall:.0f} s wall"
+        + (f", {per_hour:.0f} trials per core-hour (CPU time)" if run > 0 else "")
     )
     return 0 if shards == n else 1
