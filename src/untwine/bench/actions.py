@@ -52,9 +52,7 @@ from untwine.trials import (
 )
 
 TASK = "actions"
-"""The pile file format of ``untwine sim --save-pile`` (``format``, ``parts``, ``seed``,
-``state``)."""
-LOG_FORMAT = ACTIONS_LOG_FORMAT
+"""The ``--task`` name, also written in the run's ``config.json``."""
 PILE_KEYS = ("seed", "harnesses", "policy")
 """The configuration that decides what a pile and its grasp are: a rerun into the same
 folder must keep it (more piles, shapes or actions are fine)."""
@@ -109,7 +107,7 @@ def plan_actions(cfg: ActionsConfig, workers: int = 1, backend: str = "local") -
     check_folder(out / "report")
     config = {
         "task": TASK,
-        "format": LOG_FORMAT,
+        "format": ACTIONS_LOG_FORMAT,
         "out": str(out),
         "shapes": shapes,
         "piles": cfg.piles,
@@ -124,7 +122,7 @@ def plan_actions(cfg: ActionsConfig, workers: int = 1, backend: str = "local") -
     saved = out / "config.json"
     if saved.exists():
         old = read_json_file(saved, "run configuration")
-        if not isinstance(old, dict) or old.get("format") != LOG_FORMAT:
+        if not isinstance(old, dict) or old.get("format") != ACTIONS_LOG_FORMAT:
             raise UntwineError(f"{out}: config.json is not an actions run's; choose another --out")
         for k in PILE_KEYS:
             if old.get(k) != config[k]:
