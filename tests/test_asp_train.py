@@ -78,6 +78,26 @@ def test_aspnet_local_features_see_under_the_grasp():
         assert (not torch.allclose(p[0], p[1])) == local
 
 
+def test_the_card_names_the_collection_command(tmp_path):
+    """From the trials folder's collection.json, with the folder as a placeholder."""
+    from untwine.learn.asp_train import harness_collect_commands
+
+    folder = tmp_path / "trials-v1"
+    folder.mkdir()
+    (folder / "collection.json").write_text(json.dumps({
+        "format": "untwine-harness-collection-1", "out": str(folder), "shapes": ["harness_74"],
+        "piles": 80, "seed": 0, "harnesses": [10, 15], "grasps": 3, "spacing": 0.03,
+        "protocol": "all", "actions": ["a_dl", "a_tfs"],
+    }))  # fmt: skip
+    (cmd,) = harness_collect_commands(str(folder))
+    assert cmd == (
+        "`untwine collect --task harness --shapes harness_74 --piles 80 --seed 0 "
+        "--harnesses 10-15 --grasps 3 --spacing 0.03 --protocol all --actions a_dl,a_tfs "
+        "--out DATA/trials-v1`"
+    )
+    assert str(tmp_path) not in cmd
+
+
 def test_train_full_learns_the_rule_and_resumes(tmp_path):
     from untwine.learn.asp_train import AspConfig, train_aspnet
     from untwine.learn.aspnet import load_aspnet
@@ -101,6 +121,7 @@ def test_train_full_learns_the_rule_and_resumes(tmp_path):
     assert meta["kind"] == "aspnet" and meta["size"] == 32
     card = (tmp_path / "run" / "aspnet.md").read_text()
     assert "untwine train aspnet --data DATA/data --mode full" in card
+    assert "| collected by | `DATA/data`: no readable collection.json |" in card
     # an uninterrupted run gives the same history
     again = train_aspnet(
         AspConfig(**{**cfg.__dict__, "out": str(tmp_path / "run2")}), show_progress=False

@@ -32,7 +32,7 @@ import torch.nn.functional as F
 
 from untwine.console import progress_bar
 from untwine.errors import UntwineError
-from untwine.files import atomic_write, check_folder
+from untwine.files import atomic_write, check_folder, read_json_file
 from untwine.learn.asp import (
     ACTIONS,
     Round,
@@ -429,6 +429,27 @@ def _num(x: float | None) -> str:
     return "-" if x is None else f"{x:.2f}"
 
 
+def harness_collect_commands(data: str) -> list[str]:
+    """For each trials folder: the ``untwine collect --task harness`` command its
+    ``collection.json`` records (a ``--reuse`` run's trials are what this command computes,
+    so the command omits it), with the folder as ``DATA/<name>``."""
+    out = []
+    for d in data.split(","):
+        name = f"DATA/{Path(d).name}"
+        try:
+            c = read_json_file(Path(d) / "collection.json", "harness collection configuration")
+            lo, hi = c["harnesses"]
+            out.append(
+                f"`untwine collect --task harness --shapes {','.join(c['shapes'])} "
+                f"--piles {c['piles']} --seed {c['seed']} --harnesses {lo}-{hi} "
+                f"--grasps {c['grasps']} --spacing {c['spacing']} --protocol {c['protocol']} "
+                f"--actions {','.join(c['actions'])} --out {name}`"
+            )
+        except (UntwineError, OSError, KeyError, TypeError, ValueError):
+            out.append(f"`{name}`: no readable collection.json")
+    return out
+
+
 def write_card(
     weights: Path,
     cfg: AspConfig,
@@ -482,6 +503,7 @@ def write_card(
             f"scenes: aspnet {_pct(pol['aspnet_success'])}, dl {_pct(pol['dl_success'])}, "
             f"tfs {_pct(pol['tfs_success'])} |"
         )
+    lines += [f"| collected by | {c} |" for c in harness_collect_commands(cfg.data)]
     lines += ["", "Command:", "", "```", cmd, "```", ""]
     if rounds:
         lines += [
