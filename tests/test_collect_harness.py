@@ -162,24 +162,27 @@ def test_reuse_takes_a_table_4_1_runs_pile_and_top_grasp_trials(
     """The reused trial is what the collector computes itself: the shard equals the one of
     the plain collection, and only the trials the bench did not run are run."""
     bench = tmp_path / "bench"
-    _bench(bench)
+    _bench(bench, "--actions", "a_dl,a_hs")  # a_hs: not one of the collection's actions
     pile = bench / "piles" / "harness_45-000.npz"
     before = pile.read_bytes()
     capsys.readouterr()
     out = tmp_path / "trials"
     assert main(["collect", "--task", "harness", "--out", str(out), *ARGS,
                  "--reuse", str(bench)]) == 0  # fmt: skip
-    assert ", 1 reused from" in capsys.readouterr().out
+    assert ", 2 reused from" in capsys.readouterr().out
     assert (out / "piles" / "harness_45-000.npz").read_bytes() == before == pile.read_bytes()
     log = read_log(out / "piles" / "harness_45-000.jsonl")
     assert log is not None and not log[0]["generated"]
-    reused = [(r["grasp"], r["action"]) for r in log[1:] if "reused" in r]
-    assert reused == [(0, "a_dl")]
+    reused = sorted((r["grasp"], r["action"]) for r in log[1:] if "reused" in r)
+    assert reused == [(0, "a_dl"), (0, "a_hs")]
     a, meta_a = read_shard(out / "harness_45-000.npz")
     b, _ = read_shard(collected / "harness_45-000.npz")
-    for key in ("outcome", "grasps", "fge", "height"):
+    for key in ("grasps", "fge", "height"):
         np.testing.assert_array_equal(a[key], b[key])
-    assert len(meta_a["trials"]) == 2 * len(a["grasps"])
+    hs = ACTIONS.index("a_hs")  # every action the bench ran at the top grasp, a_hs too
+    assert a["outcome"][0, hs] in (0, 1) and np.all(a["outcome"][1:, hs] == UNTRIED)
+    np.testing.assert_array_equal(np.delete(a["outcome"], hs, 1), np.delete(b["outcome"], hs, 1))
+    assert len(meta_a["trials"]) == 2 * len(a["grasps"]) + 1
 
 
 def test_reuse_of_another_run_is_refused_before_any_work(tmp_path: Path) -> None:

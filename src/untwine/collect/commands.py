@@ -83,7 +83,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="BENCH",
         help="the --out folder of an `untwine bench --task actions` run with the same --seed "
         "and --harnesses: its piles are copied and its attempts at the top grasp are this "
-        "collection's trials of grasp 0 (only read)",
+        "collection's trials of grasp 0, every action it ran (only read)",
     )
     c.set_defaults(func=run_collect)
 

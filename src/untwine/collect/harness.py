@@ -19,6 +19,15 @@ and atomically: a kill loses at most the trial in flight); when every planned
 trial is in, the pile's shard ``OUT/NAME.npz`` is written (format:
 :mod:`untwine.learn.asp_data`). Running the same command again skips finished
 shards and finishes cut-short piles.
+
+``reuse`` names a table 4.1 run's folder (``untwine bench --task actions --out
+BENCH``, its ``dl`` policy: the top candidate, with the same seed and harness
+counts) as a cache: its saved piles are copied instead of generated, and its
+attempts at the pile's grasp become this collection's trials of grasp 0 when
+that grasp is the same (they are what this collector would compute: the same
+restored pile, grasp and action), all of them with protocol "all" even where
+``actions`` names fewer (so ``--actions a_dl,a_tfs --reuse BENCH`` gives every
+action at the top grasp and two at the others). Its folder is only read.
 """
 
 from __future__ import annotations
@@ -290,7 +299,10 @@ def collect_pile(spec: TrialSpec) -> dict[str, Any]:
                 new = [
                     r
                     for r in reused_trials(spec.reuse, pile.name, head["grasps"][0])
-                    if (0, r["action"]) in planned and (0, r["action"]) not in done
+                    # protocol "all" keeps every reused action (tried already, free);
+                    # "one" only the drawn one, as the thesis's protocol has it
+                    if (spec.protocol == "all" or (0, r["action"]) in planned)
+                    and (0, r["action"]) not in done
                 ]
                 records += new
                 done |= {(0, r["action"]) for r in new}
