@@ -121,3 +121,32 @@ def test_a_grasp_that_holds_nothing_ends_the_loop_empty() -> None:
     info = out.info["closed_loop"]
     assert info["result"] == "empty" and info["counts"]["transport"] == 0
     assert [e["step"] for e in info["log"]] == ["lifted"] and not out.transported
+
+
+def test_when_the_stops_are_used_up_the_lift_goes_on_to_the_top() -> None:
+    """A lift whose every check says stop stops and swings ``max_stops`` times, then
+    lifts on unmonitored: the transport starts at the lift
+    height, clear of the bin (it once carried from where the last stop left the gripper,
+    16 cm above the floor, dragging the pile over the wall)."""
+    from untwine.sim.primitives import grasp
+    from untwine.sim.primitives.closed_loop import LoopMotion
+
+    cell = SimCell()
+    cell.reset("harness_74:1", seed=0)
+    w = get_harness("harness_74").mass * 9.81
+
+    class StopAlways(Decisions):
+        def lift(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
+            return ("stop", None)
+
+    decide = StopAlways(LoopParams(f_stop=1.5 * w, f_fail=1.3 * w))
+    out = closed_loop_grasp(
+        cell, across_trunk(cell, 6), motion.Trace.start(cell), decide, LoopMotion(max_stops=1)
+    )
+    log = out["closed_loop"]["log"]
+    assert [e["step"] for e in log][:3] == ["stop", "swing", "lifted"]
+    top = grasp.lift_height(cell, cell.cfg.bin("main").inner[2])
+    transports = [e for e in log if e["step"] == "transport"]
+    assert transports and transports[0]["z"] == pytest.approx(top, abs=0.01)
+    assert log[0]["z"] < top - 0.2  # the stop came low in the lift
+    assert out["closed_loop"]["result"] == "finish" and cell.part_locations() == ["goal"]

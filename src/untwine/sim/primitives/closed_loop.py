@@ -50,6 +50,9 @@ class LoopMotion:
     spin: Swing = SPIN_HAT
     regrasp: Regrasp = field(default_factory=Regrasp)
     max_stops: int = 3
+    """Stops (each with a swing) in one lift; after the last, the lift goes on to the lift
+    height unmonitored, so that the transport starts clear of the bin and its check sees
+    what still hangs on."""
     max_transports: int = 3
     check_every: float = 0.05
     """s between two online checks of the trace while moving (the sensor's 20 Hz)."""
@@ -105,10 +108,14 @@ def closed_loop(cell: SimCell, trace: Trace, decide: LoopDecisions, plan: LoopMo
 
     # lift with monitoring; stop and swing on a snag, then lift on
     verdict = "ok"
-    for _ in range(plan.max_stops + 1):
+    for k in range(plan.max_stops + 1):
         x, y, z, yaw, close = (float(v) for v in targets(cell))
         n0 = len(trace.force)
-        until = _checker(cell, trace, lambda t, f: decide.lift(t, f)[0] == "stop", plan.check_every)
+        until = (
+            _checker(cell, trace, lambda t, f: decide.lift(t, f)[0] == "stop", plan.check_every)
+            if k < plan.max_stops
+            else None  # stops used up: on to the top (before 2026-12-24 it carried from here)
+        )
         wp = Waypoint(x, y, z_lift, yaw, close, max(abs(z_lift - z) / gr.vspeed, 0.05))
         stopped = run_segment(cell, trace, wp, until=until)
         rows = trace.force_array()[n0:]
@@ -155,6 +162,7 @@ def closed_loop(cell: SimCell, trace: Trace, decide: LoopDecisions, plan: LoopMo
         log.append(
             {
                 "step": "transport",
+                "z": z,
                 "result": result,
                 "final_fz": final,
                 "peak_fz": float(read.max()) if read.size else None,
