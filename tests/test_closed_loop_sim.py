@@ -132,8 +132,8 @@ def test_when_the_stops_are_used_up_the_lift_goes_on_to_the_top() -> None:
     from untwine.sim.primitives.closed_loop import LoopMotion
 
     cell = SimCell()
-    cell.reset("harness_74:1", seed=0)
-    w = get_harness("harness_74").mass * 9.81
+    cell.reset("harness_45:1", seed=0)
+    w = get_harness("harness_45").mass * 9.81
 
     class StopAlways(Decisions):
         def lift(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
@@ -141,7 +141,7 @@ def test_when_the_stops_are_used_up_the_lift_goes_on_to_the_top() -> None:
 
     decide = StopAlways(LoopParams(f_stop=1.5 * w, f_fail=1.3 * w))
     out = closed_loop_grasp(
-        cell, across_trunk(cell, 6), motion.Trace.start(cell), decide, LoopMotion(max_stops=1)
+        cell, across_trunk(cell, 4), motion.Trace.start(cell), decide, LoopMotion(max_stops=1)
     )
     log = out["closed_loop"]["log"]
     assert [e["step"] for e in log][:3] == ["stop", "swing", "lifted"]

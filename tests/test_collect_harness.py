@@ -159,30 +159,35 @@ def _bench(out: Path, *extra: str) -> None:
 def test_reuse_takes_a_table_4_1_runs_pile_and_top_grasp_trials(
     collected: Path, tmp_path: Path, capsys
 ) -> None:  # noqa: ANN001
-    """The reused trial is what the collector computes itself: the shard equals the one of
-    the plain collection, and only the trials the bench did not run are run."""
+    """A collection of the top grasp's a_dl on the bench's pile runs nothing: it copies the
+    pile and takes the bench's a_dl and (not asked for, but tried already) a_h, which equal
+    what the collector computed itself (the ``collected`` fixture's grasp 0)."""
     bench = tmp_path / "bench"
-    _bench(bench, "--actions", "a_dl,a_hs")  # a_hs: not one of the collection's actions
+    _bench(bench, "--actions", "a_dl,a_h")
     pile = bench / "piles" / "harness_45-000.npz"
     before = pile.read_bytes()
     capsys.readouterr()
     out = tmp_path / "trials"
-    assert main(["collect", "--task", "harness", "--out", str(out), *ARGS,
+    args = [*ARGS[:-6], "--actions", "a_dl", "--grasps", "1", "--workers", "1"]
+    assert ARGS[-6:-4] == ["--actions", "a_dl,a_h"]  # the collected fixture's, replaced
+    assert main(["collect", "--task", "harness", "--out", str(out), *args,
                  "--reuse", str(bench)]) == 0  # fmt: skip
-    assert ", 2 reused from" in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert ", 2 reused from" in said and "per core-hour" not in said  # nothing run
     assert (out / "piles" / "harness_45-000.npz").read_bytes() == before == pile.read_bytes()
     log = read_log(out / "piles" / "harness_45-000.jsonl")
     assert log is not None and not log[0]["generated"]
-    reused = sorted((r["grasp"], r["action"]) for r in log[1:] if "reused" in r)
-    assert reused == [(0, "a_dl"), (0, "a_hs")]
+    assert sorted((r["grasp"], r["action"]) for r in log[1:] if "reused" in r) == [
+        (0, "a_dl"),
+        (0, "a_h"),
+    ]
     a, meta_a = read_shard(out / "harness_45-000.npz")
     b, _ = read_shard(collected / "harness_45-000.npz")
-    for key in ("grasps", "fge", "height"):
-        np.testing.assert_array_equal(a[key], b[key])
-    hs = ACTIONS.index("a_hs")  # every action the bench ran at the top grasp, a_hs too
-    assert a["outcome"][0, hs] in (0, 1) and np.all(a["outcome"][1:, hs] == UNTRIED)
-    np.testing.assert_array_equal(np.delete(a["outcome"], hs, 1), np.delete(b["outcome"], hs, 1))
-    assert len(meta_a["trials"]) == 2 * len(a["grasps"]) + 1
+    for key in ("grasps", "fge"):
+        np.testing.assert_array_equal(a[key], b[key][:1])
+    np.testing.assert_array_equal(a["height"], b["height"])
+    np.testing.assert_array_equal(a["outcome"], b["outcome"][:1])  # a_dl and a_h, grasp 0
+    assert len(meta_a["trials"]) == 2
 
 
 def test_reuse_of_another_run_is_refused_before_any_work(tmp_path: Path) -> None:

@@ -588,7 +588,8 @@ def test_a_lifted_long_harness_hangs_without_stretching() -> None:
 def test_an_action_does_not_depend_on_the_actions_before_it() -> None:
     """Sleeping is not part of the saved state: restoring must wake every part, or parts
     that fell asleep in one action stay frozen in the next (table 4.1 runs seven actions
-    on one restored pile). a_tfs gives the same outcome first and after an a_dl."""
+    on one restored pile). a_hs (a helix and a spin) gives the same outcome first and
+    after an a_dl."""
 
     cell = SimCell()
     cell.reset_empty(["harness_74:2"])
@@ -609,9 +610,9 @@ def test_an_action_does_not_depend_on_the_actions_before_it() -> None:
         )
         return out.destinations, out.info["fz_lifted"], len(out.force)
 
-    first = run("a_tfs")
+    first = run("a_hs")
     run("a_dl")
-    assert run("a_tfs") == first
+    assert run("a_hs") == first
 
 
 def test_a_harness_outside_the_bins_lies_over_a_wall_or_clear_of_them() -> None:
