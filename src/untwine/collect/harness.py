@@ -33,6 +33,7 @@ action at the top grasp and two at the others). Its folder is only read.
 from __future__ import annotations
 
 import dataclasses
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,8 +42,8 @@ from typing import Any
 import numpy as np
 
 from untwine.errors import UntwineError
-from untwine.files import check_folder, read_json_file, write_json_atomic
-from untwine.trials import PileRun
+from untwine.files import atomic_write, check_folder, read_json_file, write_json_atomic
+from untwine.trials import ACTIONS_LOG_FORMAT, PileRun, read_log
 
 FORMAT = "untwine-harness-collection-1"
 PLAN_KEYS = ("seed", "harnesses", "grasps", "spacing", "protocol")
@@ -176,8 +177,6 @@ def plan_harness_collection(cfg: HarnessCollectConfig) -> PileRun:
 def _check_reuse(folder: Path, config: dict[str, Any]) -> str:
     """The ``piles`` folder of the table 4.1 run in ``folder``, checked against this plan
     (one line for a folder that is no such run, or one with other piles or another grasp)."""
-    from untwine.trials import ACTIONS_LOG_FORMAT
-
     saved = folder / "config.json"
     if not saved.is_file():
         raise UntwineError(
@@ -203,10 +202,6 @@ def _check_reuse(folder: Path, config: dict[str, Any]) -> str:
 
 def _copy_pile(src: Path, dst: Path) -> None:
     """The reused run's pile file, copied whole (a kill leaves no half file)."""
-    import shutil
-
-    from untwine.files import atomic_write
-
     try:
         with atomic_write(dst) as tmp:
             shutil.copyfile(src, tmp)
@@ -217,8 +212,6 @@ def _copy_pile(src: Path, dst: Path) -> None:
 def reused_trials(folder: str, name: str, grasp: dict[str, Any]) -> list[dict[str, Any]]:
     """The valid attempts of the reused run's log of pile ``name``, as trials of grasp 0,
     when that run's grasp is ``grasp`` (else none: another grasp's outcomes are not ours)."""
-    from untwine.trials import read_log
-
     log = read_log(Path(folder) / f"{name}.jsonl")
     if log is None or log[0].get("grasp") != grasp:
         return []
@@ -249,7 +242,7 @@ def collect_pile(spec: TrialSpec) -> dict[str, Any]:
     from untwine.learn.asp_data import UNTRIED, write_shard
     from untwine.policies.harness import candidates
     from untwine.runs import preload_torch
-    from untwine.trials import attempt, open_pile, read_log, write_log
+    from untwine.trials import attempt, open_pile, write_log
     from untwine.vision.fge import FGEConfig
     from untwine.vision.grasp import GripperModel
     from untwine.vision.refine import RefineConfig
