@@ -125,9 +125,9 @@ def test_a_grasp_that_holds_nothing_ends_the_loop_empty() -> None:
 
 def test_when_the_stops_are_used_up_the_lift_goes_on_to_the_top() -> None:
     """A lift whose every check says stop stops and swings ``max_stops`` times, then
-    lifts on unmonitored: the transport starts at the lift
-    height, clear of the bin (it once carried from where the last stop left the gripper,
-    16 cm above the floor, dragging the pile over the wall)."""
+    lifts on unmonitored: the transport starts at the lift height, clear of the bin (it
+    once carried from where the last stop left the gripper, 16 cm above the floor,
+    dragging the pile over the wall)."""
     from untwine.sim.primitives import grasp
     from untwine.sim.primitives.closed_loop import LoopMotion
 

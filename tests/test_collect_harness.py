@@ -148,11 +148,11 @@ def test_kill_9_mid_pile_then_rerun_equals_the_uninterrupted_run(
     ]
 
 
-def _bench(out: Path, *extra: str) -> None:
+def _bench(out: Path, actions: str) -> None:
     """A one-pile table 4.1 run on the collection's pile (the same seed and count)."""
     args = ["bench", "--task", "actions", "--shapes", "harness_45", "--piles", "1",
-            "--harnesses", "1", "--seed", "2", "--actions", "a_dl", "--frames", "0",
-            "--workers", "1", "--out", str(out), *extra]  # fmt: skip
+            "--harnesses", "1", "--seed", "2", "--actions", actions, "--frames", "0",
+            "--workers", "1", "--out", str(out)]  # fmt: skip
     assert main(args) == 0
 
 
@@ -163,7 +163,7 @@ def test_reuse_takes_a_table_4_1_runs_pile_and_top_grasp_trials(
     pile and takes the bench's a_dl and (not asked for, but tried already) a_h, which equal
     what the collector computed itself (the ``collected`` fixture's grasp 0)."""
     bench = tmp_path / "bench"
-    _bench(bench, "--actions", "a_dl,a_h")
+    _bench(bench, "a_dl,a_h")
     pile = bench / "piles" / "harness_45-000.npz"
     before = pile.read_bytes()
     capsys.readouterr()
