@@ -212,12 +212,12 @@ def _copy_pile(src: Path, dst: Path) -> None:
 def reused_trials(folder: str, name: str, grasp: dict[str, Any]) -> list[dict[str, Any]]:
     """The valid attempts of the reused run's log of pile ``name``, as trials of grasp 0,
     when that run's grasp is ``grasp`` (else none: another grasp's outcomes are not ours)."""
-    log = read_log(Path(folder) / f"{name}.jsonl")
+    src = Path(folder) / f"{name}.jsonl"
+    log = read_log(src)
     if log is None or log[0].get("grasp") != grasp:
         return []
-    src = str(Path(folder) / f"{name}.jsonl")
     return [
-        {**r, "grasp": 0, "reused": src}
+        {**r, "grasp": 0, "reused": str(src)}
         for r in log[1:]
         if r["type"] == "attempt" and r.get("valid")
     ]

@@ -46,6 +46,7 @@ from untwine.learn.asp_data import AspData, load_dataset, split_scenes
 from untwine.learn.aspnet import KIND, ASPNet, as_input
 from untwine.learn.checkpoint import read_checkpoint, restore_optimizer, save_checkpoint
 from untwine.learn.nets import pick_device
+from untwine.learn.train import data_placeholder
 
 MODES = ("full", "active")
 INITIAL = "aspnet_initial.safetensors"
@@ -435,7 +436,7 @@ def harness_collect_commands(data: str) -> list[str]:
     so the command omits it), with the folder as ``DATA/<name>``."""
     out = []
     for d in data.split(","):
-        name = f"DATA/{Path(d).name}"
+        name = data_placeholder(d)
         try:
             c = read_json_file(Path(d) / "collection.json", "harness collection configuration")
             lo, hi = c["harnesses"]
@@ -463,7 +464,7 @@ def write_card(
     import platform
 
     best = min(history, key=lambda h: h["val_loss"]) if history else None
-    folders = [f"DATA/{Path(d).name}" for d in cfg.data.split(",")]
+    folders = [data_placeholder(d) for d in cfg.data.split(",")]
     cmd = (
         f"untwine train aspnet {' '.join(f'--data {d}' for d in folders)} --mode {cfg.mode} "
         f"--epochs {cfg.epochs} --batch {cfg.batch} --lr {cfg.lr} --size {cfg.size} "

@@ -248,7 +248,7 @@ def write_model_card(
     shapes = sorted(
         {p.stem.rsplit("-", 1)[0] for d in cfg.data.split(",") for p in shard_files(Path(d))}
     )
-    folders = [_placeholder(d) for d in cfg.data.split(",")]
+    folders = [data_placeholder(d) for d in cfg.data.split(",")]
     data_args = " ".join(f"--data {d}" for d in folders)
     cmd = (
         f"untwine train {cfg.kind} {data_args} --epochs {cfg.epochs} --batch "
@@ -326,18 +326,18 @@ def _collect_commands(data: str) -> list[str]:
                 f"`untwine collect --shapes {','.join(c['shapes'])} --parts {c['parts']} "
                 f"--episodes {c['episodes_per_shape']} --seed {c['seed']} --size {c['size']} "
                 f"--lift {c['lift']} --supervisor {c.get('supervisor_policy', 'oracle')} "
-                f"--out {_placeholder(d)}`"
+                f"--out {data_placeholder(d)}`"
             )
             counts = doc.get("counts", {})
             out.append(
                 cmd + "; samples by outcome: " + ", ".join(f"{k} {v}" for k, v in counts.items())
             )
         except (UntwineError, OSError, KeyError, TypeError):
-            out.append(f"`{_placeholder(d)}`: no readable manifest")
+            out.append(f"`{data_placeholder(d)}`: no readable manifest")
     return out
 
 
-def _placeholder(folder: str) -> str:
+def data_placeholder(folder: str) -> str:
     """A dataset folder as a card names it: ``DATA/<name>`` (no path of one machine)."""
     return f"DATA/{Path(folder).name}"
 
