@@ -14,7 +14,15 @@ from hypothesis import strategies as st
 from untwine import trials
 from untwine.bench import actions as act
 from untwine.bench.actions import ActionsConfig, plan_actions, run_actions
-from untwine.bench.actions_report import COLUMNS, cells, markdown, spearman, table_4_1, write_report
+from untwine.bench.actions_report import (
+    COLUMNS,
+    cells,
+    markdown,
+    pile_patterns,
+    spearman,
+    table_4_1,
+    write_report,
+)
 from untwine.cell import HARNESS_ACTIONS, Action
 from untwine.cli import main
 from untwine.errors import PhysicsError, UntwineError
@@ -192,6 +200,38 @@ def test_report_counts_a_constructed_log_and_shows_the_thesis(tmp_path: Path) ->
         {"harness_74": fig}, {"policy": "fge", "harnesses": [10, 15], "shapes": ["h"]}, tmp_path
     )
     assert "Spearman" in path.read_text()
+
+
+def test_pile_patterns_sort_the_piles_by_how_their_outcomes_follow_complexity(
+    tmp_path: Path,
+) -> None:
+    # goal-bin counts per pile; 1 is a success. Piles: all succeed, all fail (0 and 2
+    # harnesses), failure then success, success then failure, a pile missing a_h
+    table = {
+        "a_dl": [1, 0, 0, 1, 1],
+        "a_h": [1, 2, 0, 1, -1],
+        "a_tfs": [1, 0, 1, 0, 1],
+    }
+    piles = _piles(table)
+    pat = pile_patterns(piles, ["a_tfs", "a_dl", "a_h"])  # order of the list is not used
+    assert pat == {
+        "piles": 4,
+        "all_succeed": 1,
+        "all_fail": 1,
+        "monotone": 1,
+        "no_order": 1,
+        "any_success": 3,
+        "any_success_rate": 75.0,
+        "simplest_complexity": pytest.approx((0 + 6 + 0) / 3),
+    }
+    piles[0]["attempts"][1]["valid"] = False  # an invalid attempt leaves the pile out
+    assert pile_patterns(piles, ["a_dl", "a_h", "a_tfs"])["piles"] == 3
+    fig = table_4_1(_piles(table), list(table))
+    assert fig["patterns"]["no_order"] == 1
+    cfg = {"policy": "dl", "harnesses": [10, 15], "shapes": ["harness_74"]}
+    report = write_report({"harness_74": fig}, cfg, tmp_path).read_text()
+    assert "no order of complexity on 1; some action succeeded on 3 (75.0 %" in report
+    assert pile_patterns(_piles({"a_dl": [1]}), ["a_dl"])["piles"] == 0
 
 
 def test_a_constant_column_gives_nan_spearman(tmp_path: Path) -> None:

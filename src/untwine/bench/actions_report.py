@@ -96,6 +96,43 @@ def harness_weight(piles: list[dict[str, Any]]) -> float | None:
     return float(spec.mass) * 9.81 if isinstance(spec, HarnessSpec) else None
 
 
+def pile_patterns(piles: list[dict[str, Any]], actions: list[str]) -> dict[str, Any]:
+    """Pile by pile, over the piles with a valid attempt of every one of ``actions``: how
+    many had the same outcome under all of them (``all_succeed`` / ``all_fail``), how many
+    changed once from failure to success as complexity rises (``monotone``: what an
+    action ranking assumes), and how many followed no order (``no_order``: a success,
+    then a failure at a more complex action). ``any_success`` is the best one could do by
+    choosing the action per pile at this grasp (an oracle that knows the outcomes), and
+    ``simplest_complexity`` the mean complexity of the simplest successful action on the
+    piles where one succeeded (what a perfect ASPNet would pick at this grasp)."""
+    order = sorted(actions, key=lambda k: HARNESS_ACTIONS[k].complexity)
+    counts = {"all_succeed": 0, "all_fail": 0, "monotone": 0, "no_order": 0}
+    simplest: list[float] = []
+    for p in piles:
+        out = {a["action"]: bool(a["success"]) for a in p["attempts"] if a["valid"]}
+        if len(actions) < 2 or any(k not in out for k in order):
+            continue
+        seq = [out[k] for k in order]
+        if all(seq):
+            counts["all_succeed"] += 1
+        elif not any(seq):
+            counts["all_fail"] += 1
+        elif seq == sorted(seq):
+            counts["monotone"] += 1
+        else:
+            counts["no_order"] += 1
+        if any(seq):
+            simplest.append(float(HARNESS_ACTIONS[order[seq.index(True)]].complexity))
+    n = sum(counts.values())
+    return {
+        "piles": n,
+        **counts,
+        "any_success": len(simplest),
+        "any_success_rate": 100.0 * len(simplest) / n if n else None,
+        "simplest_complexity": _mean(simplest),
+    }
+
+
 def table_4_1(
     piles: list[dict[str, Any]], actions: list[str], weight: float | None = None
 ) -> dict[str, Any]:
@@ -164,6 +201,7 @@ def table_4_1(
         "rows": rows,
         "spearman": None if math.isnan(rho) else rho,
         "spearman_alone": None if math.isnan(rho_alone) else rho_alone,
+        "patterns": pile_patterns(piles, actions),
         "piles": len(piles),
         "invalid_piles": sum(1 for h in heads if h.get("error")),
         "piles_without_grasp": no_grasp,
@@ -295,6 +333,20 @@ def plot(by_shape: dict[str, dict[str, Any]], path: Path) -> Path:
     return save_figure(fig, path, dpi=110)
 
 
+def _patterns_text(pat: dict[str, Any] | None) -> list[str]:
+    if not pat or not pat["piles"]:
+        return []
+    return [
+        f"- pile by pile ({pat['piles']} piles with every action): the same outcome under "
+        f"all on {pat['all_succeed'] + pat['all_fail']} ({pat['all_succeed']} successes, "
+        f"{pat['all_fail']} failures), failure then success as complexity rises on "
+        f"{pat['monotone']}, no order of complexity on {pat['no_order']}; some action "
+        f"succeeded on {pat['any_success']} ({_f(pat['any_success_rate'])} %: the best a "
+        "choice of action can do at this grasp), the simplest successful one at complexity "
+        f"{_f(pat['simplest_complexity'], 2)} on average"
+    ]
+
+
 def _section(shape: str, figures: dict[str, Any]) -> list[str]:
     parts = [
         f"## {shape}\n",
@@ -307,6 +359,7 @@ def _section(shape: str, figures: dict[str, Any]) -> list[str]:
         f"- Spearman rank correlation of success with complexity: "
         f"{spearman_text(figures['spearman'])} (thesis: {_thesis_rho():.2f}); of 'alone' "
         f"with complexity: {spearman_text(figures['spearman_alone'])}",
+        *_patterns_text(figures.get("patterns")),
         f"- time per pile: {_f(figures['pile_wall_s'], 0)} s wall, "
         f"{_f(figures['pile_cpu_s'], 0)} s CPU, of which generating it "
         f"{_f(figures['generate_wall_s'], 0)} s wall, {_f(figures['generate_cpu_s'], 0)} s CPU\n",
