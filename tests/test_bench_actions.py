@@ -19,6 +19,7 @@ from untwine.bench.actions_report import (
     cells,
     markdown,
     pile_patterns,
+    rich_table,
     spearman,
     table_4_1,
     write_report,
@@ -232,6 +233,20 @@ def test_pile_patterns_sort_the_piles_by_how_their_outcomes_follow_complexity(
     report = write_report({"harness_74": fig}, cfg, tmp_path).read_text()
     assert "no order of complexity on 1; some action succeeded on 3 (75.0 %" in report
     assert pile_patterns(_piles({"a_dl": [1]}), ["a_dl"])["piles"] == 0
+
+
+def test_a_narrow_console_prints_the_compact_table_uncut() -> None:
+    from rich.console import Console
+
+    fig = table_4_1(_piles({k: [1, 1, 0] for k in HARNESS_ACTIONS}), list(HARNESS_ACTIONS))
+    for width, columns in ((80, 6), (200, len(COLUMNS))):
+        console = Console(width=width, record=True)
+        console.print(rich_table(fig, "harness_74", console.width))
+        text = console.export_text()
+        assert "2/3 (31/80)" in text and "66.7 (38.8)" in text  # no number cut
+        assert "…" not in text
+        assert len(rich_table(fig, "", width).columns) == columns
+        assert ("every column in the report" in " ".join(text.split())) == (width < 180)
 
 
 def test_a_constant_column_gives_nan_spearman(tmp_path: Path) -> None:

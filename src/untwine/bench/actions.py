@@ -309,7 +309,7 @@ def run_actions(cfg: ActionsConfig, options: Any) -> int:
     }
     stdout = Console()
     for shape, figures in by_shape.items():
-        stdout.print(rich_table(figures, shape))
+        stdout.print(rich_table(figures, shape, stdout.width))
     path = write_report(by_shape, run.config, run.out / "report")
     stdout.print(f"report: {path}")
     invalid = sum(f["invalid_piles"] for f in by_shape.values())

@@ -269,17 +269,31 @@ def spearman_text(rho: float | None) -> str:
     )
 
 
-def rich_table(figures: dict[str, Any], shape: str = "") -> Table:
+COMPACT = ("action", "complexity", "successes", "rate % (thesis)", "alone %", "CPU s")
+"""The columns printed where the whole table does not fit (under ``WIDE`` characters,
+and in a log file); the report has them all."""
+
+WIDE = 180
+
+
+def rich_table(figures: dict[str, Any], shape: str = "", width: int = WIDE) -> Table:
+    """The table for a console ``width`` characters wide: every column from ``WIDE`` up,
+    the ``COMPACT`` ones below it (14 columns wrapped into 80 characters cut every
+    number)."""
+    columns = COLUMNS if width >= WIDE else COMPACT
+    keep = [COLUMNS.index(c) for c in columns]
     t = Table(title=f"Table 4.1 in simulation {shape} - ours (thesis, real robot)")
-    for c in COLUMNS:  # the action's name is never cut, however narrow the terminal
+    for c in columns:  # the action's name is never cut, however narrow the terminal
         t.add_column(
             c, justify="right", no_wrap=c == "action", min_width=5 if c == "action" else None
         )
     for r in figures["rows"]:
-        t.add_row(*cells(r))
+        row = cells(r)
+        t.add_row(*(row[i] for i in keep))
     t.caption = (
         f"{figures['piles']} piles; Spearman(success, complexity) = "
         f"{spearman_text(figures['spearman'])}"
+        + ("" if columns is COLUMNS else "; every column in the report")
     )
     return t
 
