@@ -39,3 +39,15 @@ def progress_bar(
         console=console,
         disable=disable,
     )
+
+
+LOG_WIDTH = 200
+"""Characters a result table may take where the output is not a terminal (a log file, a
+pipe): Rich's default there is 80, which wraps a wide table until its numbers are cut."""
+
+
+def table_console() -> Console:
+    """A console for result tables on stdout: the terminal's own width on a terminal,
+    :data:`LOG_WIDTH` in a log file or a pipe."""
+    console = Console()
+    return console if console.is_terminal else Console(width=LOG_WIDTH)

@@ -267,7 +267,7 @@ def run_actions(cfg: ActionsConfig, options: Any) -> int:
     from rich.console import Console
 
     from untwine.bench.actions_report import rich_table, table_4_1, write_report
-    from untwine.console import progress_bar
+    from untwine.console import progress_bar, table_console
     from untwine.policies.registry import needs_torch
     from untwine.runs import execute
 
@@ -307,7 +307,7 @@ def run_actions(cfg: ActionsConfig, options: Any) -> int:
         )
         for shape in run.config["shapes"]
     }
-    stdout = Console()
+    stdout = table_console()
     for shape, figures in by_shape.items():
         stdout.print(rich_table(figures, shape, stdout.width))
     path = write_report(by_shape, run.config, run.out / "report")

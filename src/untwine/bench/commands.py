@@ -14,6 +14,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from untwine.console import table_console
 from untwine.episode import CellSettings, add_cell_arguments
 from untwine.errors import UntwineError
 from untwine.files import check_destination, check_folder
@@ -264,7 +265,7 @@ def _bench_perception(args: argparse.Namespace) -> int:
             f"{statistics.median(r.emap_ms for r in rows):.1f}",
             "",
         )
-    Console().print(table)
+    table_console().print(table)
     return 0
 
 
@@ -286,7 +287,7 @@ def _bench_decide(args: argparse.Namespace) -> int:
         table.add_column(col, justify="right")
     for r in rows:
         table.add_row(r.policy, f"{r.median_ms:.0f}", f"{r.max_ms:.0f}", str(r.n))
-    Console().print(table)
+    table_console().print(table)
     return 0
 
 
@@ -466,7 +467,7 @@ def _show(doc: dict[str, Any], run: Any, out: Path | None) -> int:
     """Print the tables of a finished run, write its report; warnings on stderr."""
     from untwine.bench.report import LOOP_TASKS, rich_tables, tuning_plot, write_report
 
-    stdout = Console()
+    stdout = table_console()
     for t in rich_tables(doc["results"], run.config["task"]):
         stdout.print(t)
     stdout.print(f"{len(run.specs)} episodes in {float(run.config.get('wall_s') or 0):.0f} s")

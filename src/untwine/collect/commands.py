@@ -10,6 +10,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from untwine.console import table_console
 from untwine.episode import CellSettings, add_cell_arguments
 from untwine.errors import UntwineError
 from untwine.runs import RunOptions, add_run_arguments
@@ -262,7 +263,7 @@ def _print_counts(per_shape: dict[str, dict[str, int]], title: str) -> None:
     table.add_row(
         "all", str(tot["pick"]), str(tot["sep"]), str(tot["pull"]), str(sum(tot.values()))
     )
-    Console().print(table)
+    table_console().print(table)
 
 
 def run_check(args: argparse.Namespace) -> int:
