@@ -270,17 +270,19 @@ def spearman_text(rho: float | None) -> str:
 
 
 COMPACT = ("action", "complexity", "successes", "rate % (thesis)", "alone %", "CPU s")
-"""The columns printed where the whole table does not fit (under ``WIDE`` characters,
-and in a log file); the report has them all."""
+"""The columns printed on a terminal too narrow for all of them (under ``WIDE``
+characters); the report has them all."""
 
 WIDE = 180
+"""Characters the whole table needs."""
 
 
 def rich_table(figures: dict[str, Any], shape: str = "", width: int = WIDE) -> Table:
     """The table for a console ``width`` characters wide: every column from ``WIDE`` up,
     the ``COMPACT`` ones below it (14 columns wrapped into 80 characters cut every
     number)."""
-    columns = COLUMNS if width >= WIDE else COMPACT
+    full = width >= WIDE
+    columns = COLUMNS if full else COMPACT
     keep = [COLUMNS.index(c) for c in columns]
     t = Table(title=f"Table 4.1 in simulation {shape} - ours (thesis, real robot)")
     for c in columns:  # the action's name is never cut, however narrow the terminal
@@ -292,8 +294,7 @@ def rich_table(figures: dict[str, Any], shape: str = "", width: int = WIDE) -> T
         t.add_row(*(row[i] for i in keep))
     t.caption = (
         f"{figures['piles']} piles; Spearman(success, complexity) = "
-        f"{spearman_text(figures['spearman'])}"
-        + ("" if columns is COLUMNS else "; every column in the report")
+        f"{spearman_text(figures['spearman'])}" + ("" if full else "; every column in the report")
     )
     return t
 
