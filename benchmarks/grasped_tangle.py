@@ -16,7 +16,6 @@ Run: MUJOCO_GL=egl python benchmarks/grasped_tangle.py BENCH
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from pathlib import Path
@@ -28,6 +27,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from untwine.oracle.tangle import pair_tangles  # noqa: E402
 from untwine.sim import SimCell  # noqa: E402
 from untwine.sim.piles import read_pile  # noqa: E402
+from untwine.trials import read_log  # noqa: E402
 
 FIGURES = ("partners crossed", "partners interlocked", "crossings", "crossings under")
 
@@ -62,7 +62,7 @@ def main() -> int:
         return 2
     rows = []
     for log in logs:
-        recs = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+        recs = read_log(log) or []
         out = {r["action"]: r for r in recs[1:] if r.get("valid")}
         if "a_dl" not in out or "a_tfs" not in out or len(out["a_dl"].get("jaws") or []) != 1:
             continue

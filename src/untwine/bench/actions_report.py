@@ -108,9 +108,9 @@ def pile_patterns(piles: list[dict[str, Any]], actions: list[str]) -> dict[str, 
     order = sorted(actions, key=lambda k: HARNESS_ACTIONS[k].complexity)
     counts = {"all_succeed": 0, "all_fail": 0, "monotone": 0, "no_order": 0}
     simplest: list[float] = []
-    for p in piles:
+    for p in piles if len(actions) > 1 else ():
         out = {a["action"]: bool(a["success"]) for a in p["attempts"] if a["valid"]}
-        if len(actions) < 2 or any(k not in out for k in order):
+        if any(k not in out for k in order):
             continue
         seq = [out[k] for k in order]
         if all(seq):
