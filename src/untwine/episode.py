@@ -26,7 +26,7 @@ import dataclasses
 import time
 import traceback
 import zlib
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
@@ -94,12 +94,16 @@ def run_attempts(
     max_attempts: int,
     lift: str = "gripper",
     timing: dict[str, float] | None = None,
+    done: Sequence[AttemptRecord] = (),
 ) -> list[AttemptRecord]:
     """Run attempts on ``cell`` until ``hooks`` end the episode or the budget is spent.
 
     ``lift="weld"`` turns every pick into a weld lift (the thesis's simulated
     picking). ``timing`` accumulates seconds spent observing, deciding,
-    executing and in the hooks.
+    executing and in the hooks. ``done``: the records of the episode's attempts so
+    far, when it resumes from a checkpoint (the cell in the state after the last of
+    them, the policy having seen them); the episode goes on from attempt
+    ``len(done)`` and returns all its records.
 
     A physics failure costs the attempt in flight only, on a cell that can save
     and restore its state (``get_state`` / ``set_state``, as the simulated cell
@@ -110,9 +114,11 @@ def run_attempts(
     timing = timing if timing is not None else {}
     for k in ("observe", "decide", "execute", "hooks"):
         timing.setdefault(k, 0.0)
-    records: list[AttemptRecord] = []
+    records: list[AttemptRecord] = list(done)
     idle = 0
-    for index in range(max_attempts):
+    for r in records:
+        idle = idle + 1 if not r.moved else 0
+    for index in range(len(records), max_attempts):
         locations = cell.part_locations()
         if hooks.finished(locations, policy, idle):
             break

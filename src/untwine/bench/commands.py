@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import statistics
 import sys
 import time
@@ -165,6 +166,10 @@ def run_bench(args: argparse.Namespace) -> int:
         run = plan(BenchConfig.from_args(args), options)
         out = args.json_out
     check_outputs(run, out, args.force)
+    if args.force and out is not None:  # a replaced log: its episodes start afresh
+        from untwine.bench.checkpoint import checkpoint_folder, clear_checkpoints
+
+        clear_checkpoints(checkpoint_folder(out))
     return run_tasks(run, options, out)
 
 
@@ -414,7 +419,10 @@ def _check_shapes(task: str, shapes: list[str], policies: list[str]) -> None:
 
 
 def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
-    """Run a benchmark's missing episodes, writing the log ``out`` after each one."""
+    """Run a benchmark's missing episodes, writing the log ``out`` after each one; with a
+    log, each episode also checkpoints itself after every attempt (``OUT.episodes/``,
+    :mod:`untwine.bench.checkpoint`) and an interrupted one resumes from there."""
+    from untwine.bench.checkpoint import checkpoint_folder, remove_checkpoint
     from untwine.bench.tasks import run_episode
     from untwine.console import progress_bar
     from untwine.files import write_json_atomic
@@ -439,9 +447,13 @@ def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
                 progress.console.print(f"[yellow]episode {result['key']} invalid: {first}")
             if out is not None:
                 write_json_atomic(out, run.document())
+                remove_checkpoint(checkpoint_folder(out), result["key"])
 
+        fn = run_episode
+        if out is not None:
+            fn = functools.partial(run_episode, checkpoints=str(checkpoint_folder(out)))
         try:
-            execute(run, run_episode, options, on_done=done)
+            execute(run, fn, options, on_done=done)
         except KeyboardInterrupt:
             progress.stop()
             if out is not None:
@@ -450,7 +462,8 @@ def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
                 write_json_atomic(out, run.document())
                 console.print(
                     f"interrupted: {len(run.episodes)} of {len(run.specs)} episodes "
-                    f"kept in {out}; finish with `untwine bench --resume {out}`"
+                    f"kept in {out}; finish with `untwine bench --resume {out}` (the episodes "
+                    "in flight go on from their last attempt)"
                 )
             else:
                 console.print("interrupted (no --json given, nothing kept)")

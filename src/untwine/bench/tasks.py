@@ -28,6 +28,7 @@ and ``i``, never on the policy, so policies face the same bins.
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 import zlib
 from collections.abc import Iterable
@@ -35,6 +36,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from untwine.bench.checkpoint import (
+    Checkpoint,
+    checkpoint_path,
+    read_checkpoint,
+    write_checkpoint,
+)
 from untwine.cell import AttemptRecord
 from untwine.episode import (
     CellSettings,
@@ -126,12 +133,14 @@ def default_counts(task: str) -> tuple[int, int]:
     raise UntwineError(f"unknown task {task!r}; known tasks: {', '.join(TASKS)}")
 
 
-def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
+def run_episode(spec: EpisodeSpec, checkpoints: str | None = None) -> dict[str, Any]:
     """Run one episode in this process; returns a JSON-ready result.
 
     A physics failure marks the episode invalid (never counted); any other
     error is reported in the result rather than raised, so one bad episode
-    does not stop a benchmark.
+    does not stop a benchmark. ``checkpoints``: a folder where the episode saves
+    itself after every attempt and from which it resumes
+    (:mod:`untwine.bench.checkpoint`); None: no checkpoints.
     """
     from untwine.episode import Ending, contained
     from untwine.policies import make_policy
@@ -149,18 +158,33 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
     }
     ending = Ending()
     cell = None
+    saved = None
     with contained(ending):
         try:
             policy = make_policy(spec.policy, seed=spec.seed)
             policy.reset(spec.seed)
-            cell = open_cell([f"{spec.shape}:{spec.n_parts}"], spec.seed, settings=spec.settings)
+            parts = [f"{spec.shape}:{spec.n_parts}"]
+            ck_path = None if checkpoints is None else checkpoint_path(checkpoints, spec.key)
+            saved = _resumable(ck_path, spec)
+            if saved is None:
+                cell = open_cell(parts, spec.seed, settings=spec.settings)
+                result["part"] = cell.shapes[0].name
+                result["settle_s"] = cell.timing.get("settle_s", 0.0)
+                result["parts_at_start"] = cell.part_locations().count("main")
+            else:
+                cell = _restore(saved, parts, spec, policy, result)
             if hasattr(policy, "set_part_weight"):  # the closed loop's thresholds (5.3.1)
                 policy.set_part_weight(part_weight(cell))
-            result["part"] = cell.shapes[0].name
-            result["settle_s"] = cell.timing.get("settle_s", 0.0)
-            result["parts_at_start"] = cell.part_locations().count("main")
+            done = [] if saved is None else saved.records
+            for r in done:  # the policy's memory of the attempts before the checkpoint
+                policy.observe_outcome(r)
             hooks = task_hooks(spec)
-            records = run_attempts(cell, policy, hooks, spec.key, spec.attempts, spec.lift)
+            if ck_path is not None:
+                hooks = Checkpointing(hooks, ck_path, spec, policy, result, t0, cpu0, saved)
+                hooks.save(cell, done)  # the pile, before the first attempt
+            records = run_attempts(
+                cell, policy, hooks, spec.key, spec.attempts, spec.lift, done=done
+            )
             result["attempts"] = [r.to_dict() for r in records]
             pictures = getattr(hooks, "pictures", None)
             if pictures is not None and pictures.error:
@@ -169,9 +193,145 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
             if cell is not None:
                 cell.close()
     result["valid"], result["error"] = ending.valid, ending.error
-    result["wall_s"] = time.perf_counter() - t0
-    result["cpu_s"] = time.process_time() - cpu0  # this process, all its threads
+    before = saved.meta if saved is not None else {}
+    result["wall_s"] = float(before.get("wall_s", 0.0)) + time.perf_counter() - t0
+    # this process, all its threads (and the processes before a resume)
+    result["cpu_s"] = float(before.get("cpu_s", 0.0)) + time.process_time() - cpu0
+    if saved is not None:
+        result["resumed_at"] = len(saved.records)
     return result
+
+
+def _resumable(path: Path | None, spec: EpisodeSpec) -> Checkpoint | None:
+    """The episode's checkpoint when there is one of this same episode; a damaged one or
+    one of another configuration is set aside with a warning and the episode starts
+    afresh."""
+    if path is None or not path.exists():
+        return None
+    try:
+        ck = read_checkpoint(path)
+    except UntwineError as exc:
+        _warn(f"{spec.key}: {exc}; starting the episode afresh")
+        return None
+    if ck.key != spec.key or ck.spec != spec.to_dict():
+        _warn(f"{spec.key}: the checkpoint {path} is of another configuration; starting afresh")
+        return None
+    return ck
+
+
+def _restore(
+    ck: Checkpoint, parts: list[str], spec: EpisodeSpec, policy: Any, result: dict[str, Any]
+) -> Any:
+    """The cell, the policy's generator and the result's fields as the checkpoint left them."""
+    from untwine.sim.piles import model_fingerprint
+
+    changed = UntwineError(
+        f"{spec.key}: its checkpoint was saved from another model (the parts or the "
+        "cell's physics changed since): delete it to run the episode again"
+    )
+    try:
+        cell = open_cell(parts, spec.seed, state=ck.state, settings=spec.settings)
+    except UntwineError:  # a state of another size
+        raise changed from None
+    if model_fingerprint(cell.model) != ck.model:
+        cell.close()
+        raise changed
+    if "cell" in ck.rngs:
+        cell.rng_state = ck.rngs["cell"]
+    if "policy" in ck.rngs and hasattr(policy, "rng"):
+        policy.rng.bit_generator.state = ck.rngs["policy"]
+    for name in ("part", "settle_s", "parts_at_start"):
+        if name in ck.meta:
+            result[name] = ck.meta[name]
+    _warn(f"{spec.key}: resumed after attempt {len(ck.records)} from its checkpoint")
+    return cell
+
+
+def _warn(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+class Checkpointing(EpisodeHooks):
+    """Another task's hooks, and after each attempt a checkpoint of the episode (and one
+    line on stderr: long episodes show their progress in the run's log)."""
+
+    def __init__(
+        self,
+        inner: EpisodeHooks,
+        path: Path,
+        spec: EpisodeSpec,
+        policy: Any,
+        result: dict[str, Any],
+        t0: float,
+        cpu0: float,
+        saved: Checkpoint | None,
+    ) -> None:
+        self.inner, self.path, self.spec, self.policy, self.result = (
+            inner,
+            path,
+            spec,
+            policy,
+            result,
+        )
+        self.t0, self.cpu0 = t0, cpu0
+        self.before = dict(saved.meta) if saved is not None else {}
+        self.records: list[AttemptRecord] = list(saved.records) if saved is not None else []
+        self.stop_on_no_action = inner.stop_on_no_action
+        self.pictures = getattr(inner, "pictures", None)
+        if self.pictures is not None:  # the kinds already pictured before the checkpoint
+            for r in self.records:
+                self.pictures.shots[picture_kind(r)] = True
+        self.failed: str | None = None
+
+    def finished(self, locations: list[str], policy: Any, idle: int) -> bool:
+        return self.inner.finished(locations, policy, idle)
+
+    def after_attempt(self, cell: Any, step: Step) -> None:
+        self.inner.after_attempt(cell, step)
+        self.records.append(step.record)
+        self.save(cell, self.records)
+        r = step.record
+        outcome = "success" if r.success else r.failure or ("moved" if r.moved else "moved nothing")
+        left = cell.part_locations().count("main")
+        _warn(
+            f"{self.spec.key}: attempt {r.index + 1}: {outcome}, {left} left in the bin, "
+            f"{self._wall():.0f} s"
+        )
+
+    def _wall(self) -> float:
+        return float(self.before.get("wall_s", 0.0)) + time.perf_counter() - self.t0
+
+    def save(self, cell: Any, records: list[AttemptRecord]) -> None:
+        """Write the checkpoint; a failure to write it warns once and the episode goes on
+        (it then cannot resume past the last checkpoint written)."""
+        if self.failed is not None:
+            return
+        from untwine.sim.piles import model_fingerprint
+
+        rngs: dict[str, Any] = {"cell": cell.rng_state}
+        if hasattr(self.policy, "rng"):
+            rngs["policy"] = self.policy.rng.bit_generator.state
+        meta = {
+            name: self.result[name]
+            for name in ("part", "settle_s", "parts_at_start")
+            if name in self.result
+        }
+        meta["wall_s"] = self._wall()
+        meta["cpu_s"] = float(self.before.get("cpu_s", 0.0)) + time.process_time() - self.cpu0
+        ck = Checkpoint(
+            self.spec.key,
+            self.spec.to_dict(),
+            model_fingerprint(cell.model),
+            cell.get_state(),
+            list(records),
+            rngs,
+            meta,
+        )
+        try:
+            write_checkpoint(self.path, ck)
+        except UntwineError as exc:
+            self.failed = str(exc)
+            _warn(f"{self.spec.key}: no more checkpoints: {exc}")
 
 
 class Pictures:
@@ -266,11 +426,16 @@ def task_hooks(spec: EpisodeSpec) -> EpisodeHooks:
     raise UntwineError(f"unknown task {spec.task!r}; known tasks: {', '.join(TASKS)}")
 
 
+def picture_kind(rec: AttemptRecord) -> str:
+    """Which of an episode's pictures an attempt is: drops and pulls are neither success nor
+    failure (they do not aim at the goal bin)."""
+    return rec.kind if rec.kind in ("drop", "pull") else ("success" if rec.success else "failure")
+
+
 def _picture(spec: EpisodeSpec, rec: AttemptRecord, decision: Any, shots: dict) -> None:
     """Save the first success, failure, drop and pull of an episode, grasp drawn; the part
     is named as the reports name it (a part file: its ``name`` field)."""
-    # drops and pulls are neither success nor failure: they do not aim at the goal bin
-    kind = rec.kind if rec.kind in ("drop", "pull") else ("success" if rec.success else "failure")
+    kind = picture_kind(rec)
     if shots.get(kind) or decision.height_map is None:
         return
     from untwine.vision.draw import overlay, save_png

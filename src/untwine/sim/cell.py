@@ -159,6 +159,16 @@ class SimCell:
     set_part_pose = scene.set_part_pose  # cell.set_part_pose(i, pos, quat)
 
     # ------------------------------------------------------- saving the state
+    @property
+    def rng_state(self) -> dict:
+        """The state of the cell's random generator (camera noise, parts dropped back in),
+        JSON-ready; assign it to continue the same draws (episode checkpoints)."""
+        return self._rng.bit_generator.state
+
+    @rng_state.setter
+    def rng_state(self, state: dict) -> None:
+        self._rng.bit_generator.state = state
+
     def get_state(self) -> np.ndarray:
         """The simulator state (``mjSTATE_INTEGRATION``: time, qpos, qvel, controls, warm
         start, equality activations, mocap poses, ...) as a float64 vector for ``set_state``."""
