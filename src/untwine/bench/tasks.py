@@ -182,6 +182,11 @@ def run_episode(spec: EpisodeSpec, checkpoints: str | None = None) -> dict[str, 
             if ck_path is not None:
                 hooks = Checkpointing(hooks, ck_path, spec, policy, result, t0, cpu0, saved)
                 hooks.save(cell, done)  # the pile, before the first attempt
+                if saved is None:
+                    _warn(
+                        f"{spec.key}: {result['parts_at_start']} in the bin after "
+                        f"{time.perf_counter() - t0:.0f} s"
+                    )
             records = run_attempts(
                 cell, policy, hooks, spec.key, spec.attempts, spec.lift, done=done
             )
