@@ -77,8 +77,9 @@ def test_the_runner_deletes_a_checkpoint_once_the_episode_is_in_the_log(tmp_path
     from untwine.cli import main
 
     out = tmp_path / "run.json"
-    args = ["bench", "--task", "empty", "--policy", "random", "--shapes", "u_bolt", "--lift",
-            "weld", "--parts", "2", "--attempts", "2", "--workers", "1", "--json", str(out)]  # fmt: skip
+    args = ["bench", "--task", "empty", "--policy", "random", "--shapes", "u_bolt",
+            "--lift", "weld", "--parts", "2", "--attempts", "2", "--workers", "1",
+            "--json", str(out)]  # fmt: skip
     assert main(args) == 0
     assert out.exists() and not checkpoint_folder(out).exists()
 

@@ -253,3 +253,30 @@ def test_a_simulated_blow_up_restores_the_bin_and_the_episode_goes_on() -> None:
     assert recs[1].grasp != recs[0].grasp  # the failed grasp counts as a miss
     assert recs[1].moved, "the second attempt works on the restored bin"
     cell.close()
+
+
+def test_a_part_dragged_out_counts_once_in_the_attempt_that_dragged_it() -> None:
+    """Attempt 0 takes part 0 to the goal and drags part 1 onto the floor; attempt 1 takes
+    part 2: only attempt 0 counts a part outside (part 1 still lies there after attempt 1)."""
+
+    class Dragging(ScriptedCell):
+        def execute(self, action: Action) -> Outcome:
+            self.executed.append(action)
+            if len(self.executed) == 1:
+                self.where[0], self.where[1] = "goal", "outside"
+                moved, transported = [0, 1], [0]
+            else:
+                self.where[2] = "goal"
+                moved, transported = [2], [2]
+            return Outcome(
+                action,
+                moved=moved,
+                destinations=dict(enumerate(self.where)),
+                transported=transported,
+                duration_s=1.0,
+                failure=failure_label(len(transported)),
+            )
+
+    recs = run_attempts(Dragging(3, []), Scripted(), EpisodeHooks(), "e", 2)
+    assert recs[0].info["outside"] == 1
+    assert "outside" not in recs[1].info

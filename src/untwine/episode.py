@@ -218,9 +218,10 @@ def _record(
 
 def _record_info(outcomes: list[Outcome]) -> dict[str, Any]:
     """What the metrics need beyond counts: whether force recovery put the load back
-    (``recovered``), how many parts ended outside every bin (``outside``, when any), and a
-    closed-loop attempt's log (``closed_loop``: its steps, result, final F_z and how many
-    of each primitive it used; tables 5.1 and 5.3 read it)."""
+    (``recovered``), how many of the parts the attempt moved out of their bin ended outside
+    every bin (``outside``, when any), and a closed-loop attempt's log (``closed_loop``: its
+    steps, result, final F_z and how many of each primitive it used; tables 5.1 and 5.3
+    read it)."""
     info: dict[str, Any] = {}
     rec = [o.info["recovered"] for o in outcomes if "recovered" in o.info]
     if rec:
@@ -228,7 +229,12 @@ def _record_info(outcomes: list[Outcome]) -> dict[str, Any]:
     loops = [o.info["closed_loop"] for o in outcomes if "closed_loop" in o.info]
     if loops:
         info["closed_loop"] = loops[-1]
-    outside = {i for o in outcomes for i, where in o.destinations.items() if where == "outside"}
+    # the parts this attempt took out of their bin that lie outside every bin after it; a
+    # part lying outside since an earlier attempt is not counted again (until 2026-12-24 it
+    # was, in every later attempt of the episode, and ``dragged_out`` summed the repeats)
+    moved = {i for o in outcomes for i in o.moved}
+    final = outcomes[-1].destinations
+    outside = {i for i in moved if final.get(i) == "outside"}
     if outside:
         info["outside"] = len(outside)
     return info
