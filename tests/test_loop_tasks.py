@@ -63,13 +63,15 @@ def test_table_5_1_and_5_3_figures() -> None:
             "parts": 3,
             "successes": 2,
             "goal_attempts": 3,
+            "successes_alone": 1,
+            "dragged_out": 2,
             "primitives": {"lift": 1, "circle": 0, "swing": 2, "regrasp": 0},
             "loop_failures": {"grasp": 0, "swing": 1, "regrasp": 0, "recovery": 0},
         }
     ]
     (t1,) = table_5_1_rows(rows, "emptying")
-    assert t1 == ["ours_g", "harness_74", "3 (40)", "66.7 (94.7)", "2/3 (36/38)", "1 (10)",
-                  "0 (-)", "2 (29)", "0 (7)"]  # fmt: skip
+    assert t1 == ["ours_g", "harness_74", "3 (40)", "66.7 (94.7)", "2/3 (36/38)", "1/3", "2",
+                  "1 (10)", "0 (-)", "2 (29)", "0 (7)"]  # fmt: skip
     (t3,) = table_5_3_rows(rows, "emptying")
     assert t3 == ["ours_g", "harness_74", "3", "0/3 (2/127)", "1/3 (1/127)", "0/3 (4/127)",
                   "0/3 (5/127)"]  # fmt: skip

@@ -136,6 +136,9 @@ def test_harness_metrics_count_recoveries_grasps_dragged_out_parts_and_complexit
     assert (m.goal_attempts, m.successes, m.recovered) == (3, 1, 1)
     assert m.grasp_successes == 1 + 2  # the recovered one, and the two goal attempts with a load
     assert m.dragged_out == 3 and m.failures == {"A": 1, "B": 1}
+    assert m.successes_alone == 0  # the one success dragged two out
+    alone = compute_metrics([*records, rec("a_hs", 1)], parts_at_start=2)
+    assert (alone.successes, alone.successes_alone) == (2, 1)
     assert m.mean_complexity == pytest.approx((0 + 6 + 1 + 3) / 4)
     assert m.primitives == {"lift": 1, "circle": 3, "swing": 0, "regrasp": 0}
     assert m.loop_steps == {} and m.loop_failures == {

@@ -16,8 +16,9 @@ one whose load force recovery put back into the parts bin is not a *place
 attempt* and not a goal attempt (``recovered`` counts them); success rate =
 single-harness placements / place attempts; ``grasp_successes`` = attempts that
 lifted something (placed or put back); ``mean_complexity`` = the average table 4.1
-complexity of the harness actions executed; ``dragged_out`` = parts that ended
-outside every bin.
+complexity of the harness actions executed; ``dragged_out`` = parts an attempt took
+out of their bin that ended outside every bin; ``successes_alone`` = successes that
+dragged none out.
 
 An attempt on which the policy found nothing to do executed no action, so it
 counts in none of these (thesis 3.5.1 counts executed picks, drops and pulls):
@@ -73,6 +74,9 @@ class Metrics:
     recovered: int = 0
     grasp_successes: int = 0
     dragged_out: int = 0
+    successes_alone: int = 0
+    """Successes that dragged no other part out of every bin (a harness thrown onto the
+    floor beside a single placement is a success by the thesis's count, not by a user's)."""
     mean_complexity: float | None = None
     """Average table 4.1 complexity of the harness actions executed (None: none)."""
     primitives: dict[str, int] = field(default_factory=dict)
@@ -136,6 +140,7 @@ def compute_metrics(attempts: Iterable[AttemptRecord], parts_at_start: int) -> M
         recovered=recovered,
         grasp_successes=recovered + sum(1 for r in goal if r.n_transported > 0),
         dragged_out=sum(int(r.info.get("outside", 0)) for r in records),
+        successes_alone=sum(1 for r in records if r.success and not r.info.get("outside")),
         mean_complexity=_ratio(sum(complexities), len(complexities)),
         primitives=primitive_attempts(records),
         loop_steps=loop_steps(records),

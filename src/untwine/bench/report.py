@@ -127,7 +127,20 @@ def _count(v: float | None) -> str:
     return "-" if v is None else f"{int(v)}"
 
 
-LOOP_COLUMNS = ("policy", "harness", "objects", "success %", "successes", *LOOP_PRIMITIVES)
+LOOP_COLUMNS = (
+    "policy",
+    "harness",
+    "objects",
+    "success %",
+    "successes",
+    "alone",
+    "dragged out",
+    *LOOP_PRIMITIVES,
+)
+"""Table 5.1's columns, and two the thesis has not: ``alone``, the successes that dragged
+no other harness out of every bin, and ``dragged out``, the harnesses that ended outside
+the bins (a long harness whipped clear of the bin can throw its neighbours onto the
+floor and still count as a success)."""
 FAILURE_MODE_COLUMNS = ("policy", "harness", "attempts", *LOOP_FAILURES)
 
 
@@ -149,6 +162,8 @@ def table_5_1_rows(rows: list[dict[str, Any]], task: str) -> list[list[str]]:
                 _paren(str(r.get("parts", "-")), None if t is None else _count(t["objects"])),
                 _paren(rate, None if t is None else f"{t['success_rate']:.1f}"),
                 _paren(f"{n}/{d}", None if t is None else f"{t['successes']}/{t['attempts']}"),
+                f"{int(r.get('successes_alone', 0))}/{d}",
+                str(int(r.get("dragged_out", 0))),
                 *(
                     _paren(str(prim.get(k, 0)), None if t is None else _count(t[k]))
                     for k in LOOP_PRIMITIVES
