@@ -172,7 +172,8 @@ def run_episode(spec: EpisodeSpec, checkpoints: str | None = None) -> dict[str, 
                 result["settle_s"] = cell.timing.get("settle_s", 0.0)
                 result["parts_at_start"] = cell.part_locations().count("main")
             else:
-                cell = _restore(saved, parts, spec, policy, result)
+                assert ck_path is not None
+                cell = _restore(saved, ck_path, parts, spec, policy, result)
             if hasattr(policy, "set_part_weight"):  # the closed loop's thresholds (5.3.1)
                 policy.set_part_weight(part_weight(cell))
             done = [] if saved is None else saved.records
@@ -225,13 +226,18 @@ def _resumable(path: Path | None, spec: EpisodeSpec) -> Checkpoint | None:
 
 
 def _restore(
-    ck: Checkpoint, parts: list[str], spec: EpisodeSpec, policy: Any, result: dict[str, Any]
+    ck: Checkpoint,
+    path: Path,
+    parts: list[str],
+    spec: EpisodeSpec,
+    policy: Any,
+    result: dict[str, Any],
 ) -> Any:
     """The cell, the policy's generator and the result's fields as the checkpoint left them."""
     from untwine.sim.piles import model_fingerprint
 
     changed = UntwineError(
-        f"{spec.key}: its checkpoint was saved from another model (the parts or the "
+        f"{spec.key}: its checkpoint {path} was saved from another model (the parts or the "
         "cell's physics changed since): delete it to run the episode again"
     )
     try:
