@@ -98,6 +98,9 @@ def test_a_loop_action_runs_algorithm_3_in_the_cell() -> None:
     }
     assert [e["step"] for e in info["log"]] == ["lifted", "spin", "transport"]
     assert out.transported == [0] and out.success and out.action.loop == loop
+    # each step says when it ended on the attempt's force trace (figs. 5.6-5.7 mark them)
+    times = [e["t"] for e in info["log"]]
+    assert 0.0 < times[0] < times[1] < times[2] <= float(out.force[-1, 0]) + 1e-6
 
 
 def test_a_grasp_that_holds_nothing_ends_the_loop_empty() -> None:

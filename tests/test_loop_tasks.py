@@ -129,6 +129,17 @@ def test_a_tiny_emptying_episode_runs_and_writes_its_tables(tmp_path: Path, caps
     report = (tmp_path / "report" / "README.md").read_text()
     assert "### emptying: table 5.1" in report and "emptying-tuning.png" in report
     assert "(36/38)" in report and "(2/127)" in report
+    # figs. 5.6-5.7: the first attempt of each kind the loop showed, drawn with its data
+    from untwine.bench.report import trace_kind
+
+    kinds = {trace_kind(a) for a in doc["attempts"]} - {None}
+    assert kinds, "the episode should show at least one of the three traces"
+    pictures = tmp_path / "report" / "pictures"
+    for kind in kinds:
+        (png,) = pictures.glob(f"ours_g-emptying-harness_74-0-trace-{kind}.png")
+        rows = png.with_suffix(".csv").read_text().splitlines()
+        assert rows[0].startswith("t_s,fx_n,fy_n,fz_n") and len(rows) > 100
+        assert f"trace-{kind}.png" in report
 
 
 @pytest.mark.parametrize(

@@ -92,3 +92,30 @@ def test_report_puts_the_thesis_figure_beside_ours() -> None:
     assert "| fge | u_bolt | 10 | 3 | 1 | 8 | 2 | 0 | 0 |" in md
     assert thesis_value("replenish", "success_rate", "picknet", "unseen") == 68.3
     assert thesis_value("empty", "success_rate", "random", "u_bolt") is None
+
+
+def test_force_traces_are_chosen_by_what_the_loop_did_and_drawn(tmp_path: Path) -> None:
+    """Figs. 5.6-5.7: a regrasp, a snag (a stop, no regrasp) and a clean single pick are
+    told apart on the loop log; a hand-made trace with its steps is drawn."""
+    import numpy as np
+
+    from untwine.bench.report import force_trace_plot, trace_kind
+
+    def rec(steps: list[str], n: int = 1, result: str = "finish") -> dict:
+        log = [{"step": s, "t": 1.0 + i} for i, s in enumerate(steps)]
+        return {"n_transported": n, "action": {"loop": {"f_stop": 1.6, "f_fail": 1.4}},
+                "info": {"closed_loop": {"log": log, "result": result}}}  # fmt: skip
+
+    assert trace_kind(rec(["stop", "swing", "lifted", "regrasp", "spin", "transport"])) == "regrasp"
+    assert trace_kind(rec(["stop", "swing", "lifted", "spin", "transport"], n=2)) == "snag"
+    assert trace_kind(rec(["lifted", "spin", "transport"])) == "clean"
+    assert trace_kind(rec(["lifted", "spin", "transport"], n=2)) is None  # two: not clean
+    assert trace_kind(rec(["lifted"], n=0, result="empty")) is None
+    assert trace_kind({"n_transported": 1, "info": {}}) is None  # not a loop attempt
+    t = np.linspace(0.0, 6.0, 1500, dtype=np.float32)
+    force = np.zeros((t.size, 7), np.float32)
+    force[:, 0] = t
+    force[:, 3] = np.where(t > 1.0, 1.09, 0.0) + np.where((t > 1.5) & (t < 2.0), 1.2, 0.0)
+    r = rec(["stop", "swing", "lifted", "spin", "transport"])
+    path = force_trace_plot(force, r, 1.087, "a snag", tmp_path / "trace.png")
+    assert path.stat().st_size > 10_000

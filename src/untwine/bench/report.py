@@ -258,6 +258,83 @@ def tuning_plot(attempts: list[dict[str, Any]], path: Path) -> Path | None:
     return save_figure(fig, path, dpi=110)
 
 
+TRACE_KINDS = ("clean", "snag", "regrasp")
+"""Figs. 5.6-5.7's three force traces: a pick that neither stopped nor regrasped and put
+one harness in the goal bin, a lift stopped by F_stop (no regrasp), a regrasp."""
+
+_MARKS = {"stop": "v", "swing": "s", "regrasp": "D", "spin": "^", "transport": "o"}
+
+
+def trace_kind(record: dict[str, Any]) -> str | None:
+    """Which of ``TRACE_KINDS`` a closed-loop attempt's record shows (None: none of them)."""
+    loop = (record.get("info") or {}).get("closed_loop")
+    if not loop:
+        return None
+    steps = [e.get("step") for e in loop.get("log") or []]
+    if "regrasp" in steps:
+        return "regrasp"
+    if "stop" in steps:
+        return "snag"
+    if record.get("n_transported") == 1 and loop.get("result") == "finish":
+        return "clean"
+    return None
+
+
+def force_trace_plot(
+    force: Any, record: dict[str, Any], weight: float | None, title: str, path: Path
+) -> Path:
+    """Figs. 5.6-5.7: the wrist F_z of one closed-loop attempt as recorded and as the
+    sensor reads it (20 Hz, median of 11: ``cell.sensor_fz``, over the whole attempt; the
+    loop's own checks filter each lift and transport from its start, so near a stop the
+    two readings can differ by a tick), F_stop and F_fail of its action, and the loop's
+    steps where they ended (a stop at the reading the loop logged); ``weight`` (N): one
+    part's, drawn as multiples on the right axis."""
+    import matplotlib
+    import numpy as np
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from untwine.cell import sensor_fz
+
+    f = np.asarray(force, dtype=np.float64).reshape(-1, 7)
+    ticks, read = sensor_fz(f[:, 0], f[:, 3])
+    params = (record.get("action") or {}).get("loop") or {}
+    log = ((record.get("info") or {}).get("closed_loop") or {}).get("log") or []
+    fig, ax = plt.subplots(figsize=(10, 3.8))
+    ax.plot(f[:, 0], f[:, 3], color="0.75", lw=0.6, label="F_z, every step")
+    ax.plot(ticks, read, color="C0", lw=1.4, label="F_z as the sensor reads it")
+    for name, style in (("f_stop", "--"), ("f_fail", ":")):
+        if name in params:
+            ax.axhline(params[name], color="C3", ls=style, lw=1.0, label=name.replace("_", " "))
+    shown: set[str] = set()
+    for e in log:
+        step, t = e.get("step"), e.get("t")
+        if step in _MARKS and t is not None:
+            # a stop at the reading that made it (its swing ends 0.1 s before the next stop)
+            y = e.get("fz") if step == "stop" and e.get("fz") is not None else None
+            if y is None:
+                y = float(np.interp(t, ticks, read)) if ticks.size else 0.0
+            label = None if step in shown else step
+            shown.add(str(step))
+            ax.plot([t], [y], _MARKS[step], color="C1", ms=6, label=label)
+    if read.size:  # the sensor's range: single-step spikes of the raw trace run off it
+        top = max(float(read.max()), float(params.get("f_stop", 0.0)))
+        low = min(float(read.min()), 0.0)
+        pad = 0.15 * (top - low) + 0.1
+        ax.set_ylim(low - pad, top + pad)
+    ax.set_xlabel("time since the attempt began (s)")
+    ax.set_ylabel("wrist F_z (N)")
+    if weight:
+        right = ax.secondary_yaxis("right", functions=(lambda v: v / weight, lambda v: v * weight))
+        right.set_ylabel("harness weights")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.11, 1.0))  # off the trace
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=110)
+
+
 def rich_tables(rows: list[dict[str, Any]], task: str) -> list[Table]:
     if task in LOOP_TASKS:
         return _loop_tables(rows, task)

@@ -53,6 +53,7 @@ from untwine.episode import (
     run_attempts,
 )
 from untwine.errors import UntwineError
+from untwine.files import atomic_write
 
 TASKS = ("replenish", "empty", "consecutive", "randomized", "emptying", "standard")
 LOOP_TASKS = ("emptying", "standard")
@@ -290,8 +291,7 @@ class Checkpointing(EpisodeHooks):
         self.stop_on_no_action = inner.stop_on_no_action
         self.pictures = getattr(inner, "pictures", None)
         if self.pictures is not None:  # the kinds already pictured before the checkpoint
-            for r in self.records:
-                self.pictures.shots[picture_kind(r)] = True
+            self.pictures.seen(self.records)
         self.failed: str | None = None
 
     def finished(self, locations: list[str], policy: Any, idle: int) -> bool:
@@ -354,12 +354,23 @@ class Pictures:
         self.error: str | None = None
         """Why pictures stopped (a picture failing never changes the episode's result)."""
 
-    def __call__(self, step: Step) -> None:
+    def __call__(self, step: Step, cell: Any = None) -> None:
         if self.spec.pictures and self.error is None:
             try:
                 _picture(self.spec, step.record, step.decision, self.shots)
+                _force_trace(self.spec, step, cell, self.shots)
             except (UntwineError, OSError) as exc:
                 self.error = str(exc)
+
+    def seen(self, records: Iterable[AttemptRecord]) -> None:
+        """The attempts before a checkpoint: their kinds are pictured already."""
+        from untwine.bench.report import trace_kind
+
+        for r in records:
+            self.shots[picture_kind(r)] = True
+            kind = trace_kind(r.to_dict())
+            if kind is not None:
+                self.shots[f"trace-{kind}"] = True
 
 
 class Empty(EmptyBin):
@@ -369,7 +380,7 @@ class Empty(EmptyBin):
         self.pictures = Pictures(spec)
 
     def after_attempt(self, cell: Any, step: Step) -> None:
-        self.pictures(step)
+        self.pictures(step, cell)
 
 
 class Replenish(EpisodeHooks):
@@ -379,7 +390,7 @@ class Replenish(EpisodeHooks):
         self.pictures = Pictures(spec)
 
     def after_attempt(self, cell: Any, step: Step) -> None:
-        self.pictures(step)
+        self.pictures(step, cell)
         away = [i for i, where in enumerate(cell.part_locations()) if where != "main"]
         if away:
             cell.return_parts(away)
@@ -394,7 +405,7 @@ class Randomized(EpisodeHooks):
         self.pictures = Pictures(spec)
 
     def after_attempt(self, cell: Any, step: Step) -> None:
-        self.pictures(step)
+        self.pictures(step, cell)
         seed = bin_seed(self.spec.seed, f"{self.spec.shape}/reload", step.record.index)
         cell.reset([f"{self.spec.shape}:{self.spec.n_parts}"], seed=seed)
 
@@ -408,7 +419,7 @@ class Standard(EpisodeHooks):
         self.pictures = Pictures(spec)
 
     def after_attempt(self, cell: Any, step: Step) -> None:
-        self.pictures(step)
+        self.pictures(step, cell)
         if step.record.success or "main" not in cell.part_locations():
             seed = bin_seed(self.spec.seed, f"{self.spec.shape}/reload", step.record.index)
             cell.reset([f"{self.spec.shape}:{self.spec.n_parts}"], seed=seed)
@@ -435,6 +446,45 @@ def task_hooks(spec: EpisodeSpec) -> EpisodeHooks:
     if spec.task == "standard":
         return Standard(spec)
     raise UntwineError(f"unknown task {spec.task!r}; known tasks: {', '.join(TASKS)}")
+
+
+def _force_trace(spec: EpisodeSpec, step: Step, cell: Any, shots: dict) -> None:
+    """Figs. 5.6-5.7: the first clean pick, snag and regrasp of a closed-loop episode, its
+    wrist trace drawn (``report.force_trace_plot``) and written beside it as CSV (t, F_x,
+    F_y, F_z, T_x, T_y, T_z)."""
+    from untwine.bench.report import force_trace_plot, trace_kind
+
+    rec = step.record.to_dict()
+    kind = trace_kind(rec)
+    if kind is None or shots.get(f"trace-{kind}") or not step.outcomes:
+        return
+    force = step.outcomes[-1].force
+    if force is None or len(force) < 2:
+        return
+    shots[f"trace-{kind}"] = True
+    label = part_name(spec.shape)
+    stem = "".join(c if c.isalnum() or c in "_-" else "_" for c in label)
+    if spec.shape.endswith(".json"):
+        stem = f"{stem}-{zlib.crc32(spec.shape.encode()):08x}"
+    name = f"{spec.policy}-{spec.task}-{stem}-{spec.episode}-trace-{kind}"
+    folder = Path(str(spec.pictures))
+    weight = part_weight(cell) if cell is not None else None
+    n = rec.get("n_transported", 0)
+    title = (
+        f"{spec.policy} on {label}, attempt {step.record.index + 1}: {kind} ({n} in the goal bin)"
+    )
+    force_trace_plot(force, rec, weight, title, folder / f"{name}.png")
+    import numpy as np
+
+    with atomic_write(folder / f"{name}.csv") as tmp:
+        np.savetxt(
+            tmp,
+            np.asarray(force, dtype=np.float64).reshape(-1, 7),
+            delimiter=",",
+            fmt="%.5f",
+            header="t_s,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm",
+            comments="",
+        )
 
 
 def picture_kind(rec: AttemptRecord) -> str:

@@ -92,6 +92,13 @@ def _checker(
     return until
 
 
+def _entry(trace: Trace, step: str, **fields: object) -> dict:
+    """One step of the loop log, with ``t``: when it ended, in s since the attempt began (the
+    time axis of the attempt's force trace, so a figure can mark it)."""
+    t = float(trace.force[-1][0]) if trace.force else 0.0
+    return {"step": step, "t": round(t, 3), **fields}
+
+
 def _recent_fz(trace: Trace, n: int = 12) -> float:
     """Mean F_z of the last ``n`` recorded rows (about 0.1 s), for the log."""
     rows = trace.force_array()[-n:]
@@ -122,12 +129,12 @@ def closed_loop(cell: SimCell, trace: Trace, decide: LoopDecisions, plan: LoopMo
         verdict = decide.lift(rows[:, 0], rows[:, 3])[0] if len(rows) >= 2 else "ok"
         if not stopped:
             break
-        log.append({"step": "stop", "z": float(targets(cell)[2]), "fz": _recent_fz(trace)})
+        log.append(_entry(trace, "stop", z=float(targets(cell)[2]), fz=_recent_fz(trace)))
         info = swing(cell, trace, replace(plan.swing, theta=theta))
         hold(cell, trace, plan.swing_hold)
-        log.append({"step": "swing", **info["swing"], "fz": _recent_fz(trace)})
+        log.append(_entry(trace, "swing", **info["swing"], fz=_recent_fz(trace)))
     empty = jaws_shut(cell)  # nothing came up: no regrasp or transport can help
-    log.append({"step": "lifted", "verdict": "empty" if empty else verdict})
+    log.append(_entry(trace, "lifted", verdict="empty" if empty else verdict))
     if empty:
         return _result(log, "empty", None)
 
@@ -138,14 +145,14 @@ def closed_loop(cell: SimCell, trace: Trace, decide: LoopDecisions, plan: LoopMo
     while n_transport < plan.max_transports:
         if not regrasped and (verdict == "regrasp" or n_transport >= 2):
             info = regrasp(cell, trace, plan.regrasp)["regrasp"]
-            log.append({"step": "regrasp", "ok": info["ok"], "fz_after": info["fz_after"]})
+            log.append(_entry(trace, "regrasp", ok=info["ok"], fz_after=info["fz_after"]))
             regrasped = True
             if jaws_shut(cell):  # the regrasp let the harness go
                 return _result(log, "empty", None)
             x, y, z, yaw, close = (float(v) for v in targets(cell))
             if z < z_lift:
                 run_segment(cell, trace, Waypoint(x, y, z_lift, yaw, close, (z_lift - z) / 0.5))
-        log.append({"step": "spin", **spin_swing(cell, trace, plan.spin)["spin"]})
+        log.append(_entry(trace, "spin", **spin_swing(cell, trace, plan.spin)["spin"]))
         # transport with monitoring, hold over the goal, check
         dest = cell.cfg.bin("goal")
         x, y, z, yaw, close = (float(v) for v in targets(cell))
@@ -160,14 +167,15 @@ def closed_loop(cell: SimCell, trace: Trace, decide: LoopDecisions, plan: LoopMo
         _, read = sensor_fz(rows[:, 0], rows[:, 3])
         n_transport += 1
         log.append(
-            {
-                "step": "transport",
-                "z": z,
-                "result": result,
-                "final_fz": final,
-                "peak_fz": float(read.max()) if read.size else None,
-                "samples": int(t_goal - n0),
-            }
+            _entry(
+                trace,
+                "transport",
+                z=z,
+                result=result,
+                final_fz=final,
+                peak_fz=float(read.max()) if read.size else None,
+                samples=int(t_goal - n0),
+            )
         )
         if result == "finish":
             break
@@ -181,7 +189,7 @@ def closed_loop(cell: SimCell, trace: Trace, decide: LoopDecisions, plan: LoopMo
         wp = Waypoint(b.center[0], b.center[1], z, yaw, close, grasp.carry_time(cell, back))
         run_segment(cell, trace, wp)
         info = swing(cell, trace, replace(plan.swing, theta=theta))
-        log.append({"step": "swing", **info["swing"]})
+        log.append(_entry(trace, "swing", **info["swing"]))
     return _result(log, result, final)
 
 
