@@ -209,6 +209,10 @@ def run_episode(spec: EpisodeSpec, checkpoints: str | None = None) -> dict[str, 
     return result
 
 
+KEPT_FIELDS = ("part", "settle_s", "parts_at_start")
+"""The fields of an episode's result that its pile sets, kept in its checkpoint."""
+
+
 def _resumable(path: Path | None, spec: EpisodeSpec) -> Checkpoint | None:
     """The episode's checkpoint when there is one of this same episode; a damaged one or
     one of another configuration is set aside with a warning and the episode starts
@@ -252,7 +256,7 @@ def _restore(
         cell.rng_state = ck.rngs["cell"]
     if "policy" in ck.rngs and hasattr(policy, "rng"):
         policy.rng.bit_generator.state = ck.rngs["policy"]
-    for name in ("part", "settle_s", "parts_at_start"):
+    for name in KEPT_FIELDS:
         if name in ck.meta:
             result[name] = ck.meta[name]
     _warn(f"{spec.key}: resumed after attempt {len(ck.records)} from its checkpoint")
@@ -278,13 +282,8 @@ class Checkpointing(EpisodeHooks):
         cpu0: float,
         saved: Checkpoint | None,
     ) -> None:
-        self.inner, self.path, self.spec, self.policy, self.result = (
-            inner,
-            path,
-            spec,
-            policy,
-            result,
-        )
+        self.inner, self.path, self.spec = inner, path, spec
+        self.policy, self.result = policy, result
         self.t0, self.cpu0 = t0, cpu0
         self.before = dict(saved.meta) if saved is not None else {}
         self.records: list[AttemptRecord] = list(saved.records) if saved is not None else []
@@ -322,11 +321,7 @@ class Checkpointing(EpisodeHooks):
         rngs: dict[str, Any] = {"cell": cell.rng_state}
         if hasattr(self.policy, "rng"):
             rngs["policy"] = self.policy.rng.bit_generator.state
-        meta = {
-            name: self.result[name]
-            for name in ("part", "settle_s", "parts_at_start")
-            if name in self.result
-        }
+        meta = {name: self.result[name] for name in KEPT_FIELDS if name in self.result}
         meta["wall_s"] = self._wall()
         meta["cpu_s"] = float(self.before.get("cpu_s", 0.0)) + time.process_time() - self.cpu0
         ck = Checkpoint(
@@ -452,6 +447,8 @@ def _force_trace(spec: EpisodeSpec, step: Step, cell: Any, shots: dict) -> None:
     """Figs. 5.6-5.7: the first clean pick, snag and regrasp of a closed-loop episode, its
     wrist trace drawn (``report.force_trace_plot``) and written beside it as CSV (t, F_x,
     F_y, F_z, T_x, T_y, T_z)."""
+    import numpy as np
+
     from untwine.bench.report import force_trace_plot, trace_kind
 
     rec = step.record.to_dict()
@@ -463,10 +460,7 @@ def _force_trace(spec: EpisodeSpec, step: Step, cell: Any, shots: dict) -> None:
         return
     shots[f"trace-{kind}"] = True
     label = part_name(spec.shape)
-    stem = "".join(c if c.isalnum() or c in "_-" else "_" for c in label)
-    if spec.shape.endswith(".json"):
-        stem = f"{stem}-{zlib.crc32(spec.shape.encode()):08x}"
-    name = f"{spec.policy}-{spec.task}-{stem}-{spec.episode}-trace-{kind}"
+    name = f"{_picture_stem(spec)}-trace-{kind}"
     folder = Path(str(spec.pictures))
     weight = part_weight(cell) if cell is not None else None
     n = rec.get("n_transported", 0)
@@ -474,8 +468,6 @@ def _force_trace(spec: EpisodeSpec, step: Step, cell: Any, shots: dict) -> None:
         f"{spec.policy} on {label}, attempt {step.record.index + 1}: {kind} ({n} in the goal bin)"
     )
     force_trace_plot(force, rec, weight, title, folder / f"{name}.png")
-    import numpy as np
-
     with atomic_write(folder / f"{name}.csv") as tmp:
         np.savetxt(
             tmp,
@@ -485,6 +477,15 @@ def _force_trace(spec: EpisodeSpec, step: Step, cell: Any, shots: dict) -> None:
             header="t_s,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm",
             comments="",
         )
+
+
+def _picture_stem(spec: EpisodeSpec) -> str:
+    """``policy-task-part-episode`` of an episode's picture files; a part file is named by
+    its ``name`` field and a hash of its path (two files may share a name)."""
+    stem = "".join(c if c.isalnum() or c in "_-" else "_" for c in part_name(spec.shape))
+    if spec.shape.endswith(".json"):
+        stem = f"{stem}-{zlib.crc32(spec.shape.encode()):08x}"
+    return f"{spec.policy}-{spec.task}-{stem}-{spec.episode}"
 
 
 def picture_kind(rec: AttemptRecord) -> str:
@@ -514,11 +515,7 @@ def _picture(spec: EpisodeSpec, rec: AttemptRecord, decision: Any, shots: dict) 
         f"({rec.n_transported} transported)"
     )
     grasps = [decision.grasp] if decision.grasp else []
-    # a part file: its name and a hash of its path (two files may share a name)
-    stem = "".join(c if c.isalnum() or c in "_-" else "_" for c in label)
-    if spec.shape.endswith(".json"):
-        stem = f"{stem}-{zlib.crc32(spec.shape.encode()):08x}"
-    name = f"{spec.policy}-{spec.task}-{stem}-{spec.episode}-{kind}.png"
+    name = f"{_picture_stem(spec)}-{kind}.png"
     save_png(
         overlay(decision.height_map, grasps, side_map=side, title=title, roi=decision.roi),
         Path(spec.pictures) / name,
