@@ -73,7 +73,11 @@ def test_an_interrupted_episode_resumes_after_its_last_finished_attempt(
     assert resumed["cpu_s"] > ck.meta["cpu_s"]
 
 
-def test_the_runner_deletes_a_checkpoint_once_the_episode_is_in_the_log(tmp_path: Path) -> None:
+def test_rigid_part_episodes_run_whole_without_checkpoints(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Minutes long, they rerun whole, so that a resumed run is the uninterrupted one
+    exactly (tests/test_faults.py); harness episodes checkpoint (tests/test_loop_tasks.py)."""
     from untwine.cli import main
 
     out = tmp_path / "run.json"
@@ -82,6 +86,7 @@ def test_the_runner_deletes_a_checkpoint_once_the_episode_is_in_the_log(tmp_path
             "--json", str(out)]  # fmt: skip
     assert main(args) == 0
     assert out.exists() and not checkpoint_folder(out).exists()
+    assert "attempt 1:" not in capsys.readouterr().err  # no checkpointed attempt
 
 
 def test_a_checkpoint_of_another_configuration_is_set_aside(

@@ -119,11 +119,18 @@ def test_a_tiny_emptying_episode_runs_and_writes_its_tables(tmp_path: Path, caps
     doc = json.loads(out.read_text())
     (row,) = doc["results"]
     assert row["task"] == "emptying" and row["parts"] == 2 and row["attempts"] >= 1
+    # the episode checkpointed every attempt (one progress line each), and the runner
+    # deleted the checkpoints with the episode in the log
+    captured = capsys.readouterr()
+    assert "ours_g|emptying|harness_74|0: attempt 1:" in captured.err
+    from untwine.bench.checkpoint import checkpoint_folder
+
+    assert not checkpoint_folder(out).exists()
     assert all(a["kind"] == "loop" for a in doc["attempts"])
     first = doc["attempts"][0]
     assert first["action"]["loop"]["f_stop"] == pytest.approx(1.5 * 0.1108 * 9.81, rel=1e-3)
     assert "counts" in first["info"]["closed_loop"]
-    printed = capsys.readouterr().out
+    printed = captured.out
     assert "table 5.1" in printed and "table 5.3" in printed and "(94.7)" in printed
     assert (tmp_path / "run-tuning.png").stat().st_size > 0
     report = (tmp_path / "report" / "README.md").read_text()

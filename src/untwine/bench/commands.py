@@ -420,10 +420,14 @@ def _check_shapes(task: str, shapes: list[str], policies: list[str]) -> None:
 
 def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
     """Run a benchmark's missing episodes, writing the log ``out`` after each one; with a
-    log, each episode also checkpoints itself after every attempt (``OUT.episodes/``,
-    :mod:`untwine.bench.checkpoint`) and an interrupted one resumes from there."""
+    log, each episode of a harness task (``HARNESS_TASKS``: an episode is tens of minutes
+    to hours) also checkpoints itself after every attempt (``OUT.episodes/``,
+    :mod:`untwine.bench.checkpoint`) and an interrupted one resumes from there. The rigid
+    parts' episodes take minutes and run again whole, so that a resumed run gives the
+    uninterrupted one's results exactly (a restored pile is all awake and goes on a little
+    differently)."""
     from untwine.bench.checkpoint import checkpoint_folder, remove_checkpoint
-    from untwine.bench.tasks import run_episode
+    from untwine.bench.tasks import HARNESS_TASKS, run_episode
     from untwine.console import progress_bar
     from untwine.files import write_json_atomic
     from untwine.policies.registry import needs_torch
@@ -450,7 +454,7 @@ def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
                 remove_checkpoint(checkpoint_folder(out), result["key"])
 
         fn = run_episode
-        if out is not None:
+        if out is not None and run.config["task"] in HARNESS_TASKS:
             fn = functools.partial(run_episode, checkpoints=str(checkpoint_folder(out)))
         try:
             execute(run, fn, options, on_done=done)
