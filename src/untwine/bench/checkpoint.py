@@ -2,9 +2,10 @@
 
 A benchmark log keeps finished episodes; an emptying episode of 40 harnesses is hours of
 attempts, and without this an interrupted run lost all of them. With a log ``OUT.json``,
-every episode writes ``OUT.episodes/<hash>.npz`` after its pile is made and after every
-attempt (atomically: the old checkpoint or the new one, never half), and the runner
-deletes it once the finished episode is in the log. An episode that starts and finds its
+every episode of a harness task (the runner decides: ``commands.run_tasks``) writes
+``OUT.episodes/<hash>.npz`` after its pile is made and after every attempt (atomically:
+the old checkpoint or the new one, never half), and the runner deletes it once the
+finished episode is in the log. An episode that starts and finds its
 checkpoint continues from it:
 
 - the simulator state after the last finished attempt (``SimCell.get_state``), refused
@@ -15,7 +16,7 @@ checkpoint continues from it:
 - the wall and CPU seconds spent so far, added to the episode's totals.
 
 A resumed episode continues from the same state, not bit for bit as an uninterrupted one
-would (sleeping and the solver's warm start are not saved; ``SimCell.set_state``).
+would (which parts sleep is not in MuJoCo's state: ``SimCell.set_state`` wakes them all).
 One ``.npz`` per episode, no pickles: ``format``, ``key``, ``spec`` (JSON), ``model``
 (the fingerprint of ``sim.piles``), ``state`` (float64), ``records``, ``rngs`` and
 ``meta`` (JSON).
