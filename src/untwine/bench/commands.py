@@ -439,6 +439,12 @@ def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
         return _show(run.document(), run, out)
     options = dataclasses.replace(options, torch=any(needs_torch(s.policy) for s in todo))
     t0 = time.perf_counter()
+    checkpoints = (
+        checkpoint_folder(out) if out is not None and run.config["task"] in HARNESS_TASKS else None
+    )
+    fn = run_episode
+    if checkpoints is not None:
+        fn = functools.partial(run_episode, checkpoints=str(checkpoints))
     with progress_bar(console=console, disable=not options.progress) as progress:
         bar = progress.add_task(
             "episodes", total=len(run.specs), completed=len(run.specs) - len(todo)
@@ -451,11 +457,9 @@ def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
                 progress.console.print(f"[yellow]episode {result['key']} invalid: {first}")
             if out is not None:
                 write_json_atomic(out, run.document())
-                remove_checkpoint(checkpoint_folder(out), result["key"])
+            if checkpoints is not None:
+                remove_checkpoint(checkpoints, result["key"])
 
-        fn = run_episode
-        if out is not None and run.config["task"] in HARNESS_TASKS:
-            fn = functools.partial(run_episode, checkpoints=str(checkpoint_folder(out)))
         try:
             execute(run, fn, options, on_done=done)
         except KeyboardInterrupt:
@@ -464,10 +468,14 @@ def run_tasks(run: Any, options: RunOptions, out: Path | None) -> int:
                 run.config["wall_s"] = float(run.config.get("wall_s") or 0.0)
                 run.config["wall_s"] += time.perf_counter() - t0
                 write_json_atomic(out, run.document())
+                flight = (
+                    ""
+                    if checkpoints is None
+                    else " (the episodes in flight go on from their last attempt)"
+                )
                 console.print(
                     f"interrupted: {len(run.episodes)} of {len(run.specs)} episodes "
-                    f"kept in {out}; finish with `untwine bench --resume {out}` (the episodes "
-                    "in flight go on from their last attempt)"
+                    f"kept in {out}; finish with `untwine bench --resume {out}`{flight}"
                 )
             else:
                 console.print("interrupted (no --json given, nothing kept)")
