@@ -119,3 +119,30 @@ def test_force_traces_are_chosen_by_what_the_loop_did_and_drawn(tmp_path: Path) 
     r = rec(["stop", "swing", "lifted", "spin", "transport"])
     path = force_trace_plot(force, r, 1.087, "a snag", tmp_path / "trace.png")
     assert path.stat().st_size > 10_000
+
+
+def test_harness_tasks_print_table_4_4_in_detail() -> None:
+    """Consecutive / randomized picking count successes, grasp successes, place and total
+    attempts (thesis 4.4.4), not the rigid task's picks, drops and pulls."""
+    row = _row("asp_fm_r", "harness_74", 0.8, 150.0) | {
+        "task": "consecutive",
+        "attempts": 12,
+        "goal_attempts": 10,
+        "successes": 8,
+        "grasp_successes": 11,
+        "successes_alone": 6,
+        "recovered": 2,
+        "dragged_out": 3,
+        "invalid_attempts": 1,
+        "decision_ms_median": 91.4,
+        "failures": {"A": 1, "B": 1},
+        "actions": {"pick": 0, "drop": 0, "pull": 0, "none": 0, "a_tfs": 12},
+    }
+    md = markdown([row], "consecutive")
+    assert "### consecutive: table 4.4 in detail" in md
+    assert (
+        "| policy | harness | successes | grasp successes | place attempts | total attempts "
+        "| alone | A | B | recovered | dragged out | invalid | decision (ms) |"
+    ) in md
+    assert "| asp_fm_r | harness_74 | 8 | 11 | 10 | 12 | 6 | 1 | 1 | 2 | 3 | 1 | 91 |" in md
+    assert "| picks |" not in md and "drops" not in md

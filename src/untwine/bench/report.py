@@ -46,6 +46,28 @@ FAILURE_COLUMNS = (
     "decision (ms)",
 )
 """Columns of the failure-mode table; ``invalid``: attempts lost to a physics failure."""
+HARNESS_TASKS = ("consecutive", "randomized")
+"""Chapter 4's tasks: their count table is table 4.4's detailed version, not the rigid one."""
+HARNESS_COUNT_COLUMNS = (
+    "policy",
+    "harness",
+    "successes",
+    "grasp successes",
+    "place attempts",
+    "total attempts",
+    "alone",
+    "A",
+    "B",
+    "recovered",
+    "dragged out",
+    "invalid",
+    "decision (ms)",
+)
+"""The detailed table 4.4 (thesis 4.4.4): single-harness placements, attempts that lifted
+something, attempts that placed (total less those force recovery put back), all attempts;
+then ours: successes that dragged no other harness out of the bins (``alone``), failures
+A (nothing placed) and B (several), loads put back (``recovered``), harnesses that ended
+outside every bin, attempts lost to a physics failure, the median decision time."""
 TITLES = {
     "success_rate": "Success rate (%)",
     "completion": "Completion (%)",
@@ -335,6 +357,43 @@ def force_trace_plot(
     return save_figure(fig, path, dpi=110)
 
 
+def count_rows(rows: list[dict[str, Any]], task: str) -> list[list[str]]:
+    """The count table's rows: ``HARNESS_COUNT_COLUMNS`` for chapter 4's tasks,
+    ``FAILURE_COLUMNS`` for the rigid ones."""
+    labels = column_labels(rows)
+    out = []
+    for r in rows:
+        if r["task"] != task:
+            continue
+        a, b = str(r["failures"]["A"]), str(r["failures"]["B"])
+        recovered, outside = str(r.get("recovered", 0)), str(r.get("dragged_out", 0))
+        invalid = str(r.get("invalid_attempts", 0))
+        decision = f"{r.get('decision_ms_median', 0):.0f}"
+        head = [r["policy"], _label(labels, r["shape"])]
+        if task in HARNESS_TASKS:
+            counts = [r["successes"], r.get("grasp_successes", 0), r["goal_attempts"]]
+            counts += [r["attempts"], r.get("successes_alone", 0)]
+            out.append(
+                head + [str(c) for c in counts] + [a, b, recovered, outside, invalid, decision]
+            )
+        else:
+            acts = [str(r["actions"][k]) for k in ("pick", "drop", "pull")]
+            out.append(
+                head + [str(r["attempts"]), a, b, *acts, invalid, recovered, outside, decision]
+            )
+    return out
+
+
+def _count_columns(task: str) -> tuple[str, ...]:
+    return HARNESS_COUNT_COLUMNS if task in HARNESS_TASKS else FAILURE_COLUMNS
+
+
+def _count_title(task: str) -> str:
+    if task in HARNESS_TASKS:
+        return f"{task}: table 4.4 in detail (counts)"
+    return f"{task}: failure modes and actions (counts)"
+
+
 def rich_tables(rows: list[dict[str, Any]], task: str) -> list[Table]:
     if task in LOOP_TASKS:
         return _loop_tables(rows, task)
@@ -349,25 +408,11 @@ def rich_tables(rows: list[dict[str, Any]], task: str) -> list[Table]:
         for p in policies:
             t.add_row(p, *(_fmt(*cells.get((p, c), (None, None)), metric) for c in columns))
         out.append(t)
-    failures = Table(title=f"{task}: failure modes and actions (counts)")
-    for c in FAILURE_COLUMNS:
+    failures = Table(title=_count_title(task))
+    for c in _count_columns(task):
         failures.add_column(c, justify="right")
-    for r in rows:
-        if r["task"] == task:
-            failures.add_row(
-                r["policy"],
-                _label(labels, r["shape"]),
-                str(r["attempts"]),
-                str(r["failures"]["A"]),
-                str(r["failures"]["B"]),
-                str(r["actions"]["pick"]),
-                str(r["actions"]["drop"]),
-                str(r["actions"]["pull"]),
-                str(r.get("invalid_attempts", 0)),
-                str(r.get("recovered", 0)),
-                str(r.get("dragged_out", 0)),
-                f"{r.get('decision_ms_median', 0):.0f}",
-            )
+    for row in count_rows(rows, task):
+        failures.add_row(*row)
     out.append(failures)
     return out
 
@@ -386,18 +431,11 @@ def markdown(rows: list[dict[str, Any]], task: str) -> str:
             vals = [_fmt(*cells.get((p, c), (None, None)), metric) for c in columns]
             lines.append(f"| {p} | " + " | ".join(vals) + " |")
         lines.append("")
-    lines.append(f"### {task}: failure modes and actions\n")
-    lines.append("| " + " | ".join(FAILURE_COLUMNS) + " |")
-    lines.append("|---" * len(FAILURE_COLUMNS) + "|")
-    for r in rows:
-        if r["task"] == task:
-            lines.append(
-                f"| {r['policy']} | {_label(labels, r['shape'])} | {r['attempts']} | "
-                f"{r['failures']['A']} | {r['failures']['B']} | {r['actions']['pick']} "
-                f"| {r['actions']['drop']} | {r['actions']['pull']} "
-                f"| {r.get('invalid_attempts', 0)} | {r.get('recovered', 0)} "
-                f"| {r.get('dragged_out', 0)} | {r.get('decision_ms_median', 0):.0f} |"
-            )
+    cols = _count_columns(task)
+    lines.append(f"### {_count_title(task).removesuffix(' (counts)')}\n")
+    lines.append("| " + " | ".join(cols) + " |")
+    lines.append("|---" * len(cols) + "|")
+    lines.extend("| " + " | ".join(r) + " |" for r in count_rows(rows, task))
     return "\n".join(lines) + "\n"
 
 
