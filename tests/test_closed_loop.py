@@ -63,6 +63,36 @@ def test_lift_with_a_snag_stops_when_it_crosses_f_stop() -> None:
     assert verdict == "stop" and crossing < when <= crossing + 0.3
 
 
+def test_a_lift_starting_with_a_jerk_reads_through_the_filters_history() -> None:
+    """A lift that restarts after a swing: one harness hung still (the hold's readings) and
+    the restart's jerk reads 2.2 N for 0.15 s. Read from the lift's start with the hold as
+    the filter's history (``since``), the jerk is three of eleven readings and the lift
+    goes on; read from a fresh window it is the first reading and stops the lift at once
+    (what stopped ours_g's restarted lifts at 1.6-2.3 weights, 0.06-0.11 s after each
+    swing). A load that stays over F_stop still stops, later by the filter's lag."""
+    p = LoopParams(f_stop=1.5 * W, f_fail=1.3 * W)
+    t = np.arange(0.0, 2.0, 0.002)
+    jerk = np.where(t < 1.0, W, np.where(t < 1.15, 2.2, W))
+    assert lift_check(t, jerk, p, since=1.0) == ("ok", None)
+    verdict, when = lift_check(t[t >= 1.0], jerk[t >= 1.0], p)
+    assert verdict == "stop" and when == pytest.approx(1.0)
+    snag = np.where(t < 1.0, W, 2.2)
+    verdict, when = lift_check(t, snag, p, since=1.0)
+    assert verdict == "stop" and 1.2 < when <= 1.3  # six of eleven readings over F_stop
+    ts, f = sensor_fz(t, jerk, since=1.0)
+    assert ts[0] >= 1.0 and ts.size == 20 and f.max() == pytest.approx(W)
+
+
+def test_a_transport_after_a_jerky_spin_finishes_on_one_harness() -> None:
+    """The same history for a transport: a spin's last jerk at the start of the carry is
+    filtered with the readings before it, and one harness finishes."""
+    p = LoopParams(f_stop=1.5 * W, f_fail=1.3 * W)
+    t = np.arange(0.0, 3.0, 0.002)
+    fz = np.where((t >= 1.0) & (t < 1.15), 2.5, W)
+    assert transport_check(t, fz, p, since=1.0)[0] == "finish"
+    assert transport_check(t[t >= 1.0], fz[t >= 1.0], p)[0] == "retry"
+
+
 def test_lift_holding_the_end_of_a_long_harness_asks_for_a_regrasp() -> None:
     t, fz = _trace(lambda t: 0.05 + 0.0 * t)  # nothing loads the gripper
     assert lift_check(t, fz, P) == ("regrasp", None)

@@ -25,12 +25,16 @@ class Decisions:
     def __init__(self, params: LoopParams, regrasp: bool = False) -> None:
         self.params, self.regrasp = params, regrasp
 
-    def lift(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
-        verdict = lift_check(t, fz, self.params)
+    def lift(
+        self, t: np.ndarray, fz: np.ndarray, since: float | None = None
+    ) -> tuple[str, float | None]:
+        verdict = lift_check(t, fz, self.params, since)
         return ("regrasp", None) if self.regrasp and verdict[0] != "stop" else verdict
 
-    def transport(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
-        return transport_check(t, fz, self.params)
+    def transport(
+        self, t: np.ndarray, fz: np.ndarray, since: float | None = None
+    ) -> tuple[str, float | None]:
+        return transport_check(t, fz, self.params, since)
 
 
 @pytest.mark.slow
@@ -139,7 +143,9 @@ def test_when_the_stops_are_used_up_the_lift_goes_on_to_the_top() -> None:
     w = get_harness("harness_45").mass * 9.81
 
     class StopAlways(Decisions):
-        def lift(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
+        def lift(
+            self, t: np.ndarray, fz: np.ndarray, since: float | None = None
+        ) -> tuple[str, float | None]:
             return ("stop", None)
 
     decide = StopAlways(LoopParams(f_stop=1.5 * w, f_fail=1.3 * w))
@@ -153,3 +159,25 @@ def test_when_the_stops_are_used_up_the_lift_goes_on_to_the_top() -> None:
     assert transports and transports[0]["z"] == pytest.approx(top, abs=0.01)
     assert log[0]["z"] < top - 0.2  # the stop came low in the lift
     assert out["closed_loop"]["result"] == "finish" and cell.part_locations() == ["goal"]
+
+
+def test_a_motions_check_reads_the_filters_history_before_it() -> None:
+    """``sensor_window``: the rows from ``FILTER_HISTORY_S`` before the motion's first row,
+    and that row's time as the decisions' ``since``; nothing to decide on before the motion
+    has two rows."""
+    from untwine.cell import FILTER_HISTORY_S
+    from untwine.sim.primitives.closed_loop import sensor_window
+
+    trace = motion.Trace(t_start=0.0)
+    for k in range(1000):  # 2 s at 2 ms
+        trace.force.append(np.array([0.002 * k, 0, 0, 1.0, 0, 0, 0], np.float32))
+    rows, since = sensor_window(trace, 1000)
+    assert since is None and len(rows) == 0
+    rows, since = sensor_window(trace, 999)
+    assert since is None
+    rows, since = sensor_window(trace, 500)
+    assert since == pytest.approx(1.0)
+    assert rows[0, 0] == pytest.approx(1.0 - FILTER_HISTORY_S, abs=0.003)
+    assert rows[0, 0] >= 1.0 - FILTER_HISTORY_S - 1e-6 and rows[-1, 0] == pytest.approx(1.998)
+    rows, since = sensor_window(trace, 100)  # less history than the filter holds: all of it
+    assert since == pytest.approx(0.2) and rows[0, 0] == 0.0

@@ -265,13 +265,25 @@ SENSOR_HZ = 20.0
 """How often the thesis's closed loop read its F/T sensor."""
 FILTER_WIDTH = 11
 """Median filter width over the readings (the thesis author's closed loop)."""
+FILTER_HISTORY_S = FILTER_WIDTH / SENSOR_HZ
+"""s of readings before a motion that the filter still holds when the motion starts: the
+history a check of that motion reads with it (``since``)."""
 
 
 def sensor_fz(
-    t: np.ndarray, fz: np.ndarray, rate_hz: float = SENSOR_HZ, width: int = FILTER_WIDTH
+    t: np.ndarray,
+    fz: np.ndarray,
+    rate_hz: float = SENSOR_HZ,
+    width: int = FILTER_WIDTH,
+    since: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(times, filtered F_z) as the sensor reads a trace: the latest sample at every
-    ``1 / rate_hz`` s, then a causal median over the last ``width`` readings."""
+    ``1 / rate_hz`` s, then a causal median over the last ``width`` readings.
+
+    ``since``: the readings before this time are the filter's history only (the sensor
+    streams on while the arm changes motion): the median runs over them, and only the
+    filtered readings from ``since`` on are returned. Without it, a check of a motion that
+    starts with a jerk reads its first raw sample unfiltered (a window of one)."""
     t = np.asarray(t, dtype=np.float64).ravel()
     fz = np.asarray(fz, dtype=np.float64).ravel()
     if t.shape != fz.shape:
@@ -288,6 +300,9 @@ def sensor_fz(
     idx = np.searchsorted(t, ticks, side="right") - 1
     raw = fz[idx]
     out = np.array([np.median(raw[max(0, i - width + 1) : i + 1]) for i in range(raw.size)])
+    if since is not None:
+        keep = ticks >= since - 1e-9
+        return ticks[keep], out[keep]
     return ticks, out
 
 
@@ -368,12 +383,15 @@ class LoopParams:
             raise UntwineError(f"loop parameters have a bad value: {exc}") from None
 
 
-def lift_check(t: np.ndarray, fz: np.ndarray, params: LoopParams) -> tuple[str, float | None]:
+def lift_check(
+    t: np.ndarray, fz: np.ndarray, params: LoopParams, since: float | None = None
+) -> tuple[str, float | None]:
     """Algorithm 3, lines 4-8, on a lift's trace: (``stop`` | ``regrasp`` | ``ok``, the time of
     the stop or None). ``stop``: a reading exceeded F_stop (the lift stops there);
     ``regrasp``: the filtered F_z stayed flat and light (dF_z/dt -> 0: the end of a long
-    harness is held and the rest lies in the bin)."""
-    ts, f = sensor_fz(t, fz)
+    harness is held and the rest lies in the bin). ``since``: when the lift began, the
+    readings before it being the filter's history (:func:`sensor_fz`)."""
+    ts, f = sensor_fz(t, fz, since=since)
     if f.size == 0:
         return "regrasp", None
     over = np.nonzero(f > params.f_stop)[0]
@@ -388,10 +406,13 @@ def lift_check(t: np.ndarray, fz: np.ndarray, params: LoopParams) -> tuple[str, 
     return "ok", None
 
 
-def transport_check(t: np.ndarray, fz: np.ndarray, params: LoopParams) -> tuple[str, float | None]:
+def transport_check(
+    t: np.ndarray, fz: np.ndarray, params: LoopParams, since: float | None = None
+) -> tuple[str, float | None]:
     """Algorithm 3, line 12, on a transport's trace (its last readings are the load just
-    before release): (``finish`` | ``retry``, the final filtered F_z)."""
-    _, f = sensor_fz(t, fz)
+    before release): (``finish`` | ``retry``, the final filtered F_z); ``since`` as for
+    :func:`lift_check`."""
+    _, f = sensor_fz(t, fz, since=since)
     if f.size == 0:
         return "retry", None
     final = float(f[-1])
@@ -404,12 +425,17 @@ class LoopDecisions(Protocol):
     """Algorithm 3's tests on a trace (times s, F_z N): what a cell asks while it runs a
     ``loop`` action."""
 
-    def lift(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
-        """``stop`` | ``regrasp`` | ``ok`` (and the time of a stop)."""
+    def lift(
+        self, t: np.ndarray, fz: np.ndarray, since: float | None = None
+    ) -> tuple[str, float | None]:
+        """``stop`` | ``regrasp`` | ``ok`` (and the time of a stop). ``since``: when the lift
+        began; the readings before it are the sensor filter's history, not the lift's."""
         ...
 
-    def transport(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
-        """``finish`` | ``retry`` (and the final filtered F_z)."""
+    def transport(
+        self, t: np.ndarray, fz: np.ndarray, since: float | None = None
+    ) -> tuple[str, float | None]:
+        """``finish`` | ``retry`` (and the final filtered F_z); ``since`` as for ``lift``."""
         ...
 
 
@@ -420,11 +446,15 @@ class ThresholdDecisions:
 
     params: LoopParams
 
-    def lift(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
-        return lift_check(t, fz, self.params)
+    def lift(
+        self, t: np.ndarray, fz: np.ndarray, since: float | None = None
+    ) -> tuple[str, float | None]:
+        return lift_check(t, fz, self.params, since)
 
-    def transport(self, t: np.ndarray, fz: np.ndarray) -> tuple[str, float | None]:
-        return transport_check(t, fz, self.params)
+    def transport(
+        self, t: np.ndarray, fz: np.ndarray, since: float | None = None
+    ) -> tuple[str, float | None]:
+        return transport_check(t, fz, self.params, since)
 
 
 def failure_label(n_transported: int) -> str | None:

@@ -28,7 +28,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from untwine.cell import Action, LoopDecisions, LoopParams, ThresholdDecisions, sensor_fz
+from untwine.cell import (
+    FILTER_HISTORY_S,
+    Action,
+    LoopDecisions,
+    LoopParams,
+    ThresholdDecisions,
+    sensor_fz,
+)
 from untwine.sim.primitives import grasp
 from untwine.sim.primitives.motion import Trace, Waypoint, hold, jaws_shut, run_segment, targets
 from untwine.sim.primitives.regrasp import Regrasp, regrasp
@@ -72,11 +79,27 @@ class LoopMotion:
         )
 
 
+def sensor_window(trace: Trace, n0: int) -> tuple[np.ndarray, float | None]:
+    """What a check of the motion that began at trace row ``n0`` reads: the rows from
+    ``FILTER_HISTORY_S`` before it (the sensor's median filter streams on through a change
+    of motion, so its first readings of a lift are not raw samples) and the motion's start
+    time, the ``since`` of the decisions (None: the motion has fewer than two rows yet)."""
+    rows = trace.force_array()
+    if len(rows) - n0 < 2:
+        return rows[n0:], None
+    since = float(rows[n0, 0])
+    first = int(np.searchsorted(rows[:, 0], since - FILTER_HISTORY_S, side="left"))
+    return rows[first:], since
+
+
 def _checker(
-    cell: SimCell, trace: Trace, test: Callable[[np.ndarray, np.ndarray], bool], every: float
+    cell: SimCell,
+    trace: Trace,
+    test: Callable[[np.ndarray, np.ndarray, float], bool],
+    every: float,
 ) -> Callable[[], bool]:
-    """An ``until`` for a segment: ``test`` on the trace since now, at most every
-    ``every`` s of simulated time."""
+    """An ``until`` for a segment: ``test(t, fz, since)`` on the trace of the segment
+    (:func:`sensor_window`), at most every ``every`` s of simulated time."""
     assert cell.data is not None
     n0 = len(trace.force)
     last = [float(cell.data.time)]
@@ -86,8 +109,8 @@ def _checker(
         if now - last[0] < every:
             return False
         last[0] = now
-        rows = trace.force_array()[n0:]
-        return bool(len(rows) >= 2 and test(rows[:, 0], rows[:, 3]))
+        rows, since = sensor_window(trace, n0)
+        return since is not None and bool(test(rows[:, 0], rows[:, 3], since))
 
     return until
 
@@ -119,14 +142,16 @@ def closed_loop(cell: SimCell, trace: Trace, decide: LoopDecisions, plan: LoopMo
         x, y, z, yaw, close = (float(v) for v in targets(cell))
         n0 = len(trace.force)
         until = (
-            _checker(cell, trace, lambda t, f: decide.lift(t, f)[0] == "stop", plan.check_every)
+            _checker(
+                cell, trace, lambda t, f, t0: decide.lift(t, f, t0)[0] == "stop", plan.check_every
+            )
             if k < plan.max_stops
             else None  # stops used up: on to the top (before 2026-12-24 it carried from here)
         )
         wp = Waypoint(x, y, z_lift, yaw, close, max(abs(z_lift - z) / gr.vspeed, 0.05))
         stopped = run_segment(cell, trace, wp, until=until)
-        rows = trace.force_array()[n0:]
-        verdict = decide.lift(rows[:, 0], rows[:, 3])[0] if len(rows) >= 2 else "ok"
+        rows, since = sensor_window(trace, n0)
+        verdict = decide.lift(rows[:, 0], rows[:, 3], since)[0] if since is not None else "ok"
         if not stopped:
             break
         log.append(_entry(trace, "stop", z=float(targets(cell)[2]), fz=_recent_fz(trace)))
@@ -162,9 +187,9 @@ def closed_loop(cell: SimCell, trace: Trace, decide: LoopDecisions, plan: LoopMo
         run_segment(cell, trace, wp)
         t_goal = len(trace.force)
         run_segment(cell, trace, Waypoint(*targets(cell)[:4], close, plan.transport_hold))
-        rows = trace.force_array()[n0:]
-        result, final = decide.transport(rows[:, 0], rows[:, 3])
-        _, read = sensor_fz(rows[:, 0], rows[:, 3])
+        rows, since = sensor_window(trace, n0)
+        result, final = decide.transport(rows[:, 0], rows[:, 3], since)
+        _, read = sensor_fz(rows[:, 0], rows[:, 3], since=since)
         n_transport += 1
         log.append(
             _entry(
