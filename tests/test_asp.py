@@ -560,3 +560,54 @@ def test_active_learning_a_loss_equal_to_the_best_is_no_improvement() -> None:
         patience=1,
     )
     assert [r.round for r in rounds] == [0, 1]
+
+
+def _trial(grasp, action, success, outside=(), moved=(), valid=True):
+    return {"grasp": grasp, "action": action, "success": success, "valid": valid,
+            "outside": list(outside), "moved": list(moved)}  # fmt: skip
+
+
+def test_alone_labels_a_success_that_dragged_a_harness_out_a_failure(tmp_path):
+    """``--success alone``: a success whose trial moved another harness out of the bins is a
+    failure; a harness outside that the trial did not move (spilled when the pile was made)
+    changes nothing; failures and untried pairs stay as they are; ``placed`` is the shard."""
+    trials = [
+        _trial(0, "a_hs", True, outside=[3], moved=[1, 3]),  # dragged harness 3 out
+        _trial(0, "a_f", True, outside=[5], moved=[1]),  # 5 lay outside before
+        _trial(0, "a_dl", False, outside=[2], moved=[1, 2]),
+        _trial(1, "a_tfs", True, outside=[], moved=[4]),
+    ]
+    _shard(tmp_path, "a-000", trials=trials)
+    placed = load_dataset(tmp_path, 32).truth()
+    alone = load_dataset(tmp_path, 32, success="alone").truth()
+    assert placed[(0, 0)]["a_hs"] and not alone[(0, 0)]["a_hs"]
+    assert alone[(0, 0)]["a_f"] and not alone[(0, 0)]["a_dl"]
+    assert alone[(0, 1)] == placed[(0, 1)] == {"a_dl": False, "a_tfs": True}
+    others = [a for a in placed[(0, 0)] if a != "a_hs"]  # no record or no harness dragged
+    assert [alone[(0, 0)][a] for a in others] == [placed[(0, 0)][a] for a in others]
+    data = load_dataset(tmp_path, 32, success="alone")
+    assert (
+        sum(s.success for s in data.samples)
+        == sum(placed_s.success for placed_s in load_dataset(tmp_path, 32).samples) - 1
+    )
+
+
+@pytest.mark.parametrize(
+    ("meta", "message"),
+    [
+        ({}, "no trial records"),
+        (
+            {"trials": [{"grasp": 0, "action": "a_h", "success": True, "valid": True}]},
+            "does not say where the harnesses went",
+        ),  # fmt: skip
+        ({"trials": [_trial(0, "a_x", True)]}, "no known action"),
+        ({"trials": [_trial(7, "a_h", True)]}, "grasp 7 is not in the shard"),
+    ],
+)
+def test_alone_labels_need_the_trial_records(tmp_path, meta, message):
+    _shard(tmp_path, "a-000", **meta)
+    load_dataset(tmp_path, 32)  # the shard's own labels need none
+    with pytest.raises(UntwineError, match=message):
+        load_dataset(tmp_path, 32, success="alone")
+    with pytest.raises(UntwineError, match="unknown success label"):
+        load_dataset(tmp_path, 32, success="maybe")

@@ -167,3 +167,10 @@ def test_train_cli_errors(tmp_path, capsys):
     assert main(["train", "aspnet", "--data", str(tmp_path), "--mode", "active", "--ratio",
                  "2"]) == 2  # fmt: skip
     assert "--ratio must be in (0, 1]" in capsys.readouterr().err
+    assert main(["train", "picknet", "--data", str(tmp_path), "--success", "alone"]) == 2
+    assert "--success does not apply to picknet" in capsys.readouterr().err
+    synthetic_trials(tmp_path / "syn", scenes=2)  # shards without trial records
+    out = str(tmp_path / "run")
+    assert main(["train", "aspnet", "--data", str(tmp_path / "syn"), "--success", "alone",
+                 "--out", out]) == 2  # fmt: skip
+    assert "no trial records in meta; --success alone needs them" in capsys.readouterr().err

@@ -34,6 +34,10 @@ UNTRIED = -1
 PROTOCOLS = ("all", "one")
 """``all``: every action from each grasp's restored state; ``one``: one action per scene,
 as the thesis collected its data."""
+SUCCESS = ("placed", "alone")
+"""What a training label calls a success: ``placed``, exactly one harness in the goal bin
+(the shard's ``outcome``, the thesis's count); ``alone``, that and no other harness that
+the trial moved ending outside the bins (read from the trial records in ``meta``)."""
 
 SHARD_FIELDS: dict[str, tuple[type, int]] = {
     "height": (np.float32, 2),  # (H, W) metres above the bin floor, missing 0
@@ -162,8 +166,43 @@ def frame_uv(framing: Framing, uv: np.ndarray) -> np.ndarray:
     return ((pts.reshape(-1, 2) + 0.5) / framing.size).astype(np.float32)
 
 
-def load_dataset(folders: list[Path] | Path, size: int) -> AspData:
-    """Every shard of ``folders``, framed at ``size`` pixels."""
+def trial_outcomes(
+    name: str, outcome: np.ndarray, meta: dict[str, Any], success: str = "placed"
+) -> np.ndarray:
+    """A shard's (G, 7) labels under ``success`` (:data:`SUCCESS`): ``placed`` is the
+    shard's ``outcome``; ``alone`` turns to failures the successes whose trial record
+    (``meta["trials"]``: grasp, action, outside, moved) has a harness it moved outside the
+    bins. One line for a shard whose records do not say where the harnesses went."""
+    if success not in SUCCESS:
+        raise UntwineError(f"unknown success label {success!r}; known: {', '.join(SUCCESS)}")
+    out = np.array(outcome, np.int8, copy=True)
+    if success == "placed":
+        return out
+    trials = meta.get("trials")
+    if not isinstance(trials, list):
+        raise UntwineError(f"{name}: no trial records in meta; --success alone needs them")
+    for r in trials:
+        if not (isinstance(r, dict) and r.get("valid") and r.get("success")):
+            continue
+        if "outside" not in r or "moved" not in r or "grasp" not in r:
+            raise UntwineError(
+                f"{name}: a trial record does not say where the harnesses went "
+                "(outside, moved); --success alone needs it"
+            )
+        try:
+            g, k = int(r["grasp"]), ACTIONS.index(str(r.get("action")))
+        except ValueError:
+            raise UntwineError(f"{name}: a trial record names no known action") from None
+        if not 0 <= g < len(out):
+            raise UntwineError(f"{name}: a trial record's grasp {g} is not in the shard")
+        if set(r["outside"]) & set(r["moved"]) and out[g, k] == 1:
+            out[g, k] = 0
+    return out
+
+
+def load_dataset(folders: list[Path] | Path, size: int, success: str = "placed") -> AspData:
+    """Every shard of ``folders``, framed at ``size`` pixels, labelled as ``success`` says
+    (:func:`trial_outcomes`)."""
     if isinstance(folders, (str, Path)):
         folders = [Path(folders)]
     paths = [p for f in folders for p in shard_paths(Path(f))]
@@ -181,8 +220,9 @@ def load_dataset(folders: list[Path] | Path, size: int) -> AspData:
         names.append(str(meta.get("name", p.stem)))
         grasps.append(g_uv)
         fges.append(arrays["fge"].astype(np.float32))
-        outcomes.append(arrays["outcome"])
-        for g, row in enumerate(arrays["outcome"]):
+        labels = trial_outcomes(str(p), arrays["outcome"], meta, success)
+        outcomes.append(labels)
+        for g, row in enumerate(labels):
             for k, o in enumerate(row):
                 if o == UNTRIED:
                     continue

@@ -42,7 +42,7 @@ from untwine.learn.asp import (
     logical_ratios,
     predicted_action,
 )
-from untwine.learn.asp_data import AspData, load_dataset, split_scenes
+from untwine.learn.asp_data import SUCCESS, AspData, load_dataset, split_scenes
 from untwine.learn.aspnet import KIND, ASPNet, as_input
 from untwine.learn.checkpoint import read_checkpoint, restore_optimizer, save_checkpoint
 from untwine.learn.nets import pick_device
@@ -73,6 +73,9 @@ class AspConfig:
     device: str = "auto"
     val_fraction: float = 0.2
     seed: int = 0
+    success: str = "placed"
+    """What a label calls a success (``asp_data.SUCCESS``): ``placed``, one harness in the
+    goal bin; ``alone``, that and none dragged out of the bins."""
     augment: bool = True
     """Rotate image and grasp by 180 degrees about the bin centre at random (the bin, the
     helix's ellipse and the spin are symmetric under it)."""
@@ -103,6 +106,10 @@ class AspConfig:
             raise UntwineError("--init-per-action, --patience >= 1 and --max-rounds >= 0")
         if self.width < 4:
             raise UntwineError(f"--width must be at least 4, got {self.width}")
+        if self.success not in SUCCESS:
+            raise UntwineError(
+                f"--success must be one of {', '.join(SUCCESS)}, got {self.success!r}"
+            )
 
 
 class Trainer:
@@ -251,6 +258,12 @@ class Trainer:
         return out
 
 
+SUCCESS_WORDS = {
+    "placed": "exactly one harness in the goal bin",
+    "alone": "exactly one harness in the goal bin and none dragged out of the bins",
+}
+
+
 def _meta(cfg: AspConfig, trainer: Trainer, extra: dict[str, Any]) -> dict[str, Any]:
     return {
         "kind": KIND,
@@ -270,7 +283,7 @@ def _resumable(path: Path, cfg: AspConfig) -> tuple[dict[str, torch.Tensor], dic
     if meta.get("kind") != KIND or "optimizer" not in meta:
         raise UntwineError(f"--resume: {path} is not a resumable ASPNet checkpoint")
     old = meta.get("config", {})
-    for key in ("mode", "size", "width", "local", "seed", "data", "val_fraction"):
+    for key in ("mode", "size", "width", "local", "seed", "data", "val_fraction", "success"):
         if old.get(key) != getattr(cfg, key):
             raise UntwineError(
                 f"--resume: {path} was trained with {key} {old.get(key)!r}, this run asks for "
@@ -288,7 +301,7 @@ def train_aspnet(cfg: AspConfig, resume: bool = False, show_progress: bool = Tru
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     device = pick_device(cfg.device)
-    data = load_dataset([Path(d) for d in cfg.data.split(",")], cfg.size)
+    data = load_dataset([Path(d) for d in cfg.data.split(",")], cfg.size, cfg.success)
     train_scenes, val_scenes = split_scenes(len(data.images), cfg.val_fraction, cfg.seed)
     in_train = set(train_scenes)
     train_ids = [i for i, s in enumerate(data.samples) if s.scene in in_train]
@@ -468,7 +481,7 @@ def write_card(
     cmd = (
         f"untwine train aspnet {' '.join(f'--data {d}' for d in folders)} --mode {cfg.mode} "
         f"--epochs {cfg.epochs} --batch {cfg.batch} --lr {cfg.lr} --size {cfg.size} "
-        f"--width {cfg.width} --seed {cfg.seed}"
+        f"--width {cfg.width} --seed {cfg.seed} --success {cfg.success}"
         + ("" if cfg.local else " --no-local")
         + ("" if cfg.augment else " --no-augment")
         + (
@@ -493,6 +506,7 @@ def write_card(
         + ", ".join(f"{k} {v}" for k, v in counts.items())
         + " |",
         f"| training | {cfg.mode}, {len(history)} epochs, batch {cfg.batch}, AdamW lr {cfg.lr} |",
+        f"| labels | success = {SUCCESS_WORDS[cfg.success]} |",
         f"| hardware | {device} ({platform.machine()}, {torch.get_num_threads()} threads) |",
         f"| wall time | {wall_s / 60:.1f} min |",
     ]

@@ -92,6 +92,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="rounds without a lower validation loss before stopping (default 1)",
     )
     a.add_argument("--val-fraction", type=float, default=None, help="held-out scenes (default 0.2)")
+    a.add_argument(
+        "--success",
+        choices=("placed", "alone"),
+        default=None,
+        help="what a label calls a success: placed, one harness in the goal bin (default); "
+        "alone, that and no other harness dragged out of the bins",
+    )
     p.set_defaults(func=run_train)
 
 
@@ -106,6 +113,7 @@ ASP_ONLY = (
     "max_rounds",
     "patience",
     "val_fraction",
+    "success",
 )
 
 
@@ -161,6 +169,7 @@ def run_train_aspnet(args: argparse.Namespace) -> int:
         init_per_action=args.init_per_action or base.init_per_action,
         max_rounds=args.max_rounds if args.max_rounds is not None else base.max_rounds,
         patience=args.patience or base.patience,
+        success=args.success or base.success,
     )
     cfg.check()
     _check_inputs(cfg.out, args.data, args.resume, "untwine collect --task harness")
