@@ -34,10 +34,13 @@ UNTRIED = -1
 PROTOCOLS = ("all", "one")
 """``all``: every action from each grasp's restored state; ``one``: one action per scene,
 as the thesis collected its data."""
-SUCCESS = ("placed", "alone")
-"""What a training label calls a success: ``placed``, exactly one harness in the goal bin
-(the shard's ``outcome``, the thesis's count); ``alone``, that and no other harness that
-the trial moved ending outside the bins (read from the trial records in ``meta``)."""
+SUCCESS = {
+    "placed": "exactly one harness in the goal bin",
+    "alone": "exactly one harness in the goal bin and none dragged out of the bins",
+}
+"""What a training label calls a success: ``placed`` is the shard's ``outcome`` (the
+thesis's count); ``alone`` also needs that no other harness the trial moved ended outside
+the bins (read from the trial records in ``meta``)."""
 
 SHARD_FIELDS: dict[str, tuple[type, int]] = {
     "height": (np.float32, 2),  # (H, W) metres above the bin floor, missing 0

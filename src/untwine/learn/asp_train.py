@@ -258,12 +258,6 @@ class Trainer:
         return out
 
 
-SUCCESS_WORDS = {
-    "placed": "exactly one harness in the goal bin",
-    "alone": "exactly one harness in the goal bin and none dragged out of the bins",
-}
-
-
 def _meta(cfg: AspConfig, trainer: Trainer, extra: dict[str, Any]) -> dict[str, Any]:
     return {
         "kind": KIND,
@@ -506,7 +500,7 @@ def write_card(
         + ", ".join(f"{k} {v}" for k, v in counts.items())
         + " |",
         f"| training | {cfg.mode}, {len(history)} epochs, batch {cfg.batch}, AdamW lr {cfg.lr} |",
-        f"| labels | success = {SUCCESS_WORDS[cfg.success]} |",
+        f"| labels | success = {SUCCESS[cfg.success]} |",
         f"| hardware | {device} ({platform.machine()}, {torch.get_num_threads()} threads) |",
         f"| wall time | {wall_s / 60:.1f} min |",
     ]
