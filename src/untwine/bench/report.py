@@ -46,7 +46,7 @@ FAILURE_COLUMNS = (
     "decision (ms)",
 )
 """Columns of the failure-mode table; ``invalid``: attempts lost to a physics failure."""
-HARNESS_TASKS = ("consecutive", "randomized")
+TABLE_4_4_TASKS = ("consecutive", "randomized")
 """Chapter 4's tasks: their count table is table 4.4's detailed version, not the rigid one."""
 HARNESS_COUNT_COLUMNS = (
     "policy",
@@ -370,7 +370,7 @@ def count_rows(rows: list[dict[str, Any]], task: str) -> list[list[str]]:
         invalid = str(r.get("invalid_attempts", 0))
         decision = f"{r.get('decision_ms_median', 0):.0f}"
         head = [r["policy"], _label(labels, r["shape"])]
-        if task in HARNESS_TASKS:
+        if task in TABLE_4_4_TASKS:
             counts = [r["successes"], r.get("grasp_successes", 0), r["goal_attempts"]]
             counts += [r["attempts"], r.get("successes_alone", 0)]
             out.append(
@@ -385,11 +385,11 @@ def count_rows(rows: list[dict[str, Any]], task: str) -> list[list[str]]:
 
 
 def _count_columns(task: str) -> tuple[str, ...]:
-    return HARNESS_COUNT_COLUMNS if task in HARNESS_TASKS else FAILURE_COLUMNS
+    return HARNESS_COUNT_COLUMNS if task in TABLE_4_4_TASKS else FAILURE_COLUMNS
 
 
 def _count_title(task: str) -> str:
-    if task in HARNESS_TASKS:
+    if task in TABLE_4_4_TASKS:
         return f"{task}: table 4.4 in detail (counts)"
     return f"{task}: failure modes and actions (counts)"
 
