@@ -12,6 +12,7 @@ from rich.table import Table
 from untwine.bench.thesis import (
     LOOP_FAILURES,
     LOOP_PRIMITIVES,
+    TABLE_4_4,
     TABLE_5_1,
     TABLE_5_3,
     table_5_1,
@@ -46,7 +47,7 @@ FAILURE_COLUMNS = (
     "decision (ms)",
 )
 """Columns of the failure-mode table; ``invalid``: attempts lost to a physics failure."""
-TABLE_4_4_TASKS = ("consecutive", "randomized")
+TABLE_4_4_TASKS = tuple(TABLE_4_4)
 """Chapter 4's tasks: their count table is table 4.4's detailed version, not the rigid one."""
 HARNESS_COUNT_COLUMNS = (
     "policy",
