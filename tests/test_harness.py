@@ -26,6 +26,7 @@ from untwine.sim.harness import (
     harness_from_dict,
     harness_names,
 )
+from untwine.sim.harness_model import vertex_positions
 from untwine.sim.parts import expand_parts, parse_part_spec
 
 
@@ -300,6 +301,36 @@ def test_same_seed_same_pile() -> None:
     b.reset("harness_45:2", seed=5)
     assert np.array_equal(a.data.qpos, b.data.qpos)
     assert np.array_equal(a.data.plastic, b.data.plastic)
+
+
+def test_a_reload_puts_harnesses_back_onto_the_pile_it_keeps() -> None:
+    """The operator's reload (randomized and standard picking): a harness in the goal bin
+    goes back onto the pile, and the harnesses left in the bin are not laid out anew (no
+    tumble here, so they barely move); then the whole bin is tumbled; a rigid part is
+    refused."""
+    cell = SimCell()
+    cell.reset("harness_45:3", seed=3)
+    g = cell.cfg.bin("goal")
+    scene.set_part_pose(cell, 2, (g.center[0], g.center[1], 0.08))
+    cell.settle(1.0)
+    assert cell.part_locations() == ["main", "main", "goal"]
+    hi = [cell.idx.harnesses[i] for i in (0, 1)]
+    before = [np.vstack(vertex_positions(cell.data, h)) for h in hi]
+    scene.reshuffle_harnesses(cell, cell._rng, [2], tumble_time=0.0)
+    assert cell.part_locations() == ["main", "main", "main"]
+    after = [np.vstack(vertex_positions(cell.data, h)) for h in hi]
+    moved = max(
+        float(np.linalg.norm(a - b, axis=1).max()) for a, b in zip(after, before, strict=True)
+    )
+    assert moved < 0.05
+    scene.set_part_pose(cell, 1, (g.center[0], g.center[1], 0.08))
+    cell.settle(1.0)
+    cell.reshuffle([1])  # with the tumble
+    assert cell.part_locations() == ["main", "main", "main"]
+    rigid = SimCell()
+    rigid.reset("u_bolt:2", seed=0)
+    with pytest.raises(UntwineError, match="not a harness"):
+        rigid.reshuffle([0])
 
 
 def test_save_restore_gives_identical_next_100_steps(pile: SimCell) -> None:

@@ -79,13 +79,13 @@ def test_table_5_1_and_5_3_figures() -> None:
 
 class _Cell:
     def __init__(self, locations: list[str]) -> None:
-        self.locations, self.resets = locations, []
+        self.locations, self.reloads = locations, []
 
     def part_locations(self) -> list[str]:
         return self.locations
 
-    def reset(self, parts: list[str], seed: int | None = None) -> None:
-        self.resets.append((parts, seed))
+    def reshuffle(self, indices: list[int]) -> None:
+        self.reloads.append(indices)
 
 
 def _step(n: int) -> Step:
@@ -99,11 +99,14 @@ def test_standard_reloads_after_every_success_only() -> None:
     assert default_counts("standard") == (40, 30) and default_counts("emptying") == (40, 120)
     hooks = task_hooks(spec)
     assert isinstance(hooks, Standard)
-    cell = _Cell(["main", "main", "goal"])
+    cell = _Cell(["main", "main", "goal", "outside"])
     hooks.after_attempt(cell, _step(0))  # a failure: the pile stays
-    assert cell.resets == []
-    hooks.after_attempt(cell, _step(1))  # a success: reload all 40, shuffled anew
-    assert cell.resets and cell.resets[0][0] == ["harness_74:40"]
+    assert cell.reloads == []
+    hooks.after_attempt(cell, _step(1))  # a success: what left the bin goes back, shuffled
+    assert cell.reloads == [[2, 3]]
+    randomized = task_hooks(dataclasses.replace(spec, task="randomized"))
+    randomized.after_attempt(cell, _step(0))  # randomized: after a failure too
+    assert cell.reloads == [[2, 3], [2, 3]]
     assert isinstance(task_hooks(dataclasses.replace(spec, task="emptying")), EmptyBin)
 
 

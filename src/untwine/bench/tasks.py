@@ -12,14 +12,14 @@ One *episode* is one seeded bin worked by one policy:
   attempts move nothing, or ``3 x n_parts`` attempts in total.
 * ``consecutive`` (harnesses, 4.4.2): ``empty`` on a bin of 5, 10 or 15 harnesses.
 * ``randomized`` (harnesses, 4.4.2): after every attempt the bin is reloaded and
-  shuffled: all ``n_parts`` harnesses back in a new agitated pile (the cell's
-  ``reset`` with a seed of the episode and the attempt), so every attempt meets a
-  full, new pile of 18-25; ``attempts`` (20) attempts.
+  shuffled: every harness out of the main bin goes back onto its pile and the closed
+  bin is tumbled (``SimCell.reshuffle``), so every attempt meets a full pile of 18-25
+  that keeps what earlier attempts and shuffles tangled; ``attempts`` (20) attempts.
 * ``emptying`` (harnesses, 5.3.1): ``empty`` on a bin of up to 40 harnesses (``harness_74``;
   8 of ``harness_120``), the closed loop's task.
 * ``standard`` (harnesses, 5.3.1): after every success the bin is reloaded with the same
-  number of harnesses and shuffled (a new agitated pile, seeded by the episode and the
-  attempt); after a failure the pile stays as it is; ``attempts`` (30) attempts.
+  number of harnesses and shuffled (``SimCell.reshuffle``, as ``randomized``); after a
+  failure the pile stays as it is; ``attempts`` (30) attempts.
 
 The bin of episode ``i`` of a shape depends only on the run's seed, the shape
 and ``i``, never on the policy, so policies face the same bins.
@@ -391,9 +391,16 @@ class Replenish(EpisodeHooks):
             cell.return_parts(away)
 
 
+def reload(cell: Any) -> None:
+    """Every harness out of the main bin back onto its pile, and the bin shuffled (thesis
+    4.4.2: "we reload the bin and shuffle the wire harnesses"; ``SimCell.reshuffle``).
+    Until 2026-12-25 a reload was a new pile (``reset``): its harnesses fell in apart and
+    tangled only in one tumble, where the real bin kept what earlier attempts knotted."""
+    cell.reshuffle([i for i, where in enumerate(cell.part_locations()) if where != "main"])
+
+
 class Randomized(EpisodeHooks):
-    """``randomized``: after every attempt every harness goes back into a new agitated pile
-    (thesis 4.4.2: "we reload the bin and shuffle the wire harnesses")."""
+    """``randomized``: after every attempt the bin is reloaded and shuffled (``reload``)."""
 
     def __init__(self, spec: EpisodeSpec) -> None:
         self.spec = spec
@@ -401,8 +408,7 @@ class Randomized(EpisodeHooks):
 
     def after_attempt(self, cell: Any, step: Step) -> None:
         self.pictures(step, cell)
-        seed = bin_seed(self.spec.seed, f"{self.spec.shape}/reload", step.record.index)
-        cell.reset([f"{self.spec.shape}:{self.spec.n_parts}"], seed=seed)
+        reload(cell)
 
 
 class Standard(EpisodeHooks):
@@ -416,8 +422,7 @@ class Standard(EpisodeHooks):
     def after_attempt(self, cell: Any, step: Step) -> None:
         self.pictures(step, cell)
         if step.record.success or "main" not in cell.part_locations():
-            seed = bin_seed(self.spec.seed, f"{self.spec.shape}/reload", step.record.index)
-            cell.reset([f"{self.spec.shape}:{self.spec.n_parts}"], seed=seed)
+            reload(cell)
 
 
 G = 9.81

@@ -156,6 +156,14 @@ class SimCell:
         """Drop parts ``indices`` back into the main bin and settle (``scene.return_parts``)."""
         return scene.return_parts(self, self._rng, indices, settle_time)
 
+    def reshuffle(self, indices: Sequence[int]) -> None:
+        """Reload harnesses ``indices`` onto the main bin's pile and shuffle the bin, as the
+        thesis's operator did between attempts (``scene.reshuffle_harnesses``): the
+        harnesses left in the bin keep their tangles."""
+        if self.model is None:
+            raise UntwineError(_EMPTY)
+        scene.reshuffle_harnesses(self, self._rng, indices)
+
     set_part_pose = scene.set_part_pose  # cell.set_part_pose(i, pos, quat)
 
     # ------------------------------------------------------- saving the state

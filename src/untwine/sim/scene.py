@@ -1,7 +1,8 @@
 """Scene generation: random collision-free poses for the parts of a ``SimCell``.
 
 ``drop_parts`` fills the main bin for a reset (lowest free layer first),
-``return_parts`` drops chosen parts back into it from above the pile. Both
+``return_parts`` drops chosen parts back into it from above the pile, and
+``reshuffle_harnesses`` puts harnesses back onto a pile and tumbles it. All
 draw from the cell's seeded generator, so a seed fixes the scene.
 """
 
@@ -9,14 +10,14 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
 from untwine.errors import UntwineError
-from untwine.sim.harness_model import HarnessIndex, pose_harness
+from untwine.sim.harness_model import HarnessIndex, pose_harness, vertex_positions
 from untwine.sim.world import CONES
 
 if TYPE_CHECKING:
@@ -270,8 +271,51 @@ def drop_harnesses(
     assert cell.idx is not None
     for i in range(cell.n_parts):
         park_far(cell, i)
-    level = 0.03
-    for i in range(cell.n_parts):
+    _stack_harnesses(cell, rng, range(cell.n_parts), 0.03)
+    with pile_physics(cell):
+        cell.settle(1.5)
+        if tumble_time > 0:
+            tumble(cell, tumble_time)
+
+
+def reshuffle_harnesses(
+    cell: SimCell,
+    rng: np.random.Generator,
+    indices: Sequence[int],
+    tumble_time: float = TUMBLE_TIME,
+) -> None:
+    """The operator's reload and shuffle (thesis 4.4.2 and 5.3.1: "we reload the bin and
+    shuffle the wire harnesses"): harnesses ``indices`` (wherever they are: goal bin, floor)
+    go back onto the main bin's pile in their rest shapes, stacked collision-free above it
+    as ``drop_harnesses`` stacks a new pile, and the closed bin is tumbled (``tumble``).
+    The harnesses already in the bin stay as they are, tangles included: a real bin that is
+    reloaded keeps what earlier shuffles and lifts knotted, where a new pile starts from
+    separate harnesses."""
+    assert cell.idx is not None and cell.data is not None
+    for i in indices:
+        if i not in cell.idx.harnesses:
+            raise UntwineError(f"part {i} is not a harness: reshuffle takes harnesses")
+    staying = [i for i in cell.idx.harnesses if i not in set(indices)]
+    for i in indices:
+        park_far(cell, i)
+    top = 0.03
+    for i in staying:
+        pts = np.vstack(vertex_positions(cell.data, cell.idx.harnesses[i]))
+        top = max(top, float(pts[:, 2].max()) + 0.02)
+    _stack_harnesses(cell, rng, indices, top)
+    with pile_physics(cell):
+        cell.settle(1.5)
+        if tumble_time > 0:
+            tumble(cell, tumble_time)
+
+
+def _stack_harnesses(
+    cell: SimCell, rng: np.random.Generator, indices: Iterable[int], level: float
+) -> None:
+    """Pose harnesses ``indices`` at random (yaw, tilt up to 0.3 rad, within the main bin's
+    walls where they fit), one above the other from height ``level`` up, each touching
+    nothing."""
+    for i in indices:
         z = level
         for attempt in range(800):
             q = _tilted_rotation(rng, 0.3)
@@ -285,10 +329,6 @@ def drop_harnesses(
         else:
             raise UntwineError(f"could not place harness {i} without collisions")
         level = z + 0.02
-    with pile_physics(cell):
-        cell.settle(1.5)
-        if tumble_time > 0:
-            tumble(cell, tumble_time)
 
 
 # ------------------------------------------------------------ a constructed tangle
