@@ -333,6 +333,21 @@ def test_a_reload_puts_harnesses_back_onto_the_pile_it_keeps() -> None:
         rigid.reshuffle([0])
 
 
+def test_the_lid_presses_down_a_harness_above_the_rim() -> None:
+    """A full bin's top harness stands above the rim when the lid closes for a tumble: the
+    lid comes down onto it and it stays in the bin (a lid that appeared at the rim threw it
+    out of the cell)."""
+    cell = SimCell()
+    cell.reset_empty(["harness_45:1"])
+    b = cell.cfg.bin("main")
+    scene.rest_harness_on_floor(cell, 0, b.center)
+    pts = np.vstack(vertex_positions(cell.data, cell.idx.harnesses[0]))
+    pos = pts.mean(axis=0) + (0.0, 0.0, b.inner[2] - 0.01)
+    scene.set_part_pose(cell, 0, pos)  # its lowest point 1 cm below the rim
+    scene.tumble(cell, 0.3)
+    assert cell.part_locations() == ["main"]
+
+
 def test_save_restore_gives_identical_next_100_steps(pile: SimCell) -> None:
     state = pile.get_state()
     runs = []

@@ -164,10 +164,9 @@ def tumble(cell: SimCell, duration: float, rate: float = TUMBLE_RATE) -> None:
     g = float(np.linalg.norm(m.opt.gravity))
     flags = int(m.opt.enableflags)
     parked = d.mocap_pos[lid].copy()
-    b = cell.cfg.bin("main")
     m.opt.enableflags = flags & ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
-    d.mocap_pos[lid] = (b.center[0], b.center[1], b.inner[2] + b.wall / 2)
     try:
+        _close_lid(cell, lid)
         n = int(round(duration / m.opt.timestep))
         t0 = d.time
         for _ in range(n):
@@ -179,6 +178,36 @@ def tumble(cell: SimCell, duration: float, rate: float = TUMBLE_RATE) -> None:
         m.opt.enableflags = flags
         d.mocap_pos[lid] = parked
     cell.settle(cell.cfg.settle_time)
+
+
+LID_SPEED = 0.2
+"""m/s at which the lid comes down onto the rim before a tumble."""
+
+
+def _close_lid(cell: SimCell, lid: int) -> None:
+    """Lower the main bin's lid (mocap ``lid``) from just above the highest part over the
+    bin onto the rim at ``LID_SPEED``, pressing down what stands above the rim (a full
+    bin's top harness, a harness draped over a wall) instead of appearing inside it, which
+    threw such a harness out of the cell."""
+    m, d, idx = cell.model, cell.data, cell.idx
+    assert m is not None and d is not None and idx is not None
+    b = cell.cfg.bin("main")
+    rim = b.inner[2] + b.wall / 2
+    half = 0.5 * np.asarray(b.inner[:2]) + b.wall
+    top = 0.0
+    for h in idx.harnesses.values():
+        pts = np.vstack([*vertex_positions(d, h), d.xpos[h.rigid_bodies]])
+        over = np.all(np.abs(pts[:, :2] - np.asarray(b.center)) <= half, axis=1)
+        if np.any(over):
+            top = max(top, float(pts[over, 2].max()))
+    z = max(rim, top + 0.03 + b.wall / 2)  # 3 cm: a cable's radius, a connector's half size
+    step = LID_SPEED * m.opt.timestep
+    while True:
+        d.mocap_pos[lid] = (b.center[0], b.center[1], z)
+        if z <= rim:
+            break
+        cell.step(1)
+        z = max(rim, z - step)
 
 
 def return_parts(
