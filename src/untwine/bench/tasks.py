@@ -394,8 +394,9 @@ class Replenish(EpisodeHooks):
 def reload(cell: Any) -> None:
     """Every harness out of the main bin back onto its pile, and the bin shuffled (thesis
     4.4.2: "we reload the bin and shuffle the wire harnesses"; ``SimCell.reshuffle``).
-    Until 2026-12-25 a reload was a new pile (``reset``): its harnesses fell in apart and
-    tangled only in one tumble, where the real bin kept what earlier attempts knotted."""
+    Until the twentieth session (2026-12-24) a reload was a new pile (``reset``): its
+    harnesses fell in apart and tangled only in one tumble, where the real bin kept what
+    earlier attempts knotted."""
     cell.reshuffle([i for i, where in enumerate(cell.part_locations()) if where != "main"])
 
 
