@@ -343,7 +343,7 @@ def test_the_lid_presses_down_a_harness_above_the_rim() -> None:
     scene.rest_harness_on_floor(cell, 0, b.center)
     pts = np.vstack(vertex_positions(cell.data, cell.idx.harnesses[0]))
     pos = pts.mean(axis=0) + (0.0, 0.0, b.inner[2] - 0.01)
-    scene.set_part_pose(cell, 0, pos)  # its lowest point 1 cm below the rim
+    scene.set_part_pose(cell, 0, pos)  # its lowest point 7 mm below the rim, the rest above
     scene.tumble(cell, 0.3)
     assert cell.part_locations() == ["main"]
 

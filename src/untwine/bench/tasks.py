@@ -22,7 +22,8 @@ One *episode* is one seeded bin worked by one policy:
   failure the pile stays as it is; ``attempts`` (30) attempts.
 
 The bin of episode ``i`` of a shape depends only on the run's seed, the shape
-and ``i``, never on the policy, so policies face the same bins.
+and ``i``, never on the policy, so policies face the same bins (first bins: what a
+reload puts back, and where, follows from what the policy did, as on the real robot).
 """
 
 from __future__ import annotations
