@@ -194,13 +194,17 @@ def _close_lid(cell: SimCell, lid: int) -> None:
     b = cell.cfg.bin("main")
     rim = b.inner[2] + b.wall / 2
     half = 0.5 * np.asarray(b.inner[:2]) + b.wall
-    top = 0.0
-    for h in idx.harnesses.values():
-        pts = np.vstack([*vertex_positions(d, h), d.xpos[h.rigid_bodies]])
-        over = np.all(np.abs(pts[:, :2] - np.asarray(b.center)) <= half, axis=1)
+    centre = np.asarray(b.center)
+    top = 0.0  # the highest surface over the bin: cable vertices plus their radius, and
+    for h in idx.harnesses.values():  # the connectors' and junctions' geoms
+        v = np.vstack(vertex_positions(d, h))
+        over = np.all(np.abs(v[:, :2] - centre) <= half, axis=1)
         if np.any(over):
-            top = max(top, float(pts[over, 2].max()))
-    z = max(rim, top + 0.03 + b.wall / 2)  # 3 cm: a cable's radius, a connector's half size
+            top = max(top, float(v[over, 2].max()) + h.spec.radius)
+        for g in np.flatnonzero(np.isin(m.geom_bodyid, h.rigid_bodies)):
+            if np.all(np.abs(d.geom_xpos[g, :2] - centre) <= half):
+                top = max(top, float(d.geom_xpos[g, 2]) + _half_height(m, d, int(g)))
+    z = max(rim, top + b.wall / 2 + 0.002)  # the lid's underside 2 mm above that
     step = LID_SPEED * m.opt.timestep
     while True:
         d.mocap_pos[lid] = (b.center[0], b.center[1], z)
@@ -208,6 +212,14 @@ def _close_lid(cell: SimCell, lid: int) -> None:
             break
         cell.step(1)
         z = max(rim, z - step)
+
+
+def _half_height(m: mujoco.MjModel, d: mujoco.MjData, g: int) -> float:
+    """How far geom ``g`` reaches above its centre: a box's exact vertical half extent in
+    its current orientation, any other geom's bounding sphere."""
+    if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+        return float(np.abs(d.geom_xmat[g].reshape(3, 3)[2]) @ m.geom_size[g])
+    return float(m.geom_rbound[g])
 
 
 def return_parts(
