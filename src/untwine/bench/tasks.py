@@ -405,7 +405,6 @@ class Randomized(EpisodeHooks):
     """``randomized``: after every attempt the bin is reloaded and shuffled (``reload``)."""
 
     def __init__(self, spec: EpisodeSpec) -> None:
-        self.spec = spec
         self.pictures = Pictures(spec)
 
     def after_attempt(self, cell: Any, step: Step) -> None:
@@ -418,7 +417,6 @@ class Standard(EpisodeHooks):
     same number of wire harnesses and randomly shuffle them" (and when the bin is empty)."""
 
     def __init__(self, spec: EpisodeSpec) -> None:
-        self.spec = spec
         self.pictures = Pictures(spec)
 
     def after_attempt(self, cell: Any, step: Step) -> None:
