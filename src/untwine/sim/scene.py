@@ -336,7 +336,8 @@ def reshuffle_harnesses(
     for i in indices:
         if i not in cell.idx.harnesses:
             raise UntwineError(f"part {i} is not a harness: reshuffle takes harnesses")
-    staying = [i for i in cell.idx.harnesses if i not in set(indices)]
+    returning = set(indices)
+    staying = [i for i in cell.idx.harnesses if i not in returning]
     for i in indices:
         park_far(cell, i)
     top = 0.03
