@@ -14,6 +14,7 @@ from untwine.cell import Action, Cell
 from untwine.errors import PhysicsError, UntwineError
 from untwine.policies.oracle import part_skeleton_grasp as skeleton_grasp
 from untwine.sim import SimCell
+from untwine.sim.cell import HEALTH_EVERY
 from untwine.sim.parts import shape_names
 from untwine.sim.primitives import motion
 
@@ -273,6 +274,28 @@ def test_physics_blowup_is_caught(cell: SimCell) -> None:
     assert not cell.valid
     with pytest.raises(PhysicsError):
         cell.execute(Action("pick", 0, 0, 0.003))
+
+
+def test_one_step_calls_are_checked_every_few_steps(cell: SimCell) -> None:
+    # motions step one at a time; the speed check runs every HEALTH_EVERY steps across
+    # calls, and check_health() runs it on the steps not yet checked
+    cell.reset_empty(["u_bolt"])
+    cell.set_part_pose(0, (0.0, 0.0, 0.3))
+    lin = cell.idx.part_dofs[0]
+    cell.data.qvel[lin] = 50.0  # 50 m/s: too fast for a part, not a numerical failure
+    cell.step(1)
+    assert cell.valid  # not checked yet
+    with pytest.raises(PhysicsError, match="a part moves at"):
+        cell.check_health()
+    assert not cell.valid
+
+    cell.reset_empty(["u_bolt"])
+    cell.set_part_pose(0, (0.0, 0.0, 0.3))
+    cell.data.qvel[lin] = 50.0
+    with pytest.raises(PhysicsError, match="a part moves at"):
+        for _ in range(HEALTH_EVERY):
+            cell.step(1)
+    assert not cell.valid
 
 
 @pytest.mark.parametrize("name", shape_names())

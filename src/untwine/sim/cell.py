@@ -36,6 +36,11 @@ STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 """What ``get_state`` saves: everything ``mj_step`` reads from ``mjData``."""
 HARNESS_IN_BIN = 0.8
 """Fraction of a harness's vertices that must lie in a bin for it to be in that bin."""
+HEALTH_EVERY = 10
+"""Steps between speed checks (NaN, spins, part speeds: a blow-up is caught within
+20 ms of simulated time); MuJoCo's own resets on bad accelerations are caught after
+every :meth:`SimCell.step` call. Motions step one at a time, and a speed check after
+each of those steps cost 30 % of an episode's CPU (0.13 ms a check, 0.19 ms a step)."""
 _EMPTY = "the cell is empty: call reset(parts, seed) first"
 
 
@@ -65,6 +70,9 @@ class SimCell:
         self.idx: ModelIndex | None = None
         self._twist: np.ndarray | None = None
         self._spin: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._lin: np.ndarray | None = None
+        self._unchecked = 0
+        """Steps since the last speed check (:meth:`check_health`)."""
         self.shapes: list[PartModel] = []
         self._camera: DepthCamera | None = None
         self._rng = np.random.default_rng(0)
@@ -94,6 +102,8 @@ class SimCell:
         self.idx = index_model(self.model, self.cfg, shapes)
         self._twist = None
         self._spin = None
+        self._lin = None
+        self._unchecked = 0
         for h in self.idx.harnesses.values():
             tune_twist(self.model, h)
         self.shapes = list(shapes)
@@ -243,15 +253,29 @@ class SimCell:
                 and int(round(d.time / m.opt.timestep)) % self.frame_every == 0
             ):
                 self.frame_callback(self)
-            if k % 10 == 9 or k == n - 1:
-                self._check_health(bad_before)
+            self._unchecked += 1
+            if self._unchecked >= HEALTH_EVERY or (n > 1 and k == n - 1):
+                self._check_health()
+        self._check_reset(bad_before)
 
-    def _check_health(self, bad_before: int) -> None:
+    def check_health(self) -> None:
+        """Check the steps not yet checked (motions step one at a time, and the speed
+        check runs every :data:`HEALTH_EVERY` steps across calls)."""
+        if self._unchecked:
+            self._check_health()
+
+    def _check_reset(self, bad_before: int) -> None:
+        """MuJoCo resets the state itself on bad accelerations: caught after every call."""
         d = self.data
         assert d is not None
         if int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number) > bad_before:
             self.valid = False
             raise PhysicsError("physics blew up (bad accelerations): episode marked invalid")
+
+    def _check_health(self) -> None:
+        d = self.data
+        assert d is not None
+        self._unchecked = 0
         if not (np.all(np.isfinite(d.qvel)) and np.all(np.isfinite(d.qpos))):
             self.valid = False
             raise PhysicsError("physics produced NaN: episode marked invalid")
@@ -286,7 +310,7 @@ class SimCell:
         if vmax > self.cfg.physics.max_speed * 10:
             self.valid = False
             raise PhysicsError(f"physics exploded (velocity {vmax:.3g}): episode marked invalid")
-        lin = self.idx.part_linear_dofs() if self.idx is not None else []
+        lin = self._linear_dofs()
         if len(lin):
             v = np.abs(d.qvel[lin]).max()
             if v > self.cfg.physics.max_speed:
@@ -322,6 +346,12 @@ class SimCell:
                 np.flatnonzero(others),
             )
         return self._spin
+
+    def _linear_dofs(self) -> np.ndarray:
+        if self._lin is None:
+            assert self.idx is not None
+            self._lin = self.idx.part_linear_dofs()
+        return self._lin
 
     def _twist_dofs(self) -> np.ndarray:
         assert self.idx is not None
@@ -534,6 +564,7 @@ class SimCell:
             else grasp.jaw_grasp
         )
         info = primitive(self, action, trace)
+        self.check_health()
         after = self.part_locations()
         target = "buffer" if action.kind == "drop" else "goal"
         moved = [

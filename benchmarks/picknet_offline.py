@@ -1,0 +1,142 @@
+"""PickNet against FGE on collected scenes, without physics: is the first-ranked grasp
+on a part the supervisor calls liftable?
+
+For every PickNet sample of the dataset folders (``pick_scene``: the supervisor's
+masks of every liftable part, or, when every part is tangled, of the least buried
+ones in SepMap) this takes the first-ranked grasp of
+
+* ``fge``: FGE's top grasp on the sample's height map;
+* ``picknet``: the grasp at PickMap's peak weighted by FGE graspability, as the
+  ``picknet`` policy grasps (``policies.learned.grasp_on_affordance``);
+
+and counts it a hit when its centre lies within ``--radius`` metres of a liftable
+part's mask. Only scenes with a liftable part count for the hit rates (in the others
+every pick is a B failure). It also scores pd's pick-or-separate decision
+(PickMap's maximum beats SepMap's) against whether a liftable part exists, and the
+decision with a margin (pick when ``pick_max - sep_max >= m``) over a sweep of m.
+
+Scenes from episodes the weights were trained on flatter the network: evaluate on a
+dataset collected with another seed.
+
+Run: python benchmarks/picknet_offline.py DATA [DATA ...] [--weights W] [--limit N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from untwine.learn.infer import PickNetModel
+from untwine.learn.samples import SCENE_KEY, shard_files
+from untwine.policies.learned import WEIGHTS, grasp_on_affordance
+from untwine.vision.depth import DepthFrame
+from untwine.vision.fge import FGEConfig, detect_grasps
+from untwine.vision.grasp import GripperModel
+
+MARGINS = (-0.2, -0.1, -0.05, 0.0, 0.05, 0.1, 0.2)
+
+
+def _near(mask: np.ndarray, u: float, v: float, r_px: int) -> bool:
+    h, w = mask.shape
+    iu, iv = int(round(u)), int(round(v))
+    lo_v, hi_v = max(iv - r_px, 0), min(iv + r_px + 1, h)
+    lo_u, hi_u = max(iu - r_px, 0), min(iu + r_px + 1, w)
+    if lo_v >= hi_v or lo_u >= hi_u:
+        return False
+    return bool(mask[lo_v:hi_v, lo_u:hi_u].any())
+
+
+def _balanced(free: np.ndarray, pick: np.ndarray) -> float:
+    rates = []
+    if free.any():
+        rates.append(float(pick[free].mean()))
+    if (~free).any():
+        rates.append(float((~pick[~free]).mean()))
+    return sum(rates) / len(rates) if rates else float("nan")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("data", nargs="+", type=Path)
+    ap.add_argument("--weights", type=Path, default=WEIGHTS / "picknet.safetensors")
+    ap.add_argument("--radius", type=float, default=0.002, help="metres (default 2 mm)")
+    ap.add_argument("--limit", type=int, default=0, help="at most this many shards")
+    ap.add_argument("--json", type=Path, help="write the per-shape figures here")
+    args = ap.parse_args()
+
+    import torch
+
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    model = PickNetModel(args.weights)
+    gripper, config = GripperModel(), FGEConfig()
+    files = [f for d in args.data for f in shard_files(d)]
+    if args.limit:
+        files = files[: args.limit]
+    rows: dict[str, dict[str, list]] = {}
+    t0 = time.process_time()
+    n = 0
+    for path in files:
+        shape = path.stem.rsplit("-", 1)[0]
+        with np.load(path, allow_pickle=False) as z:
+            if SCENE_KEY not in z or len(z["pick_depth"]) == 0:
+                continue
+            depth, scene, px = z["pick_depth"], z[SCENE_KEY], z["pick_pixel_size"]
+        r = rows.setdefault(shape, {k: [] for k in ("free", "fge", "net", "margin")})
+        for i in range(len(depth)):
+            liftable = scene[i, 0] > 0
+            if not (liftable.any() or scene[i, 1].any()):
+                continue
+            hmap = DepthFrame(depth[i].astype(np.float32), pixel_size=float(px[i]))
+            r_px = max(1, int(round(args.radius / float(px[i]))))
+            grasps = detect_grasps(hmap, gripper, config)
+            pick, sep = model.maps(hmap)
+            g, _ = grasp_on_affordance(hmap, pick, None, gripper, config)
+            free = bool(liftable.any())
+            r["free"].append(free)
+            r["margin"].append(float(pick.max() - sep.max()))
+            if free:
+                r["fge"].append(bool(grasps) and _near(liftable, grasps[0].u, grasps[0].v, r_px))
+                r["net"].append(g is not None and _near(liftable, g.u, g.v, r_px))
+            n += 1
+    cpu = time.process_time() - t0
+
+    print(
+        f"{n} scenes from {len(files)} shards, weights {args.weights.name} "
+        f"({model.size} px), {cpu / max(n, 1) * 1000:.0f} ms CPU a scene"
+    )
+    head = f"{'shape':12s} {'scenes':>6s} {'free %':>6s} {'fge hit %':>9s} {'net hit %':>9s}"
+    head += f" {'pd bal':>6s}" + "".join(f" {f'm{m:+.2f}':>7s}" for m in MARGINS)
+    print(head)
+    out: dict[str, dict] = {}
+    tot = {k: [] for k in ("free", "fge", "net", "margin")}
+    for shape, r in sorted(rows.items()) + [("all", tot)]:
+        if shape != "all":
+            for k in tot:
+                tot[k].extend(r[k])
+        free = np.array(r["free"], bool)
+        margin = np.array(r["margin"], np.float32)
+        bal = {m: _balanced(free, margin >= m) for m in MARGINS}
+        fge = float(np.mean(r["fge"])) if r["fge"] else float("nan")
+        net = float(np.mean(r["net"])) if r["net"] else float("nan")
+        out[shape] = {
+            "scenes": int(len(free)),
+            "free": float(free.mean()) if len(free) else float("nan"),
+            "fge_hit": fge,
+            "picknet_hit": net,
+            "decision_balanced": {f"{m:+.2f}": b for m, b in bal.items()},
+        }
+        line = f"{shape:12s} {len(free):6d} {100 * free.mean():6.1f} {100 * fge:9.1f} "
+        line += f"{100 * net:9.1f} {bal[0.0]:6.3f}" + "".join(f" {bal[m]:7.3f}" for m in MARGINS)
+        print(line)
+    if args.json:
+        args.json.write_text(json.dumps({"weights": str(args.weights.name), "rows": out}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
