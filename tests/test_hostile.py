@@ -312,6 +312,7 @@ CASES: tuple[Case, ...] = (
     Case("train-limit", ("train", "picknet", "--data", "adir", "--limit", "0"), "--limit"),
     Case("train-out-file", ("train", "picknet", "--data", "adir", "--out", "afile"), "not a dir"),
     Case("train-resume-none", ("train", "picknet", "--data", "adir", "--resume"), "no checkpoint"),
+    Case("train-init-none", ("train", "picknet", "--data", "adir", "--init", "nope"), "--init"),
     Case(
         "train-resume-bad",
         ("train", "picknet", "--data", "ds_damaged", "--out", "run", "--resume"),

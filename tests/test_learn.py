@@ -117,6 +117,46 @@ def test_tiny_training_lowers_the_loss_and_resumes(tmp_path) -> None:
     assert len(again["history"]) == 4 and again["history"][:3] == h
 
 
+def test_init_fine_tunes_given_weights_and_the_card_keeps_every_step(tmp_path) -> None:
+    bar_dataset(tmp_path / "data")
+    first = TrainConfig(
+        kind="picknet",
+        data=str(tmp_path / "data"),
+        out=str(tmp_path / "first"),
+        epochs=2,
+        batch=8,
+        size=64,
+        lr=3e-3,
+        augment=False,
+        val_fraction=0.34,
+        threads=1,
+    )
+    a = train(first, show_progress=False)
+    weights = tmp_path / "first" / "picknet.safetensors"
+    second = TrainConfig(**{**first.__dict__, "out": str(tmp_path / "second"), "epochs": 1})
+    second.init = str(weights)
+    b = train(second, show_progress=False)
+    _, meta = load_network(tmp_path / "second" / "picknet.safetensors")
+    # the start is the first run's best epoch, evaluated on the same validation split
+    best_a = max(a["history"], key=lambda h: (h["val_metric"], -h["val_loss"]))
+    assert meta["initial"]["val_loss"] == pytest.approx(best_a["val_loss"], rel=1e-5)
+    assert [s["weights"] for s in meta["lineage"]] == ["picknet.safetensors"]
+    assert meta["lineage"][0]["command"].startswith("untwine train picknet --data DATA/data")
+    card = (tmp_path / "second" / "picknet.md").read_text()
+    assert "Fine-tuned from `picknet.safetensors`" in card and "## Earlier steps" in card
+    assert "| 0 (start) |" in card and "--init picknet.safetensors" in card
+    assert str(tmp_path) not in card and len(b["history"]) == 1
+    # a third step keeps both earlier ones
+    third = TrainConfig(**{**second.__dict__, "out": str(tmp_path / "third")})
+    third.init = str(tmp_path / "second" / "picknet.safetensors")
+    train(third, show_progress=False)
+    _, meta3 = load_network(tmp_path / "third" / "picknet.safetensors")
+    assert len(meta3["lineage"]) == 2 and "--init" in meta3["lineage"][1]["command"]
+    wrong = TrainConfig(**{**second.__dict__, "out": str(tmp_path / "wrong"), "size": 96})
+    with pytest.raises(UntwineError, match="--init: .* size 64 network"):
+        train(wrong, show_progress=False)
+
+
 def test_cosine_schedule_decays_from_lr_to_five_percent() -> None:
     cfg = TrainConfig(lr=2e-3)
     rates = [learning_rate(cfg, step, 50) for step in range(50)]
@@ -220,6 +260,7 @@ def test_train_command_passes_every_setting_to_the_config(monkeypatch, tmp_path)
 
     monkeypatch.setattr(train_mod, "train", fake_train)
     args = ["train", "picknet", "--data", str(tmp_path), "--stages", "4", "--schedule"]
-    assert main([*args, "constant", "--size", "96", "--out", str(tmp_path / "run")]) == 0
+    args += ["constant", "--size", "96", "--out", str(tmp_path / "run"), "--init", "w.st"]
+    assert main(args) == 0
     cfg = seen["cfg"]
-    assert (cfg.stages, cfg.schedule, cfg.size) == (4, "constant", 96)
+    assert (cfg.stages, cfg.schedule, cfg.size, cfg.init) == (4, "constant", 96, "w.st")

@@ -59,6 +59,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "outcome of the one attempt",
     )
     p.add_argument("--no-augment", action="store_true")
+    p.add_argument(
+        "--init",
+        type=Path,
+        default=None,
+        metavar="WEIGHTS",
+        help="start from these weights of the same network (kind, backbone, stages, size; "
+        "e.g. the shipped ones) instead of from scratch: more data without the old data",
+    )
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.safetensors")
     a = p.add_argument_group("aspnet (thesis 4.3)")
     a.add_argument(
@@ -102,7 +110,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_train)
 
 
-MAP_ONLY = ("backbone", "stages", "labels", "limit")
+MAP_ONLY = ("backbone", "stages", "labels", "limit", "init")
 ASP_ONLY = (
     "mode",
     "width",
@@ -219,9 +227,12 @@ def run_train(args: argparse.Namespace) -> int:
         augment=not args.no_augment,
         limit=args.limit,
         labels=args.labels or base.labels,
+        init=None if args.init is None else str(args.init),
     )
     cfg.check()  # before torch loads (seconds): bad settings fail at once
     _check_inputs(cfg.out, args.data, args.resume, "untwine collect")
+    if args.init is not None and not args.init.is_file():
+        raise UntwineError(f"--init: {args.init}: no such weights file")
     from untwine.learn.train import epoch_rank, train
 
     result = train(cfg, resume=args.resume)

@@ -30,6 +30,9 @@ class TrainConfig:
     labels: str = "scene"
     """PickNet labels: ``scene`` (dense supervisor maps) or ``outcome`` (thesis)."""
     threads: int | None = None
+    init: str | None = None
+    """Weights to start from (a checkpoint of the same kind, backbone, stages and size)
+    instead of a fresh network: fine-tuning the shipped weights on new data."""
     schedule: str = "cosine"
     """Learning rate over the run: ``cosine`` (from ``lr`` down to 5% of it at the last step
     of ``epochs``) or ``constant``."""

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
 
@@ -137,12 +137,28 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
     out.mkdir(parents=True, exist_ok=True)
     history: list[dict[str, float]] = []
     start = 0
+    lineage: list[dict[str, Any]] = []
+    initial: dict[str, float] | None = None
     if resumed is not None:
         tensors, meta = resumed
         model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
         restore_optimizer(opt, tensors, meta["optimizer"])
         history = meta.get("history", [])
+        lineage, initial = meta.get("lineage", []), meta.get("initial")
         start = len(history)
+    elif cfg.init is not None:
+        lineage = _start_from(model, cfg)
+        loss0, metric0, decision0 = evaluate(model, val_loader, cfg.kind, device)
+        initial = {"val_loss": loss0, "val_metric": metric0}
+        if decision0 is not None:
+            initial["val_decision"] = decision0
+        if show_progress:
+            print(
+                f"start ({Path(cfg.init).name}): val loss {loss0:.4f}, val "
+                f"{_metric_name(cfg.kind)} {metric0:.3f}"
+                + ("" if decision0 is None else f", pick-or-separate {decision0:.3f}")
+            )
+    collected = _collect_commands(cfg.data)
     counts = _label_counts(cfg.kind, train_a, val_a)
     best = max((epoch_rank(h) for h in history), default=(-1.0, -float("inf")))
     t_start = time.perf_counter() - sum(h["seconds"] for h in history)
@@ -199,13 +215,18 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
                 "samples": counts,
                 "device": str(device),
                 "wall_s": time.perf_counter() - t_start,
+                "collected_by": collected,
+                "lineage": lineage,
+                "initial": initial,
             }
             save_checkpoint(last_path, model, meta, opt)
             if epoch_rank(row) > best:  # the task metric, ties broken by the validation loss
                 best = epoch_rank(row)
                 save_checkpoint(best_path, model, dict(meta, best_epoch=epoch + 1))
     wall = time.perf_counter() - t_start
-    card = write_model_card(best_path, cfg, history, counts, str(device), wall)
+    card = write_model_card(
+        best_path, cfg, history, counts, str(device), wall, lineage=lineage, initial=initial
+    )
     return {
         "history": history,
         "best": str(best_path),
@@ -232,6 +253,52 @@ def _resumable(path: Path, cfg: TrainConfig) -> tuple[dict[str, torch.Tensor], d
     return tensors, meta
 
 
+def _start_from(model: torch.nn.Module, cfg: TrainConfig) -> list[dict[str, Any]]:
+    """Load ``cfg.init``'s weights into ``model``; returns the steps that made them
+    (earliest first: each step's collect commands, train command and weights file)."""
+    assert cfg.init is not None
+    path = Path(cfg.init)
+    tensors, meta = read_checkpoint(path)
+    for key in ("kind", "backbone", "stages", "size"):
+        if meta.get(key) != getattr(cfg, key):
+            raise UntwineError(
+                f"--init: {path} is a {key} {meta.get(key)!r} network, this run asks for "
+                f"{getattr(cfg, key)!r} (pass the matching --{key} or other weights)"
+            )
+    model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+    known = {f.name for f in fields(TrainConfig)}
+    parent = TrainConfig(**{k: v for k, v in meta.get("config", {}).items() if k in known})
+    collected = meta.get("collected_by") or _card_rows(path.with_suffix(".md"), "collected by")
+    step = {"weights": path.name, "command": train_command(parent), "collected_by": collected}
+    return [*meta.get("lineage", []), step]
+
+
+def _card_rows(card: Path, key: str) -> list[str]:
+    """The values of a model card's ``| key | value |`` rows (weights trained before the
+    checkpoint kept its collect commands)."""
+    try:
+        text = card.read_text()
+    except OSError:
+        return []
+    prefix = f"| {key} | "
+    return [ln[len(prefix) : -2] for ln in text.splitlines() if ln.startswith(prefix)]
+
+
+def train_command(cfg: TrainConfig) -> str:
+    """The ``untwine train`` command of ``cfg``, with dataset folders as ``DATA/<name>``."""
+    folders = [data_placeholder(d) for d in cfg.data.split(",")]
+    data_args = " ".join(f"--data {d}" for d in folders)
+    return (
+        f"untwine train {cfg.kind} {data_args} --epochs {cfg.epochs} --batch "
+        f"{cfg.batch} --lr {cfg.lr} --backbone {cfg.backbone} --stages {cfg.stages} "
+        f"--size {cfg.size} --seed {cfg.seed} --schedule {cfg.schedule}"
+        + ("" if cfg.augment else " --no-augment")
+        + ("" if cfg.limit is None else f" --limit {cfg.limit}")
+        + ("" if cfg.kind != "picknet" else f" --labels {cfg.labels}")
+        + ("" if cfg.init is None else f" --init {Path(cfg.init).name}")
+    )
+
+
 def write_model_card(
     weights: Path,
     cfg: TrainConfig,
@@ -239,8 +306,11 @@ def write_model_card(
     counts: dict[str, int],
     device: str,
     wall_s: float,
+    lineage: list[dict[str, Any]] | None = None,
+    initial: dict[str, float] | None = None,
 ) -> Path:
-    """``<kind>.md`` beside the weights: data, settings, hardware, time, metrics, command."""
+    """``<kind>.md`` beside the weights: data, settings, hardware, time, metrics, command,
+    and (``--init``) the earlier steps that made the weights it started from."""
     import platform
 
     best = max(history, key=epoch_rank)
@@ -249,16 +319,15 @@ def write_model_card(
         {p.stem.rsplit("-", 1)[0] for d in cfg.data.split(",") for p in shard_files(Path(d))}
     )
     folders = [data_placeholder(d) for d in cfg.data.split(",")]
-    data_args = " ".join(f"--data {d}" for d in folders)
-    cmd = (
-        f"untwine train {cfg.kind} {data_args} --epochs {cfg.epochs} --batch "
-        f"{cfg.batch} --lr {cfg.lr} --backbone {cfg.backbone} --stages {cfg.stages} "
-        f"--size {cfg.size} --seed {cfg.seed} --schedule {cfg.schedule}"
-        + ("" if cfg.augment else " --no-augment")
-        + ("" if cfg.limit is None else f" --limit {cfg.limit}")
-        + ("" if cfg.kind != "picknet" else f" --labels {cfg.labels}")
-    )
-    rows = "\n".join(
+    cmd = train_command(cfg)
+    start = ""
+    if initial is not None:
+        start = (
+            f"| 0 (start) | - | {initial['val_loss']:.4f} | {initial['val_metric']:.3f} |"
+            + (f" {_fmt(initial.get('val_decision'))} |" if cfg.kind == "picknet" else "")
+            + " - |\n"
+        )
+    rows = start + "\n".join(
         f"| {h['epoch']} | {h['train_loss']:.4f} | {h['val_loss']:.4f} | "
         f"{h['val_metric']:.3f} |"
         + (f" {_fmt(h.get('val_decision'))} |" if cfg.kind == "picknet" else "")
@@ -295,11 +364,26 @@ def write_model_card(
     ]
     facts += [("collected by", c) for c in _collect_commands(cfg.data)]
     table = "\n".join(f"| {k} | {v} |" for k, v in facts)
+    origin = "Trained from scratch by this project; no pretrained weights were used."
+    earlier = ""
+    if lineage:
+        origin = (
+            f"Fine-tuned from `{lineage[-1]['weights']}`, which this project trained from "
+            "scratch (the earlier steps are below); no pretrained weights were used."
+        )
+        steps = []
+        for k, step in enumerate(lineage, 1):
+            made = "".join(f"- collected by {c}\n" for c in step["collected_by"])
+            steps.append(f"{k}. `{step['weights']}`:\n\n{made}\n```\n{step['command']}\n```\n")
+        earlier = (
+            "## Earlier steps\n\nEach step's weights are the `--init` of the next one; "
+            "the last is this card's start.\n\n" + "\n".join(steps) + "\n"
+        )
     text = (
         f"# {cfg.kind} model card\n\n"
         f"Weights: `{weights.name}` (safetensors; network kind, backbone, stages and input "
-        "size in its metadata).\nTrained from scratch by this project; no pretrained weights "
-        "were used. DATA stands for the folder the datasets were collected into.\n\n"
+        f"size in its metadata).\n{origin} DATA stands for the folder the datasets were "
+        "collected into.\n\n"
         f"| | |\n|---|---|\n{table}\n\nCommand:\n\n```\n{cmd}\n```\n\n"
         + (
             "| epoch | train loss | val loss | val metric | pick-or-separate | seconds |\n"
@@ -308,6 +392,7 @@ def write_model_card(
             else "| epoch | train loss | val loss | val metric | seconds |\n|---|---|---|---|---|\n"
         )
         + f"{rows}\n"
+        + (f"\n{earlier}" if earlier else "")
     )
     path = weights.with_suffix(".md")
     with atomic_write(path) as tmp:
