@@ -51,6 +51,20 @@ def _near(mask: np.ndarray, u: float, v: float, r_px: int) -> bool:
     return bool(mask[lo_v:hi_v, lo_u:hi_u].any())
 
 
+def _grasp(hmap: DepthFrame, pick: np.ndarray, gripper, config: FGEConfig, rule: str):
+    """The grasp a PickMap gives under ``rule``: ``product`` (the policies' rule: PickMap
+    times FGE graspability), ``square`` (PickMap squared times graspability), ``gate``
+    (the most graspable pixel where PickMap is within 80 % of its maximum)."""
+    if rule == "product":
+        return grasp_on_affordance(hmap, pick, None, gripper, config)[0]
+    if rule == "square":
+        return grasp_on_affordance(hmap, pick * pick, None, gripper, config)[0]
+    if rule == "gate":
+        a = np.where(pick >= 0.8 * float(pick.max()), 1.0, 0.0).astype(np.float32)
+        return grasp_on_affordance(hmap, a, None, gripper, config)[0]
+    raise SystemExit(f"unknown --rank {rule!r}")
+
+
 def _balanced(free: np.ndarray, pick: np.ndarray) -> float:
     rates = []
     if free.any():
@@ -67,7 +81,13 @@ def main() -> None:
     ap.add_argument("--radius", type=float, default=0.002, help="metres (default 2 mm)")
     ap.add_argument("--limit", type=int, default=0, help="at most this many shards")
     ap.add_argument("--json", type=Path, help="write the per-shape figures here")
+    ap.add_argument(
+        "--rank",
+        default="product",
+        help="comma-separated grasp rules to compare: product (the policies'), square, gate",
+    )
     args = ap.parse_args()
+    args.rank = args.rank.split(",")
 
     import torch
 
@@ -88,6 +108,7 @@ def main() -> None:
                 continue
             depth, scene, px = z["pick_depth"], z[SCENE_KEY], z["pick_pixel_size"]
         r = rows.setdefault(shape, {k: [] for k in ("free", "fge", "net", "margin")})
+        r.update({f"net:{rule}": r.get(f"net:{rule}", []) for rule in args.rank})
         for i in range(len(depth)):
             liftable = scene[i, 0] > 0
             if not (liftable.any() or scene[i, 1].any()):
@@ -96,13 +117,17 @@ def main() -> None:
             r_px = max(1, int(round(args.radius / float(px[i]))))
             grasps = detect_grasps(hmap, gripper, config)
             pick, sep = model.maps(hmap)
-            g, _ = grasp_on_affordance(hmap, pick, None, gripper, config)
             free = bool(liftable.any())
             r["free"].append(free)
             r["margin"].append(float(pick.max() - sep.max()))
             if free:
                 r["fge"].append(bool(grasps) and _near(liftable, grasps[0].u, grasps[0].v, r_px))
-                r["net"].append(g is not None and _near(liftable, g.u, g.v, r_px))
+                for rule in args.rank:
+                    g = _grasp(hmap, pick, gripper, config, rule)
+                    r.setdefault(f"net:{rule}", []).append(
+                        g is not None and _near(liftable, g.u, g.v, r_px)
+                    )
+                r["net"] = r[f"net:{args.rank[0]}"]
             n += 1
     cpu = time.process_time() - t0
 
@@ -114,11 +139,14 @@ def main() -> None:
     head += f" {'pd bal':>6s}" + "".join(f" {f'm{m:+.2f}':>7s}" for m in MARGINS)
     print(head)
     out: dict[str, dict] = {}
-    tot = {k: [] for k in ("free", "fge", "net", "margin")}
+    tot: dict[str, list] = {}
     for shape, r in sorted(rows.items()) + [("all", tot)]:
         if shape != "all":
-            for k in tot:
-                tot[k].extend(r[k])
+            for k, v in r.items():
+                if k != "net":
+                    tot.setdefault(k, []).extend(v)
+        else:
+            r["net"] = r.get(f"net:{args.rank[0]}", [])
         free = np.array(r["free"], bool)
         margin = np.array(r["margin"], np.float32)
         bal = {m: _balanced(free, margin >= m) for m in MARGINS}
@@ -129,11 +157,20 @@ def main() -> None:
             "free": float(free.mean()) if len(free) else float("nan"),
             "fge_hit": fge,
             "picknet_hit": net,
+            "picknet_hit_by_rule": {
+                rule: float(np.mean(r[f"net:{rule}"])) if r.get(f"net:{rule}") else float("nan")
+                for rule in args.rank
+            },
             "decision_balanced": {f"{m:+.2f}": b for m, b in bal.items()},
         }
         line = f"{shape:12s} {len(free):6d} {100 * free.mean():6.1f} {100 * fge:9.1f} "
         line += f"{100 * net:9.1f} {bal[0.0]:6.3f}" + "".join(f" {bal[m]:7.3f}" for m in MARGINS)
         print(line)
+    if len(args.rank) > 1:
+        for rule in args.rank:
+            print(
+                f"net hit % with --rank {rule}: {100 * out['all']['picknet_hit_by_rule'][rule]:.1f}"
+            )
     if args.json:
         args.json.write_text(json.dumps({"weights": str(args.weights.name), "rows": out}, indent=1))
 
