@@ -16,9 +16,11 @@ every pick is a B failure). It also scores pd's pick-or-separate decision
 decision with a margin (pick when ``pick_max - sep_max >= m``) over a sweep of m.
 
 Scenes from episodes the weights were trained on flatter the network: evaluate on a
-dataset collected with another seed.
+dataset collected with another seed, or (``--held-out 0.15``) on the episodes a training
+run on the same folders, in the same order, held out.
 
-Run: python benchmarks/picknet_offline.py DATA [DATA ...] [--weights W] [--limit N]
+Run: python benchmarks/picknet_offline.py DATA [DATA ...] [--weights W] [--held-out F]
+     [--rank product,square,gate] [--limit N] [--json OUT]
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from untwine.learn.data import load_arrays, split
 from untwine.learn.infer import PickNetModel
 from untwine.learn.samples import SCENE_KEY, shard_files
 from untwine.policies.learned import WEIGHTS, grasp_on_affordance
@@ -82,6 +85,14 @@ def main() -> None:
     ap.add_argument("--limit", type=int, default=0, help="at most this many shards")
     ap.add_argument("--json", type=Path, help="write the per-shape figures here")
     ap.add_argument(
+        "--held-out",
+        type=float,
+        default=None,
+        metavar="FRACTION",
+        help="only the episodes a training run on the same folders held out (0.15)",
+    )
+    ap.add_argument("--split-seed", type=int, default=0, help="that run's --seed")
+    ap.add_argument(
         "--rank",
         default="product",
         help="comma-separated grasp rules to compare: product (the policies'), square, gate",
@@ -96,6 +107,12 @@ def main() -> None:
     model = PickNetModel(args.weights)
     gripper, config = GripperModel(), FGEConfig()
     files = [f for d in args.data for f in shard_files(d)]
+    if args.held_out:
+        # the episodes `untwine train --data D1 --data D2 ...` validated on (same folders,
+        # same order, its --seed; its default --val-fraction is 0.15)
+        arrays = load_arrays(list(args.data), "picknet")
+        _, val = split(arrays, args.held_out, args.split_seed)
+        files = [files[i] for i in np.unique(val.shard)]
     if args.limit:
         files = files[: args.limit]
     rows: dict[str, dict[str, list]] = {}
