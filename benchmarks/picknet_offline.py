@@ -41,6 +41,9 @@ from untwine.vision.depth import DepthFrame
 from untwine.vision.fge import FGEConfig, detect_grasps
 from untwine.vision.grasp import GripperModel
 
+MATERIAL = 0.005
+"""Metres above the floor that count as material (the chance column: a grasp anywhere on
+material lands on a liftable part with the share of material that is liftable)."""
 MARGINS = (-0.2, -0.1, -0.05, 0.0, 0.05, 0.1, 0.2)
 
 
@@ -124,7 +127,7 @@ def main() -> None:
             if SCENE_KEY not in z or len(z["pick_depth"]) == 0:
                 continue
             depth, scene, px = z["pick_depth"], z[SCENE_KEY], z["pick_pixel_size"]
-        r = rows.setdefault(shape, {k: [] for k in ("free", "fge", "net", "margin")})
+        r = rows.setdefault(shape, {k: [] for k in ("free", "chance", "fge", "net", "margin")})
         r.update({f"net:{rule}": r.get(f"net:{rule}", []) for rule in args.rank})
         for i in range(len(depth)):
             liftable = scene[i, 0] > 0
@@ -138,6 +141,8 @@ def main() -> None:
             r["free"].append(free)
             r["margin"].append(float(pick.max() - sep.max()))
             if free:
+                material = depth[i] > MATERIAL
+                r["chance"].append(float((liftable & material).sum()) / max(material.sum(), 1))
                 r["fge"].append(bool(grasps) and _near(liftable, grasps[0].u, grasps[0].v, r_px))
                 for rule in args.rank:
                     g = _grasp(hmap, pick, gripper, config, rule)
@@ -152,7 +157,8 @@ def main() -> None:
         f"{n} scenes from {len(files)} shards, weights {args.weights.name} "
         f"({model.size} px), {cpu / max(n, 1) * 1000:.0f} ms CPU a scene"
     )
-    head = f"{'shape':12s} {'scenes':>6s} {'free %':>6s} {'fge hit %':>9s} {'net hit %':>9s}"
+    head = f"{'shape':12s} {'scenes':>6s} {'free %':>6s} {'chance %':>8s} {'fge hit %':>9s}"
+    head += f" {'net hit %':>9s}"
     head += f" {'pd bal':>6s}" + "".join(f" {f'm{m:+.2f}':>7s}" for m in MARGINS)
     print(head)
     out: dict[str, dict] = {}
@@ -180,7 +186,10 @@ def main() -> None:
             },
             "decision_balanced": {f"{m:+.2f}": b for m, b in bal.items()},
         }
-        line = f"{shape:12s} {len(free):6d} {100 * free.mean():6.1f} {100 * fge:9.1f} "
+        chance = float(np.mean(r["chance"])) if r["chance"] else float("nan")
+        out[shape]["chance"] = chance
+        line = f"{shape:12s} {len(free):6d} {100 * free.mean():6.1f} {100 * chance:8.1f} "
+        line += f"{100 * fge:9.1f} "
         line += f"{100 * net:9.1f} {bal[0.0]:6.3f}" + "".join(f" {bal[m]:7.3f}" for m in MARGINS)
         print(line)
     if len(args.rank) > 1:
