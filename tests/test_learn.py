@@ -91,13 +91,13 @@ def test_pullnet_rotation_bookkeeping(k: int) -> None:
     assert np.hypot(choice.u - tail[0], choice.v - tail[1]) <= 2.5  # within the 3x3 marker
 
 
-def test_tiny_training_lowers_the_loss_and_resumes(tmp_path) -> None:
-    bar_dataset(tmp_path / "data")
-    cfg = TrainConfig(
+def _tiny(tmp_path, out: str, epochs: int) -> TrainConfig:
+    """A PickNet run of a few seconds on ``conftest.bar_dataset`` in ``tmp_path / "data"``."""
+    return TrainConfig(
         kind="picknet",
         data=str(tmp_path / "data"),
-        out=str(tmp_path / "run"),
-        epochs=3,
+        out=str(tmp_path / out),
+        epochs=epochs,
         batch=8,
         size=64,
         lr=3e-3,
@@ -105,6 +105,11 @@ def test_tiny_training_lowers_the_loss_and_resumes(tmp_path) -> None:
         val_fraction=0.34,
         threads=1,
     )
+
+
+def test_tiny_training_lowers_the_loss_and_resumes(tmp_path) -> None:
+    bar_dataset(tmp_path / "data")
+    cfg = _tiny(tmp_path, "run", 3)
     result = train(cfg, show_progress=False)
     h = result["history"]
     assert h[-1]["train_loss"] < h[0]["train_loss"]
@@ -119,18 +124,7 @@ def test_tiny_training_lowers_the_loss_and_resumes(tmp_path) -> None:
 
 def test_init_fine_tunes_given_weights_and_the_card_keeps_every_step(tmp_path) -> None:
     bar_dataset(tmp_path / "data")
-    first = TrainConfig(
-        kind="picknet",
-        data=str(tmp_path / "data"),
-        out=str(tmp_path / "first"),
-        epochs=2,
-        batch=8,
-        size=64,
-        lr=3e-3,
-        augment=False,
-        val_fraction=0.34,
-        threads=1,
-    )
+    first = _tiny(tmp_path, "first", 2)
     a = train(first, show_progress=False)
     weights = tmp_path / "first" / "picknet.safetensors"
     second = TrainConfig(**{**first.__dict__, "out": str(tmp_path / "second"), "epochs": 1})
@@ -260,7 +254,9 @@ def test_train_command_passes_every_setting_to_the_config(monkeypatch, tmp_path)
 
     monkeypatch.setattr(train_mod, "train", fake_train)
     args = ["train", "picknet", "--data", str(tmp_path), "--stages", "4", "--schedule"]
-    args += ["constant", "--size", "96", "--out", str(tmp_path / "run"), "--init", "w.st"]
+    init = tmp_path / "w.safetensors"
+    init.write_bytes(b"")  # only its existence is checked before training starts
+    args += ["constant", "--size", "96", "--out", str(tmp_path / "run"), "--init", str(init)]
     assert main(args) == 0
     cfg = seen["cfg"]
-    assert (cfg.stages, cfg.schedule, cfg.size, cfg.init) == (4, "constant", 96, "w.st")
+    assert (cfg.stages, cfg.schedule, cfg.size, cfg.init) == (4, "constant", 96, str(init))

@@ -241,15 +241,24 @@ def _resumable(path: Path, cfg: TrainConfig) -> tuple[dict[str, torch.Tensor], d
     """The checkpoint ``--resume`` continues: it exists and is of the same network."""
     if not path.exists():
         raise UntwineError(f"--resume: no checkpoint {path} to continue (drop --resume to start)")
+    tensors, meta = _same_network(path, cfg, "--resume")
+    if "optimizer" not in meta:
+        raise UntwineError(f"--resume: {path} holds no optimizer state")
+    return tensors, meta
+
+
+def _same_network(
+    path: Path, cfg: TrainConfig, option: str
+) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """The checkpoint at ``path``, refused (naming ``option``) unless it holds the network
+    ``cfg`` trains: the same kind, backbone, stages and input size."""
     tensors, meta = read_checkpoint(path)
     for key in ("kind", "backbone", "stages", "size"):
         if meta.get(key) != getattr(cfg, key):
             raise UntwineError(
-                f"--resume: {path} is a {key} {meta.get(key)!r} network, this run asks for "
+                f"{option}: {path} is a {key} {meta.get(key)!r} network, this run asks for "
                 f"{getattr(cfg, key)!r}"
             )
-    if "optimizer" not in meta:
-        raise UntwineError(f"--resume: {path} holds no optimizer state")
     return tensors, meta
 
 
@@ -258,13 +267,7 @@ def _start_from(model: torch.nn.Module, cfg: TrainConfig) -> list[dict[str, Any]
     (earliest first: each step's collect commands, train command and weights file)."""
     assert cfg.init is not None
     path = Path(cfg.init)
-    tensors, meta = read_checkpoint(path)
-    for key in ("kind", "backbone", "stages", "size"):
-        if meta.get(key) != getattr(cfg, key):
-            raise UntwineError(
-                f"--init: {path} is a {key} {meta.get(key)!r} network, this run asks for "
-                f"{getattr(cfg, key)!r} (pass the matching --{key} or other weights)"
-            )
+    tensors, meta = _same_network(path, cfg, "--init")
     model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
     known = {f.name for f in fields(TrainConfig)}
     parent = TrainConfig(**{k: v for k, v in meta.get("config", {}).items() if k in known})
