@@ -38,7 +38,7 @@ from untwine.learn.infer import PickNetModel
 from untwine.learn.samples import SCENE_KEY, shard_files
 from untwine.policies.learned import WEIGHTS, grasp_on_affordance
 from untwine.vision.depth import DepthFrame
-from untwine.vision.fge import FGEConfig, detect_grasps
+from untwine.vision.fge import FGEConfig, detect_grasps, graspability, grasps_from_maps
 from untwine.vision.grasp import GripperModel
 
 MATERIAL = 0.005
@@ -60,11 +60,22 @@ def _near(mask: np.ndarray, u: float, v: float, r_px: int) -> bool:
 def _grasp(hmap: DepthFrame, pick: np.ndarray, gripper, config: FGEConfig, rule: str):
     """The grasp a PickMap gives under ``rule``: ``product`` (the policies' rule: PickMap
     times FGE graspability), ``square`` (PickMap squared times graspability), ``gate``
-    (the most graspable pixel where PickMap is within 80 % of its maximum)."""
+    (the most graspable pixel where PickMap is within 80 % of its maximum), ``veto``
+    (PickMap's peak among the pixels where FGE finds a grasp)."""
     if rule == "product":
         return grasp_on_affordance(hmap, pick, None, gripper, config)[0]
     if rule == "square":
         return grasp_on_affordance(hmap, pick * pick, None, gripper, config)[0]
+    if rule == "veto":  # PickMap alone, FGE only vetoes pixels without a grasp
+        maps, scale, _ = graspability(hmap, gripper, config, None)
+        h, w = maps.score.shape
+        a = cv2.resize(pick.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
+        rank = np.where(maps.score > 0, a + 1e-3 * maps.score, 0.0).astype(np.float32)
+        if rank.max() <= 0:
+            return None
+        one = FGEConfig(**{**config.__dict__, "top_k": 1, "min_score": 0.0})
+        grasps = grasps_from_maps(maps, hmap, scale, gripper, one, score=rank)
+        return grasps[0] if grasps else None
     if rule == "gate":
         a = np.where(pick >= 0.8 * float(pick.max()), 1.0, 0.0).astype(np.float32)
         return grasp_on_affordance(hmap, a, None, gripper, config)[0]
@@ -98,7 +109,7 @@ def main() -> None:
     ap.add_argument(
         "--rank",
         default="product",
-        help="comma-separated grasp rules to compare: product (the policies'), square, gate",
+        help="comma-separated grasp rules to compare: product (the policies'), square, gate, veto",
     )
     args = ap.parse_args()
     args.rank = args.rank.split(",")
