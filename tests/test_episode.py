@@ -223,7 +223,10 @@ def test_a_cell_that_cannot_restore_raises() -> None:
         run_attempts(NoState(1, []), Scripted(), EpisodeHooks(), "e", 1)
 
 
-def test_a_simulated_blow_up_restores_the_bin_and_the_episode_goes_on() -> None:
+def test_a_simulated_blow_up_restores_the_bin_and_the_episode_goes_on(
+    tmp_path, monkeypatch
+) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning log to MUJOCO_LOG.TXT here
     from untwine.policies import make_policy
     from untwine.sim import SimCell
 
