@@ -44,7 +44,12 @@ from untwine.learn.asp import (
 )
 from untwine.learn.asp_data import SUCCESS, AspData, load_dataset, split_scenes
 from untwine.learn.aspnet import KIND, ASPNet, as_input
-from untwine.learn.checkpoint import read_checkpoint, restore_optimizer, save_checkpoint
+from untwine.learn.checkpoint import (
+    model_state,
+    read_checkpoint,
+    restore_optimizer,
+    save_checkpoint,
+)
 from untwine.learn.nets import pick_device
 from untwine.learn.train import data_placeholder
 
@@ -310,9 +315,7 @@ def train_aspnet(cfg: AspConfig, resume: bool = False, show_progress: bool = Tru
     state: dict[str, Any] = {}
     if resumed is not None:
         tensors, meta = resumed
-        trainer.model.load_state_dict(
-            {k[6:]: v for k, v in tensors.items() if k.startswith("model.")}
-        )
+        trainer.model.load_state_dict(model_state(tensors))
         restore_optimizer(trainer.opt, tensors, meta["optimizer"])
         history = meta.get("history", [])
         state = meta.get("active", {})

@@ -35,7 +35,7 @@ from torch import nn
 
 from untwine.errors import UntwineError
 from untwine.learn.asp import ACTIONS
-from untwine.learn.checkpoint import read_checkpoint
+from untwine.learn.checkpoint import model_state, read_checkpoint
 from untwine.learn.nets import normalise_height, pick_device
 
 KIND = "aspnet"
@@ -149,7 +149,7 @@ def load_aspnet(path: Path, device: str = "cpu") -> tuple[ASPNet, dict[str, Any]
         raise UntwineError(f"{path}: holds {meta['kind']} weights, not {KIND} weights")
     try:
         net = ASPNet(**meta["network"])
-        net.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+        net.load_state_dict(model_state(tensors))
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise UntwineError(f"{path}: weights do not fit ASPNet ({first})") from None

@@ -47,6 +47,11 @@ def restore_optimizer(
     opt.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
 
 
+def model_state(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """The network's ``state_dict`` from a checkpoint's tensors (the ``model.`` ones)."""
+    return {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
+
+
 def save_checkpoint(
     path: Path,
     model: torch.nn.Module,
@@ -93,8 +98,7 @@ def load_network(
         raise UntwineError(f"{path}: holds {meta['kind']} weights, not {kind} weights")
     try:
         model = make_network(meta["kind"], meta["backbone"], int(meta["stages"]))
-        weights = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
-        model.load_state_dict(weights)
+        model.load_state_dict(model_state(tensors))
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise UntwineError(f"{path}: weights do not fit the network they name ({first})") from None

@@ -21,7 +21,12 @@ from untwine.console import progress_bar
 from untwine.errors import UntwineError
 from untwine.files import atomic_write, check_folder
 from untwine.learn.augment import Augment
-from untwine.learn.checkpoint import read_checkpoint, restore_optimizer, save_checkpoint
+from untwine.learn.checkpoint import (
+    model_state,
+    read_checkpoint,
+    restore_optimizer,
+    save_checkpoint,
+)
 from untwine.learn.config import TrainConfig
 from untwine.learn.data import SampleSet, limit_episodes, load_arrays, split
 from untwine.learn.nets import make_network, pick_device
@@ -141,7 +146,7 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
     initial: dict[str, float] | None = None
     if resumed is not None:
         tensors, meta = resumed
-        model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+        model.load_state_dict(model_state(tensors))
         restore_optimizer(opt, tensors, meta["optimizer"])
         history = meta.get("history", [])
         lineage, initial = meta.get("lineage", []), meta.get("initial")
@@ -268,7 +273,7 @@ def _start_from(model: torch.nn.Module, cfg: TrainConfig) -> list[dict[str, Any]
     assert cfg.init is not None
     path = Path(cfg.init)
     tensors, meta = _same_network(path, cfg, "--init")
-    model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+    model.load_state_dict(model_state(tensors))
     known = {f.name for f in fields(TrainConfig)}
     parent = TrainConfig(**{k: v for k, v in meta.get("config", {}).items() if k in known})
     collected = meta.get("collected_by") or _card_rows(path.with_suffix(".md"), "collected by")
