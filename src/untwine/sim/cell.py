@@ -224,10 +224,10 @@ class SimCell:
     # -------------------------------------------------------------- stepping
     def settle(self, max_time: float) -> float:
         """Simulate until every part is slower than ``settle_speed``; return the sim time."""
-        m, d, idx = self.model, self.data, self.idx
-        assert m is not None and d is not None and idx is not None
+        m, d = self.model, self.data
+        assert m is not None and d is not None and self.idx is not None
         t0 = d.time
-        lin = idx.part_linear_dofs()
+        lin = self._linear_dofs()
         calm_steps = 0
         while d.time - t0 < max_time:
             self.step(25)
