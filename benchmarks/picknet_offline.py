@@ -138,8 +138,8 @@ def main() -> None:
             if SCENE_KEY not in z or len(z["pick_depth"]) == 0:
                 continue
             depth, scene, px = z["pick_depth"], z[SCENE_KEY], z["pick_pixel_size"]
-        r = rows.setdefault(shape, {k: [] for k in ("free", "chance", "fge", "net", "margin")})
-        r.update({f"net:{rule}": r.get(f"net:{rule}", []) for rule in args.rank})
+        keys = ("free", "chance", "fge", "margin", *(f"net:{rule}" for rule in args.rank))
+        r = rows.setdefault(shape, {k: [] for k in keys})
         for i in range(len(depth)):
             liftable = scene[i, 0] > 0
             if not (liftable.any() or scene[i, 1].any()):
@@ -157,10 +157,7 @@ def main() -> None:
                 r["fge"].append(bool(grasps) and _near(liftable, grasps[0].u, grasps[0].v, r_px))
                 for rule in args.rank:
                     g = _grasp(hmap, pick, gripper, config, rule)
-                    r.setdefault(f"net:{rule}", []).append(
-                        g is not None and _near(liftable, g.u, g.v, r_px)
-                    )
-                r["net"] = r[f"net:{args.rank[0]}"]
+                    r[f"net:{rule}"].append(g is not None and _near(liftable, g.u, g.v, r_px))
             n += 1
     cpu = time.process_time() - t0
 
@@ -177,28 +174,24 @@ def main() -> None:
     for shape, r in sorted(rows.items()) + [("all", tot)]:
         if shape != "all":
             for k, v in r.items():
-                if k != "net":
-                    tot.setdefault(k, []).extend(v)
-        else:
-            r["net"] = r.get(f"net:{args.rank[0]}", [])
+                tot.setdefault(k, []).extend(v)
+        hits = {rule: r.get(f"net:{rule}", []) for rule in args.rank}
         free = np.array(r["free"], bool)
         margin = np.array(r["margin"], np.float32)
         bal = {m: _balanced(free, margin >= m) for m in MARGINS}
         fge = float(np.mean(r["fge"])) if r["fge"] else float("nan")
-        net = float(np.mean(r["net"])) if r["net"] else float("nan")
+        by_rule = {rule: float(np.mean(h)) if h else float("nan") for rule, h in hits.items()}
+        net = by_rule[args.rank[0]]
+        chance = float(np.mean(r["chance"])) if r["chance"] else float("nan")
         out[shape] = {
             "scenes": int(len(free)),
             "free": float(free.mean()) if len(free) else float("nan"),
+            "chance": chance,
             "fge_hit": fge,
             "picknet_hit": net,
-            "picknet_hit_by_rule": {
-                rule: float(np.mean(r[f"net:{rule}"])) if r.get(f"net:{rule}") else float("nan")
-                for rule in args.rank
-            },
+            "picknet_hit_by_rule": by_rule,
             "decision_balanced": {f"{m:+.2f}": b for m, b in bal.items()},
         }
-        chance = float(np.mean(r["chance"])) if r["chance"] else float("nan")
-        out[shape]["chance"] = chance
         line = f"{shape:12s} {len(free):6d} {100 * free.mean():6.1f} {100 * chance:8.1f} "
         line += f"{100 * fge:9.1f} "
         line += f"{100 * net:9.1f} {bal[0.0]:6.3f}" + "".join(f" {bal[m]:7.3f}" for m in MARGINS)
