@@ -11,9 +11,11 @@ ones in SepMap) this takes the first-ranked grasp of
 
 and counts it a hit when its centre lies within ``--radius`` metres of a liftable
 part's mask. Only scenes with a liftable part count for the hit rates (in the others
-every pick is a B failure). It also scores pd's pick-or-separate decision
-(PickMap's maximum beats SepMap's) against whether a liftable part exists, and the
-decision with a margin (pick when ``pick_max - sep_max >= m``) over a sweep of m.
+every pick is a B failure). It also scores pd's pick-or-separate decision (the
+decision head's probability of a liftable part >= 0.5, or for weights without the
+head PickMap's maximum beats SepMap's) against whether a liftable part exists, by
+balanced accuracy, and two sweeps: the maps' maxima with a margin (pick when
+``pick_max - sep_max >= m``) and, with a head, its probability against other thresholds.
 
 Scenes from episodes the weights were trained on flatter the network: evaluate on a
 dataset collected with another seed, or (``--held-out 0.15``) on the episodes a training
@@ -45,6 +47,7 @@ MATERIAL = 0.005
 """Metres above the floor that count as material (the chance column: a grasp anywhere on
 material lands on a liftable part with the share of material that is liftable)."""
 MARGINS = (-0.2, -0.1, -0.05, 0.0, 0.05, 0.1, 0.2)
+THRESHOLDS = (0.3, 0.4, 0.5, 0.6, 0.7)
 
 
 def _near(mask: np.ndarray, u: float, v: float, r_px: int) -> bool:
@@ -138,7 +141,15 @@ def main() -> None:
             if SCENE_KEY not in z or len(z["pick_depth"]) == 0:
                 continue
             depth, scene, px = z["pick_depth"], z[SCENE_KEY], z["pick_pixel_size"]
-        keys = ("free", "chance", "fge", "margin", *(f"net:{rule}" for rule in args.rank))
+        keys = (
+            "free",
+            "chance",
+            "fge",
+            "margin",
+            "picks",
+            "liftable",
+            *(f"net:{rule}" for rule in args.rank),
+        )
         r = rows.setdefault(shape, {k: [] for k in keys})
         for i in range(len(depth)):
             liftable = scene[i, 0] > 0
@@ -147,10 +158,13 @@ def main() -> None:
             hmap = DepthFrame(depth[i].astype(np.float32), pixel_size=float(px[i]))
             r_px = max(1, int(round(args.radius / float(px[i]))))
             grasps = detect_grasps(hmap, gripper, config)
-            pick, sep = model.maps(hmap)
+            pred = model.predict(hmap)
+            pick = pred.pick
             free = bool(liftable.any())
             r["free"].append(free)
-            r["margin"].append(float(pick.max() - sep.max()))
+            r["margin"].append(float(pick.max() - pred.sep.max()))
+            r["picks"].append(pred.picks())
+            r["liftable"].append(np.nan if pred.liftable is None else pred.liftable)
             if free:
                 material = depth[i] > MATERIAL
                 r["chance"].append(float((liftable & material).sum()) / max(material.sum(), 1))
@@ -168,6 +182,9 @@ def main() -> None:
     head = f"{'shape':12s} {'scenes':>6s} {'free %':>6s} {'chance %':>8s} {'fge hit %':>9s}"
     head += f" {'net hit %':>9s}"
     head += f" {'pd bal':>6s}" + "".join(f" {f'm{m:+.2f}':>7s}" for m in MARGINS)
+    has_head = bool(rows) and not np.isnan(next(iter(rows.values()))["liftable"]).all()
+    if has_head:
+        head += "".join(f" {f't{t:.1f}':>5s}" for t in THRESHOLDS)
     print(head)
     out: dict[str, dict] = {}
     tot: dict[str, list] = {}
@@ -179,6 +196,9 @@ def main() -> None:
         free = np.array(r["free"], bool)
         margin = np.array(r["margin"], np.float32)
         bal = {m: _balanced(free, margin >= m) for m in MARGINS}
+        decision = _balanced(free, np.array(r["picks"], bool))
+        prob = np.array(r["liftable"], np.float32)
+        by_t = {t: _balanced(free, prob >= t) for t in THRESHOLDS} if has_head else {}
         fge = float(np.mean(r["fge"])) if r["fge"] else float("nan")
         by_rule = {rule: float(np.mean(h)) if h else float("nan") for rule, h in hits.items()}
         net = by_rule[args.rank[0]]
@@ -190,11 +210,14 @@ def main() -> None:
             "fge_hit": fge,
             "picknet_hit": net,
             "picknet_hit_by_rule": by_rule,
-            "decision_balanced": {f"{m:+.2f}": b for m, b in bal.items()},
+            "decision_balanced": decision,
+            "maxima_balanced_by_margin": {f"{m:+.2f}": b for m, b in bal.items()},
+            "head_balanced_by_threshold": {f"{t:.1f}": b for t, b in by_t.items()},
         }
         line = f"{shape:12s} {len(free):6d} {100 * free.mean():6.1f} {100 * chance:8.1f} "
         line += f"{100 * fge:9.1f} "
-        line += f"{100 * net:9.1f} {bal[0.0]:6.3f}" + "".join(f" {bal[m]:7.3f}" for m in MARGINS)
+        line += f"{100 * net:9.1f} {decision:6.3f}" + "".join(f" {bal[m]:7.3f}" for m in MARGINS)
+        line += "".join(f" {by_t[t]:5.3f}" for t in by_t)
         print(line)
     if len(args.rank) > 1:
         for rule in args.rank:

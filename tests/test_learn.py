@@ -3,6 +3,7 @@ a tiny training run that lowers the loss, checkpoints that load, shipped weights
 
 from __future__ import annotations
 
+import json
 import re
 
 import numpy as np
@@ -35,7 +36,11 @@ def test_output_shapes(size: int) -> None:
     with torch.no_grad():
         p = PickNet().eval()(x)
         q = PullNet().eval()(x)
-    assert p.shape == (2, 2, size, size) and float(p.min()) >= 0 and float(p.max()) <= 1
+        old = PickNet(decision_head=False).eval()(x)
+    assert p.maps.shape == (2, 2, size, size)
+    assert float(p.maps.min()) >= 0 and float(p.maps.max()) <= 1
+    assert p.liftable is not None and p.liftable.shape == (2,)
+    assert old.maps.shape == (2, 2, size, size) and old.liftable is None
     assert q.shape == (2, 1, size, size)
 
 
@@ -151,6 +156,41 @@ def test_init_fine_tunes_given_weights_and_the_card_keeps_every_step(tmp_path) -
         train(wrong, show_progress=False)
 
 
+def test_init_from_weights_without_the_decision_head_starts_only_the_head_fresh(
+    tmp_path,
+) -> None:
+    from untwine.learn.checkpoint import save_checkpoint
+    from untwine.learn.nets import make_network
+    from untwine.learn.train import _start_from
+
+    torch.manual_seed(3)
+    old = make_network("picknet", decision_head=False)
+    meta = {"kind": "picknet", "backbone": "resnet18", "stages": 3, "size": 64}
+    save_checkpoint(tmp_path / "old.safetensors", old, meta)
+    loaded, _ = load_network(tmp_path / "old.safetensors")
+    x = torch.rand(1, 1, 64, 64)
+    with torch.no_grad():
+        assert loaded(x).liftable is None  # old weights: pd compares the maxima
+    cfg = TrainConfig(size=64, init=str(tmp_path / "old.safetensors"))
+    new = make_network("picknet")
+    _start_from(new, cfg)
+    assert new.decide is not None
+    new.eval()
+    with torch.no_grad():
+        out = new(x)
+        assert torch.equal(out.maps, loaded(x).maps) and out.liftable is not None
+    # weights that do not fit (a key this network lacks) are refused, not half-loaded
+    tensors = {f"model.{k}": v for k, v in old.state_dict().items()}
+    tensors["model.extra.weight"] = torch.zeros(1)
+    from safetensors.torch import save_file
+
+    save_file(tensors, str(tmp_path / "odd.safetensors"), metadata={"untwine": json.dumps(meta)})
+    with pytest.raises(UntwineError, match="does not fit this network .extra.weight"):
+        _start_from(
+            make_network("picknet"), TrainConfig(size=64, init=str(tmp_path / "odd.safetensors"))
+        )
+
+
 def test_cosine_schedule_decays_from_lr_to_five_percent() -> None:
     cfg = TrainConfig(lr=2e-3)
     rates = [learning_rate(cfg, step, 50) for step in range(50)]
@@ -171,7 +211,8 @@ def test_shipped_weights_load_and_run(kind: str) -> None:
     s = int(meta["size"])
     with torch.no_grad():
         out = model(torch.zeros(1, 1, s, s))
-    assert out.shape[-2:] == (s, s) and torch.isfinite(out).all()
+    maps = out.maps if kind == "picknet" else out
+    assert maps.shape[-2:] == (s, s) and torch.isfinite(maps).all()
     card = (WEIGHTS / f"{kind}.md").read_text()
     assert f"untwine train {kind}" in card and "untwine collect" in card
     assert not re.search(r"(^|[ `(])/(work|tmp|home|root)/", card), "a path of one machine"
@@ -192,7 +233,7 @@ def test_shipped_picknet_peaks_on_a_part_the_supervisor_would_lift(parts: str, s
     active = [i for i, where in enumerate(cell.part_locations()) if where == "main"]
     plan = recog_tangle(cell.part_skeletons(), None, active)
     assert plan.rule == "a"  # the bin holds parts that lie apart from the others
-    pick, _ = PickNetModel(WEIGHTS / "picknet.safetensors").maps(obs.height_map())
+    pick = PickNetModel(WEIGHTS / "picknet.safetensors").predict(obs.height_map()).pick
     assert obs.roi is not None and obs.mask is not None
     v, u = np.unravel_index(np.argmax(np.where(obs.roi, pick, 0.0)), pick.shape)
     assert int(obs.mask[v, u]) in plan.candidates, (int(obs.mask[v, u]), plan.candidates)
@@ -216,17 +257,22 @@ def test_scene_labels_are_required_unless_outcome_labels_are_asked_for(tmp_path)
     assert len(a) == 1 and a.labels[0, 1].any() and not a.labels[0, 0].any()
 
 
-def test_decision_counts_compare_the_two_maxima() -> None:
+def test_decision_counts_read_the_head_or_else_compare_the_two_maxima() -> None:
+    from untwine.learn.nets import PickOutput
+
     target = torch.zeros(4, 2, 8, 8)
     target[0, 0, 1, 1] = target[1, 0, 2, 2] = target[2, 1, 3, 3] = target[3, 1, 4, 4] = 1
-    out = torch.zeros(4, 2, 8, 8)
-    out[0, 0, 0, 0] = 0.9  # pick label, picks
-    out[1, 1, 0, 0] = 0.9  # pick label, separates
-    out[2, 1, 0, 0] = 0.9  # sep label, separates
-    out[3, 1, 0, 0] = 0.9  # sep label, separates
-    counts = decision_counts(out, target)
+    maps = torch.zeros(4, 2, 8, 8)
+    maps[0, 0, 0, 0] = 0.9  # pick label, picks
+    maps[1, 1, 0, 0] = 0.9  # pick label, separates
+    maps[2, 1, 0, 0] = 0.9  # sep label, separates
+    maps[3, 1, 0, 0] = 0.9  # sep label, separates
+    counts = decision_counts(PickOutput(maps, None), target)
     assert counts.tolist() == [[1, 1], [0, 2]]
     assert balanced_accuracy(counts) == pytest.approx(0.75)
+    # with the head, its logit decides whatever the maps say: pick, pick, pick, separate
+    head = PickOutput(maps, torch.tensor([2.0, 0.5, 0.1, -1.0]))
+    assert decision_counts(head, target).tolist() == [[2, 0], [1, 1]]
 
 
 def test_limit_takes_whole_episodes_and_keeps_validation(tmp_path) -> None:

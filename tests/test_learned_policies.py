@@ -7,7 +7,7 @@ import pytest
 
 from untwine.cell import AttemptRecord, Observation
 from untwine.errors import UntwineError
-from untwine.learn.infer import PullChoice
+from untwine.learn.infer import PickPrediction, PullChoice
 from untwine.policies import make_policy
 from untwine.policies.base import Policy
 from untwine.policies.learned import PDPolicy, PDPPolicy, PickNetPolicy
@@ -17,14 +17,15 @@ from untwine.vision.synthetic import random_scene
 
 
 class _Maps:
-    """A stand-in PickNet returning fixed maximum levels for PickMap and SepMap."""
+    """A stand-in PickNet returning fixed maximum levels for PickMap and SepMap, and
+    (``liftable``) a decision head's probability."""
 
-    def __init__(self, pick: float, sep: float) -> None:
-        self.pick, self.sep = pick, sep
+    def __init__(self, pick: float, sep: float, liftable: float | None = None) -> None:
+        self.pick, self.sep, self.liftable = pick, sep, liftable
 
-    def maps(self, hmap):
-        h = np.nan_to_num(hmap.data) > 0.003
-        return self.pick * h.astype(np.float32), self.sep * h.astype(np.float32)
+    def predict(self, hmap):
+        h = (np.nan_to_num(hmap.data) > 0.003).astype(np.float32)
+        return PickPrediction(self.pick * h, self.sep * h, self.liftable)
 
 
 class _Pull:
@@ -66,6 +67,19 @@ def test_pd_drops_when_sepmap_wins_then_picks_after_three_drops(obs: Observation
 def test_pd_picks_when_pickmap_wins(obs: Observation) -> None:
     a = _make(PDPolicy, 0.9, 0.2).act(obs)
     assert a is not None and a.kind == "pick"
+
+
+@pytest.mark.parametrize(("liftable", "kind"), [(0.7, "pick"), (0.5, "pick"), (0.3, "drop")])
+def test_a_decision_head_decides_whatever_the_maxima_say(
+    obs: Observation, liftable: float, kind: str
+) -> None:
+    p = _make(PDPolicy, 0.2, 0.9)  # the maxima alone would drop
+    p.picknet = _Maps(0.2, 0.9, liftable)
+    a = p.act(obs)
+    assert a is not None and a.kind == kind and p.last.info["liftable"] == liftable
+    p.picknet = _Maps(0.9, 0.2, liftable)  # ... and would pick
+    a = p.act(obs)
+    assert a is not None and a.kind == kind
 
 
 def test_pdp_pulls_in_the_buffer_and_drops_in_the_main_bin(obs: Observation) -> None:
@@ -202,12 +216,12 @@ class _Split:
     def __init__(self, pick: float, sep: float) -> None:
         self.pick, self.sep = pick, sep
 
-    def maps(self, hmap):  # noqa: ANN001
+    def predict(self, hmap):  # noqa: ANN001
         p = np.zeros(hmap.shape, np.float32)
         s = np.zeros(hmap.shape, np.float32)
         p[60:100, 40:46] = self.pick
         s[60:100, 150:156] = self.sep
-        return p, s
+        return PickPrediction(p, s, None)
 
 
 def _split(cls, pick: float, sep: float):  # noqa: ANN001

@@ -18,8 +18,9 @@ masks of all of them (less the target when its lift brought others out) and
 SepMap = 0; when every part is tangled (rules c, d), SepMap = the masks of the
 least buried parts (fewest ``-1`` crossings, the ones a drop or pull should
 take) and PickMap = 0. One attempt thus teaches every part in view, and the
-maps keep the meaning the pd / pdp rule needs (PickMap's maximum beats
-SepMap's exactly when there is a part to pick).
+maps carry the scene's pick-or-separate label pd / pdp need: PickMap is
+non-empty exactly when there is a part to pick (the target of PickNet's
+decision head; older weights compare the two maps' maxima).
 
 Samples hold the height map of the bin crop the policy saw (metres above the
 floor, float32, missing pixels as 0) framed to ``size x size``

@@ -2,7 +2,8 @@
 
 A checkpoint holds the weights as ``model.<name>`` tensors and, under the
 metadata key ``untwine``, a JSON document with the network ``kind``,
-``backbone``, ``stages``, input ``size`` and the training history. A resumable
+``backbone``, ``stages``, input ``size``, (PickNet) ``decision_head`` (absent: False,
+the weights trained before the head existed) and the training history. A resumable
 checkpoint (``last.safetensors``) adds the optimizer state as ``opt.<param
 id>.<name>`` tensors and its scalars under ``optimizer`` in the metadata.
 """
@@ -52,6 +53,11 @@ def model_state(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
 
 
+def has_decision_head(meta: dict[str, Any]) -> bool:
+    """Whether a checkpoint's PickNet has the pick-or-separate head."""
+    return bool(meta.get("decision_head", False))
+
+
 def save_checkpoint(
     path: Path,
     model: torch.nn.Module,
@@ -97,7 +103,9 @@ def load_network(
     if kind is not None and meta["kind"] != kind:
         raise UntwineError(f"{path}: holds {meta['kind']} weights, not {kind} weights")
     try:
-        model = make_network(meta["kind"], meta["backbone"], int(meta["stages"]))
+        model = make_network(
+            meta["kind"], meta["backbone"], int(meta["stages"]), has_decision_head(meta)
+        )
         model.load_state_dict(model_state(tensors))
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__

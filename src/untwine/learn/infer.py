@@ -35,8 +35,28 @@ def _unframe(m: np.ndarray, framing: Framing, shape: tuple[int, int]) -> np.ndar
     return sq[framing.pad_y : framing.pad_y + h, framing.pad_x : framing.pad_x + w]
 
 
+@dataclass
+class PickPrediction:
+    pick: np.ndarray
+    """PickMap on the height map's pixels, in [0, 1]."""
+    sep: np.ndarray
+    """SepMap on the height map's pixels, in [0, 1]."""
+    liftable: float | None
+    """Probability that some part in the image is liftable (None: weights without the
+    decision head)."""
+
+    def picks(self) -> bool:
+        """pd's decision: pick (True) or separate. The decision head's probability of a
+        liftable part at least 0.5, or, without the head, PickMap's maximum at least
+        SepMap's."""
+        if self.liftable is not None:
+            return self.liftable >= 0.5
+        return float(self.pick.max()) >= float(self.sep.max())
+
+
 class PickNetModel:
-    """A loaded PickNet: ``maps(hmap) -> (pick_map, sep_map)`` on the height map's pixels."""
+    """A loaded PickNet: ``predict(hmap)`` gives its maps on the height map's pixels and
+    its pick-or-separate decision."""
 
     def __init__(self, path: str | Path, device: str = "cpu") -> None:
         self.net, self.meta = load_network(Path(path), device, kind="picknet")
@@ -44,11 +64,17 @@ class PickNetModel:
         self.device = next(self.net.parameters()).device
 
     @torch.no_grad()
-    def maps(self, hmap: DepthFrame) -> tuple[np.ndarray, np.ndarray]:
+    def predict(self, hmap: DepthFrame) -> PickPrediction:
         framing = Framing.of(hmap.shape, self.size)
         x = _input(framing.heights(hmap.data), self.size).to(self.device)
-        out = self.net(x)[0].cpu().numpy()
-        return _unframe(out[0], framing, hmap.shape), _unframe(out[1], framing, hmap.shape)
+        out = self.net(x)
+        maps = out.maps[0].cpu().numpy()
+        liftable = None if out.liftable is None else float(torch.sigmoid(out.liftable[0]))
+        return PickPrediction(
+            _unframe(maps[0], framing, hmap.shape),
+            _unframe(maps[1], framing, hmap.shape),
+            liftable,
+        )
 
 
 def rotate_about_centre(angle_rad: float, size: int) -> np.ndarray:

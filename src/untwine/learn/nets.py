@@ -2,7 +2,9 @@
 
 * :class:`PickNet`: ResNet encoder with U-Net skip connections to two maps,
   PickMap (an isolated part can be picked here) and SepMap (a tangled part is
-  here: separate it). Trained with MSE on sigmoid outputs.
+  here: separate it), trained with MSE on sigmoid outputs; and (new networks)
+  one image-level logit, "some part here is liftable", the pick-or-separate
+  decision pd takes, trained with BCE against the scene's label.
 * :class:`PullNet`: ResNet encoder and bilinear upsampling to one PullMap
   (grasping here and pulling to the right of the image frees one part).
   Trained with BCE on logits; the eight pull directions come from rotating
@@ -20,6 +22,8 @@ weights and at 128 px sees a 4x4 grid, larger than a whole part.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -88,16 +92,33 @@ def _up(y: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
     return F.interpolate(y, size=like.shape[-2:], mode="bilinear", align_corners=False)
 
 
+class PickOutput(NamedTuple):
+    maps: torch.Tensor
+    """PickMap and SepMap (B, 2, H, W) in [0, 1]."""
+    liftable: torch.Tensor | None
+    """(B,) logit that some part in the image is liftable (None: a network without the
+    decision head, whose decision compares the maps' maxima)."""
+
+
 class PickNet(nn.Module):
-    """Height map (B, 1, H, W) -> PickMap and SepMap (B, 2, H, W) in [0, 1].
+    """Height map (B, 1, H, W) -> :class:`PickOutput`: PickMap and SepMap, and the
+    pick-or-separate logit.
 
     The U-Net decoder climbs from the deepest stage back to stride 2 through a
     skip connection at every stride; the last factor of 2 is bilinear (a
     full-resolution convolution would triple the cost on a CPU for no gain at
-    these scales).
+    these scales). The decision head reads the deepest features (mean and max over the
+    image) and the decoder's last features (max over the image: "is there a pick
+    anywhere"), through a hidden layer of 64.
     """
 
-    def __init__(self, backbone: str = "resnet18", stages: int = 3, width: int = 16) -> None:
+    def __init__(
+        self,
+        backbone: str = "resnet18",
+        stages: int = 3,
+        width: int = 16,
+        decision_head: bool = True,
+    ) -> None:
         super().__init__()
         self.encoder = _Features(backbone, stages)
         c = self.encoder.channels
@@ -110,13 +131,23 @@ class PickNet(nn.Module):
         self.decoder = nn.ModuleList(blocks)
         self.head = nn.Conv2d(width, 2, 1)
         nn.init.constant_(self.head.bias, HEAD_BIAS["picknet"])
+        self.decide = (
+            nn.Sequential(nn.Linear(2 * c[-1] + width, 64), nn.ReLU(inplace=True), nn.Linear(64, 1))
+            if decision_head
+            else None
+        )
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor) -> PickOutput:
         f = self.encoder(x)
         y = f[-1]
         for block, skip in zip(self.decoder, reversed(f[:-1]), strict=True):
             y = block(torch.cat([_up(y, skip), skip], dim=1))
-        return torch.sigmoid(_up(self.head(y), x))
+        maps = torch.sigmoid(_up(self.head(y), x))
+        if self.decide is None:
+            return PickOutput(maps, None)
+        deep = f[-1].flatten(2)
+        pooled = torch.cat([deep.mean(-1), deep.amax(-1), y.flatten(2).amax(-1)], dim=1)
+        return PickOutput(maps, self.decide(pooled)[:, 0])
 
 
 class PullNet(nn.Module):
@@ -147,7 +178,13 @@ class PullNet(nn.Module):
 NETWORKS = {"picknet": PickNet, "pullnet": PullNet}
 
 
-def make_network(kind: str, backbone: str = "resnet18", stages: int = 3) -> nn.Module:
+def make_network(
+    kind: str, backbone: str = "resnet18", stages: int = 3, decision_head: bool = True
+) -> nn.Module:
+    """A fresh network; ``decision_head`` (PickNet): with the pick-or-separate logit
+    (False: the weights of issue 6, trained before it existed)."""
+    if kind == "picknet":
+        return PickNet(backbone, stages, decision_head=decision_head)
     try:
         cls = NETWORKS[kind]
     except KeyError:

@@ -22,6 +22,7 @@ from untwine.errors import UntwineError
 from untwine.files import atomic_write, check_folder
 from untwine.learn.augment import Augment
 from untwine.learn.checkpoint import (
+    has_decision_head,
     model_state,
     read_checkpoint,
     restore_optimizer,
@@ -41,24 +42,45 @@ def learning_rate(cfg: TrainConfig, step: int, total: int) -> float:
     return cfg.lr * (0.05 + 0.95 * 0.5 * (1.0 + math.cos(math.pi * frac)))
 
 
-def loss_fn(kind: str, out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+DECISION_WEIGHT = 0.02
+"""Weight of PickNet's pick-or-separate BCE against the maps' MSE: the MSE of maps whose
+positives are a few per cent of the pixels is about 0.01, the BCE of a fresh logit 0.69,
+so at 0.02 the two pull on the shared encoder about equally."""
+
+
+def liftable_target(target: torch.Tensor) -> torch.Tensor:
+    """(B,) 1.0 where the sample's PickMap labels a part (some part is liftable)."""
+    return (target[:, 0].flatten(1).amax(1) > 0.5).float()
+
+
+def loss_fn(kind: str, out: Any, target: torch.Tensor, pos_weight: float = 1.0) -> torch.Tensor:
+    """PickNet: MSE of the maps, plus :data:`DECISION_WEIGHT` times the BCE of the
+    decision logit (positives weighted by ``pos_weight``: the training set's ratio of
+    scenes without to scenes with a liftable part, so that both count alike). PullNet:
+    BCE of the map's logits."""
     if kind == "picknet":
-        return F.mse_loss(out, target)
+        loss = F.mse_loss(out.maps, target)
+        if out.liftable is not None:
+            weight = torch.tensor(pos_weight, device=target.device)
+            loss = loss + DECISION_WEIGHT * F.binary_cross_entropy_with_logits(
+                out.liftable, liftable_target(target), pos_weight=weight
+            )
+        return loss
     return F.binary_cross_entropy_with_logits(out, target)
 
 
 @torch.no_grad()
-def task_metric(kind: str, out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+def task_metric(kind: str, out: Any, target: torch.Tensor) -> torch.Tensor:
     """Per-sample success of the prediction, as a policy would use it.
 
     PickNet: the best pixel of the map that carries the sample's label (PickMap
     for a clean pick, SepMap for a tangle) falls on the labelled part. PullNet:
     the best pixel lies within 3 sigma-ish (8 % of the image side) of the pull point.
     """
-    b = out.shape[0]
+    b = target.shape[0]
     if kind == "picknet":
         which = target.flatten(2).amax(-1).argmax(1)  # labelled channel
-        maps = out[torch.arange(b), which].flatten(1)
+        maps = out.maps[torch.arange(b), which].flatten(1)
         labels = target[torch.arange(b), which].flatten(1)
         best = maps.argmax(1)
         return labels[torch.arange(b), best] > 0.5
@@ -70,15 +92,24 @@ def task_metric(kind: str, out: torch.Tensor, target: torch.Tensor) -> torch.Ten
     return torch.hypot(du, dv) <= 0.08 * side
 
 
+def separates(out: Any) -> torch.Tensor:
+    """(B,) True where pd separates instead of picking: the decision logit below 0 (a
+    liftable part less likely than not), or, for a network without the head, SepMap's
+    maximum above PickMap's (issue 6's rule)."""
+    if out.liftable is not None:
+        return out.liftable < 0
+    top = out.maps.flatten(2).amax(-1)
+    return top[:, 1] > top[:, 0]
+
+
 @torch.no_grad()
-def decision_counts(out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """PickNet's pick-or-separate decision (pd's rule: PickMap's maximum beats SepMap's)
-    against the labelled channel: a (2, 2) count matrix [label, decision]."""
-    which = target.flatten(2).amax(-1).argmax(1)
-    top = out.flatten(2).amax(-1)
-    sep = (top[:, 1] > top[:, 0]).long()
+def decision_counts(out: Any, target: torch.Tensor) -> torch.Tensor:
+    """PickNet's pick-or-separate decision (:func:`separates`) against the scene's label
+    (no liftable part: separate): a (2, 2) count matrix [label, decision]."""
+    label = (1 - liftable_target(target)).long().cpu()
+    sep = separates(out).long().cpu()
     counts = torch.zeros(2, 2, dtype=torch.long)
-    counts.index_put_((which.cpu(), sep.cpu()), torch.ones_like(sep.cpu()), accumulate=True)
+    counts.index_put_((label, sep), torch.ones_like(sep), accumulate=True)
     return counts
 
 
@@ -89,7 +120,11 @@ def balanced_accuracy(counts: torch.Tensor) -> float:
 
 
 def evaluate(
-    model: torch.nn.Module, loader: DataLoader, kind: str, device: torch.device
+    model: torch.nn.Module,
+    loader: DataLoader,
+    kind: str,
+    device: torch.device,
+    pos_weight: float = 1.0,
 ) -> tuple[float, float, float | None]:
     """Validation loss, task metric and (PickNet) the decision's balanced accuracy."""
     model.eval()
@@ -99,7 +134,7 @@ def evaluate(
         for x, y in loader:
             x, y = x.to(device), y.to(device)
             out = model(x)
-            losses += float(loss_fn(kind, out, y)) * len(x)
+            losses += float(loss_fn(kind, out, y, pos_weight)) * len(x)
             hits += int(task_metric(kind, out, y).sum())
             if kind == "picknet":
                 counts += decision_counts(out, y)
@@ -137,7 +172,10 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
         drop_last=len(train_set) > cfg.batch,
     )
     val_loader = DataLoader(val_set, batch_size=cfg.batch)
-    model = make_network(cfg.kind, cfg.backbone, cfg.stages).to(device)
+    head = True if resumed is None else has_decision_head(resumed[1])
+    model = make_network(cfg.kind, cfg.backbone, cfg.stages, head).to(device)
+    counts = _label_counts(cfg.kind, train_a, val_a)
+    pos_weight = _pos_weight(counts)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     out.mkdir(parents=True, exist_ok=True)
     history: list[dict[str, float]] = []
@@ -153,7 +191,7 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
         start = len(history)
     elif cfg.init is not None:
         lineage = _start_from(model, cfg)
-        loss0, metric0, decision0 = evaluate(model, val_loader, cfg.kind, device)
+        loss0, metric0, decision0 = evaluate(model, val_loader, cfg.kind, device, pos_weight)
         initial = {"val_loss": loss0, "val_metric": metric0}
         if decision0 is not None:
             initial["val_decision"] = decision0
@@ -164,7 +202,6 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
                 + ("" if decision0 is None else f", pick-or-separate {decision0:.3f}")
             )
     collected = _collect_commands(cfg.data)
-    counts = _label_counts(cfg.kind, train_a, val_a)
     best = max((epoch_rank(h) for h in history), default=(-1.0, -float("inf")))
     t_start = time.perf_counter() - sum(h["seconds"] for h in history)
     with progress_bar(remaining=True, disable=not show_progress) as progress:
@@ -180,7 +217,7 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
                 for group in opt.param_groups:
                     group["lr"] = lr
                 x, y = x.to(device), y.to(device)
-                loss = loss_fn(cfg.kind, model(x), y)
+                loss = loss_fn(cfg.kind, model(x), y, pos_weight)
                 if not torch.isfinite(loss):
                     raise UntwineError(
                         f"the training loss became {float(loss.detach())} in epoch "
@@ -193,7 +230,9 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
                 total += float(loss.detach()) * len(x)
                 n += len(x)
                 progress.advance(task)
-            val_loss, val_metric, decision = evaluate(model, val_loader, cfg.kind, device)
+            val_loss, val_metric, decision = evaluate(
+                model, val_loader, cfg.kind, device, pos_weight
+            )
             row = {
                 "epoch": epoch + 1,
                 "train_loss": total / max(n, 1),
@@ -215,6 +254,7 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
                 "backbone": cfg.backbone,
                 "stages": cfg.stages,
                 "size": cfg.size,
+                **({"decision_head": head} if cfg.kind == "picknet" else {}),
                 "config": asdict(cfg),
                 "history": history,
                 "samples": counts,
@@ -273,7 +313,11 @@ def _start_from(model: torch.nn.Module, cfg: TrainConfig) -> list[dict[str, Any]
     assert cfg.init is not None
     path = Path(cfg.init)
     tensors, meta = _same_network(path, cfg, "--init")
-    model.load_state_dict(model_state(tensors))
+    missing, unexpected = model.load_state_dict(model_state(tensors), strict=False)
+    # weights from before the decision head start it fresh; everything else must fit
+    if unexpected or any(not k.startswith("decide.") for k in missing):
+        first = (unexpected or [k for k in missing if not k.startswith("decide.")])[0]
+        raise UntwineError(f"--init: {path} does not fit this network ({first})")
     known = {f.name for f in fields(TrainConfig)}
     parent = TrainConfig(**{k: v for k, v in meta.get("config", {}).items() if k in known})
     collected = meta.get("collected_by") or _card_rows(path.with_suffix(".md"), "collected by")
@@ -346,7 +390,14 @@ def write_model_card(
         (
             "network",
             f"{cfg.kind}, {cfg.backbone} encoder, {cfg.stages} stages, input "
-            f"{cfg.size} px, one height channel (metres / 0.1, clipped)",
+            f"{cfg.size} px, one height channel (metres / 0.1, clipped)"
+            + (
+                "; PickMap and SepMap, and an image-level pick-or-separate logit (BCE "
+                f"weight {DECISION_WEIGHT}, positives weighted by the training set's "
+                "ratio of scenes without to with a liftable part)"
+                if cfg.kind == "picknet"
+                else ""
+            ),
         ),
         ("data", f"`{','.join(folders)}`: shapes {', '.join(shapes)}"),
         *([("labels", LABEL_TEXT[cfg.labels])] if cfg.kind == "picknet" else []),
@@ -458,6 +509,13 @@ def epoch_rank(row: dict[str, float]) -> tuple[float, float]:
 
 def _metric_name(kind: str) -> str:
     return "argmax-on-target" if kind == "picknet" else "argmax-near-pull-point"
+
+
+def _pos_weight(counts: dict[str, int]) -> float:
+    """Scenes without a liftable part per scene with one, in the training set (1.0 when
+    either is absent or for PullNet)."""
+    pick, sep = counts.get("train_pick", 0), counts.get("train_sep", 0)
+    return sep / pick if pick and sep else 1.0
 
 
 def _label_counts(kind: str, train_a: Any, val_a: Any) -> dict[str, int]:

@@ -1,7 +1,8 @@
 """Chapter 3's learned policies: ``picknet``, ``pd`` (pick or drop) and ``pdp`` (pick, drop, pull).
 
 * ``picknet``: PickMap's best pixel, grasped with FGE's orientation there, picked.
-* ``pd``: main bin: pick where PickMap's maximum beats SepMap's, otherwise grasp
+* ``pd``: main bin: pick where PickNet says a part is liftable (its decision head;
+  weights without one: where PickMap's maximum beats SepMap's), otherwise grasp
   at SepMap's best pixel and drop into the buffer bin. Buffer bin: PickNet
   again (pick, or drop once more); after three drops in a row without
   untangling, pick to the goal bin anyway (thesis 3.5.1).
@@ -18,7 +19,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -30,6 +31,9 @@ from untwine.policies.closed_loop import LoopTuning
 from untwine.vision.depth import DepthFrame
 from untwine.vision.fge import FGEConfig, GraspabilityMaps, graspability, grasps_from_maps
 from untwine.vision.grasp import Grasp
+
+if TYPE_CHECKING:
+    from untwine.learn.infer import PickPrediction
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "data" / "weights"
 
@@ -117,19 +121,23 @@ class _Learned(Policy):
             d.action = Action.from_grasp(g, hmap, kind=kind, bin=obs.bin)  # type: ignore[arg-type]
         return d
 
-    def _pick_or_sep(self, obs: Observation) -> tuple[DepthFrame, np.ndarray, np.ndarray, Decision]:
+    def _pick_or_sep(self, obs: Observation) -> tuple[DepthFrame, PickPrediction, Decision]:
         hmap = obs.height_map()
-        pick, sep = self.picknet.maps(hmap)
+        pred = self.picknet.predict(hmap)
         if obs.roi is not None:
-            pick = np.where(obs.roi, pick, 0.0)
-            sep = np.where(obs.roi, sep, 0.0)
+            pred.pick = np.where(obs.roi, pred.pick, 0.0)
+            pred.sep = np.where(obs.roi, pred.sep, 0.0)
         d = Decision(
             height_map=hmap,
             roi=obs.roi,
-            maps={"pick": pick, "sep": sep},
-            info={"pick_max": float(pick.max()), "sep_max": float(sep.max())},
+            maps={"pick": pred.pick, "sep": pred.sep},
+            info={
+                "pick_max": float(pred.pick.max()),
+                "sep_max": float(pred.sep.max()),
+                "liftable": pred.liftable,
+            },
         )
-        return hmap, pick, sep, d
+        return hmap, pred, d
 
 
 class PickNetPolicy(_Learned):
@@ -138,8 +146,8 @@ class PickNetPolicy(_Learned):
     name = "picknet"
 
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
-        hmap, pick, _, d = self._pick_or_sep(obs)
-        return self._grasp(obs, hmap, pick, d, "pick")
+        hmap, pred, d = self._pick_or_sep(obs)
+        return self._grasp(obs, hmap, pred.pick, d, "pick")
 
 
 class PDPolicy(_Learned, BufferPolicy):
@@ -148,10 +156,10 @@ class PDPolicy(_Learned, BufferPolicy):
     name = "pd"
 
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
-        hmap, pick, sep, d = self._pick_or_sep(obs)
-        if pick.max() >= sep.max() or self.drops >= MAX_DROPS:
-            return self._grasp(obs, hmap, pick if pick.max() > 0 else sep, d, "pick")
-        return self._separate(obs, hmap, sep, d)
+        hmap, pred, d = self._pick_or_sep(obs)
+        if pred.picks() or self.drops >= MAX_DROPS:
+            return self._grasp(obs, hmap, pred.pick if pred.pick.max() > 0 else pred.sep, d, "pick")
+        return self._separate(obs, hmap, pred.sep, d)
 
     def _separate(
         self, obs: Observation, hmap: DepthFrame, sep: np.ndarray, d: Decision
@@ -180,7 +188,7 @@ class PDPPolicy(PDPolicy):
     def pull_decision(self, obs: Observation) -> Decision:
         """The buffer bin's pull on its own, whatever PickNet's maps say (pdp's slowest
         branch, for timing): PickNet, PullNet over eight rotations, FGE at the pull point."""
-        hmap, _, _, d = self._pick_or_sep(obs)
+        hmap, _, d = self._pick_or_sep(obs)
         self._pull(obs, hmap, d)
         return d
 
