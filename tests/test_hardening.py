@@ -127,7 +127,7 @@ def test_a_non_finite_loss_stops_training_and_saves_nothing(
     import untwine.learn.train as train_mod
 
     bar_dataset(tmp_path / "data", n=8, seed=1, stem="bar")
-    monkeypatch.setattr(train_mod, "loss_fn", lambda kind, out, y, w: out.maps.mean() * torch.nan)
+    monkeypatch.setattr(train_mod, "loss_fn", lambda kind, out, y, *_: out.maps.mean() * torch.nan)
     with pytest.raises(UntwineError, match="loss became nan"):
         train_mod.train(_config(tmp_path), show_progress=False)
     assert not list((tmp_path / "run").glob("*.safetensors"))

@@ -4,7 +4,9 @@ a tiny training run that lowers the loss, checkpoints that load, shipped weights
 from __future__ import annotations
 
 import json
+import math
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -156,39 +158,127 @@ def test_init_fine_tunes_given_weights_and_the_card_keeps_every_step(tmp_path) -
         train(wrong, show_progress=False)
 
 
-def test_init_from_weights_without_the_decision_head_starts_only_the_head_fresh(
-    tmp_path,
-) -> None:
+def test_init_takes_the_maps_of_weights_with_or_without_a_decision_head(tmp_path) -> None:
+    from safetensors.torch import save_file
+
     from untwine.learn.checkpoint import save_checkpoint
     from untwine.learn.nets import make_network
     from untwine.learn.train import _start_from
 
     torch.manual_seed(3)
-    old = make_network("picknet", decision_head=False)
     meta = {"kind": "picknet", "backbone": "resnet18", "stages": 3, "size": 64}
-    save_checkpoint(tmp_path / "old.safetensors", old, meta)
-    loaded, _ = load_network(tmp_path / "old.safetensors")
     x = torch.rand(1, 1, 64, 64)
-    with torch.no_grad():
-        assert loaded(x).liftable is None  # old weights: pd compares the maxima
-    cfg = TrainConfig(size=64, init=str(tmp_path / "old.safetensors"))
-    new = make_network("picknet")
-    _start_from(new, cfg)
-    assert new.decide is not None
-    new.eval()
-    with torch.no_grad():
-        out = new(x)
-        assert torch.equal(out.maps, loaded(x).maps) and out.liftable is not None
+    for head in (False, True):
+        old = make_network("picknet", decision_head=head)
+        save_checkpoint(tmp_path / "old.safetensors", old, dict(meta, decision_head=head))
+        loaded, _ = load_network(tmp_path / "old.safetensors")
+        with torch.no_grad():
+            assert (loaded(x).liftable is None) == (not head)  # no head: pd compares maxima
+        new = make_network("picknet", decision_head=False)  # as train() builds it
+        _start_from(new, TrainConfig(size=64, init=str(tmp_path / "old.safetensors")))
+        new.eval()
+        with torch.no_grad():
+            assert torch.equal(new(x).maps, loaded(x).maps)
     # weights that do not fit (a key this network lacks) are refused, not half-loaded
     tensors = {f"model.{k}": v for k, v in old.state_dict().items()}
     tensors["model.extra.weight"] = torch.zeros(1)
-    from safetensors.torch import save_file
-
-    save_file(tensors, str(tmp_path / "odd.safetensors"), metadata={"untwine": json.dumps(meta)})
+    odd = tmp_path / "odd.safetensors"
+    save_file(tensors, str(odd), metadata={"untwine": json.dumps(meta)})
     with pytest.raises(UntwineError, match="does not fit this network .extra.weight"):
-        _start_from(
-            make_network("picknet"), TrainConfig(size=64, init=str(tmp_path / "odd.safetensors"))
+        _start_from(make_network("picknet"), TrainConfig(size=64, init=str(odd)))
+
+
+def _bars(folder, n: int = 16, size: int = 64) -> None:
+    """Shards whose label a depth image shows: two bars (one liftable) or one (tangled)."""
+    rng = np.random.default_rng(5)
+    for shard in range(3):
+        depth = np.zeros((n, size, size), np.float32)
+        maps = np.zeros((n, 2, size, size), np.uint8)
+        for i in range(n):
+            free = i % 2 == 0
+            for k in range(2 if free else 1):
+                u, v = rng.integers(4, size - 20), 6 + 28 * k + int(rng.integers(0, 8))
+                depth[i, v : v + 5, u : u + 16] = 0.006
+                maps[i, 0 if free else 1, v : v + 5, u : u + 16] = 1
+        write_shard(
+            folder / f"bars-{shard}.npz",
+            {"pick_depth": depth, "pick_maps": maps, "pick_scene": maps},
+            {"episode": shard},
         )
+
+
+def test_the_decision_head_is_fitted_on_the_best_epoch_and_decides(tmp_path) -> None:
+    """The maps are trained for one epoch only, so their maxima barely tell the scenes
+    apart; the head, fitted on the finished network's image features (among them how much
+    of the image is material), tells them apart on the validation scenes."""
+    _bars(tmp_path / "data")
+    cfg = _tiny(tmp_path, "run", 1)
+    result = train(cfg, show_progress=False)
+    model, meta = load_network(Path(result["best"]))
+    assert meta["decision_head"] is True
+    fitted = meta["decision"]
+    assert fitted["train_balanced"] == 1.0 and fitted["val_balanced"] == 1.0
+    assert fitted["val_scenes"] == 16 and fitted["train_scenes"] == 32
+    card = Path(result["card"]).read_text()
+    assert "| decision | decision head (logistic regression, L2 0.1): pick-or-separate" in card
+    from untwine.learn.infer import PickNetModel
+    from untwine.vision.depth import DepthFrame
+
+    net = PickNetModel(result["best"])
+    with np.load(tmp_path / "data" / "bars-0.npz") as z:
+        depth = z["pick_depth"]
+    for i in range(4):
+        pred = net.predict(DepthFrame(depth[i], pixel_size=0.002))
+        assert pred.liftable is not None and pred.picks() == (i % 2 == 0)
+    # a folder of one label fits no head: the checkpoint decides by the maxima
+    from untwine.learn.data import load_arrays
+    from untwine.learn.train import fit_decision
+
+    one = load_arrays(tmp_path / "data", "picknet")
+    one = one.take(np.flatnonzero(one.labels.reshape(len(one), 2, -1)[:, 0].max(-1) > 0))
+    assert fit_decision(Path(result["best"]), one, one, cfg, torch.device("cpu")) is None
+
+
+def test_epochs_0_with_init_fits_the_head_and_keeps_the_maps(tmp_path) -> None:
+    with pytest.raises(UntwineError, match="0 only for picknet with --init"):
+        TrainConfig(epochs=0).check()
+    _bars(tmp_path / "data")
+    parent = train(_tiny(tmp_path, "parent", 1), show_progress=False)
+    cfg = _tiny(tmp_path, "head", 0)
+    cfg.init = parent["best"]
+    result = train(cfg, show_progress=False)
+    old, _ = load_network(Path(parent["best"]))
+    new, meta = load_network(Path(result["best"]))
+    x = torch.rand(2, 1, 64, 64)
+    with torch.no_grad():
+        assert torch.equal(old(x).maps, new(x).maps) and new(x).liftable is not None
+    assert meta["history"] == [] and meta["best_epoch"] == 0
+    assert meta["decision"]["val_balanced"] == 1.0
+    card = Path(result["card"]).read_text()
+    assert "unchanged (`--epochs 0`)" in card and "| 0 (start) |" in card
+    assert "0 (the --init weights, not trained further)" in card
+
+
+def test_bce_map_loss_trains_and_the_card_names_it(tmp_path) -> None:
+    with pytest.raises(UntwineError, match="unknown --map-loss 'l1'"):
+        TrainConfig(map_loss="l1").check()
+    bar_dataset(tmp_path / "data")
+    cfg = _tiny(tmp_path, "bce", 1)
+    cfg.map_loss = "bce"
+    result = train(cfg, show_progress=False)
+    assert math.isfinite(result["history"][0]["val_loss"])
+    assert "--map-loss bce" in (tmp_path / "bce" / "picknet.md").read_text()
+    # a confident miss (0.01 on a labelled pixel) costs -ln(0.01) = 4.6 under BCE, 0.98 under MSE
+    from untwine.learn.nets import PickOutput
+    from untwine.learn.train import loss_fn
+
+    target = torch.zeros(1, 2, 4, 4)
+    target[0, 0, 1, 1] = 1
+    maps = torch.full((1, 2, 4, 4), 0.01)
+    out = PickOutput(maps, None)
+    assert float(loss_fn("picknet", out, target, map_loss="bce")) > 4.5 * float(
+        loss_fn("picknet", out, target)
+    )
 
 
 def test_cosine_schedule_decays_from_lr_to_five_percent() -> None:

@@ -58,6 +58,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="PickNet: dense supervisor maps of every part (default) or the thesis's "
         "outcome of the one attempt",
     )
+    p.add_argument(
+        "--map-loss",
+        choices=("mse", "bce"),
+        default=None,
+        help="PickNet: the maps' loss, mse (thesis, default) or bce",
+    )
     p.add_argument("--no-augment", action="store_true")
     p.add_argument(
         "--init",
@@ -110,7 +116,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_train)
 
 
-MAP_ONLY = ("backbone", "stages", "labels", "limit", "init")
+MAP_ONLY = ("backbone", "stages", "labels", "limit", "init", "map_loss")
 ASP_ONLY = (
     "mode",
     "width",
@@ -227,6 +233,7 @@ def run_train(args: argparse.Namespace) -> int:
         augment=not args.no_augment,
         limit=args.limit,
         labels=args.labels or base.labels,
+        map_loss=args.map_loss or base.map_loss,
         init=None if args.init is None else str(args.init),
     )
     cfg.check()  # before torch loads (seconds): bad settings fail at once

@@ -29,6 +29,8 @@ class TrainConfig:
     without a limit (for data-size studies)."""
     labels: str = "scene"
     """PickNet labels: ``scene`` (dense supervisor maps) or ``outcome`` (thesis)."""
+    map_loss: str = "mse"
+    """PickNet: the loss of PickMap and SepMap, ``mse`` (thesis 3.3) or ``bce``."""
     threads: int | None = None
     init: str | None = None
     """Weights to start from (a checkpoint of the same kind, backbone, stages and size)
@@ -41,10 +43,19 @@ class TrainConfig:
         """One clear line for a setting that cannot train (cheap: no torch, no files)."""
         if self.kind not in ("picknet", "pullnet"):
             raise UntwineError(f"unknown network {self.kind!r}; known: picknet, pullnet")
-        if self.epochs < 1 or self.batch < 1:
-            raise UntwineError("--epochs and --batch must be at least 1")
+        if self.batch < 1:
+            raise UntwineError("--batch must be at least 1")
+        if self.epochs < 0 or (self.epochs == 0 and (self.init is None or self.kind != "picknet")):
+            raise UntwineError(
+                "--epochs must be at least 1 (0 only for picknet with --init: fit the "
+                "decision head of those weights and change nothing else)"
+            )
         if self.size < 32 or self.size % 32:
             raise UntwineError(f"--size must be a multiple of 32, at least 32; got {self.size}")
+        if self.map_loss not in MAP_LOSSES:
+            raise UntwineError(
+                f"unknown --map-loss {self.map_loss!r}; known: {', '.join(MAP_LOSSES)}"
+            )
         if self.schedule not in SCHEDULES:
             raise UntwineError(
                 f"unknown --schedule {self.schedule!r}; known: {', '.join(SCHEDULES)}"
@@ -58,3 +69,4 @@ class TrainConfig:
 
 
 SCHEDULES = ("cosine", "constant")
+MAP_LOSSES = ("mse", "bce")

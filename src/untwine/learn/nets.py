@@ -100,6 +100,39 @@ class PickOutput(NamedTuple):
     decision head, whose decision compares the maps' maxima)."""
 
 
+TOP_PIXELS = (1, 10, 100)
+"""The decision head sees the mean of each map's top 1, 10 and 100 pixels."""
+
+MATERIAL = 0.05
+"""Network input (0.1 m per unit) above which a pixel counts as material: 5 mm."""
+
+
+def map_statistics(maps: torch.Tensor) -> torch.Tensor:
+    """(B, C, H, W) maps -> (B, C * len(TOP_PIXELS)): each map's mean over its highest
+    pixels (the first is its maximum)."""
+    flat = maps.flatten(2)
+    top = flat.topk(min(max(TOP_PIXELS), flat.shape[-1]), dim=-1).values
+    return torch.cat([top[..., :k].mean(-1) for k in TOP_PIXELS], dim=1)
+
+
+class DecisionHead(nn.Module):
+    """A logistic regression on standardised image features: ``w . (f - mean) / scale + b``.
+
+    It is not trained with the maps: :func:`untwine.learn.train.fit_decision` fits it, on
+    the finished network's features over the training scenes, and fills ``mean`` and
+    ``scale``.
+    """
+
+    def __init__(self, features: int) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(features))
+        self.register_buffer("scale", torch.ones(features))
+        self.linear = nn.Linear(features, 1)
+
+    def forward(self, f: torch.Tensor) -> torch.Tensor:
+        return self.linear((f - self.mean) / self.scale)[:, 0]
+
+
 class PickNet(nn.Module):
     """Height map (B, 1, H, W) -> :class:`PickOutput`: PickMap and SepMap, and the
     pick-or-separate logit.
@@ -107,9 +140,11 @@ class PickNet(nn.Module):
     The U-Net decoder climbs from the deepest stage back to stride 2 through a
     skip connection at every stride; the last factor of 2 is bilinear (a
     full-resolution convolution would triple the cost on a CPU for no gain at
-    these scales). The decision head reads the deepest features (mean and max over the
-    image) and the decoder's last features (max over the image: "is there a pick
-    anywhere"), through a hidden layer of 64.
+    these scales). The decision head (:class:`DecisionHead`) reads
+    :meth:`image_features`: the deepest features (mean and max over the image), the
+    decoder's last features (max over the image), :func:`map_statistics` of the two
+    maps (their maxima, which issue 6's rule compared, and the means of their top
+    pixels) and the share of the image that is material.
     """
 
     def __init__(
@@ -131,23 +166,24 @@ class PickNet(nn.Module):
         self.decoder = nn.ModuleList(blocks)
         self.head = nn.Conv2d(width, 2, 1)
         nn.init.constant_(self.head.bias, HEAD_BIAS["picknet"])
-        self.decide = (
-            nn.Sequential(nn.Linear(2 * c[-1] + width, 64), nn.ReLU(inplace=True), nn.Linear(64, 1))
-            if decision_head
-            else None
-        )
+        self.features = 2 * c[-1] + width + 2 * len(TOP_PIXELS) + 1
+        self.decide = DecisionHead(self.features) if decision_head else None
 
-    def forward(self, x: torch.Tensor) -> PickOutput:
+    def image_features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The maps (B, 2, H, W) and the decision head's input (B, ``features``)."""
         f = self.encoder(x)
         y = f[-1]
         for block, skip in zip(self.decoder, reversed(f[:-1]), strict=True):
             y = block(torch.cat([_up(y, skip), skip], dim=1))
         maps = torch.sigmoid(_up(self.head(y), x))
-        if self.decide is None:
-            return PickOutput(maps, None)
         deep = f[-1].flatten(2)
-        pooled = torch.cat([deep.mean(-1), deep.amax(-1), y.flatten(2).amax(-1)], dim=1)
-        return PickOutput(maps, self.decide(pooled)[:, 0])
+        material = (x > MATERIAL).flatten(1).float().mean(1, keepdim=True)
+        pooled = [deep.mean(-1), deep.amax(-1), y.flatten(2).amax(-1), map_statistics(maps)]
+        return maps, torch.cat([*pooled, material], dim=1)
+
+    def forward(self, x: torch.Tensor) -> PickOutput:
+        maps, features = self.image_features(x)
+        return PickOutput(maps, None if self.decide is None else self.decide(features))
 
 
 class PullNet(nn.Module):

@@ -22,7 +22,6 @@ from untwine.errors import UntwineError
 from untwine.files import atomic_write, check_folder
 from untwine.learn.augment import Augment
 from untwine.learn.checkpoint import (
-    has_decision_head,
     model_state,
     read_checkpoint,
     restore_optimizer,
@@ -42,10 +41,10 @@ def learning_rate(cfg: TrainConfig, step: int, total: int) -> float:
     return cfg.lr * (0.05 + 0.95 * 0.5 * (1.0 + math.cos(math.pi * frac)))
 
 
-DECISION_WEIGHT = 0.02
-"""Weight of PickNet's pick-or-separate BCE against the maps' MSE: the MSE of maps whose
-positives are a few per cent of the pixels is about 0.01, the BCE of a fresh logit 0.69,
-so at 0.02 the two pull on the shared encoder about equally."""
+DECISION_L2 = 0.1
+"""L2 penalty of the decision head's logistic regression (on standardised features; chosen
+on frozen features of the issue-6 weights: 0.749 balanced accuracy on the training scenes,
+0.739 on held-out ones, against 0.803 / 0.730 at 0.001)."""
 
 
 def liftable_target(target: torch.Tensor) -> torch.Tensor:
@@ -53,19 +52,13 @@ def liftable_target(target: torch.Tensor) -> torch.Tensor:
     return (target[:, 0].flatten(1).amax(1) > 0.5).float()
 
 
-def loss_fn(kind: str, out: Any, target: torch.Tensor, pos_weight: float = 1.0) -> torch.Tensor:
-    """PickNet: MSE of the maps, plus :data:`DECISION_WEIGHT` times the BCE of the
-    decision logit (positives weighted by ``pos_weight``: the training set's ratio of
-    scenes without to scenes with a liftable part, so that both count alike). PullNet:
-    BCE of the map's logits."""
+def loss_fn(kind: str, out: Any, target: torch.Tensor, map_loss: str = "mse") -> torch.Tensor:
+    """PickNet: ``map_loss`` (MSE, the thesis's, or BCE) of PickMap and SepMap (the decision
+    head is fitted afterwards, :func:`fit_decision`). PullNet: BCE of the map's logits."""
     if kind == "picknet":
-        loss = F.mse_loss(out.maps, target)
-        if out.liftable is not None:
-            weight = torch.tensor(pos_weight, device=target.device)
-            loss = loss + DECISION_WEIGHT * F.binary_cross_entropy_with_logits(
-                out.liftable, liftable_target(target), pos_weight=weight
-            )
-        return loss
+        if map_loss == "bce":
+            return F.binary_cross_entropy(out.maps.clamp(1e-6, 1 - 1e-6), target)
+        return F.mse_loss(out.maps, target)
     return F.binary_cross_entropy_with_logits(out, target)
 
 
@@ -124,7 +117,7 @@ def evaluate(
     loader: DataLoader,
     kind: str,
     device: torch.device,
-    pos_weight: float = 1.0,
+    map_loss: str = "mse",
 ) -> tuple[float, float, float | None]:
     """Validation loss, task metric and (PickNet) the decision's balanced accuracy."""
     model.eval()
@@ -134,7 +127,7 @@ def evaluate(
         for x, y in loader:
             x, y = x.to(device), y.to(device)
             out = model(x)
-            losses += float(loss_fn(kind, out, y, pos_weight)) * len(x)
+            losses += float(loss_fn(kind, out, y, map_loss)) * len(x)
             hits += int(task_metric(kind, out, y).sum())
             if kind == "picknet":
                 counts += decision_counts(out, y)
@@ -172,10 +165,9 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
         drop_last=len(train_set) > cfg.batch,
     )
     val_loader = DataLoader(val_set, batch_size=cfg.batch)
-    head = True if resumed is None else has_decision_head(resumed[1])
-    model = make_network(cfg.kind, cfg.backbone, cfg.stages, head).to(device)
+    # the maps are trained without the decision head; fit_decision adds it to the best epoch
+    model = make_network(cfg.kind, cfg.backbone, cfg.stages, decision_head=False).to(device)
     counts = _label_counts(cfg.kind, train_a, val_a)
-    pos_weight = _pos_weight(counts)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     out.mkdir(parents=True, exist_ok=True)
     history: list[dict[str, float]] = []
@@ -191,7 +183,7 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
         start = len(history)
     elif cfg.init is not None:
         lineage = _start_from(model, cfg)
-        loss0, metric0, decision0 = evaluate(model, val_loader, cfg.kind, device, pos_weight)
+        loss0, metric0, decision0 = evaluate(model, val_loader, cfg.kind, device, cfg.map_loss)
         initial = {"val_loss": loss0, "val_metric": metric0}
         if decision0 is not None:
             initial["val_decision"] = decision0
@@ -217,7 +209,7 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
                 for group in opt.param_groups:
                     group["lr"] = lr
                 x, y = x.to(device), y.to(device)
-                loss = loss_fn(cfg.kind, model(x), y, pos_weight)
+                loss = loss_fn(cfg.kind, model(x), y, cfg.map_loss)
                 if not torch.isfinite(loss):
                     raise UntwineError(
                         f"the training loss became {float(loss.detach())} in epoch "
@@ -231,7 +223,7 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
                 n += len(x)
                 progress.advance(task)
             val_loss, val_metric, decision = evaluate(
-                model, val_loader, cfg.kind, device, pos_weight
+                model, val_loader, cfg.kind, device, cfg.map_loss
             )
             row = {
                 "epoch": epoch + 1,
@@ -249,28 +241,30 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
                 + ("" if decision is None else f", pick-or-separate {decision:.3f}")
                 + f" ({row['seconds']:.0f} s)"
             )
-            meta = {
-                "kind": cfg.kind,
-                "backbone": cfg.backbone,
-                "stages": cfg.stages,
-                "size": cfg.size,
-                **({"decision_head": head} if cfg.kind == "picknet" else {}),
-                "config": asdict(cfg),
-                "history": history,
-                "samples": counts,
-                "device": str(device),
-                "wall_s": time.perf_counter() - t_start,
-                "collected_by": collected,
-                "lineage": lineage,
-                "initial": initial,
-            }
+            meta = _meta(cfg, history, counts, device, t_start, collected, lineage, initial)
             save_checkpoint(last_path, model, meta, opt)
             if epoch_rank(row) > best:  # the task metric, ties broken by the validation loss
                 best = epoch_rank(row)
                 save_checkpoint(best_path, model, dict(meta, best_epoch=epoch + 1))
+    if cfg.epochs == 0:  # --init only: the weights as they are, and their decision head
+        meta = _meta(cfg, history, counts, device, t_start, collected, lineage, initial)
+        save_checkpoint(best_path, model, dict(meta, best_epoch=0))
+    fitted = None
+    if cfg.kind == "picknet":
+        fitted = fit_decision(best_path, train_a, val_a, cfg, device)
+        if show_progress:
+            print(_decision_text(fitted))
     wall = time.perf_counter() - t_start
     card = write_model_card(
-        best_path, cfg, history, counts, str(device), wall, lineage=lineage, initial=initial
+        best_path,
+        cfg,
+        history,
+        counts,
+        str(device),
+        wall,
+        lineage=lineage,
+        initial=initial,
+        decision=fitted,
     )
     return {
         "history": history,
@@ -280,6 +274,130 @@ def train(cfg: TrainConfig, resume: bool = False, show_progress: bool = True) ->
         "samples": counts,
         "wall_s": wall,
     }
+
+
+def _meta(
+    cfg: TrainConfig,
+    history: list[dict[str, float]],
+    counts: dict[str, int],
+    device: torch.device,
+    t_start: float,
+    collected: list[str],
+    lineage: list[dict[str, Any]],
+    initial: dict[str, float] | None,
+) -> dict[str, Any]:
+    """A checkpoint's metadata (:mod:`untwine.learn.checkpoint`)."""
+    return {
+        "kind": cfg.kind,
+        "backbone": cfg.backbone,
+        "stages": cfg.stages,
+        "size": cfg.size,
+        "config": asdict(cfg),
+        "history": history,
+        "samples": counts,
+        "device": str(device),
+        "wall_s": time.perf_counter() - t_start,
+        "collected_by": collected,
+        "lineage": lineage,
+        "initial": initial,
+    }
+
+
+def _features(
+    model: torch.nn.Module, arrays: Any, size: int, device: torch.device
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The decision head's input, whether a part is liftable, and whether the maps' maxima
+    pick, for every sample of ``arrays`` (no augmentation)."""
+    loader = DataLoader(SampleSet(arrays, None, size), batch_size=32)
+    feats, labels, maxima = [], [], []
+    model.eval()
+    with torch.no_grad():
+        for x, y in loader:
+            maps, f = model.image_features(x.to(device))
+            feats.append(f.cpu())
+            labels.append(liftable_target(y))
+            top = maps.flatten(2).amax(-1).cpu()
+            maxima.append(top[:, 0] >= top[:, 1])
+    return torch.cat(feats), torch.cat(labels), torch.cat(maxima)
+
+
+def _balanced(label: torch.Tensor, picks: torch.Tensor) -> float:
+    """Balanced accuracy of pick decisions against liftable labels (1.0 = liftable)."""
+    counts = torch.zeros(2, 2, dtype=torch.long)
+    counts.index_put_(
+        ((1 - label).long(), (~picks).long()), torch.ones_like(label, dtype=torch.long), True
+    )
+    return balanced_accuracy(counts)
+
+
+def fit_decision(
+    path: Path, train_a: Any, val_a: Any, cfg: TrainConfig, device: torch.device
+) -> dict[str, Any] | None:
+    """Fit the decision head of the PickNet at ``path`` and save it there.
+
+    A class-balanced logistic regression (L2 :data:`DECISION_L2`, L-BFGS, full batch) on
+    :meth:`~untwine.learn.nets.PickNet.image_features` of the training scenes, in eval
+    mode: fitted on the finished network, the head cannot bend the maps, and it decides
+    with the statistics the network will see at inference. Returns the head's and the
+    maps' maxima's balanced accuracy on the validation scenes (None, and the checkpoint
+    keeps no head, when the training scenes hold only one of the two labels).
+    """
+    tensors, meta = read_checkpoint(path)
+    model = make_network("picknet", cfg.backbone, cfg.stages, decision_head=True).to(device)
+    missing, _ = model.load_state_dict(model_state(tensors), strict=False)
+    assert all(k.startswith("decide.") for k in missing), missing
+    f, y, _ = _features(model, train_a, cfg.size, device)
+    pos = float(y.sum())
+    if pos == 0 or pos == len(y):
+        return None
+    mean, scale = f.mean(0), f.std(0).clamp_min(1e-6)
+    z = ((f - mean) / scale).double()
+    w = torch.zeros(z.shape[1], dtype=torch.float64, requires_grad=True)
+    b = torch.zeros(1, dtype=torch.float64, requires_grad=True)
+    weight = torch.tensor((len(y) - pos) / pos, dtype=torch.float64)
+    target = y.double()
+    opt = torch.optim.LBFGS([w, b], max_iter=500, line_search_fn="strong_wolfe")
+
+    def closure() -> torch.Tensor:
+        opt.zero_grad()
+        loss = F.binary_cross_entropy_with_logits(z @ w + b, target, pos_weight=weight)
+        loss = loss + DECISION_L2 * (w * w).sum()
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    head = model.decide
+    assert head is not None
+    with torch.no_grad():
+        head.mean.copy_(mean)
+        head.scale.copy_(scale)
+        head.linear.weight.copy_(w.detach().float()[None])
+        head.linear.bias.copy_(b.detach().float())
+    fv, yv, maxima = _features(model, val_a, cfg.size, device)
+    with torch.no_grad():
+        picks = head(fv.to(device)).cpu() >= 0
+        train_picks = head(f.to(device)).cpu() >= 0
+    fitted = {
+        "l2": DECISION_L2,
+        "train_balanced": _balanced(y, train_picks),
+        "val_balanced": _balanced(yv, picks),
+        "val_balanced_maxima": _balanced(yv, maxima),
+        "train_scenes": len(y),
+        "val_scenes": len(yv),
+    }
+    save_checkpoint(path, model, dict(meta, decision_head=True, decision=fitted))
+    return fitted
+
+
+def _decision_text(fitted: dict[str, Any] | None) -> str:
+    if fitted is None:
+        return "decision head: not fitted (the training scenes hold one label only)"
+    return (
+        f"decision head (logistic regression, L2 {fitted['l2']}): pick-or-separate balanced "
+        f"accuracy {fitted['val_balanced']:.3f} on the validation scenes (the maps' maxima: "
+        f"{fitted['val_balanced_maxima']:.3f}; {fitted['train_balanced']:.3f} on the "
+        f"{fitted['train_scenes']} training scenes)"
+    )
 
 
 def _resumable(path: Path, cfg: TrainConfig) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
@@ -313,11 +431,13 @@ def _start_from(model: torch.nn.Module, cfg: TrainConfig) -> list[dict[str, Any]
     assert cfg.init is not None
     path = Path(cfg.init)
     tensors, meta = _same_network(path, cfg, "--init")
-    missing, unexpected = model.load_state_dict(model_state(tensors), strict=False)
-    # weights from before the decision head start it fresh; everything else must fit
-    if unexpected or any(not k.startswith("decide.") for k in missing):
-        first = (unexpected or [k for k in missing if not k.startswith("decide.")])[0]
-        raise UntwineError(f"--init: {path} does not fit this network ({first})")
+    state = {k: v for k, v in model_state(tensors).items() if not k.startswith("decide.")}
+    # the decision head, if the weights have one, is fitted again after training
+    missing, unexpected = model.load_state_dict(state, strict=False)
+    if unexpected or missing:
+        raise UntwineError(
+            f"--init: {path} does not fit this network ({(unexpected or missing)[0]})"
+        )
     known = {f.name for f in fields(TrainConfig)}
     parent = TrainConfig(**{k: v for k, v in meta.get("config", {}).items() if k in known})
     collected = meta.get("collected_by") or _card_rows(path.with_suffix(".md"), "collected by")
@@ -347,6 +467,7 @@ def train_command(cfg: TrainConfig) -> str:
         + ("" if cfg.augment else " --no-augment")
         + ("" if cfg.limit is None else f" --limit {cfg.limit}")
         + ("" if cfg.kind != "picknet" else f" --labels {cfg.labels}")
+        + ("" if cfg.kind != "picknet" or cfg.map_loss == "mse" else f" --map-loss {cfg.map_loss}")
         + ("" if cfg.init is None else f" --init {Path(cfg.init).name}")
     )
 
@@ -360,12 +481,17 @@ def write_model_card(
     wall_s: float,
     lineage: list[dict[str, Any]] | None = None,
     initial: dict[str, float] | None = None,
+    decision: dict[str, Any] | None = None,
 ) -> Path:
     """``<kind>.md`` beside the weights: data, settings, hardware, time, metrics, command,
     and (``--init``) the earlier steps that made the weights it started from."""
     import platform
 
-    best = max(history, key=epoch_rank)
+    if history:
+        best = max(history, key=epoch_rank)
+    else:  # --epochs 0: the --init weights as they are
+        assert initial is not None
+        best = {"epoch": "0 (the --init weights, not trained further)", **initial}
     threads = _plural(torch.get_num_threads(), "thread")
     shapes = sorted(
         {p.stem.rsplit("-", 1)[0] for d in cfg.data.split(",") for p in shard_files(Path(d))}
@@ -392,9 +518,8 @@ def write_model_card(
             f"{cfg.kind}, {cfg.backbone} encoder, {cfg.stages} stages, input "
             f"{cfg.size} px, one height channel (metres / 0.1, clipped)"
             + (
-                "; PickMap and SepMap, and an image-level pick-or-separate logit (BCE "
-                f"weight {DECISION_WEIGHT}, positives weighted by the training set's "
-                "ratio of scenes without to with a liftable part)"
+                "; PickMap and SepMap (the epochs' pick-or-separate column compares their "
+                "maxima), and a decision head fitted on the best epoch (below)"
                 if cfg.kind == "picknet"
                 else ""
             ),
@@ -418,6 +543,7 @@ def write_model_card(
                 else f", pick-or-separate balanced accuracy {best['val_decision']:.3f}"
             ),
         ),
+        *([("decision", _decision_text(decision))] if cfg.kind == "picknet" else []),
         ("hardware", f"{device} ({platform.machine()}, {threads})"),
         ("wall time", f"{wall_s / 60:.1f} min"),
     ]
@@ -429,6 +555,10 @@ def write_model_card(
         origin = (
             f"Fine-tuned from `{lineage[-1]['weights']}`, which this project trained from "
             "scratch (the earlier steps are below); no pretrained weights were used."
+            if history
+            else f"The maps of `{lineage[-1]['weights']}` unchanged (`--epochs 0`), with a "
+            "decision head fitted on this data; this project trained them from scratch "
+            "(the earlier steps are below); no pretrained weights were used."
         )
         steps = []
         for k, step in enumerate(lineage, 1):
@@ -509,13 +639,6 @@ def epoch_rank(row: dict[str, float]) -> tuple[float, float]:
 
 def _metric_name(kind: str) -> str:
     return "argmax-on-target" if kind == "picknet" else "argmax-near-pull-point"
-
-
-def _pos_weight(counts: dict[str, int]) -> float:
-    """Scenes without a liftable part per scene with one, in the training set (1.0 when
-    either is absent or for PullNet)."""
-    pick, sep = counts.get("train_pick", 0), counts.get("train_sep", 0)
-    return sep / pick if pick and sep else 1.0
 
 
 def _label_counts(kind: str, train_a: Any, val_a: Any) -> dict[str, int]:
