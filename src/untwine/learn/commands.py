@@ -202,7 +202,8 @@ def run_train_aspnet(args: argparse.Namespace) -> int:
             f"tfs {_pct(pol['tfs_success'])}"
         )
     console.print(f"trials: {result['samples']}; {result['wall_s']:.0f} s")
-    console.print(f"weights: {result['best']} (resume from {result['last']})")
+    resume = f" (resume from {result['last']})" if Path(result["last"]).exists() else ""
+    console.print(f"weights: {result['best']}{resume}")
     return 0
 
 
@@ -252,5 +253,6 @@ def run_train(args: argparse.Namespace) -> int:
             f"val loss {best['val_loss']:.4f}"
         )
     console.print(f"samples: {result['samples']}; {result['wall_s']:.0f} s")
-    console.print(f"weights: {result['best']} (resume from {result['last']})")
+    resume = f" (resume from {result['last']})" if Path(result["last"]).exists() else ""
+    console.print(f"weights: {result['best']}{resume}")
     return 0
