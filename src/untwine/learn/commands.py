@@ -22,7 +22,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--data", action="append", required=True, help="dataset folder (repeat to train on several)"
     )
-    p.add_argument("--epochs", type=int, default=None, help="default 10 (aspnet: 20)")
+    p.add_argument(
+        "--epochs",
+        type=int,
+        default=None,
+        help="default 10 (aspnet: 20); picknet with --init: 0 fits the decision head of "
+        "those weights and keeps their maps",
+    )
     p.add_argument("--batch", type=int, default=None, help="default 8 (aspnet: 32)")
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument(

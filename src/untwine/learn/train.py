@@ -531,7 +531,9 @@ def write_model_card(
             "training",
             f"{len(history)} epochs, batch {cfg.batch}, AdamW lr {cfg.lr} ({cfg.schedule}), weight "
             f"decay {cfg.weight_decay}, augmentation "
-            f"{'table 3.1' if cfg.augment else 'off'}",
+            f"{'table 3.1' if cfg.augment else 'off'}"
+            if cfg.epochs
+            else "none (`--epochs 0`): the maps are the `--init` weights'",
         ),
         (
             "best epoch",
