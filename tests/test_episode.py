@@ -283,3 +283,31 @@ def test_a_part_dragged_out_counts_once_in_the_attempt_that_dragged_it() -> None
     recs = run_attempts(Dragging(3, []), Scripted(), EpisodeHooks(), "e", 2)
     assert recs[0].info["outside"] == 1
     assert "outside" not in recs[1].info
+
+
+class _Why(Scripted):
+    """Scripted, with a decision info of every kind a policy may put there."""
+
+    def decide(self, obs: Observation, cell: object = None) -> Decision:
+        d = super().decide(obs, cell)
+        d.info = {
+            "liftable": 0.7,
+            "rule": "a",
+            "n": np.int64(3),
+            "score": np.float32(0.5),
+            "drop": True,
+            "none": None,
+            "nan": float("nan"),
+            "plan": object(),
+            "map": np.zeros(3),
+        }
+        return d
+
+
+def test_every_record_keeps_the_scalars_of_its_decision() -> None:
+    recs = run_attempts(ScriptedCell(1, [[0]]), _Why(), EmptyBin(), "e", 3)
+    why = recs[0].info["decision"]
+    assert why == {"liftable": 0.7, "rule": "a", "n": 3, "score": 0.5, "drop": True, "none": None}
+    assert type(why["n"]) is int and type(why["score"]) is float  # JSON as they are
+    plain = run_attempts(ScriptedCell(1, [[0]]), Scripted(), EmptyBin(), "e", 3)
+    assert "decision" not in plain[0].info  # nothing to say: nothing added

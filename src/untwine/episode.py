@@ -23,6 +23,7 @@ freshly dropped bin or from a saved simulator state (:func:`open_cell`).
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 import traceback
 import zlib
@@ -211,18 +212,35 @@ def _record(
         grasp=decision.grasp.to_dict() if decision.grasp else None,
         action=first.to_dict(),
         moved=moved,
-        info=_record_info(outcomes),
+        info=_record_info(outcomes, decision),
         follow_ups=[o.action.to_dict() for o in outcomes[1:]],
     )
 
 
-def _record_info(outcomes: list[Outcome]) -> dict[str, Any]:
+def decision_scalars(info: dict[str, Any]) -> dict[str, Any]:
+    """The entries of a decision's ``info`` a JSON log can hold as they are: numbers,
+    strings, booleans and None (finite floats only; the rest, plans and arrays, stay out)."""
+    out: dict[str, Any] = {}
+    for k, v in info.items():
+        finite = isinstance(v, float) and math.isfinite(v)
+        if isinstance(v, bool | int | str) or v is None or finite:
+            out[k] = v
+        elif isinstance(v, np.floating | np.integer) and np.isfinite(v):
+            out[k] = v.item()
+    return out
+
+
+def _record_info(outcomes: list[Outcome], decision: Decision | None = None) -> dict[str, Any]:
     """What the metrics need beyond counts: whether force recovery put the load back
     (``recovered``), how many of the parts the attempt moved out of their bin ended outside
     every bin (``outside``, when any), and a closed-loop attempt's log (``closed_loop``: its
     steps, result, final F_z and how many of each primitive it used; tables 5.1 and 5.3
-    read it)."""
+    read it); and why the policy chose the action (``decision``: the scalars of its
+    decision's info, e.g. PickNet's ``liftable``, PullNet's ``pull_score``)."""
     info: dict[str, Any] = {}
+    why = {} if decision is None else decision_scalars(decision.info)
+    if why:
+        info["decision"] = why
     rec = [o.info["recovered"] for o in outcomes if "recovered" in o.info]
     if rec:
         info["recovered"] = bool(rec[-1])
