@@ -82,6 +82,18 @@ def test_a_decision_head_decides_whatever_the_maxima_say(
     assert a is not None and a.kind == kind
 
 
+@pytest.mark.parametrize(("liftable", "kind"), [(None, "pull"), (0.3, "pull"), (0.1, "drop")])
+def test_pdp_pulls_only_where_the_head_sees_a_part_a_pull_could_free(
+    obs: Observation, liftable: float | None, kind: str
+) -> None:
+    p = _make(PDPPolicy, 0.2, 0.9)
+    p.picknet = _Maps(0.2, 0.9, liftable)  # all below 0.5: separate
+    buffer = Observation(frame=obs.frame, bin="buffer")
+    a = p.act(buffer)
+    assert a is not None and a.kind == kind and a.bin == "buffer"
+    assert ("pull" in p.last.maps) == (kind == "pull")  # PullNet asked only when worth it
+
+
 def test_pdp_pulls_in_the_buffer_and_drops_in_the_main_bin(obs: Observation) -> None:
     p = _make(PDPPolicy, 0.2, 0.9)
     a = p.act(obs)

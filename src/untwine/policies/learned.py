@@ -168,9 +168,18 @@ class PDPolicy(_Learned, BufferPolicy):
 
 
 class PDPPolicy(PDPolicy):
-    """Pick, drop into the buffer bin, pull there."""
+    """Pick, drop into the buffer bin, pull there.
+
+    A pull needs a part that one pull can free: where PickNet's decision head gives a
+    liftable part less than :attr:`pull_min_liftable`, the buffer bin is dropped again
+    (shaken, as pd does) instead. Measured on the empty task (112 pulls, seeds 3 and 4), a
+    pull took exactly one part out in 7 % of the attempts in the head's lowest quartile
+    (liftable < 0.17) and 43-46 % in the upper half (> 0.24); PullNet's own score told
+    nothing (18-39 % in every quartile).
+    """
 
     name = "pdp"
+    pull_min_liftable = 0.25
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -181,7 +190,9 @@ class PDPPolicy(PDPolicy):
     def _separate(
         self, obs: Observation, hmap: DepthFrame, sep: np.ndarray, d: Decision
     ) -> Decision:
-        if obs.bin == "buffer" and self._pull(obs, hmap, d):
+        liftable = d.info.get("liftable")
+        worth = liftable is None or liftable >= self.pull_min_liftable
+        if obs.bin == "buffer" and worth and self._pull(obs, hmap, d):
             return d
         return self._grasp(obs, hmap, sep, d, "drop")
 
