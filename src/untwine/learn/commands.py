@@ -208,9 +208,14 @@ def run_train_aspnet(args: argparse.Namespace) -> int:
             f"tfs {_pct(pol['tfs_success'])}"
         )
     console.print(f"trials: {result['samples']}; {result['wall_s']:.0f} s")
-    resume = f" (resume from {result['last']})" if Path(result["last"]).exists() else ""
-    console.print(f"weights: {result['best']}{resume}")
+    console.print(_weights_line(result))
     return 0
+
+
+def _weights_line(result: dict) -> str:
+    """Where a training run put its weights, and (when it wrote one) what resumes it."""
+    resume = f" (resume from {result['last']})" if Path(result["last"]).exists() else ""
+    return f"weights: {result['best']}{resume}"
 
 
 def _pct(x: float | None) -> str:
@@ -259,6 +264,5 @@ def run_train(args: argparse.Namespace) -> int:
             f"val loss {best['val_loss']:.4f}"
         )
     console.print(f"samples: {result['samples']}; {result['wall_s']:.0f} s")
-    resume = f" (resume from {result['last']})" if Path(result["last"]).exists() else ""
-    console.print(f"weights: {result['best']}{resume}")
+    console.print(_weights_line(result))
     return 0

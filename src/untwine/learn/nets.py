@@ -169,21 +169,33 @@ class PickNet(nn.Module):
         self.features = 2 * c[-1] + width + 2 * len(TOP_PIXELS) + 1
         self.decide = DecisionHead(self.features) if decision_head else None
 
-    def image_features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The maps (B, 2, H, W) and the decision head's input (B, ``features``)."""
+    def _decode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The maps (B, 2, H, W), the deepest features and the decoder's last features."""
         f = self.encoder(x)
         y = f[-1]
         for block, skip in zip(self.decoder, reversed(f[:-1]), strict=True):
             y = block(torch.cat([_up(y, skip), skip], dim=1))
-        maps = torch.sigmoid(_up(self.head(y), x))
-        deep = f[-1].flatten(2)
+        return torch.sigmoid(_up(self.head(y), x)), f[-1], y
+
+    @staticmethod
+    def _pool(
+        x: torch.Tensor, maps: torch.Tensor, deep: torch.Tensor, y: torch.Tensor
+    ) -> torch.Tensor:
+        deep = deep.flatten(2)
         material = (x > MATERIAL).flatten(1).float().mean(1, keepdim=True)
         pooled = [deep.mean(-1), deep.amax(-1), y.flatten(2).amax(-1), map_statistics(maps)]
-        return maps, torch.cat([*pooled, material], dim=1)
+        return torch.cat([*pooled, material], dim=1)
+
+    def image_features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The maps (B, 2, H, W) and the decision head's input (B, ``features``)."""
+        maps, deep, y = self._decode(x)
+        return maps, self._pool(x, maps, deep, y)
 
     def forward(self, x: torch.Tensor) -> PickOutput:
-        maps, features = self.image_features(x)
-        return PickOutput(maps, None if self.decide is None else self.decide(features))
+        maps, deep, y = self._decode(x)
+        if self.decide is None:  # training the maps: no pooling, no top-k
+            return PickOutput(maps, None)
+        return PickOutput(maps, self.decide(self._pool(x, maps, deep, y)))
 
 
 class PullNet(nn.Module):

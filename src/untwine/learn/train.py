@@ -29,7 +29,7 @@ from untwine.learn.checkpoint import (
 )
 from untwine.learn.config import TrainConfig
 from untwine.learn.data import SampleSet, limit_episodes, load_arrays, split
-from untwine.learn.nets import make_network, pick_device
+from untwine.learn.nets import PickOutput, make_network, pick_device
 from untwine.learn.samples import read_manifest, shard_files
 
 
@@ -95,15 +95,20 @@ def separates(out: Any) -> torch.Tensor:
     return top[:, 1] > top[:, 0]
 
 
+def _counts(liftable: torch.Tensor, sep: torch.Tensor) -> torch.Tensor:
+    """(2, 2) counts [label, decision] of separate decisions against liftable labels
+    (label 1 and decision 1: separate)."""
+    label, decision = (1 - liftable).long().cpu(), sep.long().cpu()
+    counts = torch.zeros(2, 2, dtype=torch.long)
+    counts.index_put_((label, decision), torch.ones_like(decision), accumulate=True)
+    return counts
+
+
 @torch.no_grad()
 def decision_counts(out: Any, target: torch.Tensor) -> torch.Tensor:
     """PickNet's pick-or-separate decision (:func:`separates`) against the scene's label
     (no liftable part: separate): a (2, 2) count matrix [label, decision]."""
-    label = (1 - liftable_target(target)).long().cpu()
-    sep = separates(out).long().cpu()
-    counts = torch.zeros(2, 2, dtype=torch.long)
-    counts.index_put_((label, sep), torch.ones_like(sep), accumulate=True)
-    return counts
+    return _counts(liftable_target(target), separates(out))
 
 
 def balanced_accuracy(counts: torch.Tensor) -> float:
@@ -316,18 +321,13 @@ def _features(
             maps, f = model.image_features(x.to(device))
             feats.append(f.cpu())
             labels.append(liftable_target(y))
-            top = maps.flatten(2).amax(-1).cpu()
-            maxima.append(top[:, 0] >= top[:, 1])
+            maxima.append(~separates(PickOutput(maps, None)).cpu())
     return torch.cat(feats), torch.cat(labels), torch.cat(maxima)
 
 
 def _balanced(label: torch.Tensor, picks: torch.Tensor) -> float:
     """Balanced accuracy of pick decisions against liftable labels (1.0 = liftable)."""
-    counts = torch.zeros(2, 2, dtype=torch.long)
-    counts.index_put_(
-        ((1 - label).long(), (~picks).long()), torch.ones_like(label, dtype=torch.long), True
-    )
-    return balanced_accuracy(counts)
+    return balanced_accuracy(_counts(label, ~picks))
 
 
 def fit_decision(
