@@ -220,19 +220,20 @@ def test_aspnet_policy_settings_are_checked_and_its_defaults_kept(tmp_path: Path
     w = _weights(tmp_path, 0.0)
     p = make_policy("asp_fm", aspnet=w)
     assert p.n_grasps == 10 and p.p_thld == 0.5 and p.config == FGEConfig()
-    assert p.place_limit is None
+    assert p.act(_obs()).place_limit is None
     assert make_policy("asp_fm", aspnet=w, grasps=1).n_grasps == 1
     with pytest.raises(
         UntwineError, match=r"^the ASPNet policy needs at least 1 grasp candidate, not 0$"
     ):
         make_policy("asp_fm", aspnet=w, grasps=0)
-    msg = r"^force recovery needs a harness weight > 0 and recover_weights > 1$"
-    for kw in ({"harness_weight": 0.0}, {"recover_weights": 1.0}, {"harness_weight": -1.0}):
-        with pytest.raises(UntwineError, match=msg):
-            make_policy("asp_fm", aspnet=w, **kw)
-    make_policy("asp_fm", aspnet=w, harness_weight=0.5, recover_weights=1.01)
-    r = make_policy("asp_fm_r", aspnet=w, harness_weight=1.0, recover_weights=1.5)
+    with pytest.raises(UntwineError, match=r"^a part weight is a positive number of newtons"):
+        make_policy("asp_fm_r", aspnet=w, part_weight=0.0)
+    with pytest.raises(UntwineError, match=r"^recover_weights must be above 1 part, got 1.0$"):
+        make_policy("asp_fm_r", aspnet=w, recover_weights=1.0)
+    r = make_policy("asp_fm_r", aspnet=w, part_weight=1.0, recover_weights=1.5)
     assert r.place_limit == pytest.approx(1.5)
+    r.set_part_weight(2.0)  # what a benchmark does with the harness's specified mass
+    assert r.act(_obs()).place_limit == pytest.approx(3.0)
     # each ASPNet policy's own default weights file
     with pytest.raises(UntwineError, match=r"aspnet_initial\.safetensors: train them"):
         make_policy("asp_im")

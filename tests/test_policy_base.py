@@ -11,7 +11,8 @@ import pytest
 
 from conftest import ridge_and_rod
 from untwine.cell import Action, AttemptRecord, Observation
-from untwine.policies.base import MISS_RADIUS, BufferPolicy, Decision, Policy
+from untwine.errors import UntwineError
+from untwine.policies.base import MISS_RADIUS, BufferPolicy, Decision, ForceRecovery, Policy
 from untwine.vision.grasp import Grasp, GripperModel
 from untwine.vision.refine import RefineConfig
 
@@ -264,3 +265,62 @@ def test_the_candidates_are_judged_with_the_policy_s_gripper_and_settings() -> N
     q = _Fixed(RIDGE, [RIDGE, BESIDE, ROD_A], gripper=GripperModel(finger_width=0.004))
     d = _act(q)
     assert d.info["passed_over"] == 2 and d.grasp.v == 170.0
+
+
+class _Weighing(ForceRecovery, _Fixed):
+    name = "weighing"
+
+
+class _WeighingBuffer(ForceRecovery, _Fixed):
+    name = "weighing_buffer"
+    uses_buffer = True
+
+
+@pytest.mark.parametrize("kind", ["pick", "pull", "a_dl"])
+def test_force_recovery_weighs_every_goal_action_against_one_part(kind: str) -> None:
+    d = _act(_Weighing(grasp=ROD_A, ranked=[ROD_A], kind=kind, part_weight=0.4))
+    assert d.action.kind == kind and d.action.place_limit == pytest.approx(1.5 * 0.4)
+    assert d.action.recover_bin is None  # back into the bin it came from
+    buffered = _act(
+        _WeighingBuffer(
+            grasp=ROD_A, ranked=[ROD_A], kind=kind, part_weight=0.4, recover_weights=1.2
+        )
+    )
+    assert buffered.action.place_limit == pytest.approx(0.48)
+    assert buffered.action.recover_bin == "buffer"  # a buffer policy drops the tangle instead
+    # the action the loop records is the weighed one
+    assert Action.from_dict(buffered.action.to_dict()) == buffered.action
+
+
+@pytest.mark.parametrize("kind", ["drop", "loop"])
+def test_force_recovery_leaves_drops_and_the_closed_loop_alone(kind: str) -> None:
+    d = _act(_Weighing(grasp=ROD_A, ranked=[ROD_A], kind=kind, part_weight=0.4))
+    assert d.action.kind == kind and d.action.place_limit is None
+
+
+def test_force_recovery_needs_the_weight_of_one_part() -> None:
+    p = _Weighing(grasp=ROD_A, ranked=[ROD_A])
+    with pytest.raises(UntwineError, match=r"^weighing weighs every pick and needs the weight"):
+        _act(p)
+    p.set_part_weight(0.25)  # as a benchmark does from the part's data sheet
+    assert _act(p).action.place_limit == pytest.approx(0.375)
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(UntwineError, match=r"^a part weight is a positive number"):
+            p.set_part_weight(bad)
+    with pytest.raises(UntwineError, match=r"^recover_weights must be above 1 part, got 1.0$"):
+        _Weighing(grasp=ROD_A, ranked=[ROD_A], recover_weights=1.0)
+    assert _act(_Fixed(ROD_A, [ROD_A])).action.place_limit is None  # no mixin, no weighing
+
+
+def test_a_load_put_back_into_its_bin_disturbed_the_pile() -> None:
+    """A recovered load back in the bin it came from moved no part out, but the pile is not
+    what it was: the grasp is no miss and the attempt not idle."""
+    rec = AttemptRecord("e", 0, "pick", 0, None, 1.0, 0.0, "main", grasp={"u": 5, "v": 5},
+                        info={"recovered": True})  # fmt: skip
+    assert rec.disturbed and not rec.moved and not rec.is_goal
+    p = _Stub()
+    _miss(p, 9, 9)
+    p.observe_outcome(rec)
+    assert p.misses == {}
+    assert not AttemptRecord("e", 0, "pick", 0, "A", 1.0, 0.0).disturbed
+    assert AttemptRecord("e", 0, "pick", 1, None, 1.0, 0.0, moved=[3]).disturbed

@@ -54,6 +54,8 @@ def test_policy_keeps_the_protocol(name: str, bin_state: tuple[SimCell, np.ndarr
     cell.set_state(state)
     policy = make_policy(name, seed=2)
     policy.reset(2)
+    if hasattr(policy, "set_part_weight"):  # a policy that weighs its picks, as bench sets it
+        policy.set_part_weight(cell.shapes[0].mass * 9.81)
     locations = cell.part_locations()
     assert policy.next_bin(locations) == "main"  # the buffer bin is empty
     obs = cell.observation("main")

@@ -52,6 +52,7 @@ def test_the_seven_actions_are_table_4_1() -> None:
     [
         ({"kind": "grab"}, r"^unknown action kind 'grab'; known: pick, drop, pull, a_dl, "),
         ({"bin": "floor"}, r"^unknown bin 'floor'; known: main, buffer, goal$"),
+        ({"recover_bin": "floor"}, r"^unknown recover_bin 'floor'; known: main, buffer, goal$"),
         ({"lift": "magnet"}, r"^unknown lift mode 'magnet'; known: gripper, weld$"),
         ({"x": math.nan}, r"^action x must be finite, got nan$"),
         ({"y": math.inf}, r"^action y must be finite, got inf$"),
@@ -117,6 +118,10 @@ def test_an_action_goes_through_a_dict_and_back_unchanged() -> None:
     assert a.position == (0.1, -0.2, 0.03)
     plain = Action("pick", 0.0, 0.0, 0.0)
     assert "place_limit" not in plain.to_dict() and "loop" not in plain.to_dict()
+    assert "recover_bin" not in plain.to_dict()
+    weighed = Action("pick", 0.0, 0.0, 0.0, place_limit=0.5, recover_bin="buffer")
+    assert weighed.to_dict()["recover_bin"] == "buffer"
+    assert Action.from_dict(weighed.to_dict()) == weighed
     assert plain.to_dict()["width"] is None
     # the defaults of a dict that names only what must be there
     assert Action.from_dict({"kind": "pick", "x": 0, "y": 0, "z": 0}) == plain

@@ -193,6 +193,27 @@ def test_part_alone_comes_up_alone_with_the_gripper(cell: SimCell) -> None:
     assert np.all(np.isfinite(out.force))
 
 
+def test_a_weighed_pick_of_two_parts_goes_where_recovery_says(cell: SimCell) -> None:
+    """Force recovery on rigid parts: the pick holds still at the top of its lift (the cell
+    has no lift_hold of its own), weighs the load on the wrist, and a load above the limit
+    goes to ``recover_bin`` instead of the goal bin; one below it goes on."""
+    _spread(cell, ["u_bolt", "s_hook", "c_ring"])
+    state = cell.get_state()
+    a = skeleton_grasp(cell, 1)
+    w = cell.shapes[1].mass * G
+    light = cell.execute(dataclasses.replace(a, place_limit=0.5 * w, recover_bin="buffer"))
+    assert light.info["recovered"] and light.info["fz_lifted"] == pytest.approx(w, rel=0.05)
+    assert light.destinations[1] == "buffer" and not light.transported
+    cell.set_state(state)
+    back = cell.execute(dataclasses.replace(a, place_limit=0.5 * w))
+    assert back.info["recovered"] and back.destinations.get(1, "main") == "main"
+    cell.set_state(state)
+    on = cell.execute(dataclasses.replace(a, place_limit=1.5 * w, recover_bin="buffer"))
+    assert on.info["recovered"] is False and on.transported == [1]
+    plain = cell.execute(skeleton_grasp(cell, 0))  # no limit: no hold, no weighing
+    assert "recovered" not in plain.info and "fz_lifted" not in plain.info
+
+
 def _hold_in_air(cell: SimCell, part: int, z: float) -> None:
     """Put the closed gripper around ``part`` (already posed) and squeeze (call it, and step,
     inside ``cell.gripping()``: friction alone holds the part unless hold_assist is on)."""

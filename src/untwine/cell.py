@@ -95,8 +95,11 @@ class Action:
     place_limit: float | None = None
     """Force recovery (thesis 4.4.4; harness actions): after the lift, when the wrist F_z
     held still (:func:`needs_recovery` on the measured trace) exceeds this many newtons,
-    more than one harness hangs from the gripper, and the load goes back into the bin it
-    came from instead of the goal bin. None: always to the goal bin."""
+    more than one part hangs from the gripper, and the load goes back into
+    :attr:`recover_bin` instead of the goal bin. None: always to the goal bin."""
+    recover_bin: str | None = None
+    """Where force recovery puts a load of several parts (None: back into the bin it came
+    from, as the thesis's 4.4.4 does; ``"buffer"``: into the buffer bin, a drop)."""
     loop: LoopParams | None = None
     """A ``loop`` action's thresholds and swing (algorithm 3; None: the thesis's initial
     values); only a ``loop`` action has them."""
@@ -106,8 +109,9 @@ class Action:
             raise UntwineError(
                 f"unknown action kind {self.kind!r}; known: {', '.join(ACTION_KINDS)}"
             )
-        if self.bin not in BINS:
-            raise UntwineError(f"unknown bin {self.bin!r}; known: {', '.join(BINS)}")
+        for what, name in (("bin", self.bin), ("recover_bin", self.recover_bin)):
+            if name is not None and name not in BINS:
+                raise UntwineError(f"unknown {what} {name!r}; known: {', '.join(BINS)}")
         if self.lift not in LIFT_MODES:
             raise UntwineError(f"unknown lift mode {self.lift!r}; known: {', '.join(LIFT_MODES)}")
         for name in ("x", "y", "z", "yaw", "pull_angle", "pull_distance"):
@@ -149,6 +153,7 @@ class Action:
             "pull_distance": float(self.pull_distance),
             "lift": self.lift,
             **({} if self.place_limit is None else {"place_limit": float(self.place_limit)}),
+            **({} if self.recover_bin is None else {"recover_bin": self.recover_bin}),
             **({} if self.loop is None else {"loop": self.loop.to_dict()}),
         }
 
@@ -168,6 +173,7 @@ class Action:
                 pull_distance=float(d.get("pull_distance", 0.05)),
                 lift=str(d.get("lift", "gripper")),
                 place_limit=None if d.get("place_limit") is None else float(d["place_limit"]),
+                recover_bin=None if d.get("recover_bin") is None else str(d["recover_bin"]),
                 loop=None if d.get("loop") is None else LoopParams.from_dict(d["loop"]),
             )
         except KeyError as exc:
@@ -511,6 +517,14 @@ class AttemptRecord:
     @property
     def success(self) -> bool:
         return self.is_goal and self.n_transported == 1
+
+    @property
+    def disturbed(self) -> bool:
+        """The attempt changed its bin's pile: it moved a part out of the bin, or lifted a
+        load that force recovery put back (into the same bin, ``moved`` stays empty). An
+        emptying episode counts attempts without it as idle; a policy's misses are only
+        the grasps of such attempts."""
+        return bool(self.moved) or bool(self.info.get("recovered"))
 
     def to_dict(self) -> dict[str, Any]:
         return {

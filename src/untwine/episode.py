@@ -118,7 +118,7 @@ def run_attempts(
     records: list[AttemptRecord] = list(done)
     idle = 0
     for r in records:
-        idle = idle + 1 if not r.moved else 0
+        idle = idle + 1 if not r.disturbed else 0
     for index in range(len(records), max_attempts):
         locations = cell.part_locations()
         if hooks.finished(locations, policy, idle):
@@ -163,7 +163,7 @@ def run_attempts(
                 )
         t3 = time.perf_counter()
         policy.observe_outcome(step.record)
-        idle = idle + 1 if not step.record.moved else 0
+        idle = idle + 1 if not step.record.disturbed else 0
         records.append(step.record)
         hooks.after_attempt(cell, step)
         timing["observe"] += t1 - t0

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from untwine.cell import Action, Observation
-from untwine.policies.base import Decision, Policy
+from untwine.policies.base import Decision, ForceRecovery, Policy
 from untwine.vision.emap import detect_emap_grasps
 from untwine.vision.fge import FGEConfig, detect_grasps, graspability, grasps_from_maps
 from untwine.vision.grasp import Grasp
@@ -39,6 +39,13 @@ class FGEPolicy(Policy):
             d.grasp = grasps[0]
             d.action = _pick(obs, grasps[0], hmap)
         return d
+
+
+class FGERecoveryPolicy(ForceRecovery, FGEPolicy):
+    """``fge`` weighing its picks: a load of several parts goes back into the main bin
+    (:class:`~untwine.policies.base.ForceRecovery`)."""
+
+    name = "fge_r"
 
 
 class EmapPolicy(Policy):

@@ -16,6 +16,7 @@ everything else has a default that a single-bin, single-primitive policy keeps.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -23,7 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from untwine.cell import Action, AttemptRecord, Observation, Outcome
+from untwine.cell import GOAL_KINDS, LOOP_KIND, Action, AttemptRecord, Observation, Outcome
+from untwine.errors import UntwineError
 from untwine.vision.depth import DepthFrame
 from untwine.vision.grasp import Grasp, GripperModel
 from untwine.vision.refine import RefineConfig, pads_hold, refine_grasp
@@ -64,9 +66,9 @@ class Policy(ABC):
       :meth:`observe_outcome` with the attempt's record.
 
     Every policy remembers its misses: grasps (height-map pixels of a bin) whose
-    attempt moved nothing. Until an attempt moves a part, :meth:`blocked` masks
-    a disc of :data:`MISS_RADIUS` around each, and :meth:`allowed` rejects grasps
-    inside one, so the next attempt tries elsewhere.
+    attempt changed nothing (:attr:`AttemptRecord.disturbed`). Until an attempt does,
+    :meth:`blocked` masks a disc of :data:`MISS_RADIUS` around each, and :meth:`allowed`
+    rejects grasps inside one, so the next attempt tries elsewhere.
 
     Every policy's jaw grasp is refined in :meth:`act`, after :meth:`decide`
     (:func:`untwine.vision.refine.refine_grasp`: across the rod under it, on its centre
@@ -113,7 +115,7 @@ class Policy(ABC):
         """Learn from an attempt's record: remember a grasp that moved nothing."""
         if record.kind is None:
             return
-        if record.moved:
+        if record.disturbed:
             self.misses.clear()  # a bin changed (a drop changes two): old misses say nothing
             return
         if record.grasp is not None:
@@ -230,7 +232,7 @@ class BufferPolicy(Policy):
         super().observe_outcome(record)
         if record.kind is None:
             self.stuck.add(record.bin)
-        elif record.moved:
+        elif record.disturbed:
             self.stuck.clear()
         if record.kind == "drop":
             self.drops += 1
@@ -241,3 +243,64 @@ class BufferPolicy(Policy):
         if "buffer" in locations and ("buffer" not in self.stuck or "main" not in locations):
             return "buffer"
         return "main"
+
+
+RECOVER_WEIGHTS = 1.5
+"""Part weights above which the wrist says that more than one part hangs from the gripper
+(between one part, 1.0, and two, 2.0)."""
+
+
+class ForceRecovery:
+    """A mixin (before a policy among the bases): weigh every pick before it goes to the
+    goal bin. Each pick carries ``Action.place_limit`` = :data:`RECOVER_WEIGHTS` weights of
+    one part; when the wrist F_z held still at the top of the lift reads more
+    (:func:`untwine.cell.needs_recovery`, on the measured trace), the load goes into the
+    buffer bin (a drop, for a policy that works the buffer bin) or back into the bin it
+    came from, and the attempt is no place attempt (``info["recovered"]``).
+
+    The part's weight is what an operator enters from the data sheet: ``part_weight`` (N)
+    here or :meth:`set_part_weight` (a benchmark sets it from the part's specified mass),
+    else :attr:`default_part_weight`; a pick without any is refused with a clear error.
+    """
+
+    default_part_weight: float | None = None
+    """N, the weight of one part when neither ``part_weight`` nor :meth:`set_part_weight`
+    gives one (None: none, every part differs)."""
+
+    def __init__(
+        self,
+        part_weight: float | None = None,
+        recover_weights: float = RECOVER_WEIGHTS,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)  # the grasping policy's own settings
+        if not (math.isfinite(recover_weights) and recover_weights > 1.0):
+            raise UntwineError(f"recover_weights must be above 1 part, got {recover_weights}")
+        self.recover_weights = float(recover_weights)
+        self.place_limit: float | None = None
+        weight = part_weight if part_weight is not None else self.default_part_weight
+        if weight is not None:
+            self.set_part_weight(weight)
+
+    def set_part_weight(self, weight: float) -> None:
+        """Weigh picks against ``weight`` N, the weight of one part."""
+        if not (math.isfinite(weight) and weight > 0):
+            raise UntwineError(f"a part weight is a positive number of newtons, got {weight}")
+        self.place_limit = self.recover_weights * float(weight)
+
+    def act(self, obs: Observation, cell: Any = None) -> Action | None:
+        action = super().act(obs, cell)  # type: ignore[misc]
+        if action is None or action.kind not in GOAL_KINDS or action.kind == LOOP_KIND:
+            return action  # a drop goes to the buffer anyway; the closed loop weighs itself
+        if self.place_limit is None:
+            raise UntwineError(
+                f"{getattr(self, 'name', 'this policy')} weighs every pick and needs the "
+                "weight of one part: pass part_weight=N or call set_part_weight(N)"
+            )
+        action = dataclasses.replace(
+            action,
+            place_limit=self.place_limit,
+            recover_bin="buffer" if getattr(self, "uses_buffer", False) else None,
+        )
+        self.last.action = action  # type: ignore[attr-defined]
+        return action

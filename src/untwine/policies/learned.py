@@ -26,7 +26,7 @@ import numpy as np
 
 from untwine.cell import Action, Observation
 from untwine.errors import UntwineError
-from untwine.policies.base import MAX_DROPS, BufferPolicy, Decision, Policy
+from untwine.policies.base import MAX_DROPS, BufferPolicy, Decision, ForceRecovery, Policy
 from untwine.policies.closed_loop import LoopTuning
 from untwine.vision.depth import DepthFrame
 from untwine.vision.fge import FGEConfig, GraspabilityMaps, graspability, grasps_from_maps
@@ -227,6 +227,20 @@ class PDPPolicy(PDPolicy):
         return True
 
 
+class PDRecoveryPolicy(ForceRecovery, PDPolicy):
+    """``pd`` weighing its picks: a load of several parts is dropped into the buffer bin
+    instead of the goal bin (:class:`~untwine.policies.base.ForceRecovery`)."""
+
+    name = "pd_r"
+
+
+class PDPRecoveryPolicy(ForceRecovery, PDPPolicy):
+    """``pdp`` weighing its picks: a load of several parts is dropped into the buffer bin
+    instead of the goal bin (:class:`~untwine.policies.base.ForceRecovery`)."""
+
+    name = "pdp_r"
+
+
 HARNESS_74_WEIGHT = 0.111 * 9.81
 """N: the weight of the seen harness (``harness_74``, 111 g), the default load that force
 recovery compares against."""
@@ -240,7 +254,6 @@ class ASPNetPolicy(Policy):
 
     name = "asp_fm"
     weights_file = "aspnet"
-    recover = False
 
     def __init__(
         self,
@@ -248,8 +261,6 @@ class ASPNetPolicy(Policy):
         config: FGEConfig | None = None,
         grasps: int = 10,
         p_thld: float = 0.5,
-        harness_weight: float = HARNESS_74_WEIGHT,
-        recover_weights: float = 1.5,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
@@ -258,14 +269,11 @@ class ASPNetPolicy(Policy):
         _threads()
         if grasps < 1:
             raise UntwineError(f"the ASPNet policy needs at least 1 grasp candidate, not {grasps}")
-        if not (harness_weight > 0 and recover_weights > 1):
-            raise UntwineError("force recovery needs a harness weight > 0 and recover_weights > 1")
         self.net, self.meta = load_aspnet(_weights(aspnet, "aspnet", self.weights_file))
         self.size = int(self.meta["size"])
         self.config = config or FGEConfig()
         self.n_grasps = grasps
         self.p_thld = p_thld
-        self.place_limit = recover_weights * harness_weight if self.recover else None
 
     def scores(self, hmap: DepthFrame, grasps: list[Grasp]) -> np.ndarray:
         """(G, 7) predicted success of each candidate with each action of table 4.1."""
@@ -299,7 +307,6 @@ class ASPNetPolicy(Policy):
         d.action = dataclasses.replace(
             actions[c.grasp],
             kind=c.action,  # type: ignore[arg-type]
-            place_limit=self.place_limit,
         )
         d.info.update(
             action=c.action,
@@ -319,13 +326,15 @@ class ASPInitialPolicy(ASPNetPolicy):
     weights_file = "aspnet_initial"
 
 
-class ASPRecoveryPolicy(ASPNetPolicy):
+class ASPRecoveryPolicy(ForceRecovery, ASPNetPolicy):
     """Ours-FM-R (``asp_fm_r``, thesis 4.4.4): ``asp_fm`` with force recovery: when the
     wrist still reads more than ``recover_weights`` harness weights after the lift
-    (:func:`untwine.cell.needs_recovery`), the load goes back into the parts bin."""
+    (:func:`untwine.cell.needs_recovery`), the load goes back into the parts bin
+    (:class:`~untwine.policies.base.ForceRecovery`; one harness weighs ``harness_74``'s
+    111 g unless ``part_weight`` or a benchmark says otherwise)."""
 
     name = "asp_fm_r"
-    recover = True
+    default_part_weight = HARNESS_74_WEIGHT
 
 
 class CircleAPolicy(ASPNetPolicy):

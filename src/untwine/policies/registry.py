@@ -24,6 +24,10 @@ POLICIES: dict[str, tuple[str, str]] = {
         "untwine.policies.analytic:FGEPolicy",
         "the top-ranked FGE grasp, picked (the thesis's Graspability baseline)",
     ),
+    "fge_r": (
+        "untwine.policies.analytic:FGERecoveryPolicy",
+        "fge weighing each pick: several parts on the wrist go back into the bin",
+    ),
     "emap": (
         "untwine.policies.analytic:EmapPolicy",
         "the chapter-2 entanglement-avoiding grasp, picked",
@@ -51,6 +55,14 @@ POLICIES: dict[str, tuple[str, str]] = {
     "pdp": (
         "untwine.policies.learned:PDPPolicy",
         "PickNet, dropping and PullNet's pulling in the buffer bin (fig. 3.2)",
+    ),
+    "pd_r": (
+        "untwine.policies.learned:PDRecoveryPolicy",
+        "pd weighing each pick: several parts on the wrist are dropped into the buffer bin",
+    ),
+    "pdp_r": (
+        "untwine.policies.learned:PDPRecoveryPolicy",
+        "pdp weighing each pick: several parts on the wrist are dropped into the buffer bin",
     ),
     "dl": (
         "untwine.policies.harness:DLPolicy",

@@ -61,6 +61,12 @@ def jaw_grasp(
     return info
 
 
+RECOVERY_HOLD = 0.6
+"""s a pick holds still at the top of its lift to weigh the load when its action asks for
+force recovery and the cell has no ``lift_hold`` of its own: twelve readings of the 20 Hz
+sensor, enough for its median of 11 (:func:`untwine.cell.sensor_fz`)."""
+
+
 def descend(
     cell: SimCell, a: Action, trace: Trace
 ) -> tuple[float, float, float, float, float, float]:
@@ -168,9 +174,10 @@ def _grip_and_carry(
         cell, trace, Waypoint(x, y, z_lift, yaw, squeeze, abs(z_lift - z_grasp) / gr.vspeed)
     )
     held = None
-    if gr.lift_hold > 0:
+    hold_s = gr.lift_hold if gr.lift_hold > 0 or a.place_limit is None else RECOVERY_HOLD
+    if hold_s > 0:
         n0 = len(trace.force)
-        hold(cell, trace, gr.lift_hold)
+        hold(cell, trace, hold_s)
         held = trace.force_array()[n0:]
         rows = held[len(held) // 2 :, 3]
         info["fz_lifted"] = float(rows.mean()) if len(rows) else float("nan")
@@ -179,8 +186,8 @@ def _grip_and_carry(
         info["recovered"] = held is not None and needs_recovery(
             held[:, 0], held[:, 3], a.place_limit
         )
-        if info["recovered"]:
-            dest = b  # several harnesses hang on: back into the bin they came from
+        if info["recovered"]:  # several parts hang on: not to the goal bin
+            dest = cell.cfg.bin(a.recover_bin or a.bin)
     carry = math.hypot(dest.center[0] - x, dest.center[1] - y)
     info["closure_lifted"] = float(d.qpos[idx.finger_qpos[0]])
     run_segment(
