@@ -16,7 +16,7 @@ from untwine.vision.fge import detect_grasps
 from untwine.vision.io import load_depth
 
 
-def test_demo_runs_fge_against_pdp_on_the_empty_task(tmp_path: Path) -> None:
+def test_demo_runs_fge_against_pdp_and_pdp_r_on_the_empty_task(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     assert (
         main(["demo", "--out", str(out), "--episodes", "1", "--parts", "1", "--workers", "1"]) == 0
@@ -24,7 +24,7 @@ def test_demo_runs_fge_against_pdp_on_the_empty_task(tmp_path: Path) -> None:
     doc = json.loads((out / "bench.json").read_text())
     assert doc["complete"] and doc["config"]["task"] == "empty"
     rows = {(r["policy"], r["shape"]): r for r in doc["results"]}
-    assert set(rows) == {(p, s) for p in ("fge", "pdp") for s in ("u_bolt", "s_hook")}
+    assert set(rows) == {(p, s) for p in ("fge", "pdp", "pdp_r") for s in ("u_bolt", "s_hook")}
     for (policy, shape), r in rows.items():
         assert r["episodes"] == 1 and r["parts_at_start"] == 1, (policy, shape)
         mine = [a for a in doc["attempts"] if (a["policy"], a["shape"]) == (policy, shape)]
@@ -33,7 +33,8 @@ def test_demo_runs_fge_against_pdp_on_the_empty_task(tmp_path: Path) -> None:
     readme = (out / "report" / "README.md").read_text()
     assert "### empty: Success rate (%) - ours (thesis)" in readme
     assert "goal attempts are picks and pulls" in readme
-    assert "| fge |" in readme and "| pdp |" in readme and (out / "report" / "empty.png").exists()
+    assert "| fge |" in readme and "| pdp |" in readme and "| pdp_r |" in readme
+    assert (out / "report" / "empty.png").exists()
 
 
 def _images(folder: Path) -> Path:

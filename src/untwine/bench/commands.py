@@ -133,7 +133,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_bench)
 
     d = sub.add_parser(
-        "demo", help="the main job: fge against pdp (pick, drop, pull) on the empty task"
+        "demo",
+        help="the main job: fge against pdp (pick, drop, pull) and pdp_r (pdp weighing each "
+        "pick) on the empty task",
     )
     d.add_argument("--out", type=Path, default=Path("out/demo"))
     d.add_argument("--episodes", type=int, default=2)
@@ -515,10 +517,11 @@ def _show(doc: dict[str, Any], run: Any, out: Path | None) -> int:
 
 
 def run_demo(args: argparse.Namespace) -> int:
-    """The thesis's headline comparison, short: fge against pdp emptying bins of two shapes."""
+    """The thesis's headline comparison, short: fge against pdp emptying bins of two shapes,
+    and pdp_r, pdp weighing each pick on the wrist (docs/weighing.md)."""
     cfg = BenchConfig(
         task="empty",
-        policies=("fge", "pdp"),
+        policies=("fge", "pdp", "pdp_r"),
         shapes="u_bolt,s_hook",
         episodes=args.episodes,
         parts=args.parts,
@@ -526,7 +529,7 @@ def run_demo(args: argparse.Namespace) -> int:
     )
     options = RunOptions(workers=args.workers)
     Console().print(
-        f"untwine demo: fge vs pdp, empty task, {args.parts} parts of u_bolt and "
+        f"untwine demo: fge vs pdp vs pdp_r, empty task, {args.parts} parts of u_bolt and "
         f"s_hook, {args.episodes} episode(s) each, physical gripper"
     )
     run = plan(cfg, options)

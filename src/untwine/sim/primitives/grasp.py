@@ -24,6 +24,7 @@ from untwine.sim.primitives.motion import (
     engage_pinch,
     gripping,
     hold,
+    landed,
     park_gripper,
     pinched_parts,
     pull_limit,
@@ -54,7 +55,10 @@ def jaw_grasp(
     x, y, z_grasp, yaw, width, squeeze = descend(cell, a, trace)
     with gripping(cell):
         info = _grip_and_carry(cell, trace, a, x, y, z_grasp, yaw, width, squeeze, after_grasp)
-    wait_landed(cell, trace, 1.0)
+    if harness_mode(cell):
+        wait_landed(cell, trace, 1.0)
+    else:
+        landed(cell, trace)
     park_gripper(cell)
     dest = cfg.bin("buffer" if a.kind == "drop" else "goal")
     trace.modelled += approach_time(cfg, dest.center[0], dest.center[1], b.inner[2] + 0.08, 0.0)

@@ -194,21 +194,46 @@ def hold(cell: SimCell, trace: Trace, duration: float) -> None:
     run_segment(cell, trace, Waypoint(t[0], t[1], t[2], t[3], t[4], duration))
 
 
-def wait_landed(cell: SimCell, trace: Trace, max_time: float) -> None:
-    """Let released parts fall and come to rest (up to ``max_time``)."""
+LANDED_CALM = 0.2
+"""s every rigid part must stay slower than the cell's ``settle_speed`` before a released
+load counts as landed (as a settled pile does: ``SimCell.settle``)."""
+RIGID_LANDING_S = 2.0
+"""s a released load of rigid parts may take to come to rest."""
+
+
+def wait_landed(
+    cell: SimCell, trace: Trace, max_time: float, speed: float = 0.05, calm: float = 0.0
+) -> None:
+    """Let released parts fall and come to rest (up to ``max_time``): every part slower than
+    ``speed`` (m/s) for ``calm`` seconds (0: at one check). The next observation sees the
+    bin as it is then, so a rigid load waits until it lies still (``landed``); until
+    2026-12-25 it waited until every part was slower than 5 cm/s once, and parts went on
+    sliding after it, a median 1-4 mm and up to 42 mm in the next second on the empty
+    task, under grasps planned on the image taken before (A failures in the buffer bin).
+    Cables creep, so harness loads keep that rule."""
     d, idx = cell.data, cell.idx
     assert d is not None and idx is not None
     lin = idx.part_linear_dofs()
+    dt = float(cell.model.opt.timestep) if cell.model is not None else 0.002
     t0 = d.time
     steps = 0
+    still = 0.0
     while d.time - t0 < max_time:
         cell.step(1)
         steps += 1
         if steps % FT_DECIMATION == 0:
             record(cell, trace)
-        if steps >= 100 and steps % 10 == 0 and np.abs(d.qvel[lin]).max() < 0.05:
-            break
+        if steps >= 100 and steps % 10 == 0:
+            still = still + 10 * dt if np.abs(d.qvel[lin]).max() < speed else 0.0
+            if still >= calm:
+                break
     trace.modelled += float(d.time - t0)
+
+
+def landed(cell: SimCell, trace: Trace) -> None:
+    """:func:`wait_landed` for a load of rigid parts: still below the cell's settle speed
+    for :data:`LANDED_CALM`, up to :data:`RIGID_LANDING_S`."""
+    wait_landed(cell, trace, RIGID_LANDING_S, cell.cfg.settle_speed, LANDED_CALM)
 
 
 # --------------------------------------------------------------------- holding

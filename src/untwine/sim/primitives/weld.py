@@ -16,7 +16,7 @@ import numpy as np
 
 from untwine.cell import Action
 from untwine.errors import UntwineError
-from untwine.sim.primitives.motion import FT_DECIMATION, Trace, approach_time, record, wait_landed
+from untwine.sim.primitives.motion import FT_DECIMATION, Trace, approach_time, landed, record
 from untwine.sim.world import PART_GROUP
 
 if TYPE_CHECKING:
@@ -117,7 +117,7 @@ def weld_lift(cell: SimCell, a: Action, trace: Trace) -> dict:
     off = np.array([dest.center[0] - p[0], dest.center[1] - p[1], 0.0])
     _run_mocap(cell, trace, cur, cur + off, math.hypot(off[0], off[1]) / gr.speed + 0.05)
     d.eq_active[eq] = 0
-    wait_landed(cell, trace, 1.0)
+    landed(cell, trace)  # the weld lift takes rigid parts only
     d.mocap_pos[idx.lifter_mocap] = (0.0, 0.0, 1.5)
     return {"weld_part": part, "weld_point": [float(v) for v in p]}
 
