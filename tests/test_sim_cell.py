@@ -345,6 +345,21 @@ def test_a_part_dropped_into_the_buffer_lands_on_its_floor(shape: str) -> None:
         cell.close()
 
 
+def test_the_next_image_sees_a_dropped_pile_at_rest(cell: SimCell) -> None:
+    """A drop of a tangle into the buffer bin returns once every part lies still (below the
+    cell's settle speed), so the grasp planned on the next image finds the parts there:
+    simulated on, they move less than a millimetre."""
+    cell.reset(["c_ring:8"], seed=3)
+    out = cell.execute(skeleton_grasp(cell, 0, kind="drop"))
+    assert out.moved, "the drop took nothing"
+    lin = cell.idx.part_linear_dofs()
+    assert float(np.abs(cell.data.qvel[lin]).max()) < cell.cfg.settle_speed
+    before = np.array(cell.part_positions())
+    cell.step(500)  # one more second
+    moved = np.linalg.norm(np.array(cell.part_positions()) - before, axis=1)
+    assert float(moved.max()) < 0.001
+
+
 def test_coupled_fingers_move_as_one() -> None:
     """GripperSpec.coupled: one drive, finger b follows finger a (a joint equality)."""
     import dataclasses
