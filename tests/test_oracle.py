@@ -218,12 +218,16 @@ def test_oracle_pdp_drops_where_rule_d_would_lift_and_picks_after_three_drops(
     for _ in range(4):
         a = p.act(SimpleNamespace(bin="main"))
         kinds.append(a.kind)
-        p.observe_outcome(SimpleNamespace(kind=a.kind, bin="main", moved=[3], grasp=None))
+        p.observe_outcome(
+            SimpleNamespace(kind=a.kind, bin="main", moved=[3], disturbed=True, grasp=None)
+        )
     assert kinds == ["drop", "drop", "drop", "pick"]  # MAX_DROPS in a row end in a pick
     rule["now"] = "a"
     assert p.act(SimpleNamespace(bin="main")).kind == "pick"  # a liftable part: picked
     assert p.next_bin(["buffer", "main"]) == "buffer"
-    p.observe_outcome(SimpleNamespace(kind=None, bin="buffer", moved=[], grasp=None))
+    p.observe_outcome(
+        SimpleNamespace(kind=None, bin="buffer", moved=[], disturbed=False, grasp=None)
+    )
     assert p.next_bin(["buffer", "main"]) == "main"  # nothing to grasp in the buffer bin
 
 

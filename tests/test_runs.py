@@ -27,7 +27,10 @@ class _Plan:
 
 def test_only_learned_policies_need_torch() -> None:
     learned = {n for n in policy_names() if needs_torch(n)}
-    assert learned == {"picknet", "pd", "pdp", "asp_im", "asp_fm", "asp_fm_r", "circle_a", "ours_a"}
+    assert learned == {
+        "picknet", "pd", "pdp", "pd_r", "pdp_r", "asp_im", "asp_fm", "asp_fm_r", "circle_a",
+        "ours_a",
+    }  # fmt: skip
     assert needs_torch("no_such_policy")  # unknown: preload, to be safe
 
 
