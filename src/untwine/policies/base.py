@@ -245,6 +245,14 @@ class BufferPolicy(Policy):
         return "main"
 
 
+def check_part_weight(weight: float) -> float:
+    """``weight`` (N, the weight of one part, as an operator enters it) as a float; a clear
+    error when it is not a positive finite number."""
+    if not (math.isfinite(weight) and weight > 0):
+        raise UntwineError(f"a part weight is a positive number of newtons, got {weight}")
+    return float(weight)
+
+
 RECOVER_WEIGHTS = 1.5
 """Part weights above which the wrist says that more than one part hangs from the gripper
 (between one part, 1.0, and two, 2.0)."""
@@ -284,9 +292,7 @@ class ForceRecovery:
 
     def set_part_weight(self, weight: float) -> None:
         """Weigh picks against ``weight`` N, the weight of one part."""
-        if not (math.isfinite(weight) and weight > 0):
-            raise UntwineError(f"a part weight is a positive number of newtons, got {weight}")
-        self.place_limit = self.recover_weights * float(weight)
+        self.place_limit = self.recover_weights * check_part_weight(weight)
 
     def act(self, obs: Observation, cell: Any = None) -> Action | None:
         action = super().act(obs, cell)  # type: ignore[misc]

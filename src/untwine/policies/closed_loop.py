@@ -47,7 +47,7 @@ from untwine.cell import (
     transport_check,
 )
 from untwine.errors import UntwineError
-from untwine.policies.base import Decision
+from untwine.policies.base import Decision, check_part_weight
 from untwine.policies.harness import DLPolicy
 
 __all__ = [
@@ -173,8 +173,7 @@ class LoopTuning:
 
     def set_part_weight(self, weight: float) -> None:
         """Initial thresholds for parts weighing ``weight`` N; the tuning starts over."""
-        if not (math.isfinite(weight) and weight > 0):
-            raise UntwineError(f"a part weight is a positive number of newtons, got {weight}")
+        weight = check_part_weight(weight)
         self.initial = dataclasses.replace(
             LoopParams(), f_stop=self.stop_weights * weight, f_fail=self.fail_weights * weight
         )
