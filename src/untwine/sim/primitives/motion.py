@@ -211,10 +211,10 @@ def wait_landed(
     sliding after it, a median 1-4 mm and up to 42 mm in the next second on the empty
     task, under grasps planned on the image taken before (A failures in the buffer bin).
     Cables creep, so harness loads keep that rule."""
-    d, idx = cell.data, cell.idx
-    assert d is not None and idx is not None
+    m, d, idx = cell.model, cell.data, cell.idx
+    assert m is not None and d is not None and idx is not None
     lin = idx.part_linear_dofs()
-    dt = float(cell.model.opt.timestep) if cell.model is not None else 0.002
+    dt = float(m.opt.timestep)
     t0 = d.time
     steps = 0
     still = 0.0
