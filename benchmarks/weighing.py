@@ -99,15 +99,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n| sensor noise (N) | one part put back (of {len(one)}) | several let through "
           f"(of {len(several)}) |")  # fmt: skip
     print("| --- | --- | --- |")
+
+    def wrong(group: list, put_back: bool, sigma: float) -> int:
+        """The group's decisions, under noise ``sigma``, that differ from ``put_back``."""
+        n = 0
+        for w, _, t, fz in group:
+            noisy = fz + rng.normal(0, sigma, fz.shape)
+            n += needs_recovery(t, noisy, RECOVER_WEIGHTS * w) != put_back
+        return n
+
     for sigma in sigmas:
         fp = fn = 0
         for _ in range(args.repeats):
-            for w, _, t, fz in one:
-                fp += needs_recovery(t, fz + rng.normal(0, sigma, fz.shape), RECOVER_WEIGHTS * w)
-            for w, _, t, fz in several:
-                fn += not needs_recovery(
-                    t, fz + rng.normal(0, sigma, fz.shape), RECOVER_WEIGHTS * w
-                )
+            fp += wrong(one, False, sigma)
+            fn += wrong(several, True, sigma)
         n1, n2 = max(1, len(one) * args.repeats), max(1, len(several) * args.repeats)
         print(f"| {sigma:.2f} | {100 * fp / n1:.2f} % | {100 * fn / n2:.2f} % |")
     if args.plot:
