@@ -69,7 +69,7 @@ def test_pd_picks_when_pickmap_wins(obs: Observation) -> None:
     assert a is not None and a.kind == "pick"
 
 
-@pytest.mark.parametrize(("liftable", "kind"), [(0.7, "pick"), (0.5, "pick"), (0.3, "drop")])
+@pytest.mark.parametrize(("liftable", "kind"), [(0.8, "pick"), (0.7, "pick"), (0.3, "drop")])
 def test_a_decision_head_decides_whatever_the_maxima_say(
     obs: Observation, liftable: float, kind: str
 ) -> None:
@@ -80,6 +80,31 @@ def test_a_decision_head_decides_whatever_the_maxima_say(
     p.picknet = _Maps(0.9, 0.2, liftable)  # ... and would pick
     a = p.act(obs)
     assert a is not None and a.kind == kind
+
+
+@pytest.mark.parametrize("cls", [PDPolicy, PDPPolicy])
+@pytest.mark.parametrize(
+    ("liftable", "main", "buffer"),
+    [(0.75, "pick", "pick"), (0.6, "drop", "pick"), (0.5, "drop", "pick")],
+)
+def test_the_main_bin_asks_the_head_for_more_than_the_buffer_bin(
+    obs: Observation, cls: type, liftable: float, main: str, buffer: str
+) -> None:
+    assert cls.main_pick_threshold == 0.7 and cls.buffer_pick_threshold == 0.5
+    p = _make(cls, 0.9, 0.2)  # the maps alone would pick
+    p.picknet = _Maps(0.9, 0.2, liftable)
+    a = p.act(obs)
+    assert a is not None and a.kind == main and a.bin == "main"
+    a = p.act(Observation(frame=obs.frame, bin="buffer"))
+    assert a is not None and a.kind == buffer and a.bin == "buffer"
+
+
+def test_weights_without_a_head_decide_by_the_maxima_in_both_bins(obs: Observation) -> None:
+    for pick, sep, kind in ((0.6, 0.5, "pick"), (0.5, 0.6, "drop")):
+        p = _make(PDPolicy, pick, sep)
+        for b in ("main", "buffer"):
+            a = p.act(Observation(frame=obs.frame, bin=b))
+            assert a is not None and a.kind == kind
 
 
 @pytest.mark.parametrize(("liftable", "kind"), [(None, "pull"), (0.3, "pull"), (0.1, "drop")])

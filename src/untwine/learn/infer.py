@@ -45,12 +45,12 @@ class PickPrediction:
     """Probability that some part in the image is liftable (None: weights without the
     decision head)."""
 
-    def picks(self) -> bool:
+    def picks(self, threshold: float = 0.5) -> bool:
         """pd's decision: pick (True) or separate. The decision head's probability of a
-        liftable part at least 0.5, or, without the head, PickMap's maximum at least
-        SepMap's."""
+        liftable part at least ``threshold`` (0.5: the head's balanced decision), or,
+        without the head, PickMap's maximum at least SepMap's."""
         if self.liftable is not None:
-            return self.liftable >= 0.5
+            return self.liftable >= threshold
         return float(self.pick.max()) >= float(self.sep.max())
 
 

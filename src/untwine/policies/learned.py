@@ -151,13 +151,27 @@ class PickNetPolicy(_Learned):
 
 
 class PDPolicy(_Learned, BufferPolicy):
-    """Pick or drop with PickNet; three drops in a row end in a pick."""
+    """Pick or drop with PickNet; three drops in a row end in a pick.
+
+    The main bin picks only where the decision head gives a liftable part at least
+    :attr:`main_pick_threshold`, the buffer bin from :attr:`buffer_pick_threshold`: a wrong
+    pick in the main bin is a failed place attempt, a wrong drop there costs one attempt and
+    hands the parts to the buffer bin, whose picks succeed more often at the same score.
+    Measured on the empty task (pdp, seen shapes, seeds 0-4, after the landing fix): with
+    0.5 in both bins, main-bin picks took exactly one part out in 75 % of the attempts
+    scored 0.5-0.7 and 84-100 % above, buffer-bin picks in 92-97 % above 0.7; with 0.7 in
+    the main bin pdp's success rate rose from 78.6 to 82.7 % (every seed, +0.2 to +5.5).
+    Weights without the head decide by the maps' maxima in both bins.
+    """
 
     name = "pd"
+    main_pick_threshold = 0.7
+    buffer_pick_threshold = 0.5
 
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
         hmap, pred, d = self._pick_or_sep(obs)
-        if pred.picks() or self.drops >= MAX_DROPS:
+        threshold = self.main_pick_threshold if obs.bin == "main" else self.buffer_pick_threshold
+        if pred.picks(threshold) or self.drops >= MAX_DROPS:
             return self._grasp(obs, hmap, pred.pick if pred.pick.max() > 0 else pred.sep, d, "pick")
         return self._separate(obs, hmap, pred.sep, d)
 
