@@ -1,8 +1,9 @@
 """Chapter 3's learned policies: ``picknet``, ``pd`` (pick or drop) and ``pdp`` (pick, drop, pull).
 
 * ``picknet``: PickMap's best pixel, grasped with FGE's orientation there, picked.
-* ``pd``: main bin: pick where PickNet says a part is liftable (its decision head;
-  weights without one: where PickMap's maximum beats SepMap's), otherwise grasp
+* ``pd``: main bin: pick where PickNet says a part is liftable (its decision head's
+  probability at least 0.7, 0.5 in the buffer bin; weights without a head: where
+  PickMap's maximum beats SepMap's), otherwise grasp
   at SepMap's best pixel and drop into the buffer bin. Buffer bin: PickNet
   again (pick, or drop once more); after three drops in a row without
   untangling, pick to the goal bin anyway (thesis 3.5.1).
