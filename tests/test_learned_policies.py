@@ -99,6 +99,20 @@ def test_the_main_bin_asks_the_head_for_more_than_the_buffer_bin(
     assert a is not None and a.kind == buffer and a.bin == "buffer"
 
 
+@pytest.mark.parametrize("bad", [-0.1, 1.5, float("nan")])
+def test_a_pick_threshold_outside_0_1_is_refused(bad: float) -> None:
+    with pytest.raises(UntwineError, match="main_pick_threshold is a probability"):
+        make_policy("pd", main_pick_threshold=bad)
+    with pytest.raises(UntwineError, match="buffer_pick_threshold is a probability"):
+        make_policy("pdp", buffer_pick_threshold=bad)
+
+
+def test_the_pick_thresholds_are_settings_of_the_policy() -> None:
+    p = make_policy("pdp", main_pick_threshold=0.6, buffer_pick_threshold=0.4)
+    assert (p.main_pick_threshold, p.buffer_pick_threshold) == (0.6, 0.4)
+    assert make_policy("pd").main_pick_threshold == 0.7
+
+
 def test_weights_without_a_head_decide_by_the_maxima_in_both_bins(obs: Observation) -> None:
     for pick, sep, kind in ((0.6, 0.5, "pick"), (0.5, 0.6, "drop")):
         p = _make(PDPolicy, pick, sep)

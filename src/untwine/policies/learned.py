@@ -169,6 +169,23 @@ class PDPolicy(_Learned, BufferPolicy):
     main_pick_threshold = 0.7
     buffer_pick_threshold = 0.5
 
+    def __init__(
+        self,
+        main_pick_threshold: float | None = None,
+        buffer_pick_threshold: float | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        for name, value in (
+            ("main_pick_threshold", main_pick_threshold),
+            ("buffer_pick_threshold", buffer_pick_threshold),
+        ):
+            if value is None:
+                continue
+            if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+                raise UntwineError(f"{name} is a probability in [0, 1], got {value}")
+            setattr(self, name, float(value))
+
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
         hmap, pred, d = self._pick_or_sep(obs)
         threshold = self.main_pick_threshold if obs.bin == "main" else self.buffer_pick_threshold
