@@ -9,9 +9,13 @@ from untwine.bench.tasks import EpisodeSpec, G, run_episode
 from untwine.sim.parts import get_shape
 
 
-@pytest.mark.parametrize("policy", ["fge_r", "pdp_r"])
-def test_a_weighing_policy_weighs_every_goal_action_against_one_part(policy: str) -> None:
-    spec = EpisodeSpec(policy, "empty", "c_ring", 0, 7, 8, 8)  # a bin with put-backs
+# bins where the policy lifts a tangle within 8 attempts (since its main bin picks from the
+# head's 0.7, pdp_r lifts none in seed 7's bin)
+@pytest.mark.parametrize(("policy", "seed"), [("fge_r", 7), ("pdp_r", 2)])
+def test_a_weighing_policy_weighs_every_goal_action_against_one_part(
+    policy: str, seed: int
+) -> None:
+    spec = EpisodeSpec(policy, "empty", "c_ring", 0, seed, 8, 8)
     result = run_episode(spec)
     assert result["valid"], result.get("error")
     limit = 1.5 * get_shape("c_ring").mass * G
