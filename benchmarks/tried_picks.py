@@ -34,7 +34,7 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 SEEN = "u_bolt,s_hook,c_ring,square_ring,bent_hook,coil"
-STRENGTHS = (0.03, 0.1, 0.3, 1.0)
+STRENGTHS = (0.01, 0.03, 0.1, 0.3, 1.0)
 """L2 weights (beside the mean loss) of the fitted logistic regressions."""
 
 
