@@ -124,28 +124,15 @@ def auc(y: np.ndarray, score: np.ndarray) -> float:
 
 
 def _logistic(x: np.ndarray, y: np.ndarray, l2: float):  # noqa: ANN202
-    """A class-weighted logistic regression on standardised ``x``; returns a scorer."""
+    """The decision head's regression (``train.fit_logistic``) of ``y`` on standardised
+    ``x``; returns a scorer."""
     import torch
-    import torch.nn.functional as F
+
+    from untwine.learn.train import fit_logistic
 
     mean, scale = x.mean(0), x.std(0) + 1e-6
-    z = torch.tensor((x - mean) / scale)
-    t = torch.tensor(y, dtype=torch.float64)
-    w = torch.zeros(z.shape[1], dtype=torch.float64, requires_grad=True)
-    b = torch.zeros(1, dtype=torch.float64, requires_grad=True)
-    pos = float(t.sum())
-    weight = torch.tensor((len(t) - pos) / max(pos, 1.0), dtype=torch.float64)
-    opt = torch.optim.LBFGS([w, b], max_iter=500, line_search_fn="strong_wolfe")
-
-    def closure() -> torch.Tensor:
-        opt.zero_grad()
-        loss = F.binary_cross_entropy_with_logits(z @ w + b, t, pos_weight=weight)
-        loss = loss + l2 * (w * w).sum()
-        loss.backward()
-        return loss
-
-    opt.step(closure)
-    wn, bn = w.detach().numpy(), float(b.detach())
+    w, b = fit_logistic(torch.tensor((x - mean) / scale), torch.tensor(y), l2)
+    wn, bn = w.numpy(), float(b)
     return lambda xs: ((xs - mean) / scale) @ wn + bn
 
 

@@ -330,6 +330,29 @@ def _balanced(label: torch.Tensor, picks: torch.Tensor) -> float:
     return balanced_accuracy(_counts(label, ~picks))
 
 
+def fit_logistic(z: torch.Tensor, y: torch.Tensor, l2: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """A class-balanced logistic regression of the labels ``y`` (1 / 0) on the features
+    ``z`` (N, D; standardised by the caller): weights (D,) and bias (1,), float64, fitted
+    by L-BFGS on the full batch, the positives weighted by negatives / positives, plus
+    ``l2`` times the squared weights beside the mean loss."""
+    z, target = z.double(), y.double()
+    w = torch.zeros(z.shape[1], dtype=torch.float64, requires_grad=True)
+    b = torch.zeros(1, dtype=torch.float64, requires_grad=True)
+    pos = float(target.sum())
+    weight = torch.tensor((len(target) - pos) / max(pos, 1.0), dtype=torch.float64)
+    opt = torch.optim.LBFGS([w, b], max_iter=500, line_search_fn="strong_wolfe")
+
+    def closure() -> torch.Tensor:
+        opt.zero_grad()
+        loss = F.binary_cross_entropy_with_logits(z @ w + b, target, pos_weight=weight)
+        loss = loss + l2 * (w * w).sum()
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    return w.detach(), b.detach()
+
+
 def fit_decision(
     path: Path, train_a: Any, val_a: Any, cfg: TrainConfig, device: torch.device
 ) -> dict[str, Any] | None:
@@ -351,28 +374,14 @@ def fit_decision(
     if pos == 0 or pos == len(y):
         return None
     mean, scale = f.mean(0), f.std(0).clamp_min(1e-6)
-    z = ((f - mean) / scale).double()
-    w = torch.zeros(z.shape[1], dtype=torch.float64, requires_grad=True)
-    b = torch.zeros(1, dtype=torch.float64, requires_grad=True)
-    weight = torch.tensor((len(y) - pos) / pos, dtype=torch.float64)
-    target = y.double()
-    opt = torch.optim.LBFGS([w, b], max_iter=500, line_search_fn="strong_wolfe")
-
-    def closure() -> torch.Tensor:
-        opt.zero_grad()
-        loss = F.binary_cross_entropy_with_logits(z @ w + b, target, pos_weight=weight)
-        loss = loss + DECISION_L2 * (w * w).sum()
-        loss.backward()
-        return loss
-
-    opt.step(closure)
+    w, b = fit_logistic((f - mean) / scale, y, DECISION_L2)
     head = model.decide
     assert head is not None
     with torch.no_grad():
         head.mean.copy_(mean)
         head.scale.copy_(scale)
-        head.linear.weight.copy_(w.detach().float()[None])
-        head.linear.bias.copy_(b.detach().float())
+        head.linear.weight.copy_(w.float()[None])
+        head.linear.bias.copy_(b.float())
     fv, yv, maxima = _features(model, val_a, cfg.size, device)
     with torch.no_grad():
         picks = head(fv.to(device)).cpu() >= 0
