@@ -24,7 +24,7 @@ def test_demo_runs_fge_against_pdp_and_pdp_r_on_the_empty_task(tmp_path: Path) -
     doc = json.loads((out / "bench.json").read_text())
     assert doc["complete"] and doc["config"]["task"] == "empty"
     rows = {(r["policy"], r["shape"]): r for r in doc["results"]}
-    assert set(rows) == {(p, s) for p in ("fge", "pdp", "pdp_r") for s in ("u_bolt", "s_hook")}
+    assert set(rows) == {(p, s) for p in ("fge", "pdp", "pdp_r") for s in ("u_bolt", "coil")}
     for (policy, shape), r in rows.items():
         assert r["episodes"] == 1 and r["parts_at_start"] == 1, (policy, shape)
         mine = [a for a in doc["attempts"] if (a["policy"], a["shape"]) == (policy, shape)]
@@ -79,7 +79,7 @@ def test_the_default_demo_shows_a_drop_and_a_pull(tmp_path: Path) -> None:
     readme = (out / "report" / "README.md").read_text()
     for kind in ("drop", "pull"):
         shown = [
-            s for s in ("u_bolt", "s_hook") if f"(pictures/pdp-empty-{s}-0-{kind}.png)" in readme
+            s for s in ("u_bolt", "coil") if f"(pictures/pdp-empty-{s}-0-{kind}.png)" in readme
         ]
         assert shown, f"the report shows no {kind}"
         assert (out / "report" / "pictures" / f"pdp-empty-{shown[0]}-0-{kind}.png").is_file()

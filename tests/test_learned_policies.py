@@ -111,6 +111,33 @@ def test_the_pick_thresholds_are_settings_of_the_policy() -> None:
     p = make_policy("pdp", main_pick_threshold=0.6, buffer_pick_threshold=0.4)
     assert (p.main_pick_threshold, p.buffer_pick_threshold) == (0.6, 0.4)
     assert make_policy("pd").main_pick_threshold == 0.7
+    assert make_policy("pdp", pull_min_liftable=0.25).pull_min_liftable == 0.25
+    assert make_policy("pdp_r").pull_min_liftable == 0.35
+    with pytest.raises(UntwineError, match="pull_min_liftable is a probability"):
+        make_policy("pdp", pull_min_liftable=1.2)
+
+
+@pytest.mark.parametrize("cls", [PDPolicy, PDPPolicy])
+def test_pd_and_pdp_drops_shake_their_load_unless_told_not_to(obs: Observation, cls: type) -> None:
+    assert cls.drop_shake == 4
+    p = _make(cls, 0.2, 0.9)
+    a = p.act(obs)
+    assert a is not None and a.kind == "drop" and a.shake == 4
+    p.drop_shake = 0
+    a = p.act(obs)
+    assert a is not None and a.kind == "drop" and a.shake == 0
+    for _ in range(3):
+        p.observe_outcome(AttemptRecord("e", 0, "drop", 2, None, 1.0, 0.0))
+    a = p.act(obs)  # the pick forced after three drops does not shake
+    assert a is not None and a.kind == "pick" and a.shake == 0
+
+
+def test_the_drop_shake_is_a_setting_and_bad_ones_are_refused() -> None:
+    assert make_policy("pd", drop_shake=0).drop_shake == 0
+    assert make_policy("pdp_r", drop_shake=6).drop_shake == 6
+    for bad, message in ((-1, "0-20 cycles"), (21, "0-20 cycles"), (2.5, "whole number")):
+        with pytest.raises(UntwineError, match=f"drop_shake .*{message}"):
+            make_policy("pdp", drop_shake=bad)
 
 
 def test_weights_without_a_head_decide_by_the_maxima_in_both_bins(obs: Observation) -> None:
@@ -121,10 +148,14 @@ def test_weights_without_a_head_decide_by_the_maxima_in_both_bins(obs: Observati
             assert a is not None and a.kind == kind
 
 
-@pytest.mark.parametrize(("liftable", "kind"), [(None, "pull"), (0.3, "pull"), (0.1, "drop")])
+@pytest.mark.parametrize(
+    ("liftable", "kind"),
+    [(None, "pull"), (0.45, "pull"), (0.35, "pull"), (0.3, "drop"), (0.1, "drop")],
+)
 def test_pdp_pulls_only_where_the_head_sees_a_part_a_pull_could_free(
     obs: Observation, liftable: float | None, kind: str
 ) -> None:
+    assert PDPPolicy.pull_min_liftable == 0.35
     p = _make(PDPPolicy, 0.2, 0.9)
     p.picknet = _Maps(0.2, 0.9, liftable)  # all below 0.5: separate
     buffer = Observation(frame=obs.frame, bin="buffer")

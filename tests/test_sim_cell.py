@@ -286,6 +286,34 @@ def test_drop_and_pull_run(cell: SimCell) -> None:
     assert out.duration_s > 2.0 and out.valid
 
 
+def test_a_drop_shakes_its_load_side_to_side_before_the_fall(
+    cell: SimCell, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from untwine.sim.primitives import grasp
+
+    _spread(cell, ["u_bolt", "s_hook"])
+    state = cell.get_state()
+    a = skeleton_grasp(cell, 0, kind="drop")
+    plain = cell.execute(a)
+    cell.set_state(state)
+    xs: list[float] = []
+    segment = grasp.run_segment
+
+    def spy(c, trace, wp, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003, ANN202
+        xs.append(wp.x)
+        return segment(c, trace, wp, *args, **kwargs)
+
+    monkeypatch.setattr(grasp, "run_segment", spy)
+    shaken = cell.execute(dataclasses.replace(a, shake=2))
+    assert shaken.transported == [0] and shaken.destinations[0] == "buffer" and shaken.valid
+    sides = [x - a.x for x in xs if abs(abs(x - a.x) - grasp.SHAKE_AMPLITUDE) < 1e-9]
+    assert np.sign(sides).tolist() == [1, -1, 1, -1]  # two cycles, 3 cm either side
+    # the four sweeps and the return are modelled time
+    assert shaken.duration_s - plain.duration_s == pytest.approx(
+        4 * grasp.SHAKE_HALF_PERIOD + 0.1, abs=0.05
+    )
+
+
 def test_physics_blowup_is_caught(cell: SimCell) -> None:
     cell.reset_empty(["u_bolt"])
     cell.set_part_pose(0, (0.0, 0.0, 0.05))

@@ -68,6 +68,32 @@ LIFT_MODES: tuple[str, ...] = ("gripper", "weld")
 DESTINATIONS: tuple[str, ...] = ("goal", "buffer", "main", "outside")
 
 
+MAX_SHAKE = 20
+"""The most shake cycles a drop may ask for."""
+
+
+def check_shake(v: Any, name: str) -> int:
+    """``v`` as a drop's shake cycles (a whole number 0..MAX_SHAKE), or one clear error
+    naming ``name``; the Action field and the policies' setting share it."""
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise UntwineError(f"{name} is a whole number of cycles, got {v!r}")
+    if not (0 <= v <= MAX_SHAKE):
+        raise UntwineError(f"{name} must be 0-{MAX_SHAKE} cycles, got {v}")
+    return v
+
+
+def _whole(v: Any, name: str) -> int:
+    """A whole number read from JSON (1.0 is 1; 1.5 and true are refused)."""
+    if (
+        isinstance(v, bool)
+        or not isinstance(v, (int, float))
+        or not math.isfinite(v)
+        or float(v) != int(v)
+    ):
+        raise UntwineError(f"action {name} is a whole number, got {v!r}")
+    return int(v)
+
+
 @dataclass(frozen=True)
 class Action:
     """One motion primitive with its parameters (SI units, world frame).
@@ -103,6 +129,10 @@ class Action:
     loop: LoopParams | None = None
     """A ``loop`` action's thresholds and swing (algorithm 3; None: the thesis's initial
     values); only a ``loop`` action has them."""
+    shake: int = 0
+    """A drop only: cycles of a horizontal shake of the held load at the top of the lift,
+    before it is carried to the buffer bin (``sim.primitives.grasp.shake_held``; 0: the
+    thesis's drop, which separates by the fall alone)."""
 
     def __post_init__(self) -> None:
         if self.kind not in ACTION_KINDS:
@@ -126,6 +156,9 @@ class Action:
             raise UntwineError(f"pull distance must be in [0, 1] m, got {self.pull_distance}")
         if self.place_limit is not None and not (0.0 < float(self.place_limit) < 1e3):
             raise UntwineError(f"place limit must be in (0, 1000) N, got {self.place_limit}")
+        check_shake(self.shake, "action shake")
+        if self.shake and self.kind != "drop":
+            raise UntwineError(f"only a drop shakes its load, not {self.kind!r}")
         if self.loop is not None and self.kind != LOOP_KIND:
             raise UntwineError(f"only a loop action has loop parameters, not {self.kind!r}")
         if self.kind == LOOP_KIND and self.loop is None:
@@ -155,6 +188,7 @@ class Action:
             **({} if self.place_limit is None else {"place_limit": float(self.place_limit)}),
             **({} if self.recover_bin is None else {"recover_bin": self.recover_bin}),
             **({} if self.loop is None else {"loop": self.loop.to_dict()}),
+            **({"shake": self.shake} if self.shake else {}),
         }
 
     @classmethod
@@ -175,6 +209,7 @@ class Action:
                 place_limit=None if d.get("place_limit") is None else float(d["place_limit"]),
                 recover_bin=None if d.get("recover_bin") is None else str(d["recover_bin"]),
                 loop=None if d.get("loop") is None else LoopParams.from_dict(d["loop"]),
+                shake=_whole(d.get("shake", 0), "shake"),
             )
         except KeyError as exc:
             raise UntwineError(f"action is missing the field {exc.args[0]!r}") from None

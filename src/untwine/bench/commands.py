@@ -522,7 +522,7 @@ def run_demo(args: argparse.Namespace) -> int:
     cfg = BenchConfig(
         task="empty",
         policies=("fge", "pdp", "pdp_r"),
-        shapes="u_bolt,s_hook",
+        shapes="u_bolt,coil",
         episodes=args.episodes,
         parts=args.parts,
         report=args.out / "report",
@@ -530,7 +530,7 @@ def run_demo(args: argparse.Namespace) -> int:
     options = RunOptions(workers=args.workers)
     Console().print(
         f"untwine demo: fge vs pdp vs pdp_r, empty task, {args.parts} parts of u_bolt and "
-        f"s_hook, {args.episodes} episode(s) each, physical gripper"
+        f"coil, {args.episodes} episode(s) each, physical gripper"
     )
     run = plan(cfg, options)
     check_outputs(run, args.out / "bench.json")

@@ -18,6 +18,7 @@ Weights default to the checkpoints shipped in ``untwine/data/weights``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -25,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import cv2
 import numpy as np
 
-from untwine.cell import Action, Observation
+from untwine.cell import Action, Observation, check_shake
 from untwine.errors import UntwineError
 from untwine.policies.base import MAX_DROPS, BufferPolicy, Decision, ForceRecovery, Policy
 from untwine.policies.closed_loop import LoopTuning
@@ -151,6 +152,17 @@ class PickNetPolicy(_Learned):
         return self._grasp(obs, hmap, pred.pick, d, "pick")
 
 
+def _set_probabilities(policy: Policy, **settings: float | None) -> None:
+    """Set each given setting of ``policy`` (None keeps the class's), refusing values
+    outside [0, 1]."""
+    for name, value in settings.items():
+        if value is None:
+            continue
+        if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+            raise UntwineError(f"{name} is a probability in [0, 1], got {value}")
+        setattr(policy, name, float(value))
+
+
 class PDPolicy(_Learned, BufferPolicy):
     """Pick or drop with PickNet; three drops in a row end in a pick.
 
@@ -163,28 +175,35 @@ class PDPolicy(_Learned, BufferPolicy):
     scored 0.5-0.7 and 84-100 % above, buffer-bin picks in 92-97 % above 0.7; with 0.7 in
     the main bin pdp's success rate rose from 78.6 to 82.7 % (every seed, +0.2 to +5.5).
     Weights without the head decide by the maps' maxima in both bins.
+
+    Every drop shakes its load :attr:`drop_shake` times at the top of its lift before the
+    fall (``Action.shake``; 0 gives the thesis's drop): threaded pairs, coils above all,
+    part that the fall alone left together (pdp 83.4 -> 88.9 % on the empty task's seen
+    shapes; docs/picknet.md, "A drop that shakes").
     """
 
     name = "pd"
     main_pick_threshold = 0.7
     buffer_pick_threshold = 0.5
+    drop_shake = 4
+    """Cycles of the shake at the top of every drop's lift (``Action.shake``; 0: the
+    thesis's drop)."""
 
     def __init__(
         self,
         main_pick_threshold: float | None = None,
         buffer_pick_threshold: float | None = None,
+        drop_shake: int | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
-        for name, value in (
-            ("main_pick_threshold", main_pick_threshold),
-            ("buffer_pick_threshold", buffer_pick_threshold),
-        ):
-            if value is None:
-                continue
-            if not (math.isfinite(value) and 0.0 <= value <= 1.0):
-                raise UntwineError(f"{name} is a probability in [0, 1], got {value}")
-            setattr(self, name, float(value))
+        _set_probabilities(
+            self,
+            main_pick_threshold=main_pick_threshold,
+            buffer_pick_threshold=buffer_pick_threshold,
+        )
+        if drop_shake is not None:
+            self.drop_shake = check_shake(drop_shake, "drop_shake")
 
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
         hmap, pred, d = self._pick_or_sep(obs)
@@ -196,7 +215,11 @@ class PDPolicy(_Learned, BufferPolicy):
     def _separate(
         self, obs: Observation, hmap: DepthFrame, sep: np.ndarray, d: Decision
     ) -> Decision:
-        return self._grasp(obs, hmap, sep, d, "drop")
+        """A drop where ``sep`` peaks, shaking its load :attr:`drop_shake` times."""
+        self._grasp(obs, hmap, sep, d, "drop")
+        if d.action is not None and self.drop_shake:
+            d.action = dataclasses.replace(d.action, shake=self.drop_shake)
+        return d
 
 
 class PDPPolicy(PDPolicy):
@@ -204,17 +227,19 @@ class PDPPolicy(PDPolicy):
 
     A pull needs a part that one pull can free: where PickNet's decision head gives a
     liftable part less than :attr:`pull_min_liftable`, the buffer bin is dropped again
-    (shaken, as pd does) instead. Measured on the empty task (112 pulls, seeds 3 and 4), a
-    pull took exactly one part out in 7 % of the attempts in the head's lowest quartile
-    (liftable < 0.17) and 43-46 % in the upper half (> 0.24); PullNet's own score told
-    nothing (18-39 % in every quartile).
+    (shaken, as pd does) instead. Measured on the empty task (seen shapes, seeds 0-4, 349
+    pulls with the gate at 0.25): a pull took exactly one part out in 28 % of the attempts
+    scored 0.25-0.3 and 55-66 % above; PullNet's own score told nothing (44-56 % in every
+    quartile). With the gate at 0.35 pdp's success rose from 82.7 to 83.7 % on those seeds
+    and from 81.2 to 83.1 % on seeds 5-9 (docs/picknet.md, "When to pull, again").
     """
 
     name = "pdp"
-    pull_min_liftable = 0.25
+    pull_min_liftable = 0.35
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, pull_min_liftable: float | None = None, **kwargs: Any) -> None:
         super().__init__(**kwargs)
+        _set_probabilities(self, pull_min_liftable=pull_min_liftable)
         from untwine.learn.infer import PullNetModel
 
         self.pullnet = PullNetModel(_weights(self.pullnet_path, "pullnet"))
@@ -226,7 +251,7 @@ class PDPPolicy(PDPolicy):
         worth = liftable is None or liftable >= self.pull_min_liftable
         if obs.bin == "buffer" and worth and self._pull(obs, hmap, d):
             return d
-        return self._grasp(obs, hmap, sep, d, "drop")
+        return super()._separate(obs, hmap, sep, d)
 
     def pull_decision(self, obs: Observation) -> Decision:
         """The buffer bin's pull on its own, whatever PickNet's maps say (pdp's slowest
@@ -322,8 +347,6 @@ class ASPNetPolicy(Policy):
         return self.net.pairs(x.to(device), uv.to(device)).cpu().numpy()
 
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
-        import dataclasses
-
         from untwine.learn.asp import action_grasp_inference
         from untwine.policies.harness import candidates
 

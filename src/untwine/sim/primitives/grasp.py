@@ -177,6 +177,8 @@ def _grip_and_carry(
     run_segment(
         cell, trace, Waypoint(x, y, z_lift, yaw, squeeze, abs(z_lift - z_grasp) / gr.vspeed)
     )
+    if a.shake:
+        shake_held(cell, trace, x, y, z_lift, yaw, squeeze, a.shake)
     held = None
     hold_s = gr.lift_hold if gr.lift_hold > 0 or a.place_limit is None else RECOVERY_HOLD
     if hold_s > 0:
@@ -219,6 +221,35 @@ def _grip_and_carry(
     release_holds(cell)
     run_segment(cell, trace, Waypoint(*targets(cell)[:2], z_open, yaw, 0.0, 0.12))
     return info
+
+
+SHAKE_AMPLITUDE = 0.03
+"""m either side of the lift point along world x that a drop's shake moves the load."""
+SHAKE_HALF_PERIOD = 0.15
+"""s for each sweep of a shake from one side to the other (a cosine profile: peak
+acceleration about pi^2/2 * 2 A / T^2, 13 m/s^2 at 3 cm and 0.15 s)."""
+
+
+def shake_held(
+    cell: SimCell,
+    trace: Trace,
+    x: float,
+    y: float,
+    z: float,
+    yaw: float,
+    squeeze: float,
+    cycles: int,
+) -> None:
+    """Shake the held load side to side ``cycles`` times at (x, y, z), then come back.
+
+    A drop's fall parts loose tangles, but a pair threaded into each other (two coil
+    springs) came down as it went up; shaken while it hangs, more of them part before the
+    fall (measured on the empty task: docs/picknet.md, "A drop that shakes")."""
+    for _ in range(cycles):
+        for side in (1.0, -1.0):
+            wp = Waypoint(x + side * SHAKE_AMPLITUDE, y, z, yaw, squeeze, SHAKE_HALF_PERIOD)
+            run_segment(cell, trace, wp)
+    run_segment(cell, trace, Waypoint(x, y, z, yaw, squeeze, 0.1))
 
 
 TOUCH_DOWN = 0.75
