@@ -118,26 +118,38 @@ def test_the_pick_thresholds_are_settings_of_the_policy() -> None:
 
 
 @pytest.mark.parametrize("cls", [PDPolicy, PDPPolicy])
-def test_pd_and_pdp_drops_shake_their_load_unless_told_not_to(obs: Observation, cls: type) -> None:
-    assert cls.drop_shake == 4
+def test_pd_and_pdp_drops_and_the_pick_after_three_drops_shake_their_load(
+    obs: Observation, cls: type
+) -> None:
+    assert (cls.drop_shake, cls.forced_shake) == (4, 16)
     p = _make(cls, 0.2, 0.9)
     a = p.act(obs)
-    assert a is not None and a.kind == "drop" and a.shake == 4
+    assert a is not None and a.kind == "drop" and a.shake == 4 and p.last.action == a
     p.drop_shake = 0
     a = p.act(obs)
     assert a is not None and a.kind == "drop" and a.shake == 0
     for _ in range(3):
         p.observe_outcome(AttemptRecord("e", 0, "drop", 2, None, 1.0, 0.0))
-    a = p.act(obs)  # the pick forced after three drops does not shake
+    a = p.act(obs)  # the pick after three drops in a row shakes longer
+    assert a is not None and a.kind == "pick" and a.shake == 16 and p.last.action == a
+    p.forced_shake = 0
+    a = p.act(obs)
+    assert a is not None and a.kind == "pick" and a.shake == 0
+    p.forced_shake = 16
+    p.observe_outcome(AttemptRecord("e", 0, "pick", 1, None, 1.0, 0.0))
+    p.picknet = _Maps(0.9, 0.2)
+    a = p.act(obs)  # a pick the maps chose, with no drops before it, does not shake
     assert a is not None and a.kind == "pick" and a.shake == 0
 
 
-def test_the_drop_shake_is_a_setting_and_bad_ones_are_refused() -> None:
-    assert make_policy("pd", drop_shake=0).drop_shake == 0
-    assert make_policy("pdp_r", drop_shake=6).drop_shake == 6
+@pytest.mark.parametrize("setting", ["drop_shake", "forced_shake"])
+def test_the_shakes_are_settings_and_bad_ones_are_refused(setting: str) -> None:
+    assert getattr(make_policy("pd", **{setting: 0}), setting) == 0
+    assert getattr(make_policy("pdp_r", **{setting: 6}), setting) == 6
+    assert getattr(make_policy("oracle_pdp", **{setting: 2}), setting) == 2
     for bad, message in ((-1, "0-20 cycles"), (21, "0-20 cycles"), (2.5, "whole number")):
-        with pytest.raises(UntwineError, match=f"drop_shake .*{message}"):
-            make_policy("pdp", drop_shake=bad)
+        with pytest.raises(UntwineError, match=f"{setting} .*{message}"):
+            make_policy("pdp", **{setting: bad})
 
 
 def test_weights_without_a_head_decide_by_the_maxima_in_both_bins(obs: Observation) -> None:

@@ -70,7 +70,8 @@ def test_the_seven_actions_are_table_4_1() -> None:
         ({"place_limit": 0.0}, r"^place limit must be in \(0, 1000\) N, got 0.0$"),
         ({"place_limit": 1000.0}, r"^place limit must be in \(0, 1000\) N"),
         ({"loop": LoopParams()}, r"^only a loop action has loop parameters, not 'pick'$"),
-        ({"shake": 2}, r"^only a drop shakes its load, not 'pick'$"),
+        ({"kind": "pull", "shake": 2}, r"^only a pick or a drop shakes its load, not 'pull'$"),
+        ({"kind": "a_dl", "shake": 2}, r"^only a pick or a drop shakes its load, not 'a_dl'$"),
         ({"kind": "drop", "shake": -1}, r"^action shake must be 0-20 cycles, got -1$"),
         ({"kind": "drop", "shake": 21}, r"^action shake must be 0-20 cycles, got 21$"),
         ({"kind": "drop", "shake": 1.5}, r"^action shake is a whole number of cycles, got 1.5$"),
@@ -124,6 +125,8 @@ def test_an_action_goes_through_a_dict_and_back_unchanged() -> None:
     plain = Action("pick", 0.0, 0.0, 0.0)
     assert "place_limit" not in plain.to_dict() and "loop" not in plain.to_dict()
     assert "shake" not in plain.to_dict()
+    shaken = Action("pick", 0.0, 0.0, 0.0, shake=16)
+    assert Action.from_dict(shaken.to_dict()) == shaken
     drop = Action("drop", 0.0, 0.0, 0.0, shake=4)
     assert drop.to_dict()["shake"] == 4 and Action.from_dict(drop.to_dict()) == drop
     assert Action.from_dict({**drop.to_dict(), "shake": 4.0}) == drop  # JSON may say 4.0

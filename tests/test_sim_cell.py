@@ -286,14 +286,15 @@ def test_drop_and_pull_run(cell: SimCell) -> None:
     assert out.duration_s > 2.0 and out.valid
 
 
-def test_a_drop_shakes_its_load_side_to_side_before_the_fall(
-    cell: SimCell, monkeypatch: pytest.MonkeyPatch
+@pytest.mark.parametrize(("kind", "dest"), [("drop", "buffer"), ("pick", "goal")])
+def test_a_pick_or_a_drop_shakes_its_load_side_to_side_at_the_top_of_the_lift(
+    cell: SimCell, monkeypatch: pytest.MonkeyPatch, kind: str, dest: str
 ) -> None:
     from untwine.sim.primitives import grasp
 
     _spread(cell, ["u_bolt", "s_hook"])
     state = cell.get_state()
-    a = skeleton_grasp(cell, 0, kind="drop")
+    a = skeleton_grasp(cell, 0, kind=kind)
     plain = cell.execute(a)
     cell.set_state(state)
     xs: list[float] = []
@@ -305,7 +306,7 @@ def test_a_drop_shakes_its_load_side_to_side_before_the_fall(
 
     monkeypatch.setattr(grasp, "run_segment", spy)
     shaken = cell.execute(dataclasses.replace(a, shake=2))
-    assert shaken.transported == [0] and shaken.destinations[0] == "buffer" and shaken.valid
+    assert shaken.transported == [0] and shaken.destinations[0] == dest and shaken.valid
     sides = [x - a.x for x in xs if abs(abs(x - a.x) - grasp.SHAKE_AMPLITUDE) < 1e-9]
     assert np.sign(sides).tolist() == [1, -1, 1, -1]  # two cycles, 3 cm either side
     # the four sweeps and the return are modelled time

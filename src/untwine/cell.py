@@ -69,11 +69,13 @@ DESTINATIONS: tuple[str, ...] = ("goal", "buffer", "main", "outside")
 
 
 MAX_SHAKE = 20
-"""The most shake cycles a drop may ask for."""
+"""The most shake cycles a pick or a drop may ask for."""
+SHAKE_KINDS: tuple[str, ...] = ("pick", "drop")
+"""The actions that may shake their load at the top of the lift."""
 
 
 def check_shake(v: Any, name: str) -> int:
-    """``v`` as a drop's shake cycles (a whole number 0..MAX_SHAKE), or one clear error
+    """``v`` as shake cycles (a whole number 0..MAX_SHAKE), or one clear error
     naming ``name``; the Action field and the policies' setting share it."""
     if isinstance(v, bool) or not isinstance(v, int):
         raise UntwineError(f"{name} is a whole number of cycles, got {v!r}")
@@ -130,9 +132,9 @@ class Action:
     """A ``loop`` action's thresholds and swing (algorithm 3; None: the thesis's initial
     values); only a ``loop`` action has them."""
     shake: int = 0
-    """A drop only: cycles of a horizontal shake of the held load at the top of the lift,
-    before it is carried to the buffer bin (``sim.primitives.grasp.shake_held``; 0: the
-    thesis's drop, which separates by the fall alone)."""
+    """A pick or a drop: cycles of a horizontal shake of the held load at the top of the
+    lift, before it is carried away (``sim.primitives.grasp.shake_held``; 0: the thesis's
+    motions: a drop separates by the fall alone)."""
 
     def __post_init__(self) -> None:
         if self.kind not in ACTION_KINDS:
@@ -157,8 +159,8 @@ class Action:
         if self.place_limit is not None and not (0.0 < float(self.place_limit) < 1e3):
             raise UntwineError(f"place limit must be in (0, 1000) N, got {self.place_limit}")
         check_shake(self.shake, "action shake")
-        if self.shake and self.kind != "drop":
-            raise UntwineError(f"only a drop shakes its load, not {self.kind!r}")
+        if self.shake and self.kind not in SHAKE_KINDS:
+            raise UntwineError(f"only a pick or a drop shakes its load, not {self.kind!r}")
         if self.loop is not None and self.kind != LOOP_KIND:
             raise UntwineError(f"only a loop action has loop parameters, not {self.kind!r}")
         if self.kind == LOOP_KIND and self.loop is None:

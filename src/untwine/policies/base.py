@@ -24,7 +24,15 @@ from typing import Any
 
 import numpy as np
 
-from untwine.cell import GOAL_KINDS, LOOP_KIND, Action, AttemptRecord, Observation, Outcome
+from untwine.cell import (
+    GOAL_KINDS,
+    LOOP_KIND,
+    Action,
+    AttemptRecord,
+    Observation,
+    Outcome,
+    check_shake,
+)
 from untwine.errors import UntwineError
 from untwine.vision.depth import DepthFrame
 from untwine.vision.grasp import Grasp, GripperModel
@@ -213,12 +221,30 @@ class BufferPolicy(Policy):
     remembers the bins where it found no grasp: :meth:`next_bin` serves the buffer
     bin first while it holds parts, unless no grasp was found there (a part lying
     against its wall), then the main bin until an attempt moves something.
+
+    Its drops shake their load :attr:`drop_shake` times at the top of the lift before
+    the fall, and the pick that follows :data:`MAX_DROPS` drops in a row shakes
+    :attr:`forced_shake` times before it goes to the goal bin (``Action.shake``; 0 and 0
+    are the thesis's motions): what three drops left together is mostly a pair threaded
+    into each other, and shaken while it hangs, one of the two often falls back
+    (docs/picknet.md, "A drop that shakes" and "The pick after three drops").
     """
 
     uses_buffer = True
+    drop_shake = 4
+    """Cycles of the shake at the top of every drop's lift (0: the thesis's drop)."""
+    forced_shake = 16
+    """Cycles of the shake at the top of the pick after :data:`MAX_DROPS` drops in a row
+    (0: the thesis's pick)."""
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(
+        self, drop_shake: int | None = None, forced_shake: int | None = None, **kwargs: Any
+    ) -> None:
         super().__init__(**kwargs)
+        if drop_shake is not None:
+            self.drop_shake = check_shake(drop_shake, "drop_shake")
+        if forced_shake is not None:
+            self.forced_shake = check_shake(forced_shake, "forced_shake")
         self.drops = 0
         self.stuck: set[str] = set()
         """Bins where the last decision found no grasp, until an attempt moves something."""
@@ -238,6 +264,20 @@ class BufferPolicy(Policy):
             self.drops += 1
         elif record.kind in ("pick", "pull"):
             self.drops = 0
+
+    def act(self, obs: Observation, cell: Any = None) -> Action | None:
+        action = super().act(obs, cell)
+        if action is None:
+            return action
+        shake = 0
+        if action.kind == "drop":
+            shake = self.drop_shake
+        elif action.kind == "pick" and self.drops >= MAX_DROPS:
+            shake = self.forced_shake
+        if shake != action.shake:
+            action = dataclasses.replace(action, shake=shake)
+            self.last.action = action
+        return action
 
     def next_bin(self, locations: list[str]) -> str:
         if "buffer" in locations and ("buffer" not in self.stuck or "main" not in locations):

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import cv2
 import numpy as np
 
-from untwine.cell import Action, Observation, check_shake
+from untwine.cell import Action, Observation
 from untwine.errors import UntwineError
 from untwine.policies.base import MAX_DROPS, BufferPolicy, Decision, ForceRecovery, Policy
 from untwine.policies.closed_loop import LoopTuning
@@ -176,24 +176,19 @@ class PDPolicy(_Learned, BufferPolicy):
     the main bin pdp's success rate rose from 78.6 to 82.7 % (every seed, +0.2 to +5.5).
     Weights without the head decide by the maps' maxima in both bins.
 
-    Every drop shakes its load :attr:`drop_shake` times at the top of its lift before the
-    fall (``Action.shake``; 0 gives the thesis's drop): threaded pairs, coils above all,
-    part that the fall alone left together (pdp 83.4 -> 88.9 % on the empty task's seen
-    shapes; docs/picknet.md, "A drop that shakes").
+    Drops and the pick after three drops shake their load (:class:`BufferPolicy`'s
+    ``drop_shake``, ``forced_shake``): threaded pairs, coils above all, part that the fall
+    alone left together (docs/picknet.md, "A drop that shakes").
     """
 
     name = "pd"
     main_pick_threshold = 0.7
     buffer_pick_threshold = 0.5
-    drop_shake = 4
-    """Cycles of the shake at the top of every drop's lift (``Action.shake``; 0: the
-    thesis's drop)."""
 
     def __init__(
         self,
         main_pick_threshold: float | None = None,
         buffer_pick_threshold: float | None = None,
-        drop_shake: int | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
@@ -202,8 +197,6 @@ class PDPolicy(_Learned, BufferPolicy):
             main_pick_threshold=main_pick_threshold,
             buffer_pick_threshold=buffer_pick_threshold,
         )
-        if drop_shake is not None:
-            self.drop_shake = check_shake(drop_shake, "drop_shake")
 
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
         hmap, pred, d = self._pick_or_sep(obs)
@@ -215,11 +208,7 @@ class PDPolicy(_Learned, BufferPolicy):
     def _separate(
         self, obs: Observation, hmap: DepthFrame, sep: np.ndarray, d: Decision
     ) -> Decision:
-        """A drop where ``sep`` peaks, shaking its load :attr:`drop_shake` times."""
-        self._grasp(obs, hmap, sep, d, "drop")
-        if d.action is not None and self.drop_shake:
-            d.action = dataclasses.replace(d.action, shake=self.drop_shake)
-        return d
+        return self._grasp(obs, hmap, sep, d, "drop")
 
 
 class PDPPolicy(PDPolicy):
@@ -251,7 +240,7 @@ class PDPPolicy(PDPolicy):
         worth = liftable is None or liftable >= self.pull_min_liftable
         if obs.bin == "buffer" and worth and self._pull(obs, hmap, d):
             return d
-        return super()._separate(obs, hmap, sep, d)
+        return self._grasp(obs, hmap, sep, d, "drop")
 
     def pull_decision(self, obs: Observation) -> Decision:
         """The buffer bin's pull on its own, whatever PickNet's maps say (pdp's slowest
