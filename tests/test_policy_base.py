@@ -324,3 +324,20 @@ def test_a_load_put_back_into_its_bin_disturbed_the_pile() -> None:
     assert p.misses == {}
     assert not AttemptRecord("e", 0, "pick", 0, "A", 1.0, 0.0).disturbed
     assert AttemptRecord("e", 0, "pick", 1, None, 1.0, 0.0, moved=[3]).disturbed
+
+
+def test_a_drop_of_the_buffer_bin_into_itself_disturbed_the_pile() -> None:
+    """The buffer bin's drop lifts its load and lets it fall back into the same bin: no part
+    left the bin, but the pile changed: its grasp is no miss and the attempt not idle (it
+    was both until 2026-12-25, and five of them in a row ended an emptying episode)."""
+    rec = AttemptRecord("e", 0, "drop", 0, None, 1.0, 0.0, "buffer", grasp={"u": 5, "v": 5},
+                        info={"lifted": True})  # fmt: skip
+    assert rec.disturbed and not rec.moved
+    p = _Stub()
+    _miss(p, 9, 9)
+    p.observe_outcome(rec)
+    assert p.misses == {}
+    empty = AttemptRecord("e", 0, "drop", 0, None, 1.0, 0.0, "buffer", grasp={"u": 5, "v": 5})
+    assert not empty.disturbed  # the jaws closed on nothing: a miss
+    p.observe_outcome(empty)
+    assert p.misses == {"buffer": [(5.0, 5.0)]}

@@ -277,6 +277,13 @@ def test_drop_and_pull_run(cell: SimCell) -> None:
     a = skeleton_grasp(cell, 0, kind="drop")
     out = cell.execute(a)
     assert out.transported == [0] and out.destinations[0] == "buffer"
+    assert out.info["lifted"]
+    # the buffer bin's drop into itself: nothing leaves the bin, but the load was lifted
+    again = cell.execute(dataclasses.replace(skeleton_grasp(cell, 0, kind="drop"), bin="buffer"))
+    assert again.moved == [] and again.destinations[0] == "buffer" and again.info["lifted"]
+    bx, by = cell.cfg.bin("buffer").center
+    air = cell.execute(dataclasses.replace(again.action, x=bx - 0.08, y=by - 0.08))
+    assert air.moved == [] and not air.info["lifted"]  # the jaws closed on nothing
     p = skeleton_grasp(cell, 1)
     pull = Action(
         "pull", p.x, p.y, p.z, yaw=p.yaw, width=p.width, pull_angle=0.0, pull_distance=0.5
@@ -307,6 +314,7 @@ def test_a_pick_or_a_drop_shakes_its_load_side_to_side_at_the_top_of_the_lift(
     monkeypatch.setattr(grasp, "run_segment", spy)
     shaken = cell.execute(dataclasses.replace(a, shake=2))
     assert shaken.transported == [0] and shaken.destinations[0] == dest and shaken.valid
+    assert plain.info["lifted"] and shaken.info["lifted"]
     sides = [x - a.x for x in xs if abs(abs(x - a.x) - grasp.SHAKE_AMPLITUDE) < 1e-9]
     assert np.sign(sides).tolist() == [1, -1, 1, -1]  # two cycles, 3 cm either side
     # the four sweeps and the return are modelled time

@@ -260,7 +260,11 @@ class Outcome:
     positive when a load hangs from the hand. ``duration_s``: modelled
     execution time of the trajectory. ``failure``: ``"A"`` nothing transported,
     ``"B"`` several transported, ``None`` on success. ``valid``: ``False`` when
-    the physics became invalid (never count such an episode).
+    the physics became invalid (never count such an episode). ``info["lifted"]``
+    (a jaw grasp's pick, drop or pull): whether the hand held a load at the top of its
+    lift (a real cell reads it off the wrist's load or the jaws' opening); a drop of the
+    buffer bin into itself moves no part out of its bin, and this says that it changed the
+    pile all the same.
     """
 
     action: Action
@@ -557,11 +561,12 @@ class AttemptRecord:
 
     @property
     def disturbed(self) -> bool:
-        """The attempt changed its bin's pile: it moved a part out of the bin, or lifted a
-        load that force recovery put back (into the same bin, ``moved`` stays empty). An
-        emptying episode counts attempts without it as idle; a policy's misses are only
-        the grasps of such attempts."""
-        return bool(self.moved) or bool(self.info.get("recovered"))
+        """The attempt changed its bin's pile: it moved a part out of the bin, lifted a
+        load that force recovery put back, or dropped a load it lifted back into the bin it
+        came from (the buffer bin's drops; ``info["lifted"]``); in those two ``moved`` stays
+        empty. An emptying episode counts attempts without it as idle; a policy's misses
+        are only the grasps of such attempts."""
+        return bool(self.moved) or bool(self.info.get("recovered") or self.info.get("lifted"))
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -232,11 +232,13 @@ def decision_scalars(info: dict[str, Any]) -> dict[str, Any]:
 
 def _record_info(outcomes: list[Outcome], decision: Decision | None = None) -> dict[str, Any]:
     """What the metrics need beyond counts: whether force recovery put the load back
-    (``recovered``), how many of the parts the attempt moved out of their bin ended outside
-    every bin (``outside``, when any), and a closed-loop attempt's log (``closed_loop``: its
-    steps, result, final F_z and how many of each primitive it used; tables 5.1 and 5.3
-    read it); and why the policy chose the action (``decision``: the scalars of its
-    decision's info, e.g. PickNet's ``liftable``, PullNet's ``pull_score``)."""
+    (``recovered``), whether a drop held a load at the top of its lift (``lifted``: one
+    into its own bin moved no part out, but changed the pile), how many of the parts the
+    attempt moved out of their bin ended outside every bin (``outside``, when any), and a
+    closed-loop attempt's log (``closed_loop``: its steps, result, final F_z and how many of
+    each primitive it used; tables 5.1 and 5.3 read it); and why the policy chose the action
+    (``decision``: the scalars of its decision's info, e.g. PickNet's ``liftable``,
+    PullNet's ``pull_score``)."""
     info: dict[str, Any] = {}
     why = {} if decision is None else decision_scalars(decision.info)
     if why:
@@ -244,6 +246,8 @@ def _record_info(outcomes: list[Outcome], decision: Decision | None = None) -> d
     rec = [o.info["recovered"] for o in outcomes if "recovered" in o.info]
     if rec:
         info["recovered"] = bool(rec[-1])
+    if outcomes[0].action.kind == "drop" and any(o.info.get("lifted") for o in outcomes):
+        info["lifted"] = True  # a drop into its own bin changed the pile without moving a part out
     loops = [o.info["closed_loop"] for o in outcomes if "closed_loop" in o.info]
     if loops:
         info["closed_loop"] = loops[-1]

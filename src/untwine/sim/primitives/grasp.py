@@ -179,6 +179,7 @@ def _grip_and_carry(
     )
     if a.shake:
         shake_held(cell, trace, x, y, z_lift, yaw, squeeze, a.shake)
+    info["lifted"] = bool(pinched_parts(cell))
     held = None
     hold_s = gr.lift_hold if gr.lift_hold > 0 or a.place_limit is None else RECOVERY_HOLD
     if hold_s > 0:
