@@ -121,7 +121,7 @@ def test_the_pick_thresholds_are_settings_of_the_policy() -> None:
 def test_pd_and_pdp_drops_and_the_pick_after_three_drops_shake_their_load(
     obs: Observation, cls: type
 ) -> None:
-    assert (cls.drop_shake, cls.forced_shake) == (4, 16)
+    assert (cls.drop_shake, cls.doubt_shake) == (4, 16)
     p = _make(cls, 0.2, 0.9)
     a = p.act(obs)
     assert a is not None and a.kind == "drop" and a.shake == 4 and p.last.action == a
@@ -132,17 +132,17 @@ def test_pd_and_pdp_drops_and_the_pick_after_three_drops_shake_their_load(
         p.observe_outcome(AttemptRecord("e", 0, "drop", 2, None, 1.0, 0.0))
     a = p.act(obs)  # the pick after three drops in a row shakes longer
     assert a is not None and a.kind == "pick" and a.shake == 16 and p.last.action == a
-    p.forced_shake = 0
+    p.doubt_shake = 0
     a = p.act(obs)
     assert a is not None and a.kind == "pick" and a.shake == 0
-    p.forced_shake = 16
+    p.doubt_shake = 16
     p.observe_outcome(AttemptRecord("e", 0, "pick", 1, None, 1.0, 0.0))
     p.picknet = _Maps(0.9, 0.2)
     a = p.act(obs)  # a pick the maps chose, with no drops before it, does not shake
     assert a is not None and a.kind == "pick" and a.shake == 0
 
 
-@pytest.mark.parametrize("setting", ["drop_shake", "forced_shake"])
+@pytest.mark.parametrize("setting", ["drop_shake", "doubt_shake"])
 def test_the_shakes_are_settings_and_bad_ones_are_refused(setting: str) -> None:
     assert getattr(make_policy("pd", **{setting: 0}), setting) == 0
     assert getattr(make_policy("pdp_r", **{setting: 6}), setting) == 6
@@ -174,6 +174,7 @@ def test_pdp_pulls_only_where_the_head_sees_a_part_a_pull_could_free(
     a = p.act(buffer)
     assert a is not None and a.kind == kind and a.bin == "buffer"
     assert ("pull" in p.last.maps) == (kind == "pull")  # PullNet asked only when worth it
+    assert a.shake == (16 if kind == "pull" else 4)  # a pull shakes what it drags out
 
 
 def test_pdp_pulls_in_the_buffer_and_drops_in_the_main_bin(obs: Observation) -> None:

@@ -69,8 +69,8 @@ DESTINATIONS: tuple[str, ...] = ("goal", "buffer", "main", "outside")
 
 
 MAX_SHAKE = 20
-"""The most shake cycles a pick or a drop may ask for."""
-SHAKE_KINDS: tuple[str, ...] = ("pick", "drop")
+"""The most shake cycles an action may ask for."""
+SHAKE_KINDS: tuple[str, ...] = ("pick", "drop", "pull")
 """The actions that may shake their load at the top of the lift."""
 
 
@@ -132,7 +132,7 @@ class Action:
     """A ``loop`` action's thresholds and swing (algorithm 3; None: the thesis's initial
     values); only a ``loop`` action has them."""
     shake: int = 0
-    """A pick or a drop: cycles of a horizontal shake of the held load at the top of the
+    """A pick, a drop or a pull: cycles of a horizontal shake of the held load at the top of the
     lift, before it is carried away (``sim.primitives.grasp.shake_held``; 0: the thesis's
     motions: a drop separates by the fall alone)."""
 
@@ -160,7 +160,7 @@ class Action:
             raise UntwineError(f"place limit must be in (0, 1000) N, got {self.place_limit}")
         check_shake(self.shake, "action shake")
         if self.shake and self.kind not in SHAKE_KINDS:
-            raise UntwineError(f"only a pick or a drop shakes its load, not {self.kind!r}")
+            raise UntwineError(f"only a pick, a drop or a pull shakes its load, not {self.kind!r}")
         if self.loop is not None and self.kind != LOOP_KIND:
             raise UntwineError(f"only a loop action has loop parameters, not {self.kind!r}")
         if self.kind == LOOP_KIND and self.loop is None:

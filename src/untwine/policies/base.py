@@ -223,28 +223,30 @@ class BufferPolicy(Policy):
     against its wall), then the main bin until an attempt moves something.
 
     Its drops shake their load :attr:`drop_shake` times at the top of the lift before
-    the fall, and the pick that follows :data:`MAX_DROPS` drops in a row shakes
-    :attr:`forced_shake` times before it goes to the goal bin (``Action.shake``; 0 and 0
-    are the thesis's motions): what three drops left together is mostly a pair threaded
-    into each other, and shaken while it hangs, one of the two often falls back
-    (docs/picknet.md, "A drop that shakes" and "The pick after three drops").
+    the fall, and the goal attempts it takes against its own judgement, the pick that
+    follows :data:`MAX_DROPS` drops in a row and every pull, shake :attr:`doubt_shake`
+    times before they go to the goal bin (``Action.shake``; 0 and 0 are the thesis's
+    motions): what three drops left together is mostly a pair threaded into each other,
+    what a pull drags out may drag a neighbour along, and shaken while they hang, the
+    extra part often falls back (docs/picknet.md, "A drop that shakes" and "Shaking what
+    the policy doubts").
     """
 
     uses_buffer = True
     drop_shake = 4
     """Cycles of the shake at the top of every drop's lift (0: the thesis's drop)."""
-    forced_shake = 16
-    """Cycles of the shake at the top of the pick after :data:`MAX_DROPS` drops in a row
-    (0: the thesis's pick)."""
+    doubt_shake = 16
+    """Cycles of the shake at the top of the lift of the pick after :data:`MAX_DROPS` drops
+    in a row and of every pull (0: the thesis's motions)."""
 
     def __init__(
-        self, drop_shake: int | None = None, forced_shake: int | None = None, **kwargs: Any
+        self, drop_shake: int | None = None, doubt_shake: int | None = None, **kwargs: Any
     ) -> None:
         super().__init__(**kwargs)
         if drop_shake is not None:
             self.drop_shake = check_shake(drop_shake, "drop_shake")
-        if forced_shake is not None:
-            self.forced_shake = check_shake(forced_shake, "forced_shake")
+        if doubt_shake is not None:
+            self.doubt_shake = check_shake(doubt_shake, "doubt_shake")
         self.drops = 0
         self.stuck: set[str] = set()
         """Bins where the last decision found no grasp, until an attempt moves something."""
@@ -272,8 +274,8 @@ class BufferPolicy(Policy):
         shake = 0
         if action.kind == "drop":
             shake = self.drop_shake
-        elif action.kind == "pick" and self.drops >= MAX_DROPS:
-            shake = self.forced_shake
+        elif action.kind == "pull" or (action.kind == "pick" and self.drops >= MAX_DROPS):
+            shake = self.doubt_shake
         if shake != action.shake:
             action = dataclasses.replace(action, shake=shake)
             self.last.action = action

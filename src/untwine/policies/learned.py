@@ -176,8 +176,8 @@ class PDPolicy(_Learned, BufferPolicy):
     the main bin pdp's success rate rose from 78.6 to 82.7 % (every seed, +0.2 to +5.5).
     Weights without the head decide by the maps' maxima in both bins.
 
-    Drops and the pick after three drops shake their load (:class:`BufferPolicy`'s
-    ``drop_shake``, ``forced_shake``): threaded pairs, coils above all, part that the fall
+    Drops, the pick after three drops and pulls shake their load (:class:`BufferPolicy`'s
+    ``drop_shake``, ``doubt_shake``): threaded pairs, coils above all, part that the fall
     alone left together (docs/picknet.md, "A drop that shakes").
     """
 
