@@ -225,7 +225,7 @@ def _grip_and_carry(
 
 
 SHAKE_AMPLITUDE = 0.03
-"""m either side of the lift point along world x that a drop's shake moves the load."""
+"""m either side of the lift point along world x that a shake moves the load."""
 SHAKE_HALF_PERIOD = 0.15
 """s for each sweep of a shake from one side to the other (a cosine profile: peak
 acceleration about pi^2/2 * 2 A / T^2, 13 m/s^2 at 3 cm and 0.15 s)."""
@@ -245,7 +245,9 @@ def shake_held(
 
     A drop's fall parts loose tangles, but a pair threaded into each other (two coil
     springs) came down as it went up; shaken while it hangs, more of them part before the
-    fall (measured on the empty task: docs/picknet.md, "A drop that shakes")."""
+    fall, and a pick or a pull shaken before the carry lets a dragged extra part fall back
+    (measured on the empty task: docs/picknet.md, "A drop that shakes" and "Shaking what
+    the policy doubts")."""
     for _ in range(cycles):
         for side in (1.0, -1.0):
             wp = Waypoint(x + side * SHAKE_AMPLITUDE, y, z, yaw, squeeze, SHAKE_HALF_PERIOD)
