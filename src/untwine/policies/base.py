@@ -267,6 +267,11 @@ class BufferPolicy(Policy):
         elif record.kind in ("pick", "pull"):
             self.drops = 0
 
+    @property
+    def must_pick(self) -> bool:
+        """:data:`MAX_DROPS` drops in a row: the next attempt picks, whatever it sees."""
+        return self.drops >= MAX_DROPS
+
     def act(self, obs: Observation, cell: Any = None) -> Action | None:
         action = super().act(obs, cell)
         if action is None:
@@ -274,7 +279,7 @@ class BufferPolicy(Policy):
         shake = 0
         if action.kind == "drop":
             shake = self.drop_shake
-        elif action.kind == "pull" or (action.kind == "pick" and self.drops >= MAX_DROPS):
+        elif action.kind == "pull" or (action.kind == "pick" and self.must_pick):
             shake = self.doubt_shake
         if shake != action.shake:
             action = dataclasses.replace(action, shake=shake)

@@ -28,7 +28,7 @@ import numpy as np
 
 from untwine.cell import Action, Observation
 from untwine.errors import UntwineError
-from untwine.policies.base import MAX_DROPS, BufferPolicy, Decision, ForceRecovery, Policy
+from untwine.policies.base import BufferPolicy, Decision, ForceRecovery, Policy
 from untwine.policies.closed_loop import LoopTuning
 from untwine.vision.depth import DepthFrame
 from untwine.vision.fge import FGEConfig, GraspabilityMaps, graspability, grasps_from_maps
@@ -201,7 +201,7 @@ class PDPolicy(_Learned, BufferPolicy):
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
         hmap, pred, d = self._pick_or_sep(obs)
         threshold = self.main_pick_threshold if obs.bin == "main" else self.buffer_pick_threshold
-        if pred.picks(threshold) or self.drops >= MAX_DROPS:
+        if pred.picks(threshold) or self.must_pick:
             return self._grasp(obs, hmap, pred.pick if pred.pick.max() > 0 else pred.sep, d, "pick")
         return self._separate(obs, hmap, pred.sep, d)
 

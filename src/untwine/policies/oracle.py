@@ -27,7 +27,7 @@ from untwine.cell import Action, ActionKind, AttemptRecord, Observation
 from untwine.errors import UntwineError
 from untwine.oracle.grasps import skeleton_grasp
 from untwine.oracle.supervisor import Plan, SupervisorConfig, recog_tangle
-from untwine.policies.base import MAX_DROPS, BufferPolicy, Decision, Policy
+from untwine.policies.base import BufferPolicy, Decision, Policy
 from untwine.vision.fge import FGEConfig, GraspabilityMaps, graspability, grasps_from_maps
 from untwine.vision.grasp import Grasp
 
@@ -304,7 +304,7 @@ class OraclePDPPolicy(OraclePolicy, BufferPolicy):
     def decide(self, obs: Observation, cell: Any = None) -> Decision:
         d = super().decide(obs, cell)
         a = d.action
-        tangled = d.info.get("rule") == "d" and self.drops < MAX_DROPS
+        tangled = d.info.get("rule") == "d" and not self.must_pick
         if a is not None and a.kind == "pick" and tangled:
             d.action = dataclasses.replace(a, kind="drop")
             d.info["kind"] = "drop"
